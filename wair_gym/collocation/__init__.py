@@ -1,0 +1,1 @@
+"""Hermite-Simpson direct collocation for the smallest friction-cone-admissible thrust wrench."""

@@ -1,0 +1,1 @@
+"""Leg kinematics and the scripted trot controller that tracks the gait in MuJoCo."""

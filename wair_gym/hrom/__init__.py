@@ -1,0 +1,1 @@
+"""The Husky reduced-order model (HROM): one rigid body, massless legs, thrust wrench at the COM."""

@@ -1,0 +1,1 @@
+"""The MuJoCo Husky Carbon: MJCF built with MjSpec from the parameter set, thrusters, ramp scene."""
