@@ -189,7 +189,7 @@ class HuskyParams:
     def hip_positions_m(self) -> np.ndarray:
         """Hip frontal joint positions in the body-centre frame, shape (4, 3), LEG_NAMES order."""
         return np.array(
-            [[sx * self.hip_x_m, sy * self.hip_y_m, 0.0] for sx, sy in zip(LEG_SIGN_X, LEG_SIGN_Y)]
+            [[sx * self.hip_x_m, sy * self.hip_y_m, 0.0] for sx, sy in zip(LEG_SIGN_X, LEG_SIGN_Y, strict=True)]
         )
 
     def sagittal_hip_positions_m(self) -> np.ndarray:
