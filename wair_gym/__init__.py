@@ -1,8 +1,15 @@
-"""wair-gym: thruster-assisted incline walking for the Husky Carbon quadruped."""
+"""wair-gym: thruster-assisted incline walking for the Husky Carbon quadruped.
 
+Importing the package registers the Gymnasium ids ``WairHusky-v0``, ``WairHusky3D-v0``,
+``WairHuskyResidual-v0`` and ``WairHuskyEDF-v0``.
+"""
+
+from wair_gym.envs.registration import ENV_IDS, register_envs
 from wair_gym.params import HuskyParams
 from wair_gym.terrain import RampConfig
 
 __version__ = "0.1.0"
 
-__all__ = ["HuskyParams", "RampConfig", "__version__"]
+register_envs()
+
+__all__ = ["ENV_IDS", "HuskyParams", "RampConfig", "__version__"]

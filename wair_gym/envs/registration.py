@@ -1,0 +1,36 @@
+"""Gymnasium ids of the WairHusky environments (registered on ``import wair_gym``)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+CONTROL_HZ = 50
+EPISODE_S = 8.0
+"""The paper's plan takes 6 s to climb 1.5 m along the slope; 2 s more leaves room to finish."""
+MAX_EPISODE_STEPS = int(EPISODE_S * CONTROL_HZ)
+
+ENV_IDS: dict[str, dict[str, object]] = {
+    # The paper's task: sagittal-plane robot, the policy commands the COM thrust wrench (fx, fz, my).
+    "WairHusky-v0": {"body_mode": "sagittal", "action_mode": "wrench", "leg_mode": "trot"},
+    # Full 3-D body and 6-D wrench.
+    "WairHusky3D-v0": {"body_mode": "3d", "action_mode": "wrench", "leg_mode": "trot"},
+    # Thrust wrench plus bounded residuals on the trot's joint targets.
+    "WairHuskyResidual-v0": {
+        "body_mode": "sagittal", "action_mode": "wrench", "leg_mode": "trot_residual"
+    },
+    # One thrust vector per EDF instead of a wrench.
+    "WairHuskyEDF-v0": {"body_mode": "sagittal", "action_mode": "edf", "leg_mode": "trot"},
+}
+
+
+def register_envs() -> None:
+    """Register every id once (importing twice is harmless)."""
+    for env_id, kwargs in ENV_IDS.items():
+        if env_id in gym.registry:
+            continue
+        gym.register(
+            id=env_id,
+            entry_point="wair_gym.envs.wair_husky_v0:WairHuskyEnv",
+            max_episode_steps=MAX_EPISODE_STEPS,
+            kwargs=dict(kwargs),
+        )

@@ -1,0 +1,610 @@
+"""WairHusky-v0: thruster-assisted incline walking for Husky Carbon (the paper's task)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from wair_gym._validation import check_choice, check_range
+from wair_gym.control.trot import TrotController
+from wair_gym.envs.contacts import FootContacts, foot_contacts
+from wair_gym.envs.rewards import (
+    REWARD_TERMS,
+    RewardParams,
+    RewardWeights,
+    fall_term,
+    foot_slip_term,
+    friction_cone_term,
+    normal_force_term,
+    posture_term,
+    progress_term,
+    thrust_effort_term,
+)
+from wair_gym.gait import TrotConfig, TrotGait
+from wair_gym.model.builder import build_model
+from wair_gym.model.names import ModelIndex
+from wair_gym.model.thrusters import ThrustAllocator, applied_wrench
+from wair_gym.params import HuskyParams
+from wair_gym.terrain import RampConfig
+
+ACTION_MODES: tuple[str, ...] = ("wrench", "edf")
+LEG_MODES: tuple[str, ...] = ("trot", "trot_residual")
+BODY_MODES: tuple[str, ...] = ("sagittal", "3d")
+RENDER_MODES: tuple[str, ...] = ("rgb_array", "human")
+
+# MuJoCo warnings that mean the simulation is no longer trustworthy (it auto-resets on BADQACC).
+_PHYSICS_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+)
+
+
+@dataclass(frozen=True)
+class DomainRandomization:
+    """Ranges sampled at every reset (all off by default). A range (lo, hi) is uniform; None is off."""
+
+    friction_mu: tuple[float, float] | None = None
+    """Ground friction coefficient."""
+    body_mass_scale: tuple[float, float] | None = None
+    """Multiplier on the torso mass."""
+    thrust_gain_scale: tuple[float, float] | None = None
+    """Multiplier on every EDF's thrust (an unmodelled loss or gain)."""
+    edf_time_constant_s: tuple[float, float] | None = None
+    """EDF spool-up time constant."""
+    push_force_N: tuple[float, float] | None = None
+    """Magnitude of random horizontal pushes on the torso."""
+    push_probability: float = 0.0
+    """Chance per control step that a push starts (it lasts push_duration_s)."""
+    push_duration_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            bad_pair = isinstance(v, tuple) and (
+                len(v) != 2 or not (np.isfinite(v).all() and 0.0 <= v[0] <= v[1])
+            )
+            if bad_pair:
+                raise ValueError(
+                    f"domain_randomization.{f.name} must be a (low, high) pair with "
+                    f"0 <= low <= high, got {v!r}"
+                )
+        check_range("push_probability", self.push_probability, 0.0, 1.0)
+        check_range("push_duration_s", self.push_duration_s, 0.0, 10.0)
+
+    @classmethod
+    def from_mapping(cls, value: dict[str, Any] | DomainRandomization | None) -> DomainRandomization:
+        if value is None:
+            return cls()
+        if isinstance(value, DomainRandomization):
+            return value
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(value) - names
+        if unknown:
+            raise ValueError(
+                f"domain_randomization has unknown keys {sorted(unknown)}; allowed: {sorted(names)}"
+            )
+        conv = {k: tuple(v) if isinstance(v, list) else v for k, v in value.items()}
+        return cls(**conv)
+
+
+def _quat_to_rpy(q: np.ndarray) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (rotations about x, y, z; Z-Y-X order) of a unit quaternion w, x, y, z."""
+    w, x, y, z = q
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+class WairHuskyEnv(gym.Env):
+    r"""Husky Carbon walks up a slippery incline with the help of four ducted fans.
+
+    ## Description
+    The paper "Thruster-Assisted Incline Walking" in MuJoCo. Husky Carbon trots (the paper's
+    gait: diagonal pairs, predefined footholds picked by a velocity heuristic, Bezier swings, body
+    parallel to the ground) from a flat run-up onto an incline of ``slope_deg`` with Coulomb
+    friction ``mu``. At 30 degrees and mu = 0.35 (the default) friction alone cannot hold the
+    robot, since tan(30 deg) = 0.577 > 0.35: the policy must command thrust that keeps the stance
+    feet's ground reaction forces inside their friction cones. The legs are driven by the scripted
+    trot; in ``leg_mode="trot_residual"`` the policy also adds bounded offsets to its joint targets.
+
+    ## Action Space
+    A float32 ``Box(-1, 1)``; actions outside it are clipped, a NaN or infinite action is a
+    ValueError. Action 0 means zero thrust and no leg residual.
+
+    ``action_mode="wrench"``: the thrust wrench u_e = [f_t; m_t] at the body COM, in body axes,
+    realised by the four EDFs (least-norm allocation; ``info["thrust_saturated"]`` when they cannot).
+
+    | body_mode | index | meaning | scale |
+    |---|---|---|---|
+    | sagittal | 0, 1, 2 | f_x, f_z (N), m_y (N m) | ``force_limit_N``, ``force_limit_N``, ``moment_limit_Nm`` |
+    | 3d | 0-5 | f_x, f_y, f_z (N), m_x, m_y, m_z (N m) | ``force_limit_N`` x3, ``moment_limit_Nm`` x3 |
+
+    ``action_mode="edf"``: every EDF's thrust vector in body axes, 3 entries per EDF in the order
+    FR, HR, FL, HL, each scaled by the EDF's maximum thrust and clipped to that norm.
+
+    ``leg_mode="trot_residual"`` appends joint-target offsets, each scaled by
+    ``residual_limit_rad``: HS and K of every leg in the sagittal body mode (8), HF, HS and K in
+    3d (12), legs in the order FR, HR, FL, HL.
+
+    ## Observation Space
+    A float32 ``Box(-inf, inf)``, only what a real Husky could sense:
+
+    | index | meaning | unit |
+    |---|---|---|
+    | 0-2 | gravity direction in the body frame (unit vector) | - |
+    | 3-5 | body angular velocity, body frame (gyro) | rad/s |
+    | 6-8 | body linear velocity, body frame | m/s |
+    | 9-20 | joint positions, HF, HS, K per leg (FR, HR, FL, HL) | rad |
+    | 21-32 | joint velocities, same order | rad/s |
+    | 33-34 | gait phase as sin, cos | - |
+    | 35-38 | foot contact flags (FR, HR, FL, HL) | 0/1 |
+    | 39-(38+n) | previous action (n = action size) | - |
+    | last | commanded slope | rad |
+
+    ## Rewards
+    reward = sum of ``weight * term`` over the terms below (weights in ``reward_weights``; every
+    weighted term is in ``info["reward_terms"]`` and they sum exactly to the reward):
+
+    - ``progress``: metres gained along the slope tangent by the COM in the step.
+    - ``posture``: (pitch - pitch_ref)^2 + roll^2 times dt; pitch_ref is the slope-parallel pitch.
+    - ``friction_cone``: sum over stance feet of max(0, |f_t| / (mu f_n) - margin)^2 / (1 - margin)^2
+      times dt, from the MuJoCo contact force in the contact frame. MuJoCo clamps friction to the
+      cone and slips instead of violating it, so the term fires above ``cone_margin`` < 1.
+    - ``foot_slip``: metres slid by stance feet in the step (contact-point tangential speed x dt).
+    - ``normal_force``: sum over planned stance feet of max(0, f_min - f_n) / f_min times dt.
+    - ``thrust_effort``: the paper's J = 1/2 w1 |f_t|^2 + 1/2 w2 |m_t|^2 on the applied wrench
+      (normalised by ``RewardParams``' scales) times dt.
+    - ``fall``: 1 on the step the robot falls.
+
+    ## Starting State
+    Standing in the gait's initial pose on the flat run-up (body-centre path length
+    ``TrotConfig.start_path_length_m`` before the foot of the incline), joints perturbed by
+    uniform noise of ``reset_noise_scale`` rad; domain randomisation sampled if enabled.
+
+    ## Episode End
+    - terminated, fall: torso height above the ground under it below ``min_body_height_m``, roll or
+      pitch error above ``max_tilt_deg``, or the torso touches the ground.
+    - terminated, success: the COM has gone ``success_distance_m`` along the slope
+      (``info["is_success"]``).
+    - terminated, physics error: MuJoCo raised an instability warning (it silently resets the state
+      on bad accelerations) or the state is not finite; ``info["physics_error"] = True`` and the
+      observation is the last finite one.
+    - truncated: the time limit of ``register(max_episode_steps=...)``.
+
+    ## Info
+    ``reward_terms``, ``distance_along_slope_m``, ``foot_slip_m`` (cumulative stance slip),
+    ``mu_eff`` (4,), ``normal_force_N`` (4,), ``thrust_wrench`` (applied, body frame, 6-D:
+    N and N m), ``thrust_saturated``, ``physics_error``, ``is_success``, ``fell``, ``time_s``.
+
+    ## Arguments
+    ``slope_deg`` (30), ``mu`` (0.35), ``slope_start_m`` (1.0), ``slope_length_m`` (3.0),
+    ``body_mode`` ("sagittal" | "3d"), ``action_mode`` ("wrench" | "edf"), ``leg_mode`` ("trot" |
+    "trot_residual"), ``control_period_s`` (0.02), ``frame_skip`` (None: from the period),
+    ``reward_weights`` (mapping of term -> weight; unknown names are an error), ``reward_params``,
+    ``success_distance_m`` (1.5, the paper's planned travel), ``domain_randomization`` (mapping or
+    :class:`DomainRandomization`), ``params`` (:class:`HuskyParams`), ``trot`` (:class:`TrotConfig`),
+    ``thrust_to_weight`` (overrides params), ``residual_limit_rad`` (0.2), ``reset_noise_scale``
+    (0.01), ``render_mode`` (None | "rgb_array" | "human"), ``width``/``height`` (480 x 360).
+
+    ## Version History
+    - v0: first release.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 50}
+
+    def __init__(
+        self,
+        slope_deg: float = 30.0,
+        mu: float = 0.35,
+        slope_start_m: float = 1.0,
+        slope_length_m: float = 3.0,
+        body_mode: str = "sagittal",
+        action_mode: str = "wrench",
+        leg_mode: str = "trot",
+        control_period_s: float = 0.02,
+        frame_skip: int | None = None,
+        reward_weights: dict[str, float] | RewardWeights | None = None,
+        reward_params: RewardParams | None = None,
+        success_distance_m: float = 1.5,
+        domain_randomization: dict[str, Any] | DomainRandomization | None = None,
+        params: HuskyParams | None = None,
+        trot: TrotConfig | None = None,
+        thrust_to_weight: float | None = None,
+        residual_limit_rad: float = 0.2,
+        reset_noise_scale: float = 0.01,
+        min_body_height_m: float = 0.15,
+        max_tilt_deg: float = 60.0,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 360,
+    ) -> None:
+        # Validate everything before building anything.
+        check_choice("body_mode", body_mode, BODY_MODES)
+        check_choice("action_mode", action_mode, ACTION_MODES)
+        check_choice("leg_mode", leg_mode, LEG_MODES)
+        if render_mode is not None:
+            check_choice("render_mode", render_mode, RENDER_MODES)
+        check_range("control_period_s", control_period_s, 0.001, 1.0)
+        if frame_skip is not None and (not isinstance(frame_skip, int) or frame_skip < 1):
+            raise ValueError(f"frame_skip must be a positive integer or None, got {frame_skip!r}")
+        check_range("success_distance_m", success_distance_m, 0.0, None, low_inclusive=False)
+        check_range("residual_limit_rad", residual_limit_rad, 0.0, 1.0)
+        check_range("reset_noise_scale", reset_noise_scale, 0.0, 0.5)
+        check_range("min_body_height_m", min_body_height_m, 0.0, 1.0)
+        check_range("max_tilt_deg", max_tilt_deg, 0.0, 180.0, low_inclusive=False)
+        self.ramp = RampConfig(
+            slope_deg=slope_deg, mu=mu, slope_start_m=slope_start_m, slope_length_m=slope_length_m
+        )
+        if success_distance_m > slope_length_m:
+            raise ValueError(
+                f"success_distance_m must be at most slope_length_m={slope_length_m:g}, "
+                f"got {success_distance_m!r}"
+            )
+        p = params if params is not None else HuskyParams()
+        if thrust_to_weight is not None:
+            p = p.replace(thrust_to_weight=thrust_to_weight)
+        self.params = p
+        self.weights = RewardWeights.from_mapping(reward_weights)
+        self.reward_params = reward_params if reward_params is not None else RewardParams()
+        self.randomization = DomainRandomization.from_mapping(domain_randomization)
+        self.body_mode = body_mode
+        self.action_mode = action_mode
+        self.leg_mode = leg_mode
+        self.success_distance_m = float(success_distance_m)
+        self.residual_limit_rad = float(residual_limit_rad)
+        self.reset_noise_scale = float(reset_noise_scale)
+        self.min_body_height_m = float(min_body_height_m)
+        self.max_tilt_rad = math.radians(max_tilt_deg)
+        self.render_mode = render_mode
+        self.width, self.height = int(width), int(height)
+
+        self.model = build_model(self.params, self.ramp, body_mode)
+        self.data = mujoco.MjData(self.model)
+        self.index = ModelIndex.from_model(self.model)
+        dt = float(self.model.opt.timestep)
+        self.frame_skip = frame_skip if frame_skip is not None else max(1, round(control_period_s / dt))
+        self.dt = self.frame_skip * dt
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
+
+        self.gait = TrotGait(self.params, self.ramp, trot if trot is not None else TrotConfig())
+        self.trot = TrotController(self.model, self.params, self.gait)
+        self.allocator = ThrustAllocator(self.params)
+        self.force_limit_N = self.params.max_total_thrust_N
+        self.moment_limit_Nm = self.allocator.max_moment_Nm
+
+        # Nominal model values that domain randomisation perturbs and every reset restores.
+        self._nominal = {
+            "geom_friction": self.model.geom_friction.copy(),
+            "body_mass": self.model.body_mass.copy(),
+            "body_inertia": self.model.body_inertia.copy(),
+            "actuator_gear": self.model.actuator_gear.copy(),
+            "actuator_dynprm": self.model.actuator_dynprm.copy(),
+        }
+
+        n_wrench = 3 if body_mode == "sagittal" else 6
+        self._n_thrust = n_wrench if action_mode == "wrench" else 12
+        if leg_mode == "trot_residual":
+            self._residual_joints = (
+                np.array([[1, 2]] * 4) if body_mode == "sagittal" else np.array([[0, 1, 2]] * 4)
+            )
+        else:
+            self._residual_joints = np.zeros((4, 0), dtype=int)
+        self._n_residual = int(self._residual_joints.size)
+        n_act = self._n_thrust + self._n_residual
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
+        self._obs_size = 39 + n_act + 1
+        self.observation_space = spaces.Box(
+            -np.inf, np.inf, shape=(self._obs_size,), dtype=np.float32
+        )
+
+        self._torso_geoms = set(
+            np.flatnonzero(self.model.geom_bodyid == self.index.torso_body).tolist()
+        )
+        self._ground_geoms = set(self.index.ground_geoms.tolist())
+        self._mu = self.ramp.mu
+        self._renderer: mujoco.Renderer | None = None
+        self._viewer: Any = None
+        self._reset_state()
+
+    # --- helpers ---
+    def _reset_state(self) -> None:
+        self._prev_action = np.zeros(self.action_space.shape, dtype=np.float32)
+        self._time_s = 0.0
+        self._foot_slip_m = 0.0
+        self._last_obs = np.zeros(self._obs_size, dtype=np.float32)
+        self._push_steps_left = 0
+        self._push_force = np.zeros(3)
+        self._thrust_gain = 1.0
+        self._contacts: FootContacts | None = None
+        self._warnings_seen = np.zeros(len(_PHYSICS_WARNINGS), dtype=int)
+
+    def _warning_counts(self) -> np.ndarray:
+        return np.array([self.data.warning[w].number for w in _PHYSICS_WARNINGS], dtype=int)
+
+    def _com_world(self) -> np.ndarray:
+        return self.data.xipos[self.index.torso_body].copy()
+
+    def _distance_m(self) -> float:
+        return self.ramp.distance_along_slope_m(self._com_world())
+
+    def _body_rpy(self) -> tuple[float, float, float]:
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, self.data.xmat[self.index.torso_body])
+        return _quat_to_rpy(quat)
+
+    def _apply_randomization(self) -> None:
+        m, nom, r, rng = self.model, self._nominal, self.randomization, self.np_random
+        m.geom_friction[:] = nom["geom_friction"]
+        m.body_mass[:] = nom["body_mass"]
+        m.body_inertia[:] = nom["body_inertia"]
+        m.actuator_gear[:] = nom["actuator_gear"]
+        m.actuator_dynprm[:] = nom["actuator_dynprm"]
+        self._mu = self.ramp.mu
+        if r.friction_mu is not None:
+            self._mu = float(rng.uniform(*r.friction_mu))
+            m.geom_friction[self.index.ground_geoms, 0] = self._mu
+        if r.body_mass_scale is not None:
+            s = float(rng.uniform(*r.body_mass_scale))
+            m.body_mass[self.index.torso_body] *= s
+            m.body_inertia[self.index.torso_body] *= s
+        if r.thrust_gain_scale is not None:
+            self._thrust_gain = float(rng.uniform(*r.thrust_gain_scale))
+            m.actuator_gear[self.index.thrust_actuators.ravel(), :] *= self._thrust_gain
+        if r.edf_time_constant_s is not None:
+            tau = float(rng.uniform(*r.edf_time_constant_s))
+            m.actuator_dynprm[self.index.thrust_actuators.ravel(), 0] = max(tau, 1e-4)
+
+    def _observation(self) -> np.ndarray:
+        d, idx = self.data, self.index
+        xmat = d.xmat[idx.torso_body].reshape(3, 3)
+        gravity_body = xmat.T @ np.array([0.0, 0.0, -1.0])
+        gyro = d.sensordata[idx.gyro_adr : idx.gyro_adr + 3]
+        linvel = d.sensordata[idx.linvel_adr : idx.linvel_adr + 3]
+        qpos = d.qpos[idx.leg_qpos_adr.ravel()]
+        qvel = d.qvel[idx.leg_dof_adr.ravel()]
+        phase = 2.0 * math.pi * self.gait.phase(self._time_s)
+        contacts = self._contacts.in_contact if self._contacts is not None else np.zeros(4)
+        obs = np.concatenate(
+            [
+                gravity_body,
+                gyro,
+                linvel,
+                qpos,
+                qvel,
+                [math.sin(phase), math.cos(phase)],
+                contacts.astype(float),
+                self._prev_action,
+                [self.ramp.slope_rad],
+            ]
+        ).astype(np.float32)
+        return obs
+
+    def _set_thrust(self, thrust_action: np.ndarray) -> bool:
+        """Write the EDF commands for a thrust action; return True if the EDFs saturate."""
+        if self.action_mode == "wrench":
+            if self.body_mode == "sagittal":
+                wrench = np.array(
+                    [
+                        thrust_action[0] * self.force_limit_N,
+                        0.0,
+                        thrust_action[1] * self.force_limit_N,
+                        0.0,
+                        thrust_action[2] * self.moment_limit_Nm,
+                        0.0,
+                    ]
+                )
+            else:
+                scale = np.array([self.force_limit_N] * 3 + [self.moment_limit_Nm] * 3)
+                wrench = thrust_action * scale
+            alloc = self.allocator.allocate(wrench)
+            edf = alloc.edf_thrust_N
+            saturated = bool(alloc.saturated)
+        else:
+            edf = thrust_action.reshape(4, 3) * self.params.max_thrust_per_edf_N
+            norms = np.linalg.norm(edf, axis=1)
+            limit = self.params.max_thrust_per_edf_N
+            saturated = bool(np.any(norms > limit * (1.0 + 1e-9)))
+            edf = edf * np.minimum(1.0, limit / np.maximum(norms, 1e-12))[:, None]
+        self.data.ctrl[self.index.thrust_actuators.ravel()] = edf.ravel()
+        return saturated
+
+    # --- gymnasium API ---
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self._reset_state()
+        self._apply_randomization()
+        mujoco.mj_resetData(self.model, self.data)
+        self.trot.reset(self.model, self.data)
+        if self.reset_noise_scale > 0.0:
+            adr = self.index.leg_qpos_adr.ravel()
+            self.data.qpos[adr] += self.np_random.uniform(
+                -self.reset_noise_scale, self.reset_noise_scale, size=adr.size
+            )
+        mujoco.mj_forward(self.model, self.data)
+        self._warnings_seen = self._warning_counts()
+        self._contacts = foot_contacts(
+            self.model, self.data, self.index.foot_geoms, self.index.ground_geoms
+        )
+        obs = self._observation()
+        self._last_obs = obs
+        return obs, self._info(np.zeros(6), False, False, False, False, dict.fromkeys(REWARD_TERMS, 0.0))
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != self.action_space.shape:
+            raise ValueError(
+                f"action must have shape {self.action_space.shape}, got {np.shape(action)}"
+            )
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        a = np.clip(a, -1.0, 1.0)
+        saturated = self._set_thrust(a[: self._n_thrust])
+
+        targets = self.trot.joint_targets(self.model, self.data, self._time_s)
+        if self._n_residual:
+            res = np.zeros((4, 3))
+            res[np.arange(4)[:, None], self._residual_joints] = (
+                a[self._n_thrust :].reshape(4, -1) * self.residual_limit_rad
+            )
+            targets = targets + res
+        self.data.ctrl[self.index.leg_actuators.ravel()] = targets.ravel()
+
+        r = self.randomization
+        push_starts = (
+            r.push_force_N is not None
+            and self._push_steps_left == 0
+            and self.np_random.uniform() < r.push_probability
+        )
+        if push_starts:
+            mag = float(self.np_random.uniform(*r.push_force_N))
+            ang = float(self.np_random.uniform(0.0, 2.0 * math.pi))
+            self._push_force = mag * np.array([math.cos(ang), math.sin(ang), 0.0])
+            if self.body_mode == "sagittal":
+                self._push_force[1] = 0.0
+            self._push_steps_left = max(1, round(r.push_duration_s / self.dt))
+        if self._push_steps_left > 0:
+            self.data.xfrc_applied[self.index.torso_body, :3] = self._push_force
+            self._push_steps_left -= 1
+        else:
+            self.data.xfrc_applied[self.index.torso_body, :3] = 0.0
+
+        d_before = self._distance_m()
+        mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        self._time_s += self.dt
+
+        warn = self._warning_counts()
+        physics_error = bool(np.any(warn > self._warnings_seen)) or not (
+            np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))
+        )
+        self._warnings_seen = warn
+        self._prev_action = a.astype(np.float32)
+
+        if physics_error:
+            # The state is not trustworthy; report it and keep the last finite observation.
+            terms = dict.fromkeys(REWARD_TERMS, 0.0)
+            info = self._info(np.zeros(6), saturated, True, False, False, terms)
+            return self._last_obs.copy(), 0.0, True, False, info
+
+        self._contacts = c = foot_contacts(
+            self.model, self.data, self.index.foot_geoms, self.index.ground_geoms
+        )
+        stance_plan = self.gait.stance(self._time_s - 0.5 * self.dt)
+        stance = stance_plan & c.in_contact
+        wrench = applied_wrench(self.model, self.data, self.index)
+        self._foot_slip_m += float(np.sum(np.where(stance, c.slip_speed_mps, 0.0)) * self.dt)
+
+        roll, pitch, _ = self._body_rpy()
+        ref = self.gait.body_reference(self._time_s)
+        com = self._com_world()
+        height = float((com - np.array([com[0], 0.0, self.ramp.height_m(com[0])]))[2])
+        pitch_err = pitch - ref.pitch_rad
+        torso_touch = self._torso_touches_ground()
+        fell = (
+            height < self.min_body_height_m
+            or abs(roll) > self.max_tilt_rad
+            or abs(pitch_err) > self.max_tilt_rad
+            or torso_touch
+        )
+        d_after = self._distance_m()
+        success = (not fell) and d_after >= self.success_distance_m
+
+        rp = self.reward_params
+        raw = {
+            "progress": progress_term(d_before, d_after),
+            "posture": posture_term(pitch_err, roll, self.dt),
+            "friction_cone": friction_cone_term(c.mu_eff, stance, self._mu, rp.cone_margin, self.dt),
+            "foot_slip": foot_slip_term(c.slip_speed_mps, stance, self.dt),
+            "normal_force": normal_force_term(c.normal_force_N, stance_plan, rp.f_min_N, self.dt),
+            "thrust_effort": thrust_effort_term(wrench[:3], wrench[3:], rp, self.dt),
+            "fall": fall_term(fell),
+        }
+        weights = self.weights.as_dict()
+        terms = {k: weights[k] * raw[k] for k in REWARD_TERMS}
+        reward = float(sum(terms.values()))
+        obs = self._observation()
+        self._last_obs = obs
+        info = self._info(wrench, saturated, False, success, fell, terms)
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, bool(fell or success), False, info
+
+    def _torso_touches_ground(self) -> bool:
+        torso, ground = self._torso_geoms, self._ground_geoms
+        for i in range(self.data.ncon):
+            con = self.data.contact[i]
+            g1, g2 = int(con.geom1), int(con.geom2)
+            if (g1 in torso and g2 in ground) or (g2 in torso and g1 in ground):
+                return True
+        return False
+
+    def _info(
+        self,
+        wrench: np.ndarray,
+        saturated: bool,
+        physics_error: bool,
+        success: bool,
+        fell: bool,
+        terms: dict[str, float],
+    ) -> dict[str, Any]:
+        c = self._contacts
+        return {
+            "reward_terms": terms,
+            "distance_along_slope_m": self._distance_m() if not physics_error else float("nan"),
+            "foot_slip_m": self._foot_slip_m,
+            "mu_eff": c.mu_eff.copy() if c is not None else np.zeros(4),
+            "normal_force_N": c.normal_force_N.copy() if c is not None else np.zeros(4),
+            "thrust_wrench": np.asarray(wrench, dtype=float).copy(),
+            "thrust_saturated": bool(saturated),
+            "physics_error": bool(physics_error),
+            "is_success": bool(success),
+            "fell": bool(fell),
+            "time_s": self._time_s,
+        }
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode to make().")
+            return None
+        if self.render_mode == "rgb_array":
+            if self._renderer is None:
+                self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+            cam.trackbodyid = self.index.torso_body
+            cam.distance = 2.0
+            cam.azimuth = 90.0
+            cam.elevation = -10.0
+            self._renderer.update_scene(self.data, camera=cam)
+            return self._renderer.render().copy()
+        if self._viewer is None:
+            from mujoco import viewer
+
+            self._viewer = viewer.launch_passive(self.model, self.data)
+        self._viewer.sync()
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        state["_viewer"] = None
+        return state
