@@ -229,6 +229,7 @@ class WairHuskyEnv(gym.Env):
         height: int = 360,
     ) -> None:
         # Validate everything before building anything.
+        self._kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         check_choice("body_mode", body_mode, BODY_MODES)
         check_choice("action_mode", action_mode, ACTION_MODES)
         check_choice("leg_mode", leg_mode, LEG_MODES)
@@ -316,6 +317,23 @@ class WairHuskyEnv(gym.Env):
         self._viewer: Any = None
         self._reset_state()
 
+    @property
+    def time_s(self) -> float:
+        """Simulated time since the last reset (the gait's clock)."""
+        return self._time_s
+
+    def config_dict(self) -> dict[str, Any]:
+        """Every argument of this environment, resolved (what its config hash covers)."""
+        cfg = {k: v for k, v in self._kwargs.items() if k not in ("render_mode", "width", "height")}
+        cfg["params"] = self.params.to_dict()
+        cfg["trot"] = self.gait.config.to_dict()
+        cfg["reward_weights"] = self.weights.as_dict()
+        cfg["reward_params"] = dataclasses.asdict(self.reward_params)
+        cfg["domain_randomization"] = dataclasses.asdict(self.randomization)
+        cfg["frame_skip"] = self.frame_skip
+        cfg["timestep_s"] = float(self.model.opt.timestep)
+        return cfg
+
     # --- helpers ---
     def _reset_state(self) -> None:
         self._prev_action = np.zeros(self.action_space.shape, dtype=np.float32)
@@ -326,6 +344,7 @@ class WairHuskyEnv(gym.Env):
         self._push_force = np.zeros(3)
         self._thrust_gain = 1.0
         self._contacts: FootContacts | None = None
+        self._stance = np.zeros(4, dtype=bool)
         self._warnings_seen = np.zeros(len(_PHYSICS_WARNINGS), dtype=int)
 
     def _warning_counts(self) -> np.ndarray:
@@ -502,6 +521,7 @@ class WairHuskyEnv(gym.Env):
         )
         stance_plan = self.gait.stance(self._time_s - 0.5 * self.dt)
         stance = stance_plan & c.in_contact
+        self._stance = stance
         wrench = applied_wrench(self.model, self.data, self.index)
         self._foot_slip_m += float(np.sum(np.where(stance, c.slip_speed_mps, 0.0)) * self.dt)
 
@@ -569,6 +589,8 @@ class WairHuskyEnv(gym.Env):
             "thrust_saturated": bool(saturated),
             "physics_error": bool(physics_error),
             "is_success": bool(success),
+            "stance_feet": self._stance.copy(),
+            "mu": self._mu,
             "fell": bool(fell),
             "time_s": self._time_s,
         }

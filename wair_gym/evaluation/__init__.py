@@ -1,0 +1,1 @@
+"""Seeded evaluation of controllers and policies through the WairHusky environments."""
