@@ -67,8 +67,8 @@ class RewardParams:
     """Cone utilisation |f_t| / (mu f_n) above which the friction-cone term fires. MuJoCo clamps
     the friction force to the cone and slips instead of violating it, so the term must fire before
     utilisation reaches 1."""
-    f_min_N: float = 2.0
-    """Minimum stance normal force (the paper's f_min)."""
+    f_min_N: float = 5.0
+    """Minimum stance normal force (the paper's f_min; the collocation baseline's default)."""
     thrust_force_scale_N: float = 50.0
     """Normalises |f_t| in the effort term (about the robot's weight)."""
     thrust_moment_scale_Nm: float = 5.0

@@ -1,0 +1,1 @@
+"""Controllers that drive a WairHusky environment: observation or state in, env action out."""

@@ -1,0 +1,175 @@
+"""``wair-eval``: seeded episodes of baselines and policies through a WairHusky environment.
+
+    wair-eval --controller none collocation mpc --slope-deg 30 --mu 0.35 --episodes 5 --seed 0 \
+        --out results/eval
+
+writes ``DIR/metrics.json`` (per controller: every metric's mean, std, min and max over episodes),
+``DIR/episodes.json`` (per episode), ``DIR/config.json`` and ``DIR/comparison.png``, and prints a
+comparison table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from wair_gym._validation import check_range
+from wair_gym.atomic import atomic_write_json
+from wair_gym.controllers.base import Controller, NoThrustController
+from wair_gym.envs.registration import ENV_IDS
+from wair_gym.evaluation.metrics import METRIC_NAMES
+from wair_gym.evaluation.runner import ControllerResult, run_episodes
+
+CONTROLLERS: tuple[str, ...] = ("none", "collocation", "mpc", "policy")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """One evaluation run."""
+
+    controllers: tuple[str, ...] = ("none", "collocation")
+    """Which controllers to run, from CONTROLLERS."""
+    env_id: str = "WairHusky-v0"
+    """Registered environment id."""
+    slope_deg: float = 30.0
+    """Incline angle, degrees."""
+    mu: float = 0.35
+    """Ground friction coefficient."""
+    body_mass_scale: float = 1.0
+    """Torso mass multiplier the controllers do not know about (robustness test)."""
+    push_force_N: float = 0.0
+    """Magnitude of random horizontal pushes (0 = none); pushes start with probability 0.02 per
+    control step and last 0.1 s."""
+    episodes: int = 5
+    """Episodes per controller; episode i uses seed + i."""
+    seed: int = 0
+    """First seed."""
+    policy_dir: str | None = None
+    """Training run folder for the ``policy`` controller."""
+    out: str = "results/eval"
+    """Output folder."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Extra environment keyword arguments."""
+
+    def __post_init__(self) -> None:
+        for c in self.controllers:
+            if c not in CONTROLLERS:
+                raise ValueError(f"--controller {c!r} is not one of {', '.join(CONTROLLERS)}")
+        if not self.controllers:
+            raise ValueError("--controller needs at least one of " + ", ".join(CONTROLLERS))
+        if self.env_id not in ENV_IDS:
+            raise ValueError(f"--env must be one of {', '.join(ENV_IDS)}; got {self.env_id!r}")
+        check_range("--slope-deg", self.slope_deg, 0.0, 90.0, high_inclusive=False)
+        check_range("--mu", self.mu, 0.0, None, low_inclusive=False)
+        check_range("--mass-scale", self.body_mass_scale, 0.1, 10.0)
+        check_range("--push-N", self.push_force_N, 0.0, 1000.0)
+        if int(self.episodes) != self.episodes or self.episodes < 1:
+            raise ValueError(f"--episodes must be a positive integer, got {self.episodes!r}")
+        if "policy" in self.controllers and not self.policy_dir:
+            raise ValueError("--controller policy needs --policy RUN_DIR")
+        if self.policy_dir and not Path(self.policy_dir).is_dir():
+            raise ValueError(f"--policy {self.policy_dir!r} is not a folder")
+
+    def env_kwargs_resolved(self) -> dict[str, Any]:
+        kw: dict[str, Any] = {"slope_deg": self.slope_deg, "mu": self.mu, **self.env_kwargs}
+        dr: dict[str, Any] = dict(kw.pop("domain_randomization", None) or {})
+        if self.body_mass_scale != 1.0:
+            dr["body_mass_scale"] = (self.body_mass_scale, self.body_mass_scale)
+        if self.push_force_N > 0.0:
+            dr.update(push_force_N=(self.push_force_N, self.push_force_N), push_probability=0.02)
+        if dr:
+            kw["domain_randomization"] = dr
+        return kw
+
+
+def make_controller(name: str, cfg: EvalConfig) -> Controller:
+    """Build a controller by name (model-based ones plan for the nominal robot and ramp)."""
+    if name == "none":
+        return NoThrustController()
+    if name == "collocation":
+        from wair_gym.controllers.collocation import CollocationController
+
+        return CollocationController()
+    if name == "mpc":
+        from wair_gym.controllers.mpc import MPCController
+
+        return MPCController()
+    if name == "policy":
+        from wair_gym.controllers.policy import PolicyController
+
+        assert cfg.policy_dir is not None
+        return PolicyController(cfg.policy_dir)
+    raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
+
+
+def format_table(results: list[ControllerResult]) -> str:
+    head = f"{'metric':24s}" + "".join(f"{r.name:>22s}" for r in results)
+    lines = [head, "-" * len(head)]
+    for m in METRIC_NAMES:
+        row = f"{m:24s}"
+        for r in results:
+            s = r.summary[m]
+            row += f"{s['mean']:>13.3f} ± {s['std']:<6.3f}"
+        lines.append(row)
+    return "\n".join(lines)
+
+
+def evaluate(cfg: EvalConfig, progress: bool = True) -> list[ControllerResult]:
+    """Run every controller of ``cfg`` and write the results into ``cfg.out``."""
+    from wair_gym.evaluation.plots import plot_comparison
+
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "config.json", asdict(cfg))
+    kwargs = cfg.env_kwargs_resolved()
+    results = []
+    for name in cfg.controllers:
+        controller = make_controller(name, cfg)
+        results.append(run_episodes(controller, cfg.env_id, kwargs, cfg.episodes, cfg.seed,
+                                    progress=progress))
+    atomic_write_json(out / "metrics.json", {r.name: r.summary for r in results})
+    atomic_write_json(out / "episodes.json", {r.name: r.episodes for r in results})
+    plot_comparison(results, cfg.mu, out / "comparison.png")
+    return results
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="wair-eval", description=__doc__.splitlines()[0])
+    ap.add_argument("--controller", nargs="+", default=["none", "collocation"], metavar="NAME",
+                    help=f"controllers to run: {', '.join(CONTROLLERS)}")
+    ap.add_argument("--env", default="WairHusky-v0", help="environment id")
+    ap.add_argument("--slope-deg", type=float, default=30.0)
+    ap.add_argument("--mu", type=float, default=0.35)
+    ap.add_argument("--mass-scale", type=float, default=1.0,
+                    help="torso mass multiplier unknown to the controllers")
+    ap.add_argument("--push-N", type=float, default=0.0, help="random push magnitude, N")
+    ap.add_argument("--episodes", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--policy", default=None, help="training run folder (for --controller policy)")
+    ap.add_argument("--out", default="results/eval")
+    ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = EvalConfig(
+            controllers=tuple(args.controller), env_id=args.env, slope_deg=args.slope_deg,
+            mu=args.mu, body_mass_scale=args.mass_scale, push_force_N=args.push_N,
+            episodes=args.episodes, seed=args.seed, policy_dir=args.policy, out=args.out,
+        )
+    except ValueError as exc:
+        print(f"wair-eval: error: {exc}", file=sys.stderr)
+        return 2
+    results = evaluate(cfg, progress=not args.quiet)
+    print(format_table(results))
+    print(f"\nwrote {Path(cfg.out) / 'metrics.json'} and comparison.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
