@@ -1,0 +1,307 @@
+"""PPO fine-tuning from the cloned weights: start state, TensorBoard logs, checkpoints, resume."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from wair_gym.experts.dataset import ExpertDataset
+from wair_gym.training.config import BCConfig, PPOConfig, TrainConfig, load_config
+from wair_gym.training.pendulum_expert import PENDULUM_ID, record_pendulum_dataset
+from wair_gym.training.pipeline import (
+    BC_POLICY,
+    CONFIG_FILE,
+    FINAL_NORMALIZER,
+    FINAL_POLICY,
+    SUMMARY,
+    TrainResult,
+    load_policy,
+    policy_action,
+    train,
+)
+from wair_gym.training.ppo import (
+    CHECKPOINT_DIR,
+    LATEST,
+    latest_checkpoint,
+    save_model,
+    tensorboard_key,
+)
+
+ROLLOUT = 256
+
+
+class ActionsAtStart(BaseCallback):
+    """Records the policy's deterministic actions on fixed observations when learn() starts."""
+
+    def __init__(self, obs: np.ndarray) -> None:
+        super().__init__()
+        self.obs = obs
+        self.actions: np.ndarray | None = None
+        self.start_timesteps: int | None = None
+
+    def _on_training_start(self) -> None:
+        normalizer = self.model.get_vec_normalize_env()
+        assert normalizer is not None
+        self.actions = policy_action(self.model, normalizer, self.obs)  # type: ignore[arg-type]
+        self.start_timesteps = self.model.num_timesteps
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class Crash(BaseCallback):
+    """Raises ``exc`` at the first step past ``after_steps`` (a run killed mid-rollout)."""
+
+    def __init__(self, after_steps: int, exc: type[BaseException] = RuntimeError) -> None:
+        super().__init__()
+        self.after_steps = after_steps
+        self.exc = exc
+
+    def _on_step(self) -> bool:
+        if self.model.num_timesteps > self.after_steps:
+            raise self.exc("simulated interruption")
+        return True
+
+
+@pytest.fixture(scope="module")
+def dataset() -> ExpertDataset:
+    return record_pendulum_dataset(6, seed=1, action_noise_std=0.2)
+
+
+@pytest.fixture(scope="module")
+def experts_path(dataset: ExpertDataset, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return dataset.save(tmp_path_factory.mktemp("experts") / "pendulum.npz")
+
+
+def tiny_config(run_dir: Path, experts: Path, total_timesteps: int = 2 * ROLLOUT) -> TrainConfig:
+    return TrainConfig(
+        env_id=PENDULUM_ID,
+        experts_path=str(experts),
+        out_dir=str(run_dir),
+        seed=0,
+        bc=BCConfig(epochs=5, batch_size=128, learning_rate=3e-3, eval_episodes=1),
+        ppo=PPOConfig(
+            total_timesteps=total_timesteps,
+            n_steps=ROLLOUT,
+            batch_size=64,
+            n_epochs=2,
+            net_arch=(32, 32),
+            checkpoint_every_steps=ROLLOUT,
+            eval_every_steps=ROLLOUT,
+            eval_episodes=1,
+            progress_every_steps=0,
+        ),
+    )
+
+
+@pytest.fixture(scope="module")
+def run(
+    experts_path: Path, dataset: ExpertDataset, tmp_path_factory: pytest.TempPathFactory
+) -> tuple[TrainResult, ActionsAtStart]:
+    probe = ActionsAtStart(dataset.observations[::50])
+    threads = th.get_num_threads()
+    result = train(tiny_config(tmp_path_factory.mktemp("run") / "r", experts_path),
+                   extra_callbacks=[probe])
+    assert th.get_num_threads() == threads  # the run's torch_threads is not left behind
+    return result, probe
+
+
+def test_ppo_starts_from_the_bc_policy(run: tuple[TrainResult, ActionsAtStart]) -> None:
+    result, probe = run
+    assert probe.actions is not None and probe.start_timesteps == 0
+    bc_model, bc_norm = load_policy(result.run_dir, which="bc")
+    np.testing.assert_array_equal(probe.actions, policy_action(bc_model, bc_norm, probe.obs))
+    # ... and PPO then changed it.
+    final_model, final_norm = load_policy(result.run_dir, which="final")
+    assert not np.array_equal(probe.actions, policy_action(final_model, final_norm, probe.obs))
+    # The frozen normalisation is the same before and after PPO.
+    np.testing.assert_array_equal(final_norm.obs_rms.mean, bc_norm.obs_rms.mean)
+
+
+def test_run_folder_contents(run: tuple[TrainResult, ActionsAtStart], experts_path: Path) -> None:
+    result, _ = run
+    d = Path(result.run_dir)
+    for name in (CONFIG_FILE, BC_POLICY, FINAL_POLICY, FINAL_NORMALIZER, SUMMARY,
+                 "bc_vecnormalize.pkl", "bc_summary.json"):
+        assert (d / name).is_file(), name
+    assert result.num_timesteps == 2 * ROLLOUT
+    assert result.resumed_from_timesteps is None
+    assert result.bc is not None and result.bc.epochs == 5
+    summary = json.loads((d / SUMMARY).read_text())
+    assert summary["num_timesteps"] == 2 * ROLLOUT
+    assert summary["bc"]["final_val_action_mse"] == pytest.approx(result.bc.final_val_action_mse)
+    assert load_config(d / CONFIG_FILE) == tiny_config(d, experts_path)
+    # No temporary files are left behind by the atomic writes.
+    assert not [p.name for p in d.rglob(".*")]
+
+
+def test_checkpoints_hold_weights_stats_and_config(run: tuple[TrainResult, ActionsAtStart]) -> None:
+    result, _ = run
+    ckpt_dir = Path(result.run_dir) / CHECKPOINT_DIR
+    for steps in (ROLLOUT, 2 * ROLLOUT):
+        stem = f"ppo_{steps:010d}_steps"
+        assert (ckpt_dir / f"{stem}.zip").is_file()
+        assert (ckpt_dir / f"{stem}_vecnormalize.pkl").is_file()
+        manifest = json.loads((ckpt_dir / f"{stem}.json").read_text())
+        assert manifest["num_timesteps"] == steps
+        assert manifest["config"]["ppo"]["n_steps"] == ROLLOUT
+        assert PPO.load(ckpt_dir / f"{stem}.zip").num_timesteps == steps
+    assert load_config(ckpt_dir / "config.yaml") == load_config(Path(result.run_dir) / CONFIG_FILE)
+    latest = latest_checkpoint(result.run_dir)
+    assert latest is not None and latest.num_timesteps == 2 * ROLLOUT
+    assert result.checkpoints == ("ppo_0000000256_steps.zip", "ppo_0000000512_steps.zip")
+
+
+def _events(run_dir: str) -> list[EventAccumulator]:
+    files = sorted((Path(run_dir) / "tb").glob("events.out.tfevents.*"))
+    assert files, "no TensorBoard event file"
+    accs = []
+    for f in files:
+        acc = EventAccumulator(str(f), size_guidance={"scalars": 0, "tensors": 0})
+        acc.Reload()
+        accs.append(acc)
+    return accs
+
+
+def test_tensorboard_namespaces(run: tuple[TrainResult, ActionsAtStart]) -> None:
+    result, _ = run
+    (acc,) = _events(result.run_dir)
+    scalars = set(acc.Tags()["scalars"])
+    for tag in ("bc/train_loss", "bc/val_loss", "bc/train_action_mse", "bc/val_action_mse",
+                "bc/eval_return_mean", "losses/value_loss", "losses/policy_gradient_loss",
+                "losses/approx_kl", "charts/learning_rate", "charts/fps",
+                "charts/ep_rew_mean", "eval/mean_reward", "eval/final_return_mean"):
+        assert tag in scalars, tag
+    assert not [t for t in scalars if t.startswith(("train/", "rollout/", "time/"))]
+    assert [e.step for e in acc.Scalars("bc/val_action_mse")] == [1, 2, 3, 4, 5]
+    assert max(e.step for e in acc.Scalars("losses/value_loss")) == 2 * ROLLOUT
+    text = acc.Tensors("hyperparameters/text_summary")
+    table = text[0].tensor_proto.string_val[0].decode()
+    assert "|ppo.n_steps|256|" in table and "|bc.loss|nll|" in table
+
+
+def test_tensorboard_key_mapping() -> None:
+    assert tensorboard_key("train/value_loss") == "losses/value_loss"
+    assert tensorboard_key("train/learning_rate") == "charts/learning_rate"
+    assert tensorboard_key("rollout/ep_rew_mean") == "charts/ep_rew_mean"
+    assert tensorboard_key("time/fps") == "charts/fps"
+    assert tensorboard_key("eval/mean_reward") == "eval/mean_reward"
+    assert tensorboard_key("bc/val_loss") == "bc/val_loss"
+
+
+def test_interrupted_run_resumes_from_its_last_checkpoint(experts_path: Path, tmp_path: Path) -> None:
+    config = tiny_config(tmp_path / "run", experts_path)
+    with pytest.raises(RuntimeError, match="simulated"):
+        train(config, extra_callbacks=[Crash(after_steps=ROLLOUT)])
+    ckpt = latest_checkpoint(config.out_dir)
+    assert ckpt is not None and ckpt.num_timesteps == ROLLOUT
+    assert not (tmp_path / "run" / FINAL_POLICY).exists()
+
+    probe = ActionsAtStart(np.zeros((3, 3), dtype=np.float32))
+    result = train(config.replace(resume=True), extra_callbacks=[probe])
+    assert probe.start_timesteps == ROLLOUT
+    saved = PPO.load(ckpt.model_path)
+    _, normalizer = load_policy(config.out_dir, which="bc")  # same frozen stats
+    np.testing.assert_array_equal(probe.actions, policy_action(saved, normalizer, probe.obs))
+    assert result.resumed_from_timesteps == ROLLOUT
+    assert result.num_timesteps == 2 * ROLLOUT
+    assert result.bc is not None  # read back from the first session
+    assert result.checkpoints == ("ppo_0000000512_steps.zip",)
+    final, _ = load_policy(config.out_dir)
+    assert final.num_timesteps == 2 * ROLLOUT
+    # Both sessions wrote TensorBoard events; the second one continues the step axis.
+    first, second = _events(config.out_dir)
+    assert max(e.step for e in first.Scalars("charts/fps")) == ROLLOUT
+    assert min(e.step for e in second.Scalars("charts/fps")) == 2 * ROLLOUT
+
+
+def test_keyboard_interrupt_saves_a_checkpoint(experts_path: Path, tmp_path: Path) -> None:
+    config = tiny_config(tmp_path / "run", experts_path)
+    with pytest.raises(KeyboardInterrupt):
+        train(config, extra_callbacks=[Crash(after_steps=ROLLOUT + 40, exc=KeyboardInterrupt)])
+    ckpt = latest_checkpoint(config.out_dir)
+    assert ckpt is not None and ckpt.num_timesteps == ROLLOUT + 41
+
+
+def test_existing_run_is_not_overwritten_and_resume_needs_the_same_config(
+    run: tuple[TrainResult, ActionsAtStart], experts_path: Path
+) -> None:
+    run_dir = Path(run[0].run_dir)
+    config = load_config(run_dir / CONFIG_FILE)
+    with pytest.raises(ValueError, match="already holds a run"):
+        train(config)
+    changed = TrainConfig.from_dict(
+        {**config.to_dict(), "resume": True, "ppo": {**config.to_dict()["ppo"], "n_steps": 128}}
+    )
+    with pytest.raises(ValueError, match=r"ppo\.n_steps"):
+        train(changed)
+
+
+def test_finished_run_resumed_with_a_larger_budget_continues(
+    experts_path: Path, tmp_path: Path
+) -> None:
+    config = tiny_config(tmp_path / "run", experts_path, total_timesteps=ROLLOUT)
+    assert train(config).num_timesteps == ROLLOUT
+    more = config.replace(
+        resume=True, ppo=dataclasses.replace(config.ppo, total_timesteps=2 * ROLLOUT)
+    )
+    result = train(more)
+    assert result.resumed_from_timesteps == ROLLOUT and result.num_timesteps == 2 * ROLLOUT
+    assert load_config(Path(config.out_dir) / CONFIG_FILE).ppo.total_timesteps == 2 * ROLLOUT
+
+
+def test_failed_write_keeps_the_previous_file(tmp_path: Path) -> None:
+    dest = tmp_path / "policy.zip"
+    dest.write_bytes(b"previous checkpoint")
+
+    class HalfWritten:
+        def save(self, path: Path) -> None:
+            Path(path).write_bytes(b"partial")
+            raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        save_model(HalfWritten(), dest)  # type: ignore[arg-type]
+    assert dest.read_bytes() == b"previous checkpoint"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["policy.zip"]
+
+
+def test_latest_manifest_naming_a_missing_file_is_an_error(tmp_path: Path) -> None:
+    ckpt_dir = tmp_path / CHECKPOINT_DIR
+    ckpt_dir.mkdir()
+    (ckpt_dir / LATEST).write_text(json.dumps(
+        {"num_timesteps": 5, "model": "gone.zip", "vecnormalize": "gone.pkl"}))
+    with pytest.raises(ValueError, match="missing file"):
+        latest_checkpoint(tmp_path)
+    assert latest_checkpoint(tmp_path / "nothing") is None
+
+
+@pytest.mark.slow
+def test_ppo_fine_tuning_keeps_the_cloned_skill(tmp_path: Path) -> None:
+    """20k PPO steps from the clone stay near the expert; the same budget from scratch does not
+    come close (PPO alone needs on the order of 10^5 steps on Pendulum)."""
+    experts = record_pendulum_dataset(20, seed=0, action_noise_std=0.2).save(tmp_path / "e.npz")
+    base = tiny_config(tmp_path / "bc_ppo", experts)
+    ppo = dataclasses.replace(
+        base.ppo, total_timesteps=20_480, n_steps=1024, n_envs=2, batch_size=64, n_epochs=10,
+        net_arch=(64, 64), checkpoint_every_steps=10_240, eval_every_steps=0, eval_episodes=10,
+    )
+    bc = BCConfig(epochs=60, batch_size=128, learning_rate=3e-3, eval_episodes=10)
+    cloned = train(base.replace(bc=bc, ppo=ppo))
+    scratch = train(base.replace(out_dir=str(tmp_path / "scratch"),
+                                 bc=dataclasses.replace(bc, epochs=0), ppo=ppo))
+    print(f"\nreturn: BC {cloned.bc_eval_return_mean:.1f}, BC+PPO {cloned.final_eval_return_mean:.1f}, "
+          f"PPO from scratch {scratch.final_eval_return_mean:.1f}, "
+          f"expert data {cloned.dataset_episode_return_mean:.1f}")
+    assert cloned.final_eval_return_mean is not None and scratch.final_eval_return_mean is not None
+    assert cloned.bc_eval_return_mean is not None
+    assert cloned.final_eval_return_mean > cloned.bc_eval_return_mean - 50.0
+    assert cloned.final_eval_return_mean > -300.0
+    assert scratch.final_eval_return_mean < cloned.final_eval_return_mean - 400.0

@@ -1,0 +1,179 @@
+"""``wair-train`` end to end in a subprocess, and the refusal of bad flags and config values."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Callable
+from importlib.metadata import entry_points
+from pathlib import Path
+
+import pytest
+import yaml
+
+from wair_gym.training.cli import build_parser, config_from_args, main
+from wair_gym.training.config import (
+    BCConfig,
+    PPOConfig,
+    TrainConfig,
+    field_docs,
+    load_config,
+    save_config,
+)
+from wair_gym.training.pendulum_expert import PENDULUM_ID, record_pendulum_dataset
+
+TINY = [
+    "--env", PENDULUM_ID, "--seed", "3", "--bc-epochs", "3", "--bc-eval-episodes", "1",
+    "--ppo-timesteps", "128", "--ppo-n-steps", "64", "--ppo-batch-size", "32",
+    "--ppo-n-epochs", "1", "--ppo-net-arch", "16", "16", "--ppo-checkpoint-every-steps", "64",
+    "--ppo-eval-every-steps", "0", "--ppo-eval-episodes", "1", "--ppo-progress-every-steps", "64",
+]
+
+
+@pytest.fixture(scope="module")
+def experts_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    ds = record_pendulum_dataset(4, seed=2, action_noise_std=0.2)
+    return ds.save(tmp_path_factory.mktemp("experts") / "pendulum.npz")
+
+
+def test_cli_runs_end_to_end_in_a_subprocess(experts_path: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "wair_gym.training.cli", "--experts", str(experts_path),
+         "--out", str(out), *TINY],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    for name in ("config.yaml", "bc_policy.zip", "final_policy.zip", "vecnormalize.pkl",
+                 "train_summary.json"):
+        assert (out / name).is_file(), name
+    assert list((out / "checkpoints").glob("ppo_*_steps.zip"))
+    assert list((out / "tb").glob("events.out.tfevents.*"))
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert summary["num_timesteps"] == 128
+    config = load_config(out / "config.yaml")
+    assert (config.seed, config.bc.epochs, config.ppo.net_arch) == (3, 3, (16, 16))
+    assert "BC val action MSE" in proc.stdout
+    assert "ppo 64/128 steps" in proc.stderr  # the progress line (logging writes to stderr)
+
+
+def test_console_script_is_declared() -> None:
+    (ep,) = [e for e in entry_points(group="console_scripts") if e.name == "wair-train"]
+    assert ep.value == "wair_gym.training.cli:main"
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--bc-epochs", "-1"], "--bc-epochs must be an integer in [0, 1000000], got -1"),
+        (["--ppo-timesteps", "-5"], "--ppo-timesteps must be an integer in [0,"),
+        (["--bc-val-fraction", "1.5"], "--bc-val-fraction must be in (0, 0.9], got 1.5"),
+        (["--bc-learning-rate", "0"], "--bc-learning-rate must be in (0, 1]"),
+        (["--bc-loss", "huber"], "--bc-loss must be one of 'nll', 'mse'; got 'huber'"),
+        (["--ppo-vec-env", "threads"], "--ppo-vec-env must be one of 'dummy', 'subproc'"),
+        (["--ppo-net-arch", "64", "0"], "--ppo-net-arch[1] must be an integer in [1, 4096], got 0"),
+        (["--ppo-n-envs", "0"], "--ppo-n-envs must be an integer in [1, 512], got 0"),
+        (["--ppo-gamma", "1.2"], "--ppo-gamma must be in [0, 1], got 1.2"),
+        (["--seed", "-1"], "--seed must be an integer in [0, 2147483647], got -1"),
+        (["--env-kwargs", "{slope"], "--env-kwargs must be a JSON object"),
+        (["--env-kwargs", "[1, 2]"], "--env-kwargs must be a mapping"),
+        (["--ppo-n-steps", "64", "--ppo-batch-size", "512"],
+         "ppo.batch_size must be in [2, ppo.n_steps * ppo.n_envs = 64], got 512"),
+        (["--bc-epochs", "many"], "argument --bc-epochs: invalid int value: 'many'"),
+    ],
+)
+def test_bad_flags_are_refused_naming_the_flag(
+    flags: list[str], message: str, experts_path: Path, tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as exc:
+        main(["--experts", str(experts_path), "--out", str(out), *flags])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()  # refused before any work
+
+
+def test_missing_experts_file_is_refused_before_work(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    assert main(["--experts", str(tmp_path / "none.npz"), "--out", str(out), *TINY]) == 2
+    assert "experts_path" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_dataset_of_another_env_is_refused(experts_path: Path, tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    flags = [*TINY, "--env", "MountainCarContinuous-v0"]
+    assert main(["--experts", str(experts_path), "--out", str(out), *flags]) == 2
+    assert "dataset" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: BCConfig(epochs=-2), "bc.epochs must be an integer in [0, 1000000], got -2"),
+        (lambda: BCConfig(epochs=2.5), "bc.epochs must be an integer, got 2.5"),
+        (lambda: BCConfig(pretrain_value="yes"), "bc.pretrain_value must be true or false"),
+        (lambda: BCConfig(final_log_std=5.0), "bc.final_log_std must be in [-20, 2], got 5.0"),
+        (lambda: BCConfig(obs_std_min=0.0), "bc.obs_std_min must be in (0, inf)"),
+        (lambda: PPOConfig(clip_range=-0.1), "ppo.clip_range must be in (0, 10]"),
+        (lambda: PPOConfig(checkpoint_every_steps=0), "ppo.checkpoint_every_steps must be"),
+        (lambda: PPOConfig(net_arch=()), "ppo.net_arch must have between 1 and 8 layers"),
+        (lambda: PPOConfig(device="tpu"), "ppo.device must be one of"),
+        (lambda: TrainConfig(seed=True), "seed must be an integer, got True"),
+        (lambda: TrainConfig(env_id=""), "env_id must be a non-empty string"),
+        (lambda: TrainConfig.from_dict({"bc": {"epoch": 3}}), "unknown config field(s) bc.epoch"),
+        (lambda: TrainConfig.from_dict({"lr": 3}), "unknown config field(s) lr"),
+    ],
+)
+def test_bad_config_values_are_refused_naming_the_field(make: Callable[[], object], message: str) -> None:
+    with pytest.raises(ValueError) as exc:
+        make()
+    assert message in str(exc.value)
+
+
+def test_config_yaml_round_trip_and_flag_precedence(tmp_path: Path) -> None:
+    config = TrainConfig(
+        env_id=PENDULUM_ID, env_kwargs={"g": 9.81}, seed=7,
+        bc=BCConfig(epochs=11, loss="mse", final_log_std=None),
+        ppo=PPOConfig(net_arch=(8, 4), n_steps=32, batch_size=16),
+    )
+    path = save_config(config, tmp_path / "c.yaml")
+    assert load_config(path) == config
+    assert yaml.safe_load(path.read_text())["ppo"]["net_arch"] == [8, 4]
+    args = build_parser().parse_args(["--config", str(path), "--bc-epochs", "4", "--seed", "1"])
+    merged = config_from_args(args)
+    assert merged == TrainConfig.from_dict(
+        {**config.to_dict(), "seed": 1, "bc": {**config.to_dict()["bc"], "epochs": 4}}
+    )
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("bc:\n  epochs: -3\n")
+    with pytest.raises(ValueError, match=r"bc\.epochs must be an integer in \[0"):
+        load_config(bad)
+
+
+def test_resume_reuses_the_runs_own_config(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    saved = TrainConfig(env_id=PENDULUM_ID, out_dir=str(run), bc=BCConfig(epochs=9))
+    save_config(saved, run / "config.yaml")
+    args = build_parser().parse_args(["--out", str(run), "--resume", "--ppo-timesteps", "999"])
+    resumed = config_from_args(args)
+    assert resumed.resume and resumed.bc.epochs == 9 and resumed.env_id == PENDULUM_ID
+    assert resumed.ppo.total_timesteps == 999
+
+
+def test_help_lists_every_field_with_its_docstring(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for cls, prefix in ((BCConfig, "--bc-"), (PPOConfig, "--ppo-")):
+        for name, doc in field_docs(cls).items():
+            assert doc.split("(")[0].strip()[:30] in text, name
+            if (prefix, name) != ("--ppo-", "total_timesteps"):
+                assert prefix + name.replace("_", "-") in text
+    assert "--ppo-timesteps" in text and "--bc-epochs" in text

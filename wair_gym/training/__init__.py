@@ -1,0 +1,34 @@
+"""Training pipeline: behaviour cloning on stable-baselines3's own policy, then PPO fine-tuning.
+
+``train(TrainConfig(...))`` (or ``wair-train``) runs both stages and writes a run folder;
+``load_policy(run_dir)`` and ``policy_action(model, vecnorm, obs)`` are what evaluation uses.
+"""
+
+from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone, discounted_returns
+from wair_gym.training.config import (
+    BCConfig,
+    PPOConfig,
+    TrainConfig,
+    load_config,
+    save_config,
+)
+from wair_gym.training.envs import make_env, make_vec_env
+from wair_gym.training.pipeline import TrainResult, load_policy, policy_action, train
+
+__all__ = [
+    "BCConfig",
+    "BCEpoch",
+    "BCResult",
+    "PPOConfig",
+    "TrainConfig",
+    "TrainResult",
+    "behaviour_clone",
+    "discounted_returns",
+    "load_config",
+    "load_policy",
+    "make_env",
+    "make_vec_env",
+    "policy_action",
+    "save_config",
+    "train",
+]

@@ -1,0 +1,207 @@
+"""``wair-train``: behaviour cloning on an expert dataset, then PPO fine-tuning.
+
+    wair-train --env WairHusky-v0 --experts results/experts/dataset.npz --out runs/bc_ppo
+               --seed 0 --bc-epochs 50 --ppo-timesteps 200000
+
+writes ``DIR/config.yaml``, ``DIR/bc_policy.zip``, ``DIR/final_policy.zip``,
+``DIR/vecnormalize.pkl``, ``DIR/checkpoints/``, ``DIR/tb/`` and ``DIR/train_summary.json``.
+Every field of the BC and PPO configs is a flag (``--bc-<field>``, ``--ppo-<field>``); values come
+from the defaults, then ``--config YAML``, then the flags. ``--resume`` continues the run in
+``--out`` from its last checkpoint, re-using its ``config.yaml`` unless ``--config`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+import types
+import typing
+from pathlib import Path
+from typing import Any
+
+from wair_gym.training.config import (
+    ACTIVATIONS,
+    DEVICES,
+    LOSSES,
+    VEC_ENV_KINDS,
+    BCConfig,
+    PPOConfig,
+    TrainConfig,
+    check_field,
+    field_docs,
+    load_config,
+)
+
+# Shown in --help; the config's rules do the checking.
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "loss": LOSSES, "activation": ACTIVATIONS, "vec_env": VEC_ENV_KINDS, "device": DEVICES,
+}
+# Flags the task description spells differently from the field name.
+_FLAG_ALIASES: dict[tuple[str, str], str] = {("ppo", "total_timesteps"): "--ppo-timesteps"}
+_TOP_FLAGS: dict[str, str] = {
+    "env_id": "--env",
+    "env_kwargs": "--env-kwargs",
+    "experts_path": "--experts",
+    "out_dir": "--out",
+    "seed": "--seed",
+    "torch_threads": "--torch-threads",
+}
+
+
+def flag_for(section: str, name: str) -> str:
+    """The command-line flag of a config field (``section`` is 'bc', 'ppo' or '' for the top)."""
+    if not section:
+        return _TOP_FLAGS.get(name, "--" + name.replace("_", "-"))
+    return _FLAG_ALIASES.get((section, name), f"--{section}-{name.replace('_', '-')}")
+
+
+def _optional_parser(inner: type) -> Any:
+    def parse(text: str) -> Any:
+        return None if text.lower() in ("none", "null") else inner(text)
+
+    parse.__name__ = inner.__name__
+    return parse
+
+
+def _add_field(group: argparse._ArgumentGroup, cls: type, section: str, f: dataclasses.Field) -> None:
+    hints = typing.get_type_hints(cls)
+    tp = hints[f.name]
+    flag = flag_for(section, f.name)
+    dest = f"{section}__{f.name}"
+    default = f.default
+    help_text = f"{field_docs(cls).get(f.name, '')} (default: {default})".replace("%", "%%")
+    kwargs: dict[str, Any] = {"dest": dest, "default": argparse.SUPPRESS, "help": help_text}
+    args = typing.get_args(tp)
+    is_optional = typing.get_origin(tp) in (typing.Union, types.UnionType) and type(None) in args
+    if tp is bool:
+        kwargs["action"] = argparse.BooleanOptionalAction
+    elif typing.get_origin(tp) is tuple:
+        kwargs.update(nargs="+", type=args[0], metavar="N")
+    elif is_optional:
+        inner = next(a for a in args if a is not type(None))
+        kwargs.update(type=_optional_parser(inner), metavar=f"{inner.__name__.upper()}|none")
+    elif f.name in _CHOICES:
+        kwargs.update(type=tp, metavar="{" + ",".join(_CHOICES[f.name]) + "}")
+    else:
+        kwargs.update(type=tp, metavar=tp.__name__.upper())
+    names = [flag]
+    if (section, f.name) in _FLAG_ALIASES:
+        names.append(f"--{section}-{f.name.replace('_', '-')}")
+    group.add_argument(*names, **kwargs)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``wair-train`` argument parser (help texts are the config fields' docstrings)."""
+    ap = argparse.ArgumentParser(
+        prog="wair-train",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    top_docs = field_docs(TrainConfig)
+    ap.add_argument("--env", dest="__env_id", default=argparse.SUPPRESS, metavar="ID",
+                    help=f"{top_docs['env_id']} (default: WairHusky-v0)")
+    ap.add_argument("--env-kwargs", dest="__env_kwargs", default=argparse.SUPPRESS,
+                    metavar="JSON", help=f"{top_docs['env_kwargs']} As a JSON object.")
+    ap.add_argument("--experts", dest="__experts_path", default=argparse.SUPPRESS,
+                    metavar="PATH", help=top_docs["experts_path"])
+    ap.add_argument("--out", dest="__out_dir", default=argparse.SUPPRESS, metavar="DIR",
+                    help=top_docs["out_dir"])
+    ap.add_argument("--seed", dest="__seed", type=int, default=argparse.SUPPRESS, metavar="N",
+                    help=f"{top_docs['seed']} (default: 0)")
+    ap.add_argument("--torch-threads", dest="__torch_threads", type=int, metavar="N",
+                    default=argparse.SUPPRESS, help=f"{top_docs['torch_threads']} (default: 1)")
+    ap.add_argument("--resume", action="store_true", help=top_docs["resume"])
+    ap.add_argument("--config", default=None, metavar="YAML",
+                    help="start from this config file (flags override it)")
+    ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    for section, cls, title in (("bc", BCConfig, "behaviour cloning"), ("ppo", PPOConfig, "PPO")):
+        group = ap.add_argument_group(title)
+        for f in dataclasses.fields(cls):
+            _add_field(group, cls, section, f)
+    return ap
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """Defaults, then ``--config`` (or the run's own config on ``--resume``), then flags.
+
+    Every flag value is checked with its field's rule under the flag's name, so an error says
+    which flag is wrong and what it allows; raises ValueError.
+    """
+    given = {k: v for k, v in vars(args).items() if "__" in k}
+    top_overrides: dict[str, Any] = {}
+    section_overrides: dict[str, dict[str, Any]] = {"bc": {}, "ppo": {}}
+    classes = {"": TrainConfig, "bc": BCConfig, "ppo": PPOConfig}
+    for key, value in given.items():
+        section, name = key.split("__", 1)
+        flag = flag_for(section, name)
+        if name == "env_kwargs":
+            try:
+                value = json.loads(value)
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"{flag} must be a JSON object, got {value!r}: {exc}") from exc
+        value = check_field(classes[section], name, value, flag)
+        if section:
+            section_overrides[section][name] = value
+        else:
+            top_overrides[name] = value
+
+    if args.config is not None:
+        base = load_config(args.config).to_dict()
+    else:
+        out = top_overrides.get("out_dir")
+        saved = Path(out) / "config.yaml" if out else None
+        base = (
+            load_config(saved).to_dict()
+            if args.resume and saved is not None and saved.is_file()
+            else TrainConfig().to_dict()
+        )
+    base.update(top_overrides)
+    for section, overrides in section_overrides.items():
+        base[section] = {**base.get(section, {}), **overrides}
+    base["resume"] = bool(args.resume)
+    return TrainConfig.from_dict(base)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        config = config_from_args(args)
+    except ValueError as exc:
+        parser.error(str(exc))  # exits with status 2
+    logging.basicConfig(
+        level=logging.WARNING if args.quiet else logging.INFO,
+        format="%(asctime)s %(message)s",
+        datefmt="%H:%M:%S",
+    )
+    from wair_gym.training.pipeline import SUMMARY, train
+
+    try:
+        result = train(config)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"wair-train: error: {exc}", file=sys.stderr)
+        return 2
+    lines = [f"run: {result.run_dir}", f"PPO steps: {result.num_timesteps}"]
+    if result.bc is not None:
+        lines.append(
+            f"BC val action MSE: {result.bc.final_val_action_mse:.4g} "
+            f"(mean-action baseline {result.bc.mean_action_val_mse:.4g})"
+        )
+    if result.bc_eval_return_mean is not None:
+        lines.append(f"BC policy return: {result.bc_eval_return_mean:.2f} ± {result.bc_eval_return_std:.2f}")
+    if result.final_eval_return_mean is not None:
+        lines.append(
+            f"final policy return: {result.final_eval_return_mean:.2f} ± "
+            f"{result.final_eval_return_std:.2f}"
+        )
+    lines.append(f"expert dataset episode return: {result.dataset_episode_return_mean:.2f}")
+    lines.append(f"wrote {Path(result.run_dir) / SUMMARY}")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,409 @@
+"""Configuration of a training run: behaviour cloning, then PPO fine-tuning.
+
+Three frozen dataclasses, one per stage plus the run. Every field has a one-line docstring (it is
+also the field's ``wair-train --help`` text) and a rule that checks it at construction, so a bad
+value is refused with its name and allowed range before any work starts. A run's configuration is
+saved as YAML beside its results and can be loaded back with :func:`load_config`.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import itertools
+import math
+import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import yaml
+
+from wair_gym._validation import check_choice, check_range
+from wair_gym.atomic import atomic_write_text
+from wair_gym.config_hash import to_jsonable
+
+Rule = Callable[[str, Any], Any]
+"""Checks one value: ``rule(name, value)`` returns the (normalised) value or raises ValueError
+whose message starts with ``name``."""
+
+LOSSES: tuple[str, ...] = ("nll", "mse")
+VEC_ENV_KINDS: tuple[str, ...] = ("dummy", "subproc")
+ACTIVATIONS: tuple[str, ...] = ("tanh", "relu")
+DEVICES: tuple[str, ...] = ("cpu", "cuda", "auto")
+
+_MAX_SEED = 2**31 - 1
+
+
+def _integer(low: int, high: int | None = None) -> Rule:
+    def rule(name: str, value: Any) -> int:
+        # bool is an int subclass, but "epochs: true" in a YAML file is a mistake, not 1 epoch.
+        if isinstance(value, bool) or not isinstance(value, int | np.integer):
+            raise ValueError(f"{name} must be an integer, got {value!r}")
+        hb = "inf" if high is None else str(high)
+        if value < low or (high is not None and value > high):
+            raise ValueError(f"{name} must be an integer in [{low}, {hb}], got {value!r}")
+        return int(value)
+
+    return rule
+
+
+def _real(
+    low: float | None,
+    high: float | None = None,
+    *,
+    low_inclusive: bool = True,
+    high_inclusive: bool = True,
+) -> Rule:
+    def rule(name: str, value: Any) -> float:
+        if isinstance(value, bool):
+            raise ValueError(f"{name} must be a real number, got {value!r}")
+        return check_range(
+            name, value, low, high, low_inclusive=low_inclusive, high_inclusive=high_inclusive
+        )
+
+    return rule
+
+
+def _optional(inner: Rule) -> Rule:
+    def rule(name: str, value: Any) -> Any:
+        return None if value is None else inner(name, value)
+
+    return rule
+
+
+def _choice(choices: tuple[str, ...]) -> Rule:
+    def rule(name: str, value: Any) -> str:
+        return str(check_choice(name, value, choices))
+
+    return rule
+
+
+def _boolean(name: str, value: Any) -> bool:
+    if not isinstance(value, bool | np.bool_):
+        raise ValueError(f"{name} must be true or false, got {value!r}")
+    return bool(value)
+
+
+def _text(name: str, value: Any) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise ValueError(f"{name} must be a non-empty string, got {value!r}")
+    return value
+
+
+def _mapping(name: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{name} must be a mapping of keyword arguments, got {value!r}")
+    return {str(k): v for k, v in value.items()}
+
+
+def _layer_sizes(name: str, value: Any) -> tuple[int, ...]:
+    if isinstance(value, str | bytes) or not hasattr(value, "__iter__"):
+        raise ValueError(f"{name} must be a list of layer widths, got {value!r}")
+    sizes = tuple(value)
+    if not 1 <= len(sizes) <= 8:
+        raise ValueError(f"{name} must have between 1 and 8 layers, got {len(sizes)}")
+    width = _integer(1, 4096)
+    return tuple(width(f"{name}[{i}]", s) for i, s in enumerate(sizes))
+
+
+def _check_fields(obj: Any) -> None:
+    """Run every field's rule and store the normalised values (tuples for lists, plain ints)."""
+    rules: dict[str, Rule] = type(obj)._RULES
+    names = {f.name for f in dataclasses.fields(obj)}
+    if set(rules) != names:
+        # A field without a rule would go unchecked; a rule without a field is a typo.
+        raise RuntimeError(f"{type(obj).__name__}: rules {sorted(rules)} != fields {sorted(names)}")
+    for f in dataclasses.fields(obj):
+        if f.name in type(obj)._NESTED:
+            continue
+        value = rules[f.name](f"{type(obj)._SECTION}{f.name}", getattr(obj, f.name))
+        object.__setattr__(obj, f.name, value)
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Behaviour cloning of the expert dataset onto PPO's own actor-critic policy."""
+
+    epochs: int = 50
+    """Passes over the training split (0 skips cloning: PPO starts from its random init)."""
+    batch_size: int = 256
+    """Transitions per gradient step."""
+    learning_rate: float = 1e-3
+    """AdamW learning rate."""
+    weight_decay: float = 1e-4
+    """AdamW decoupled weight decay on the network weights (never on log_std)."""
+    val_fraction: float = 0.2
+    """Fraction of whole episodes held out for validation."""
+    loss: str = "nll"
+    """'nll': negative log-likelihood under SB3's Gaussian; 'mse': squared error of its mean."""
+    min_log_std: float = -5.0
+    """Lower bound on log_std while fitting with 'nll' (a deterministic expert would collapse it)."""
+    final_log_std: float | None = -1.0
+    """log_std set after cloning so PPO keeps exploring; None keeps the fitted value."""
+    pretrain_value: bool = True
+    """Also fit the value head to the dataset's discounted returns (with ppo.gamma)."""
+    obs_std_min: float = 1e-3
+    """Floor on the observation std used for normalisation (constant features stay finite)."""
+    eval_episodes: int = 5
+    """Deterministic episodes run with the cloned policy after BC (0 = skip)."""
+    seed: int | None = None
+    """Seed of the split and minibatch order; None uses the run's seed."""
+
+    _SECTION: ClassVar[str] = "bc."
+    _NESTED: ClassVar[frozenset[str]] = frozenset()
+    _RULES: ClassVar[dict[str, Rule]] = {
+        "epochs": _integer(0, 1_000_000),
+        "batch_size": _integer(1, 10_000_000),
+        "learning_rate": _real(0.0, 1.0, low_inclusive=False),
+        "weight_decay": _real(0.0, 1.0),
+        "val_fraction": _real(0.0, 0.9, low_inclusive=False),
+        "loss": _choice(LOSSES),
+        "min_log_std": _real(-20.0, 0.0),
+        "final_log_std": _optional(_real(-20.0, 2.0)),
+        "pretrain_value": _boolean,
+        "obs_std_min": _real(0.0, None, low_inclusive=False),
+        "eval_episodes": _integer(0, 10_000),
+        "seed": _optional(_integer(0, _MAX_SEED)),
+    }
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO fine-tuning of the cloned policy (stable-baselines3)."""
+
+    total_timesteps: int = 200_000
+    """Environment steps of PPO, summed over all envs (0 = behaviour cloning only)."""
+    n_envs: int = 1
+    """Parallel environments."""
+    n_steps: int = 1024
+    """Steps per env in every rollout."""
+    batch_size: int = 64
+    """PPO minibatch size (at most n_steps * n_envs)."""
+    n_epochs: int = 10
+    """Optimisation passes over every rollout."""
+    learning_rate: float = 3e-4
+    """Adam learning rate of PPO."""
+    gamma: float = 0.99
+    """Discount factor (also used for the value pretraining targets)."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip_range: float = 0.2
+    """PPO ratio clip."""
+    ent_coef: float = 0.0
+    """Entropy bonus coefficient."""
+    vf_coef: float = 0.5
+    """Value loss coefficient."""
+    max_grad_norm: float = 0.5
+    """Gradient norm clip."""
+    net_arch: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of the actor and (separately) of the critic."""
+    activation: str = "tanh"
+    """Hidden activation: 'tanh' or 'relu'."""
+    checkpoint_every_steps: int = 10_000
+    """Write a checkpoint (weights, normalisation stats, config) at least this often, env steps."""
+    eval_every_steps: int = 10_000
+    """Deterministic evaluation this often, env steps (0 = never during training)."""
+    eval_episodes: int = 5
+    """Episodes per evaluation, and for the final policy's evaluation (0 = skip the final one)."""
+    progress_every_steps: int = 5_000
+    """Log a progress line this often, env steps (0 = silent)."""
+    vec_env: str = "dummy"
+    """'dummy' (envs in this process) or 'subproc' (one process per env)."""
+    device: str = "cpu"
+    """Torch device: 'cpu', 'cuda' or 'auto' (small MLPs are fastest on the CPU)."""
+
+    _SECTION: ClassVar[str] = "ppo."
+    _NESTED: ClassVar[frozenset[str]] = frozenset()
+    _RULES: ClassVar[dict[str, Rule]] = {
+        "total_timesteps": _integer(0, 10**10),
+        "n_envs": _integer(1, 512),
+        "n_steps": _integer(2, 10**7),
+        "batch_size": _integer(2, 10**8),
+        "n_epochs": _integer(1, 1000),
+        "learning_rate": _real(0.0, 1.0, low_inclusive=False),
+        "gamma": _real(0.0, 1.0),
+        "gae_lambda": _real(0.0, 1.0),
+        "clip_range": _real(0.0, 10.0, low_inclusive=False),
+        "ent_coef": _real(0.0, 10.0),
+        "vf_coef": _real(0.0, 100.0, low_inclusive=False),
+        "max_grad_norm": _real(0.0, None, low_inclusive=False),
+        "net_arch": _layer_sizes,
+        "activation": _choice(ACTIVATIONS),
+        "checkpoint_every_steps": _integer(1, 10**10),
+        "eval_every_steps": _integer(0, 10**10),
+        "eval_episodes": _integer(0, 10_000),
+        "progress_every_steps": _integer(0, 10**10),
+        "vec_env": _choice(VEC_ENV_KINDS),
+        "device": _choice(DEVICES),
+    }
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+        rollout = self.n_steps * self.n_envs
+        if self.batch_size > rollout:
+            raise ValueError(
+                f"ppo.batch_size must be in [2, ppo.n_steps * ppo.n_envs = {rollout}], "
+                f"got {self.batch_size}"
+            )
+
+    @property
+    def rollout_steps(self) -> int:
+        """Environment steps per PPO iteration (n_steps * n_envs)."""
+        return self.n_steps * self.n_envs
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run: behaviour cloning on the expert dataset, then PPO fine-tuning."""
+
+    env_id: str = "WairHusky-v0"
+    """Gymnasium id of the environment (any continuous Box-action env works)."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments of gymnasium.make (must match the dataset's environment)."""
+    experts_path: str = "results/experts/dataset.npz"
+    """Expert dataset (.npz written by ExpertDataset.save)."""
+    out_dir: str = "runs/bc_ppo"
+    """Run folder for config, policies, checkpoints, TensorBoard logs and summary."""
+    seed: int = 0
+    """Seed of the networks, environments and (unless bc.seed is set) the BC split."""
+    bc: BCConfig = field(default_factory=BCConfig)
+    """Behaviour cloning settings."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO fine-tuning settings."""
+    resume: bool = False
+    """Continue the run in out_dir from its last checkpoint instead of starting a new one."""
+    torch_threads: int = 1
+    """Torch intra-op threads during the run (small MLPs gain little from more, and spinning
+    threads slow down badly when the cores are shared; see benchmarks/bench_bc.py)."""
+
+    _SECTION: ClassVar[str] = ""
+    _NESTED: ClassVar[frozenset[str]] = frozenset({"bc", "ppo"})
+    _RULES: ClassVar[dict[str, Rule]] = {
+        "env_id": _text,
+        "env_kwargs": _mapping,
+        "experts_path": _text,
+        "out_dir": _text,
+        "seed": _integer(0, _MAX_SEED),
+        "bc": lambda name, value: value,
+        "ppo": lambda name, value: value,
+        "resume": _boolean,
+        "torch_threads": _integer(1, 256),
+    }
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+        if not isinstance(self.bc, BCConfig):
+            raise ValueError(f"bc must be a BCConfig, got {type(self.bc).__name__}")
+        if not isinstance(self.ppo, PPOConfig):
+            raise ValueError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
+
+    @property
+    def bc_seed(self) -> int:
+        """The seed the BC stage uses."""
+        return self.seed if self.bc.seed is None else self.bc.seed
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict (lists for tuples), the YAML form."""
+        return to_jsonable(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
+        """Build from a nested mapping; unknown keys are refused with their dotted name."""
+        if not isinstance(data, Mapping):
+            raise ValueError(f"a training config must be a mapping, got {type(data).__name__}")
+        top = dict(data)
+        sections: dict[str, Any] = {}
+        for key, sub_cls in (("bc", BCConfig), ("ppo", PPOConfig)):
+            sub = top.pop(key, {}) or {}
+            if not isinstance(sub, Mapping):
+                raise ValueError(f"{key} must be a mapping, got {sub!r}")
+            _refuse_unknown(sub_cls, sub, f"{key}.")
+            sections[key] = sub_cls(**sub)
+        _refuse_unknown(cls, top, "")
+        return cls(**top, **sections)
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        """A copy with some top-level fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+def _refuse_unknown(cls: type, data: Mapping[str, Any], prefix: str) -> None:
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(
+            f"unknown config field(s) {', '.join(prefix + str(u) for u in unknown)}; "
+            f"allowed in {prefix or 'the top level'}: {', '.join(sorted(known))}"
+        )
+
+
+def check_field(cls: type, field_name: str, value: Any, name: str) -> Any:
+    """Check one value with the rule of ``cls.field_name``, naming it ``name`` in errors (the CLI
+    passes its flag)."""
+    return cls._RULES[field_name](name, value)  # type: ignore[attr-defined]
+
+
+@cache
+def field_docs(cls: type) -> dict[str, str]:
+    """The one-line docstrings under each field of a dataclass, read from its source."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for stmt, nxt in itertools.pairwise(body):
+        if (
+            isinstance(stmt, ast.AnnAssign)
+            and isinstance(stmt.target, ast.Name)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        ):
+            docs[stmt.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def save_config(config: TrainConfig, path: str | os.PathLike[str]) -> Path:
+    """Write ``config`` as YAML, atomically."""
+    text = yaml.safe_dump(config.to_dict(), sort_keys=False, default_flow_style=None)
+    return atomic_write_text(path, text)
+
+
+def load_config(path: str | os.PathLike[str]) -> TrainConfig:
+    """Read a YAML config written by :func:`save_config` (or by hand; missing fields default)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"config file {str(p)!r} does not exist")
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"config file {str(p)!r} is not valid YAML: {exc}") from exc
+    return TrainConfig.from_dict(data or {})
+
+
+def config_differences(a: TrainConfig, b: TrainConfig, ignore: tuple[str, ...] = ()) -> list[str]:
+    """Dotted names of the fields where two configs differ (e.g. ``ppo.n_steps``)."""
+
+    def flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            if isinstance(v, Mapping) and k in ("bc", "ppo"):
+                out.update(flat(v, f"{k}."))
+            else:
+                out[prefix + k] = v
+        return out
+
+    fa, fb = flat(a.to_dict()), flat(b.to_dict())
+
+    def same(x: Any, y: Any) -> bool:
+        if isinstance(x, float) and isinstance(y, float):
+            return x == y or (math.isnan(x) and math.isnan(y))
+        return bool(x == y)
+
+    return sorted(k for k in fa.keys() | fb.keys() if k not in ignore and not same(fa.get(k), fb.get(k)))
