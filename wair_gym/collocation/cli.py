@@ -1,0 +1,194 @@
+"""``wair-collocate``: solve the paper's WAIR collocation problem and write results and figures.
+
+Exit codes: 0 converged; 1 the solver failed (summary.json says why); 2 bad command-line values;
+3 the scenario was refused before solving (statics); 4 an unexpected error (also in summary.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import itertools
+import sys
+import traceback
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from wair_gym.collocation.config import CollocationConfig
+from wair_gym.collocation.io import atomic_write_json
+from wair_gym.collocation.output import config_document, save_result
+from wair_gym.collocation.problem import InfeasibleScenarioError, solve_collocation
+
+EXIT_OK = 0
+EXIT_SOLVER_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_REFUSED = 3
+EXIT_ERROR = 4
+
+_CLI_PRINT_LEVEL = 5
+"""The command line prints IPOPT's iteration lines unless told otherwise."""
+
+
+def _field_docs(cls: type) -> dict[str, str]:
+    """The docstring under each dataclass field, for --help."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for prev, node in itertools.pairwise(body):
+        if (
+            isinstance(prev, ast.AnnAssign)
+            and isinstance(prev.target, ast.Name)
+            and isinstance(node, ast.Expr)
+            and isinstance(node.value, ast.Constant)
+            and isinstance(node.value.value, str)
+        ):
+            docs[prev.target.id] = " ".join(node.value.value.split())
+    return docs
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="wair-collocate",
+        description=(
+            "Hermite-Simpson collocation of thruster-assisted incline walking on the sagittal "
+            "HROM (defaults: the paper's 30 deg, mu 0.35, 6 s scenario)."
+        ),
+    )
+    parser.add_argument("--out", required=True, type=Path, help="output folder (created)")
+    parser.add_argument(
+        "--no-figures", action="store_true", help="skip the matplotlib figures (faster)"
+    )
+    docs = _field_docs(CollocationConfig)
+    defaults = CollocationConfig()
+    for f in dataclasses.fields(CollocationConfig):
+        help_text = docs.get(f.name, "")
+        default = getattr(defaults, f.name)
+        kind = str(f.type)
+        if f.name == "print_level":
+            default = _CLI_PRINT_LEVEL
+        if kind == "bool":
+            parser.add_argument(
+                _flag(f.name), action=argparse.BooleanOptionalAction, default=default,
+                help=help_text,
+            )
+        elif kind.startswith("tuple"):
+            parser.add_argument(
+                _flag(f.name), type=float, nargs=2, default=default, metavar=("LOW", "HIGH"),
+                help=f"{help_text} (default: {default[0]:g} {default[1]:g})",
+            )
+        else:
+            conv = int if kind == "int" else float
+            shown = "none" if default is None else f"{default:g}"
+            parser.add_argument(
+                _flag(f.name), type=conv, default=default, help=f"{help_text} (default: {shown})"
+            )
+    return parser
+
+
+def config_from_args(args: argparse.Namespace) -> CollocationConfig:
+    """The frozen config of parsed flags; a bad value raises ValueError naming its flag."""
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(CollocationConfig):
+        v = getattr(args, f.name)
+        values[f.name] = tuple(v) if isinstance(v, list) else v
+    try:
+        return CollocationConfig(**values)
+    except ValueError as exc:
+        raise ValueError(_name_flag(str(exc))) from exc
+
+
+def _name_flag(message: str) -> str:
+    """Say the flag, not the field: 'slope_deg must ...' -> '--slope-deg must ...'."""
+    names = sorted((f.name for f in dataclasses.fields(CollocationConfig)), key=len, reverse=True)
+    for name in names:
+        if message.startswith(name):
+            return _flag(name) + message[len(name) :]
+    return message
+
+
+def _failure_summary(config: CollocationConfig | None, reason: str, **extra: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {"converged": False, "reason": reason}
+    if config is not None:
+        out.update(
+            {"slope_deg": config.slope_deg, "mu": config.mu, "f_min_N": config.f_min_N}
+        )
+    out.update(extra)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        config = config_from_args(args)
+    except ValueError as exc:
+        parser.error(str(exc))
+    out: Path = args.out
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        parser.error(f"--out {out}: cannot create the folder ({exc})")
+
+    params = config.husky_params()
+    try:
+        atomic_write_json(out / "config.json", config_document(config, params))
+        print(
+            f"wair-collocate: slope {config.slope_deg:g} deg, mu {config.mu:g}, "
+            f"{config.duration_s:g} s, ~{config.n_intervals} intervals; building and solving",
+            flush=True,
+        )
+        result = solve_collocation(config, params=params)
+    except InfeasibleScenarioError as exc:
+        print(f"wair-collocate: refused before solving: {exc}", file=sys.stderr)
+        atomic_write_json(out / "summary.json", _failure_summary(config, str(exc), refused=True))
+        return EXIT_REFUSED
+    except Exception as exc:  # report, never a bare traceback
+        print(f"wair-collocate: error: {exc}", file=sys.stderr)
+        atomic_write_json(
+            out / "summary.json",
+            _failure_summary(config, f"{type(exc).__name__}: {exc}",
+                             traceback=traceback.format_exc()),
+        )
+        return EXIT_ERROR
+
+    sys.stdout.flush()
+    print(
+        f"wair-collocate: {result.return_status} after {result.iterations} iterations, "
+        f"solve {result.solve_time_s:.3f} s (build {result.build_time_s:.3f} s), "
+        f"max defect {result.max_defect:.2e}",
+        flush=True,
+    )
+    try:
+        summary = save_result(result, out, figures=not args.no_figures)
+    except Exception as exc:
+        print(f"wair-collocate: error while writing results: {exc}", file=sys.stderr)
+        atomic_write_json(
+            out / "summary.json",
+            _failure_summary(config, f"writing results failed: {type(exc).__name__}: {exc}",
+                             solver_status=result.return_status),
+        )
+        return EXIT_ERROR
+    if not result.converged:
+        print(f"wair-collocate: solver failed: {result.message}", file=sys.stderr)
+        return EXIT_SOLVER_FAILED
+    ts = summary["thrust_mean_slope_frame_N"]
+    print(
+        f"wair-collocate: max mu_eff {summary['max_mu_eff']:.4f} (mu {config.mu:g}), min normal "
+        f"{summary['min_normal_force_N']:.3f} N; thrust flat {summary['thrust_mean_flat_N']:.3f} N,"
+        f" slope parallel {ts['parallel']:.3f} N into {ts['into_slope']:.3f} N "
+        f"({summary['thrust_slope_ratio_to_analytic_min'] or 0:.3f} x analytic minimum); "
+        f"results in {out}",
+        flush=True,
+    )
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
