@@ -49,7 +49,7 @@ def vec_rate(n_envs: int, steps: int) -> float:
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    venv = make_vec_env("WairHusky-v0", n_envs=n_envs, vec_env_cls=SubprocVecEnv, seed=0,
+    venv = make_vec_env("wair_gym:WairHusky-v0", n_envs=n_envs, vec_env_cls=SubprocVecEnv, seed=0,
                         env_kwargs={"slope_deg": 10.0})
     venv.reset()
     zero = np.zeros((n_envs, *venv.action_space.shape), dtype=np.float32)

@@ -39,6 +39,12 @@ LEG_MODES: tuple[str, ...] = ("trot", "trot_residual")
 BODY_MODES: tuple[str, ...] = ("sagittal", "3d")
 RENDER_MODES: tuple[str, ...] = ("rgb_array", "human")
 
+OBS_MAX_ANGULAR_VELOCITY_RADPS = 50.0
+OBS_MAX_LINEAR_VELOCITY_MPS = 20.0
+OBS_MAX_JOINT_VELOCITY_RADPS = 100.0
+"""Observation bounds of the velocity entries; larger readings are clipped (a robot moving this
+fast has already failed)."""
+
 # MuJoCo warnings that mean the simulation is no longer trustworthy (it auto-resets on BADQACC).
 _PHYSICS_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,
@@ -60,6 +66,8 @@ class DomainRandomization:
     """Multiplier on every EDF's thrust (an unmodelled loss or gain)."""
     edf_time_constant_s: tuple[float, float] | None = None
     """EDF spool-up time constant."""
+    slope_deg: tuple[float, float] | None = None
+    """Incline angle, degrees (the scene is rebuilt when it changes)."""
     push_force_N: tuple[float, float] | None = None
     """Magnitude of random horizontal pushes on the torso."""
     push_probability: float = 0.0
@@ -137,19 +145,19 @@ class WairHuskyEnv(gym.Env):
     3d (12), legs in the order FR, HR, FL, HL.
 
     ## Observation Space
-    A float32 ``Box(-inf, inf)``, only what a real Husky could sense:
+    A float32 ``Box`` of what a real Husky could sense, each entry clipped to the bounds below:
 
-    | index | meaning | unit |
-    |---|---|---|
-    | 0-2 | gravity direction in the body frame (unit vector) | - |
-    | 3-5 | body angular velocity, body frame (gyro) | rad/s |
-    | 6-8 | body linear velocity, body frame | m/s |
-    | 9-20 | joint positions, HF, HS, K per leg (FR, HR, FL, HL) | rad |
-    | 21-32 | joint velocities, same order | rad/s |
-    | 33-34 | gait phase as sin, cos | - |
-    | 35-38 | foot contact flags (FR, HR, FL, HL) | 0/1 |
-    | 39-(38+n) | previous action (n = action size) | - |
-    | last | commanded slope | rad |
+    | index | meaning | unit | bounds |
+    |---|---|---|---|
+    | 0-2 | gravity direction in the body frame (unit vector) | - | ±1 |
+    | 3-5 | body angular velocity, body frame (gyro) | rad/s | ±50 |
+    | 6-8 | body linear velocity, body frame | m/s | ±20 |
+    | 9-20 | joint positions, HF, HS, K per leg (FR, HR, FL, HL) | rad | ±pi |
+    | 21-32 | joint velocities, same order | rad/s | ±100 |
+    | 33-34 | gait phase as sin, cos | - | ±1 |
+    | 35-38 | foot contact flags (FR, HR, FL, HL) | 0/1 | [0, 1] |
+    | 39-(38+n) | previous action (n = action size) | - | ±1 |
+    | last | commanded slope | rad | [0, pi/2] |
 
     ## Rewards
     reward = sum of ``weight * term`` over the terms below (weights in ``reward_weights``; every
@@ -255,6 +263,7 @@ class WairHuskyEnv(gym.Env):
         if thrust_to_weight is not None:
             p = p.replace(thrust_to_weight=thrust_to_weight)
         self.params = p
+        self._base_ramp = self.ramp
         self.weights = RewardWeights.from_mapping(reward_weights)
         self.reward_params = reward_params if reward_params is not None else RewardParams()
         self.randomization = DomainRandomization.from_mapping(domain_randomization)
@@ -269,28 +278,15 @@ class WairHuskyEnv(gym.Env):
         self.render_mode = render_mode
         self.width, self.height = int(width), int(height)
 
-        self.model = build_model(self.params, self.ramp, body_mode)
-        self.data = mujoco.MjData(self.model)
-        self.index = ModelIndex.from_model(self.model)
+        self._trot_config = trot if trot is not None else TrotConfig()
+        self._build_scene(self.ramp)
         dt = float(self.model.opt.timestep)
         self.frame_skip = frame_skip if frame_skip is not None else max(1, round(control_period_s / dt))
         self.dt = self.frame_skip * dt
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
-
-        self.gait = TrotGait(self.params, self.ramp, trot if trot is not None else TrotConfig())
-        self.trot = TrotController(self.model, self.params, self.gait)
         self.allocator = ThrustAllocator(self.params)
         self.force_limit_N = self.params.max_total_thrust_N
         self.moment_limit_Nm = self.allocator.max_moment_Nm
-
-        # Nominal model values that domain randomisation perturbs and every reset restores.
-        self._nominal = {
-            "geom_friction": self.model.geom_friction.copy(),
-            "body_mass": self.model.body_mass.copy(),
-            "body_inertia": self.model.body_inertia.copy(),
-            "actuator_gear": self.model.actuator_gear.copy(),
-            "actuator_dynprm": self.model.actuator_dynprm.copy(),
-        }
 
         n_wrench = 3 if body_mode == "sagittal" else 6
         self._n_thrust = n_wrench if action_mode == "wrench" else 12
@@ -304,14 +300,24 @@ class WairHuskyEnv(gym.Env):
         n_act = self._n_thrust + self._n_residual
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
         self._obs_size = 39 + n_act + 1
-        self.observation_space = spaces.Box(
-            -np.inf, np.inf, shape=(self._obs_size,), dtype=np.float32
-        )
+        self._obs_high = np.concatenate(
+            [
+                [1.0] * 3,
+                [OBS_MAX_ANGULAR_VELOCITY_RADPS] * 3,
+                [OBS_MAX_LINEAR_VELOCITY_MPS] * 3,
+                [math.pi] * 12,
+                [OBS_MAX_JOINT_VELOCITY_RADPS] * 12,
+                [1.0] * 2,
+                [1.0] * 4,
+                [1.0] * n_act,
+                [0.5 * math.pi],
+            ]
+        ).astype(np.float32)
+        self._obs_low = -self._obs_high
+        self._obs_low[35:39] = 0.0
+        self._obs_low[-1] = 0.0
+        self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
 
-        self._torso_geoms = set(
-            np.flatnonzero(self.model.geom_bodyid == self.index.torso_body).tolist()
-        )
-        self._ground_geoms = set(self.index.ground_geoms.tolist())
         self._mu = self.ramp.mu
         self._renderer: mujoco.Renderer | None = None
         self._viewer: Any = None
@@ -321,6 +327,10 @@ class WairHuskyEnv(gym.Env):
     def time_s(self) -> float:
         """Simulated time since the last reset (the gait's clock)."""
         return self._time_s
+
+    def body_pitch_rad(self) -> float:
+        """Measured body pitch (rotation about +y; nose-up on the incline is negative)."""
+        return self._body_rpy()[1]
 
     def config_dict(self) -> dict[str, Any]:
         """Every argument of this environment, resolved (what its config hash covers)."""
@@ -335,6 +345,46 @@ class WairHuskyEnv(gym.Env):
         return cfg
 
     # --- helpers ---
+    def _build_scene(self, ramp: RampConfig) -> None:
+        """Compile the scene for ``ramp`` and everything tied to its model and ground."""
+        self.ramp = ramp
+        self.model = build_model(self.params, ramp, self.body_mode)
+        self.data = mujoco.MjData(self.model)
+        self.index = ModelIndex.from_model(self.model)
+        self.gait = TrotGait(self.params, ramp, self._trot_config)
+        self.trot = TrotController(self.model, self.params, self.gait)
+        # Nominal model values that domain randomisation perturbs and every reset restores.
+        self._nominal = {
+            "geom_friction": self.model.geom_friction.copy(),
+            "body_mass": self.model.body_mass.copy(),
+            "body_inertia": self.model.body_inertia.copy(),
+            "actuator_gear": self.model.actuator_gear.copy(),
+            "actuator_dynprm": self.model.actuator_dynprm.copy(),
+        }
+        self._torso_geoms = set(
+            np.flatnonzero(self.model.geom_bodyid == self.index.torso_body).tolist()
+        )
+        self._ground_geoms = set(self.index.ground_geoms.tolist())
+        if getattr(self, "_renderer", None) is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def _scenario_for_reset(self, options: dict[str, Any] | None) -> RampConfig:
+        """The ramp of the coming episode: ``options`` override the constructor's slope and
+        friction for this episode; otherwise the slope is sampled if randomised, else the
+        constructor's."""
+        opts = dict(options or {})
+        unknown = set(opts) - {"slope_deg", "mu"}
+        if unknown:
+            raise ValueError(f"reset options {sorted(unknown)} are unknown; allowed: mu, slope_deg")
+        slope = opts.get("slope_deg")
+        if slope is None and self.randomization.slope_deg is not None:
+            slope = float(self.np_random.uniform(*self.randomization.slope_deg))
+        if slope is None:
+            slope = self._base_ramp.slope_deg
+        mu = opts.get("mu", self._base_ramp.mu)
+        return self._base_ramp.replace(slope_deg=float(slope), mu=float(mu))
+
     def _reset_state(self) -> None:
         self._prev_action = np.zeros(self.action_space.shape, dtype=np.float32)
         self._time_s = 0.0
@@ -405,8 +455,8 @@ class WairHuskyEnv(gym.Env):
                 self._prev_action,
                 [self.ramp.slope_rad],
             ]
-        ).astype(np.float32)
-        return obs
+        )
+        return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
 
     def _set_thrust(self, thrust_action: np.ndarray) -> bool:
         """Write the EDF commands for a thrust action; return True if the EDFs saturate."""
@@ -442,6 +492,9 @@ class WairHuskyEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        ramp = self._scenario_for_reset(options)
+        if ramp != self.ramp:
+            self._build_scene(ramp)
         self._reset_state()
         self._apply_randomization()
         mujoco.mj_resetData(self.model, self.data)

@@ -1,0 +1,161 @@
+"""Thrust allocation, what MuJoCo really applies, spool-up lag, and thrust-assisted standing."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from wair_gym.model.builder import build_model
+from wair_gym.model.names import BODY_MODES, ModelIndex
+from wair_gym.model.poses import place_standing
+from wair_gym.model.thrusters import (
+    SAGITTAL_ROWS,
+    ThrustAllocator,
+    applied_wrench,
+    sagittal_to_wrench,
+)
+from wair_gym.params import HuskyParams
+from wair_gym.statics import friction_shortfall_N, minimum_static_thrust
+from wair_gym.terrain import RampConfig
+
+PARAMS = HuskyParams()
+ALLOC = ThrustAllocator(PARAMS)
+
+
+def test_allocation_is_the_least_norm_exact_solution() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        wrench = rng.uniform(-1.0, 1.0, 6) * np.array([5, 5, 5, 0.5, 0.5, 0.5])
+        alloc = ALLOC.allocate(wrench)
+        assert not alloc.saturated
+        np.testing.assert_allclose(alloc.achieved_wrench, wrench, atol=1e-10)
+        # Least norm: no other exact solution is shorter, i.e. the solution has no component
+        # in the null space of the allocation matrix.
+        f = alloc.edf_thrust_N.ravel()
+        _, _, vt = np.linalg.svd(ALLOC.allocation_matrix)
+        null = vt[6:]
+        np.testing.assert_allclose(null @ f, 0.0, atol=1e-10)
+
+
+def test_allocation_matrix_is_force_sum_and_moments_about_the_com() -> None:
+    f = np.zeros((4, 3))
+    f[0] = [0.0, 0.0, 2.0]  # FR EDF pushing up
+    w = ALLOC.wrench_of(f)
+    r = np.asarray(PARAMS.edf_positions_m[0]) - np.asarray(PARAMS.com_offset_m)
+    np.testing.assert_allclose(w[:3], f[0])
+    np.testing.assert_allclose(w[3:], np.cross(r, f[0]))
+
+
+def test_saturated_allocation_keeps_each_edf_in_its_limit() -> None:
+    big = np.array([80.0, 0.0, 40.0, 0.0, 3.0, 0.0])
+    alloc = ALLOC.allocate(big)
+    assert alloc.saturated
+    norms = np.linalg.norm(alloc.edf_thrust_N, axis=1)
+    assert np.all(norms <= PARAMS.max_thrust_per_edf_N * (1 + 1e-12))
+    np.testing.assert_allclose(alloc.achieved_wrench, ALLOC.wrench_of(alloc.edf_thrust_N))
+    assert np.linalg.norm(alloc.achieved_wrench[:3]) < np.linalg.norm(big[:3])
+
+
+def test_advertised_limits_are_unsaturated_along_every_axis() -> None:
+    for axis in range(6):
+        unit = np.eye(6)[axis]
+        limit = ALLOC.max_force_N if axis < 3 else ALLOC.max_moment_Nm
+        assert not ALLOC.allocate(0.999 * limit * unit).saturated
+    assert ALLOC.max_force_N <= PARAMS.max_total_thrust_N
+
+
+def test_sagittal_wrench_maps_to_fx_fz_my() -> None:
+    alloc = ALLOC.allocate_sagittal(np.array([3.0, -2.0, 0.4]))
+    np.testing.assert_allclose(alloc.achieved_wrench, [3.0, 0.0, -2.0, 0.0, 0.4, 0.0], atol=1e-10)
+    np.testing.assert_allclose(sagittal_to_wrench(np.array([1.0, 2.0, 3.0]))[list(SAGITTAL_ROWS)],
+                               [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="wrench_sagittal must have shape"):
+        sagittal_to_wrench(np.zeros(6))
+    with pytest.raises(ValueError, match="wrench must be a finite array of shape"):
+        ALLOC.allocate(np.array([1.0, np.nan, 0, 0, 0, 0]))
+
+
+@pytest.mark.parametrize("body_mode", BODY_MODES)
+def test_mujoco_applies_the_commanded_wrench_after_spool_up(body_mode: str) -> None:
+    model = build_model(PARAMS, RampConfig(slope_deg=30.0, mu=0.35), body_mode)
+    data = mujoco.MjData(model)
+    idx = ModelIndex.from_model(model)
+    mujoco.mj_resetDataKeyframe(model, data, idx.home_key)
+    wrench = np.array([6.0, 0.0, -4.0, 0.0, 0.5, 0.0])
+    if body_mode == "3d":
+        wrench = np.array([6.0, 1.5, -4.0, 0.3, 0.5, -0.2])
+    ALLOC.apply(data, idx, wrench)
+    tau = PARAMS.edf_time_constant_s
+    steps_tau = round(tau / model.opt.timestep)
+    mujoco.mj_step(model, data, nstep=steps_tau)
+    # First-order lag: 1 - 1/e of the command after one time constant.
+    mujoco.mj_forward(model, data)
+    nonzero = wrench != 0
+    frac = applied_wrench(model, data, idx)[nonzero] / wrench[nonzero]
+    np.testing.assert_allclose(frac, 1.0 - math.exp(-1.0), rtol=0.02)
+    mujoco.mj_step(model, data, nstep=12 * steps_tau)
+    mujoco.mj_forward(model, data)
+    got = applied_wrench(model, data, idx)
+    np.testing.assert_allclose(got, wrench, rtol=0.01, atol=1e-3)
+    # Independent check on what reaches the dynamics: the generalized force of the thrusters on
+    # the root joints equals that of the wrench applied at the torso COM.
+    rot = data.xmat[idx.torso_body].reshape(3, 3)
+    expected = np.zeros(model.nv)
+    mujoco.mj_applyFT(model, data, rot @ wrench[:3], rot @ wrench[3:],
+                      data.xipos[idx.torso_body].copy(), idx.torso_body, expected)
+    # Joint servos act on their own joint only, so on the root rows qfrc_actuator is the thrust.
+    root = idx.root_dof_adr
+    np.testing.assert_allclose(data.qfrc_actuator[root], expected[root], rtol=0.01, atol=1e-3)
+
+
+def _stand_with_thrust(fraction: float, body_mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """Times and COM displacement along the 30 deg slope (mu 0.35) over 2 s with a constant
+    thrust of ``fraction`` times the analytic minimum, in its direction."""
+    ramp = RampConfig(slope_deg=30.0, mu=0.35)
+    model = build_model(PARAMS, ramp, body_mode)
+    data = mujoco.MjData(model)
+    idx = ModelIndex.from_model(model)
+    mass = float(np.sum(model.body_mass))
+    thrust_world = fraction * minimum_static_thrust(mass, ramp.slope_deg, ramp.mu).world_N
+    place_standing(model, data, idx, PARAMS, ramp, 1.0, thrust_world_N=thrust_world)
+
+    def command() -> None:
+        rot = data.xmat[idx.torso_body].reshape(3, 3)
+        ALLOC.apply(data, idx, np.concatenate([rot.T @ thrust_world, np.zeros(3)]))
+
+    command()
+    # Start with the fans spun up, as if the thrust had been held before letting go.
+    data.act[model.actuator_actadr[idx.thrust_actuators.ravel()]] = data.ctrl[
+        idx.thrust_actuators.ravel()
+    ]
+    mujoco.mj_forward(model, data)
+    start = ramp.distance_along_slope_m(data.subtree_com[idx.torso_body])
+    times, disp = [], []
+    for _ in range(round(2.0 / model.opt.timestep)):
+        command()
+        mujoco.mj_step(model, data)
+        times.append(data.time)
+        disp.append(ramp.distance_along_slope_m(data.subtree_com[idx.torso_body]) - start)
+    return np.array(times), np.array(disp)
+
+
+@pytest.mark.parametrize("body_mode", BODY_MODES)
+def test_thrust_above_the_minimum_holds_on_30_deg(body_mode: str) -> None:
+    _, disp = _stand_with_thrust(1.2, body_mode)
+    assert np.max(np.abs(disp)) < 0.02
+
+
+@pytest.mark.parametrize("body_mode", BODY_MODES)
+def test_thrust_below_the_minimum_slides_at_the_coulomb_rate(body_mode: str) -> None:
+    t, disp = _stand_with_thrust(0.8, body_mode)
+    assert disp[-1] < -0.05
+    # With thrust k times the minimum along (1, mu), the net force down the slope is
+    # (1 - k) m g (sin(alpha) - mu cos(alpha)); fit the acceleration.
+    mass = PARAMS.total_mass_kg
+    expected = -(1.0 - 0.8) * friction_shortfall_N(mass, 30.0, 0.35) / mass
+    window = t > 0.2
+    fitted = 2.0 * np.polyfit(t[window], disp[window], 2)[0]
+    assert fitted == pytest.approx(expected, rel=0.05)

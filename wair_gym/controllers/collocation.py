@@ -1,0 +1,107 @@
+"""The paper's controller in MuJoCo: the collocation plan's optimal thrust wrench, open loop.
+
+The plan is solved once per scenario on the HROM (``wair_gym.collocation``) for the environment's
+nominal ramp, gait and robot; every control step the controller applies the planned world-frame
+thrust for the current time, rotated into the measured body frame (the EDFs are fixed to the
+torso), while the legs run the same scripted trot the plan assumed.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from wair_gym.collocation.config import CollocationConfig
+from wair_gym.collocation.problem import CollocationResult, solve_collocation
+from wair_gym.config_hash import config_hash
+from wair_gym.controllers.base import wrench_to_action
+from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.model.thrusters import sagittal_to_wrench
+
+_PLAN_CACHE: dict[str, CollocationResult] = {}
+"""Plans by scenario hash: every episode of an evaluation reuses one solve."""
+
+
+def collocation_config_for(env: WairHuskyEnv, **overrides: Any) -> CollocationConfig:
+    """The collocation scenario that matches ``env``'s nominal ramp, gait and robot."""
+    trot = env.gait.config
+    if trot.start_path_length_m > 0.0 or trot.speed_mps <= 0.0:
+        raise ValueError(
+            "the collocation baseline plans a walk that starts on the flat: needs "
+            f"trot.start_path_length_m <= 0 and speed_mps > 0, got {trot.start_path_length_m}, "
+            f"{trot.speed_mps}"
+        )
+    flat_s = -trot.start_path_length_m / trot.speed_mps
+    slope_s = trot.duration_s - flat_s
+    cfg = CollocationConfig(
+        slope_deg=env.ramp.slope_deg,
+        mu=env.ramp.mu,
+        flat_duration_s=flat_s,
+        slope_duration_s=slope_s,
+        slope_distance_m=trot.speed_mps * slope_s,
+        f_min_N=env.reward_params.f_min_N,
+        thrust_to_weight=env.params.thrust_to_weight,
+        cycle_period_s=trot.cycle_period_s,
+        swing_height_m=trot.swing_height_m,
+        foothold_spacing_m=trot.foothold_spacing_m,
+    )
+    return cfg.replace(**overrides) if overrides else cfg
+
+
+def plan_for(env: WairHuskyEnv, config: CollocationConfig | None = None) -> CollocationResult:
+    """Solve (or reuse) the collocation plan of ``env``'s scenario."""
+    cfg = config if config is not None else collocation_config_for(env)
+    key = config_hash({"collocation": cfg.to_dict(), "params": env.params.to_dict()})
+    if key not in _PLAN_CACHE:
+        result = solve_collocation(cfg, params=env.params)
+        if not result.converged:
+            raise RuntimeError(
+                f"collocation plan did not converge ({result.return_status}): {result.message}"
+            )
+        _PLAN_CACHE[key] = result
+    return _PLAN_CACHE[key]
+
+
+def world_wrench_to_body(wrench_xz_my: np.ndarray, pitch_rad: float) -> np.ndarray:
+    """Sagittal world-frame [f_x, f_z, m_y] to body axes for a body pitched by ``pitch_rad``
+    (rotation about +y): f_body = R_y(pitch)^T f_world; m_y is unchanged."""
+    c, s = math.cos(pitch_rad), math.sin(pitch_rad)
+    fx, fz, my = wrench_xz_my
+    return np.array([c * fx - s * fz, s * fx + c * fz, my])
+
+
+class CollocationController:
+    """Open-loop optimal thrust of the collocation plan, through the environment's action.
+
+    :param lookahead_s: how far ahead of the current time the plan is sampled. Default: half a
+        control step (the action holds over the step) plus the EDF spool-up time constant, which
+        the first-order lag would otherwise add as delay.
+    """
+
+    name = "collocation"
+
+    def __init__(self, lookahead_s: float | None = None) -> None:
+        self.lookahead_s = lookahead_s
+        self.plan: CollocationResult | None = None
+
+    def reset(self, env: WairHuskyEnv) -> None:
+        self.plan = plan_for(env)
+        self._lookahead = (
+            self.lookahead_s
+            if self.lookahead_s is not None
+            else 0.5 * env.dt + env.params.edf_time_constant_s
+        )
+
+    def planned_world_wrench(self, t_s: float) -> np.ndarray:
+        """Plan's [f_x, f_z, m_y] (world axes) at ``t_s``; inputs are linear between knots."""
+        assert self.plan is not None
+        ts, u = self.plan.times_s, self.plan.thrust_wrench
+        t = min(max(t_s, float(ts[0])), float(ts[-1]))
+        return np.array([np.interp(t, ts, u[:, i]) for i in range(3)])
+
+    def act(self, obs: np.ndarray, env: WairHuskyEnv) -> np.ndarray:
+        w_world = self.planned_world_wrench(env.time_s + self._lookahead)
+        pitch = env.body_pitch_rad()
+        return wrench_to_action(env, sagittal_to_wrench(world_wrench_to_body(w_world, pitch)))

@@ -1,0 +1,347 @@
+"""Build the MuJoCo Husky Carbon ramp scene from :class:`HuskyParams` and :class:`RampConfig`.
+
+``assets/husky_base.xml`` holds what is not a number of the robot or the ramp (options, default
+classes, materials, lights). Everything numeric is added here through ``mujoco.MjSpec`` from the
+parameter set, so the model never keeps a second copy of the robot's numbers.
+
+The robot: a torso box whose lower face holds the four hips; per leg a hip-frontal hinge (axis
+mirrored per side so positive is abduction), a hip-sagittal hinge at ``sagittal_hip_offset_m``, a
+femur, a knee hinge, a tibia and a sphere foot; PD position servos with torque limits on all 12
+joints; four electric ducted fans (EDFs) as vectored thrusters.
+
+Thrusters (an estimate): Husky Carbon's EDF thrust and placement are not published. Each EDF is
+modelled as a gimballed, vectored thruster like the sister robot's: three ``motor`` actuators on the
+EDF's site, one per body axis, each with first-order spool-up lag (``edf_time_constant_s``) as
+actuator dynamics. The per-axis control range is the EDF's maximum thrust; keeping each EDF's
+vector inside its norm limit is the job of :class:`wair_gym.model.thrusters.ThrustAllocator`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from importlib import resources
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from wair_gym._validation import check_choice
+from wair_gym.control.kinematics import LegKinematics
+from wair_gym.model import names
+from wair_gym.model.names import ModelIndex
+from wair_gym.model.poses import (
+    PLATEAU_LENGTH_M,
+    hold_targets,
+    quat_y,
+    root_qpos,
+    standing_body_pose,
+)
+from wair_gym.params import EDF_NAMES, LEG_NAMES, LEG_SIGN_Y, HuskyParams
+from wair_gym.terrain import RampConfig
+
+BASE_XML = "husky_base.xml"
+
+LINK_RADIUS_M = 0.012
+"""Femur and tibia capsule radius (geometry and the rod shape of their inertia; not published)."""
+HOUSING_RADIUS_M = 0.03
+"""Radius of the hip motor housings between the HF and HS joints (geometry and inertia shape)."""
+EDF_DUCT_RADIUS_M = 0.04
+"""Duct radius of the drawn EDFs (an 80 mm fan, as on the sister robot); visual only."""
+GROUND_THICKNESS_M = 0.2
+"""Thickness of the ground boxes; any value well above contact penetration works."""
+FOOT_SITE_SCALE = 1.25
+"""Touch-sensor site radius over foot radius: contacts sit on the foot's surface, so the sensing
+volume must reach slightly past it."""
+HOME_PATH_LENGTH_M = -0.75
+"""Body-centre path length of the ``home`` keyframe (on the flat run-up, where the gait starts)."""
+
+
+def load_base_spec() -> mujoco.MjSpec:
+    """The base MJCF shipped in the ``wair_gym.assets`` package, as an MjSpec."""
+    xml = resources.files("wair_gym.assets").joinpath(BASE_XML)
+    if not xml.is_file():
+        raise FileNotFoundError(f"base model {BASE_XML!r} is missing from package wair_gym.assets")
+    with resources.as_file(xml) as path:
+        return mujoco.MjSpec.from_file(str(path))
+
+
+def _rod_inertia(mass_kg: float, length_m: float, radius_m: float) -> list[float]:
+    """Principal inertia of a solid cylinder along z about its centre, kg m^2."""
+    transverse = mass_kg * (3.0 * radius_m**2 + length_m**2) / 12.0
+    return [transverse, transverse, 0.5 * mass_kg * radius_m**2]
+
+
+def _add_leg(spec: mujoco.MjSpec, torso: mujoco.MjsBody, params: HuskyParams, leg: int) -> None:
+    name = LEG_NAMES[leg]
+    sy = LEG_SIGN_Y[leg]
+    husky = spec.find_default("husky")
+    visual = spec.find_default("visual")
+    collision = spec.find_default("collision")
+    foot_cls = spec.find_default("foot")
+    ranges = {
+        "HF": params.hip_frontal_range_deg,
+        "HS": params.hip_sagittal_range_deg,
+        "K": params.knee_range_deg,
+    }
+    ox, oy, oz = params.sagittal_hip_offset_m
+    hs_offset = np.array([ox, sy * oy, oz])
+    a, b, rf = params.femur_length_m, params.tibia_length_m, params.foot_radius_m
+
+    hip = torso.add_body(name=names.hip_body(name), pos=params.hip_positions_m()[leg].tolist())
+    hip.add_joint(
+        default=husky, name=names.leg_joint(name, "HF"), axis=[float(sy), 0.0, 0.0],
+        range=np.radians(ranges["HF"]).tolist(),
+    )
+    housing_len = float(np.linalg.norm(hs_offset))
+    hip.explicitinertial = True
+    hip.mass = params.hip_link_mass_kg
+    hip.ipos = (hs_offset / 2.0).tolist()
+    # The housing is a cylinder along the HF-to-HS offset (mostly lateral): its axis is body y.
+    ixx, iyy, izz = _rod_inertia(params.hip_link_mass_kg, housing_len, HOUSING_RADIUS_M)
+    hip.inertia = [ixx, izz, iyy]
+    hip.add_geom(
+        default=visual, type=mujoco.mjtGeom.mjGEOM_CYLINDER, material="housing",
+        size=[HOUSING_RADIUS_M, housing_len / 2.0, 0.0], pos=(hs_offset / 2.0).tolist(),
+        quat=[math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0],
+    )
+
+    femur = hip.add_body(name=names.femur_body(name), pos=hs_offset.tolist())
+    femur.add_joint(
+        default=husky, name=names.leg_joint(name, "HS"), axis=[0.0, 1.0, 0.0],
+        range=np.radians(ranges["HS"]).tolist(),
+    )
+    femur.explicitinertial = True
+    femur.mass = params.femur_mass_kg
+    femur.ipos = [0.0, 0.0, -a / 2.0]
+    femur.inertia = _rod_inertia(params.femur_mass_kg, a, LINK_RADIUS_M)
+    femur.add_geom(
+        default=visual, type=mujoco.mjtGeom.mjGEOM_CAPSULE, material="link",
+        size=[LINK_RADIUS_M, 0.0, 0.0], fromto=[0.0, 0.0, 0.0, 0.0, 0.0, -a],
+    )
+    femur.add_geom(
+        default=collision, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[LINK_RADIUS_M, 0.0, 0.0], fromto=[0.0, 0.0, 0.0, 0.0, 0.0, -a],
+    )
+
+    tibia = femur.add_body(name=names.tibia_body(name), pos=[0.0, 0.0, -a])
+    tibia.add_joint(
+        default=husky, name=names.leg_joint(name, "K"), axis=[0.0, 1.0, 0.0],
+        range=np.radians(ranges["K"]).tolist(),
+    )
+    tibia.explicitinertial = True
+    tibia.mass = params.tibia_mass_kg
+    tibia.ipos = [0.0, 0.0, -b / 2.0]
+    tibia.inertia = _rod_inertia(params.tibia_mass_kg, b, LINK_RADIUS_M)
+    tibia.add_geom(
+        default=visual, type=mujoco.mjtGeom.mjGEOM_CAPSULE, material="link",
+        size=[LINK_RADIUS_M, 0.0, 0.0], fromto=[0.0, 0.0, 0.0, 0.0, 0.0, -b],
+    )
+    # The shin's collision capsule stops short of the foot so that only the sphere meets the ground
+    # during stance.
+    tibia.add_geom(
+        default=collision, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[LINK_RADIUS_M, 0.0, 0.0], fromto=[0.0, 0.0, 0.0, 0.0, 0.0, -(b - rf)],
+    )
+    tibia.add_geom(
+        default=foot_cls, name=names.foot_geom(name), size=[rf, 0.0, 0.0], pos=[0.0, 0.0, -b],
+    )
+    tibia.add_site(
+        default=husky, name=names.foot_site(name), type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[FOOT_SITE_SCALE * rf, 0.0, 0.0], pos=[0.0, 0.0, -b],
+    )
+
+
+def _add_torso(
+    spec: mujoco.MjSpec, params: HuskyParams, ramp: RampConfig, body_mode: str
+) -> mujoco.MjsBody:
+    husky = spec.find_default("husky")
+    centre, pitch = standing_body_pose(params, ramp, HOME_PATH_LENGTH_M)
+    torso = spec.worldbody.add_body(name=names.TORSO_BODY, pos=centre.tolist(), quat=quat_y(pitch).tolist())
+    if body_mode == "3d":
+        torso.add_freejoint(name=names.ROOT_FREE_JOINT)
+    else:
+        # Slide refs equal the body's position, so qpos of root_x/root_z is the world x/z of the
+        # body centre and qpos0 is the home pose.
+        x_name, z_name, pitch_name = names.ROOT_SAGITTAL_JOINTS
+        for jname, axis, ref in ((x_name, [1, 0, 0], centre[0]), (z_name, [0, 0, 1], centre[2])):
+            torso.add_joint(
+                name=jname, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis, ref=float(ref),
+                limited=False, armature=0.0, damping=0.0,
+            )
+        torso.add_joint(
+            name=pitch_name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0], ref=pitch,
+            limited=False, armature=0.0, damping=0.0,
+        )
+    torso.explicitinertial = True
+    torso.mass = params.body_mass_kg
+    torso.ipos = list(params.com_offset_m)
+    torso.inertia = list(params.body_inertia_kgm2)
+
+    half = [params.hip_x_m, params.hip_y_m, params.torso_height_m / 2.0]
+    box_pos = [0.0, 0.0, params.torso_height_m / 2.0]  # lower face on the hip plane
+    torso.add_geom(
+        default=spec.find_default("visual"), type=mujoco.mjtGeom.mjGEOM_BOX, size=half,
+        pos=box_pos, material="carbon",
+    )
+    torso.add_geom(
+        default=spec.find_default("collision"), name=names.TORSO_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_BOX, size=half, pos=box_pos,
+    )
+    torso.add_site(default=husky, name=names.TORSO_SITE, size=[0.01, 0.0, 0.0])
+    torso.add_site(default=husky, name=names.IMU_SITE, size=[0.01, 0.0, 0.0])
+    for edf, pos in zip(EDF_NAMES, params.edf_positions_m, strict=True):
+        # Sites keep the torso's axes: the three thrust components act along body x, y, z.
+        torso.add_site(default=husky, name=names.edf_site(edf), pos=list(pos), size=[0.01, 0, 0])
+        torso.add_geom(
+            default=spec.find_default("visual"), type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            material="edf", size=[EDF_DUCT_RADIUS_M, 0.02, 0.0], pos=list(pos),
+        )
+    return torso
+
+
+def _add_ground(spec: mujoco.MjSpec, ramp: RampConfig) -> None:
+    ground = spec.find_default("ground")
+    t = GROUND_THICKNESS_M
+    half_w = ramp.width_m / 2.0
+    friction = [ramp.mu, 0.005, 0.0001]
+    spec.worldbody.add_geom(
+        default=ground, name=names.GROUND_FLAT_GEOM, material="ground", friction=friction,
+        size=[ramp.flat_length_m / 2.0, half_w, t / 2.0],
+        pos=[ramp.slope_start_m - ramp.flat_length_m / 2.0, 0.0, -t / 2.0],
+    )
+    # The incline box's top face runs from (slope_start_m, 0) up to the slope end; the box is
+    # rotated about +y by -slope so its x axis is the slope tangent.
+    alpha = ramp.slope_rad
+    mid_top = ramp.surface_point(ramp.slope_length_m / 2.0)
+    centre = mid_top - ramp.slope_normal * (t / 2.0)
+    spec.worldbody.add_geom(
+        default=ground, name=names.GROUND_INCLINE_GEOM, material="incline", friction=friction,
+        size=[ramp.slope_length_m / 2.0, half_w, t / 2.0], pos=centre.tolist(),
+        quat=quat_y(-alpha).tolist(),
+    )
+    top = ramp.surface_point(ramp.slope_length_m)
+    spec.worldbody.add_geom(
+        default=ground, name=names.GROUND_PLATEAU_GEOM, material="ground", friction=friction,
+        size=[PLATEAU_LENGTH_M / 2.0, half_w, t / 2.0],
+        pos=[top[0] + PLATEAU_LENGTH_M / 2.0, 0.0, top[2] - t / 2.0],
+    )
+
+
+def _add_actuators(spec: mujoco.MjSpec, params: HuskyParams) -> None:
+    ranges = (params.hip_frontal_range_deg, params.hip_sagittal_range_deg, params.knee_range_deg)
+    tau = params.joint_torque_limit_Nm
+    for leg in LEG_NAMES:
+        for kind, rng in zip(names.LEG_JOINT_KINDS, ranges, strict=True):
+            act = spec.add_actuator(
+                name=names.leg_actuator(leg, kind), target=names.leg_joint(leg, kind),
+                trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            )
+            act.set_to_position(kp=params.joint_kp_Nm_per_rad, kv=params.joint_kd_Nms_per_rad)
+            act.ctrllimited = True
+            act.ctrlrange = np.radians(rng).tolist()
+            act.forcelimited = True
+            act.forcerange = [-tau, tau]
+    f_max = params.max_thrust_per_edf_N
+    for edf in EDF_NAMES:
+        for axis_i, axis in enumerate(names.THRUST_AXES):
+            act = spec.add_actuator(
+                name=names.thrust_actuator(edf, axis), target=names.edf_site(edf),
+                trntype=mujoco.mjtTrn.mjTRN_SITE,
+            )
+            act.set_to_motor()
+            gear = [0.0] * 6
+            gear[axis_i] = 1.0
+            act.gear = gear
+            # filterexact is MuJoCo's first-order filter integrated exactly, so the spool-up lag is
+            # the same whatever the timestep.
+            act.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
+            dynprm = np.zeros(10)
+            dynprm[0] = params.edf_time_constant_s
+            act.dynprm = dynprm.tolist()
+            act.ctrllimited = True
+            act.ctrlrange = [-f_max, f_max]
+
+
+def _add_sensors(spec: mujoco.MjSpec) -> None:
+    site = mujoco.mjtObj.mjOBJ_SITE
+    sens = mujoco.mjtSensor
+    spec.add_sensor(name=names.GYRO_SENSOR, type=sens.mjSENS_GYRO, objtype=site,
+                    objname=names.IMU_SITE)
+    spec.add_sensor(name=names.ACCEL_SENSOR, type=sens.mjSENS_ACCELEROMETER, objtype=site,
+                    objname=names.IMU_SITE)
+    spec.add_sensor(name=names.QUAT_SENSOR, type=sens.mjSENS_FRAMEQUAT, objtype=site,
+                    objname=names.IMU_SITE)
+    spec.add_sensor(name=names.LINVEL_SENSOR, type=sens.mjSENS_FRAMELINVEL, objtype=site,
+                    objname=names.TORSO_SITE)
+    for leg in LEG_NAMES:
+        spec.add_sensor(name=names.touch_sensor(leg), type=sens.mjSENS_TOUCH, objtype=site,
+                        objname=names.foot_site(leg))
+
+
+def _add_home_key(spec: mujoco.MjSpec, params: HuskyParams, ramp: RampConfig) -> None:
+    """The ``home`` keyframe: standing at the nominal leg length on the flat run-up, at rest, the
+    leg servos' targets gravity-compensated (see :func:`wair_gym.model.poses.hold_targets`)."""
+    model = spec.compile()
+    index = ModelIndex.from_model(model, require_home=False)
+    data = mujoco.MjData(model)
+    centre, pitch = standing_body_pose(params, ramp, HOME_PATH_LENGTH_M)
+    data.qpos[index.root_qpos_adr] = root_qpos(index.body_mode, centre, pitch)
+    data.qpos[index.leg_qpos_adr] = LegKinematics(params).standing_angles_rad()
+    data.ctrl[index.leg_actuators] = hold_targets(model, data, index)
+    spec.add_key(name=names.HOME_KEY, qpos=data.qpos.tolist(), ctrl=data.ctrl.tolist())
+
+
+def build_spec(
+    params: HuskyParams | None = None,
+    ramp: RampConfig | None = None,
+    body_mode: str = "3d",
+) -> mujoco.MjSpec:
+    """The Husky Carbon ramp scene as an editable MjSpec.
+
+    :param params: robot parameters (default ``HuskyParams()``).
+    :param ramp: ramp geometry and friction (default ``RampConfig()``).
+    :param body_mode: ``"3d"`` (free torso) or ``"sagittal"`` (torso on slide-x, slide-z, hinge-y).
+    """
+    check_choice("body_mode", body_mode, names.BODY_MODES)
+    params = HuskyParams() if params is None else params
+    ramp = RampConfig() if ramp is None else ramp
+    spec = load_base_spec()
+    spec.modelname = f"husky_carbon_ramp_{body_mode}"
+    torso = _add_torso(spec, params, ramp, body_mode)
+    for leg in range(len(LEG_NAMES)):
+        _add_leg(spec, torso, params, leg)
+    _add_ground(spec, ramp)
+    _add_actuators(spec, params)
+    _add_sensors(spec)
+    _add_home_key(spec, params, ramp)
+    return spec
+
+
+def build_model(
+    params: HuskyParams | None = None,
+    ramp: RampConfig | None = None,
+    body_mode: str = "3d",
+) -> mujoco.MjModel:
+    """Compiled :func:`build_spec`."""
+    return build_spec(params, ramp, body_mode).compile()
+
+
+def export_mjcf(spec: mujoco.MjSpec, path: str | os.PathLike[str] | None = None) -> str:
+    """MJCF text of a built scene, to read or load elsewhere; also written to ``path`` if given
+    (atomically: a temporary file in the same folder, then a rename). MuJoCo writes numbers with
+    6 significant digits, so a model compiled from the text matches the spec to about 1e-6."""
+    spec.compile()  # to_xml needs a compiled spec
+    xml = spec.to_xml()
+    if path is not None:
+        target = Path(path)
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(xml)
+            os.replace(tmp, target)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    return xml
