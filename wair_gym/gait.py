@@ -136,9 +136,9 @@ def rot_y(angle_rad: float) -> np.ndarray:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def _smoothstep5(x: float) -> float:
+def _smoothstep5(x: np.ndarray) -> np.ndarray:
     """Quintic smoothstep: 0 below 0, 1 above 1, zero first and second derivatives at both ends."""
-    x = min(max(x, 0.0), 1.0)
+    x = np.clip(x, 0.0, 1.0)
     return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
 
 
@@ -221,8 +221,8 @@ class TrotGait:
         corner_flat = -h * math.tan(0.5 * a)
         top = self.ramp.slope_length_m - 2.0 * h * math.tan(0.5 * a)
         sig = np.arange(-self.ramp.flat_length_m - 2.0, self.ramp.slope_length_m + 4.0, 1e-3)
-        up = np.array([_smoothstep5((s - corner_flat + w) / (2.0 * w)) for s in sig])
-        down = np.array([_smoothstep5((s - corner_flat - top + w) / (2.0 * w)) for s in sig])
+        up = _smoothstep5((sig - corner_flat + w) / (2.0 * w))
+        down = _smoothstep5((sig - corner_flat - top + w) / (2.0 * w))
         theta = a * (up - down)
         dx, dz = np.cos(theta), np.sin(theta)
         step = np.diff(sig)
@@ -275,22 +275,29 @@ class TrotGait:
         """Ground path length of the point where the body's down axis through ``point`` meets the
         ground (the footprint of a hip)."""
         down = -rot_y(pitch_rad)[:, 2]
-        p = np.asarray(point, dtype=float)
-
-        def above(lam: float) -> float:
-            q = p + lam * down
-            return float(q[2] - self.ramp.height_m(q[0]))
-
-        lo, hi = 0.0, 2.0
-        if above(lo) <= 0.0:
-            return self.ramp.path_length_m(float(p[0]))
-        for _ in range(40):
-            mid = 0.5 * (lo + hi)
-            if above(mid) > 0.0:
-                lo = mid
-            else:
-                hi = mid
-        return self.ramp.path_length_m(float((p + lo * down)[0]))
+        px, pz = float(point[0]), float(point[2])
+        dx, dz = float(down[0]), float(down[2])
+        r = self.ramp
+        x0, xe = r.slope_start_m, r.slope_end_x_m
+        m = math.tan(r.slope_rad)
+        # The ground is three lines z = slope * x + offset over x-ranges; the footprint is the
+        # nearest crossing of the ray p + lam * down (lam >= 0) inside its line's range.
+        best = math.inf
+        for slope, offset, lo, hi in (
+            (0.0, 0.0, -math.inf, x0),
+            (m, -m * x0, x0, xe),
+            (0.0, float(r.height_m(xe)), xe, math.inf),
+        ):
+            den = dz - slope * dx
+            if abs(den) < 1e-12:
+                continue
+            lam = (slope * px + offset - pz) / den
+            x = px + lam * dx
+            if lam >= 0.0 and lo - 1e-12 <= x <= hi + 1e-12:
+                best = min(best, lam)
+        if not math.isfinite(best):  # the point is under the ground: use the point itself
+            return r.path_length_m(px)
+        return r.path_length_m(px + best * dx)
 
     def hip_path_length_m(self, leg: int, t_s: float) -> float:
         """Reference ground path length below a leg's hip-sagittal joint at ``t_s``."""

@@ -69,8 +69,11 @@ class RampConfig:
 
     def height_m(self, x: float | np.ndarray) -> float | np.ndarray:
         """Ground height under world x (the incline's top edge continues as a plateau)."""
-        xs = np.clip(np.asarray(x, dtype=float), self.slope_start_m, self.slope_end_x_m)
-        h = (xs - self.slope_start_m) * math.tan(self.slope_rad)
+        if isinstance(x, float | int):  # scalar fast path: this sits in per-step loops
+            xs = min(max(float(x), self.slope_start_m), self.slope_end_x_m)
+            return (xs - self.slope_start_m) * math.tan(self.slope_rad)
+        xa = np.clip(np.asarray(x, dtype=float), self.slope_start_m, self.slope_end_x_m)
+        h = (xa - self.slope_start_m) * math.tan(self.slope_rad)
         return float(h) if np.ndim(h) == 0 else h
 
     def on_incline(self, x: float | np.ndarray) -> bool | np.ndarray:

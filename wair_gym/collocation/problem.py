@@ -52,6 +52,8 @@ solver, and a warm start passes on the multipliers of the rows two horizons shar
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import itertools
 import math
 import time
@@ -68,7 +70,7 @@ from wair_gym.collocation.hermite_simpson import (
     hermite_state,
     simpson_quadrature,
 )
-from wair_gym.gait import GaitPlan, TrotGait
+from wair_gym.gait import GaitPlan, TrotConfig, TrotGait
 from wair_gym.hrom.dynamics import N_LEGS, HromSagittal
 from wair_gym.hrom.kinematics import sagittal_hip_from_com_m
 from wair_gym.params import GRAVITY_MPS2, HuskyParams
@@ -209,6 +211,34 @@ def scenario_data(gait: TrotGait, grid: TimeGrid) -> ScenarioData:
         normal=pm.foot_normal.copy(),
         foot_centre_knots_m=pk.foot_pos_m + r * pk.foot_normal,
         foot_centre_mids_m=pm.foot_pos_m + r * pm.foot_normal,
+    )
+
+
+def with_current_contacts(data: ScenarioData, contacts_m: np.ndarray) -> ScenarioData:
+    """``data`` with the feet that stand at the horizon start pinned where they really are.
+
+    A receding-horizon controller starts from a measured state whose stance feet stand where the
+    closed-loop trot put them, not on the open-loop plan's footholds. ``contacts_m`` (4, 3) holds
+    measured contact points (NaN rows: keep the plan); each finite row replaces that leg's foothold
+    over its first stance block of the horizon.
+    """
+    c = np.asarray(contacts_m, dtype=float)
+    if c.shape != (N_LEGS, 3):
+        raise ValueError(f"current contacts must have shape ({N_LEGS}, 3), got {c.shape}")
+    stance = data.grid.interval_stance
+    contact = data.contact_m.copy()
+    knots = data.foot_centre_knots_m.copy()
+    mids = data.foot_centre_mids_m.copy()
+    for leg in range(N_LEGS):
+        if not np.all(np.isfinite(c[leg])) or not stance[0, leg]:
+            continue
+        end = int(np.argmin(stance[:, leg])) if not stance[:, leg].all() else stance.shape[0]
+        offset = data.foot_centre_mids_m[0, leg] - data.contact_m[0, leg]  # foot radius x normal
+        contact[:end, leg] = c[leg]
+        mids[:end, leg] = c[leg] + offset
+        knots[: end + 1, leg] = c[leg] + offset
+    return dataclasses.replace(
+        data, contact_m=contact, foot_centre_knots_m=knots, foot_centre_mids_m=mids
     )
 
 
@@ -819,7 +849,7 @@ class CollocationResult:
     def model(self) -> HromSagittal:
         """The sagittal HROM of these parameters (built once)."""
         if self._model is None:
-            self._model = HromSagittal(self.params)
+            self._model = _hrom(self.params)
         return self._model
 
     @property
@@ -1121,10 +1151,23 @@ class CollocationProblem:
         return np.asarray(self.nlp.g_fun(z, self.p)).ravel()
 
 
+@functools.lru_cache(maxsize=8)
+def _hrom(params: HuskyParams) -> HromSagittal:
+    """One compiled HROM per parameter set: a receding-horizon controller solves many times."""
+    return HromSagittal(params)
+
+
+@functools.lru_cache(maxsize=8)
+def _gait(params: HuskyParams, ramp: RampConfig, trot: TrotConfig) -> TrotGait:
+    """One gait per scenario (building its body path costs milliseconds per solve)."""
+    return TrotGait(params, ramp, trot)
+
+
 def build_problem(
     config: CollocationConfig | None = None,
     initial_state: np.ndarray | None = None,
     params: HuskyParams | None = None,
+    current_contacts_m: np.ndarray | None = None,
 ) -> CollocationProblem:
     """Check the scenario, sample the gait on the knots and transcribe the NLP (reusing a cached
     symbolic NLP of the same structure).
@@ -1144,10 +1187,12 @@ def build_problem(
             check_finite(f"initial_state[{name}]", v)
     t_build = time.perf_counter()
     ramp = cfg.ramp_config()
-    gait = TrotGait(p, ramp, cfg.trot_config())
-    model = HromSagittal(p)
+    gait = _gait(p, ramp, cfg.trot_config())
+    model = _hrom(p)
     grid = build_time_grid(gait, cfg.start_time_s, cfg.end_time_s, int(cfg.n_intervals))
     data = scenario_data(gait, grid)
+    if current_contacts_m is not None:
+        data = with_current_contacts(data, current_contacts_m)
     key = _structure_key(grid, cfg, p)
     nlp = _NLP_CACHE.get(key)
     if nlp is None:
@@ -1183,6 +1228,7 @@ def solve_collocation(
     warm_start: CollocationResult | None = None,
     initial_state: np.ndarray | None = None,
     params: HuskyParams | None = None,
+    current_contacts_m: np.ndarray | None = None,
 ) -> CollocationResult:
     """Solve the collocation problem of ``config`` over its horizon with IPOPT.
 
@@ -1193,11 +1239,13 @@ def solve_collocation(
     :param initial_state: (6,) COM state [x, z, pitch, vx, vz, pitch_rate] at the horizon start
         (``config.start_time_s``); default: the body reference there.
     :param params: robot parameters (``config.thrust_to_weight`` overrides theirs).
+    :param current_contacts_m: (4, 3) measured contact points of the feet standing at the horizon
+        start (NaN rows keep the plan's footholds); see :func:`with_current_contacts`.
     :raises InfeasibleScenarioError: before any solving, if the statics of the slope rule it out.
     :returns: the result, also when IPOPT fails (``converged`` False, ``message`` says why).
     """
     t_build = time.perf_counter()
-    prob = build_problem(config, initial_state, params)
+    prob = build_problem(config, initial_state, params, current_contacts_m)
     nlp, data = prob.nlp, prob.data
     args: dict[str, Any] = {
         "p": prob.p, "lbx": prob.lbx, "ubx": prob.ubx, "lbg": prob.lbg, "ubg": prob.ubg
