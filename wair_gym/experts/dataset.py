@@ -69,6 +69,9 @@ class ExpertDataset:
     """(N,) bool: True at the first step of every episode."""
     metadata: dict[str, Any] = field(default_factory=dict)
     """Environment id and kwargs, config hash, spaces, expert and solver settings, version."""
+    executed_actions: np.ndarray | None = None
+    """(N, act_dim) float32: the action actually executed (label plus exploration noise);
+    None means the labels were executed. Replaying these reproduces the observations."""
 
     def __post_init__(self) -> None:
         n = len(self.observations)
@@ -80,6 +83,11 @@ class ExpertDataset:
                 raise ValueError(
                     f"dataset field {name} has {len(arr)} rows, observations have {n}"
                 )
+        if self.executed_actions is not None and self.executed_actions.shape != self.actions.shape:
+            raise ValueError(
+                f"dataset executed_actions has shape {self.executed_actions.shape}, actions "
+                f"{self.actions.shape}"
+            )
         if self.observations.ndim != 2 or self.actions.ndim != 2:
             raise ValueError("dataset observations and actions must be 2-D (N, dim)")
         if n and not self.episode_starts[0]:
@@ -113,7 +121,13 @@ class ExpertDataset:
             self.rewards[idx],
             self.episode_starts[idx],
             dict(self.metadata),
+            None if self.executed_actions is None else self.executed_actions[idx],
         )
+
+    @property
+    def actions_executed(self) -> np.ndarray:
+        """The actions the environment received."""
+        return self.actions if self.executed_actions is None else self.executed_actions
 
     def split(self, val_fraction: float, seed: int) -> tuple[ExpertDataset, ExpertDataset]:
         """Split by whole episodes (at least one in each part)."""
@@ -136,6 +150,7 @@ class ExpertDataset:
             np.concatenate([p.rewards for p in parts]).astype(np.float32),
             np.concatenate([p.episode_starts for p in parts]).astype(bool),
             metadata,
+            np.concatenate([p.actions_executed for p in parts]).astype(np.float32),
         )
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -150,6 +165,7 @@ class ExpertDataset:
                     actions=self.actions.astype(np.float32),
                     rewards=self.rewards.astype(np.float32),
                     episode_starts=self.episode_starts.astype(bool),
+                    executed_actions=self.actions_executed.astype(np.float32),
                     metadata=np.array(meta),
                 )
 
@@ -167,6 +183,7 @@ class ExpertDataset:
                 if missing:
                     raise ValueError(f"expert dataset {str(p)!r} lacks arrays {missing}")
                 arrays = {k: z[k] for k in _ARRAYS}
+                executed = z["executed_actions"] if "executed_actions" in z.files else None
                 meta = json.loads(str(z["metadata"]))
         except (zipfile.BadZipFile, EOFError, OSError, json.JSONDecodeError) as exc:
             raise ValueError(f"expert dataset {str(p)!r} is truncated or corrupt: {exc}") from exc
@@ -180,7 +197,7 @@ class ExpertDataset:
                 f"expert dataset {str(p)!r} has schema_version {version!r}; this version of "
                 f"wair-gym reads {SCHEMA_VERSION}"
             )
-        ds = cls(metadata=meta, **arrays)
+        ds = cls(metadata=meta, executed_actions=executed, **arrays)
         if env is not None:
             ds.check_matches(env)
         return ds
