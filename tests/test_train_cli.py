@@ -12,12 +12,12 @@ from pathlib import Path
 import pytest
 import yaml
 
+from wair_gym.field_docs import field_docs
 from wair_gym.training.cli import build_parser, config_from_args, main
 from wair_gym.training.config import (
     BCConfig,
     PPOConfig,
     TrainConfig,
-    field_docs,
     load_config,
     save_config,
 )

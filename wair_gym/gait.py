@@ -28,6 +28,7 @@ import numpy as np
 
 from wair_gym._validation import check_positive, check_range
 from wair_gym.params import TROT_PAIRS, HuskyParams
+from wair_gym.rotations import rot_y
 from wair_gym.terrain import RampConfig
 
 _DIFF_STEP_S = 1e-4
@@ -128,12 +129,6 @@ class GaitPlan:
         """Arrays keyed for ``np.savez``."""
         fields = dataclasses.fields(self)
         return {prefix + f.name: np.asarray(getattr(self, f.name)) for f in fields}
-
-
-def rot_y(angle_rad: float) -> np.ndarray:
-    """Rotation matrix about +y."""
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
 def _smoothstep5(x: np.ndarray) -> np.ndarray:

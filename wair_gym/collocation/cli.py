@@ -7,20 +7,18 @@ Exit codes: 0 converged; 1 the solver failed (summary.json says why); 2 bad comm
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
-import inspect
-import itertools
 import sys
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from wair_gym.atomic import atomic_write_report_json
 from wair_gym.collocation.config import CollocationConfig
-from wair_gym.collocation.io import atomic_write_json
 from wair_gym.collocation.output import config_document, save_result
 from wair_gym.collocation.problem import InfeasibleScenarioError, solve_collocation
+from wair_gym.field_docs import field_docs
 
 EXIT_OK = 0
 EXIT_SOLVER_FAILED = 1
@@ -30,23 +28,6 @@ EXIT_ERROR = 4
 
 _CLI_PRINT_LEVEL = 5
 """The command line prints IPOPT's iteration lines unless told otherwise."""
-
-
-def _field_docs(cls: type) -> dict[str, str]:
-    """The docstring under each dataclass field, for --help."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    docs: dict[str, str] = {}
-    for prev, node in itertools.pairwise(body):
-        if (
-            isinstance(prev, ast.AnnAssign)
-            and isinstance(prev.target, ast.Name)
-            and isinstance(node, ast.Expr)
-            and isinstance(node.value, ast.Constant)
-            and isinstance(node.value.value, str)
-        ):
-            docs[prev.target.id] = " ".join(node.value.value.split())
-    return docs
 
 
 def _flag(name: str) -> str:
@@ -65,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--no-figures", action="store_true", help="skip the matplotlib figures (faster)"
     )
-    docs = _field_docs(CollocationConfig)
+    docs = field_docs(CollocationConfig)
     defaults = CollocationConfig()
     for f in dataclasses.fields(CollocationConfig):
         help_text = docs.get(f.name, "")
@@ -138,7 +119,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     params = config.husky_params()
     try:
-        atomic_write_json(out / "config.json", config_document(config, params))
+        atomic_write_report_json(out / "config.json", config_document(config, params))
         print(
             f"wair-collocate: slope {config.slope_deg:g} deg, mu {config.mu:g}, "
             f"{config.duration_s:g} s, ~{config.n_intervals} intervals; building and solving",
@@ -147,11 +128,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         result = solve_collocation(config, params=params)
     except InfeasibleScenarioError as exc:
         print(f"wair-collocate: refused before solving: {exc}", file=sys.stderr)
-        atomic_write_json(out / "summary.json", _failure_summary(config, str(exc), refused=True))
+        atomic_write_report_json(out / "summary.json", _failure_summary(config, str(exc), refused=True))
         return EXIT_REFUSED
     except Exception as exc:  # report, never a bare traceback
         print(f"wair-collocate: error: {exc}", file=sys.stderr)
-        atomic_write_json(
+        atomic_write_report_json(
             out / "summary.json",
             _failure_summary(config, f"{type(exc).__name__}: {exc}",
                              traceback=traceback.format_exc()),
@@ -169,7 +150,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         summary = save_result(result, out, figures=not args.no_figures)
     except Exception as exc:
         print(f"wair-collocate: error while writing results: {exc}", file=sys.stderr)
-        atomic_write_json(
+        atomic_write_report_json(
             out / "summary.json",
             _failure_summary(config, f"writing results failed: {type(exc).__name__}: {exc}",
                              solver_status=result.return_status),

@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 
+from wair_gym.atomic import atomic_savez, atomic_write_report_json
 from wair_gym.collocation.analysis import leg_states, no_thrust_grfs, summarize
 from wair_gym.collocation.config import CollocationConfig
-from wair_gym.collocation.io import atomic_savez, atomic_write_json
 from wair_gym.collocation.problem import STATE_NAMES, CollocationResult
 from wair_gym.gait import TrotGait
 from wair_gym.hrom.dynamics import N_LEGS, wrench_world_to_body
@@ -63,12 +63,12 @@ def save_result(
     """Write every result file into ``out_dir`` (atomically); returns the summary."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "config.json", config_document(result.config, result.params))
+    atomic_write_report_json(out / "config.json", config_document(result.config, result.params))
     summary = summarize(result)
     atomic_savez(out / "solution.npz", solution_arrays(result))
     if figures:
         from wair_gym.collocation.plots import plot_all
 
         summary["figures"] = [p.name for p in plot_all(result, out)]
-    atomic_write_json(out / "summary.json", summary)
+    atomic_write_report_json(out / "summary.json", summary)
     return summary

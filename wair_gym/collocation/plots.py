@@ -11,13 +11,13 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
 
+from wair_gym.atomic import atomic_savefig
 from wair_gym.collocation.analysis import (
     NoThrustGrfs,
     friction_usage,
     no_thrust_grfs,
     stance_samples,
 )
-from wair_gym.collocation.io import atomic_savefig
 from wair_gym.collocation.problem import CollocationResult
 from wair_gym.hrom.dynamics import N_LEGS, wrench_world_to_body
 from wair_gym.params import LEG_NAMES

@@ -28,24 +28,7 @@ import numpy as np
 
 from wair_gym._validation import check_positive
 from wair_gym.params import HuskyParams
-
-
-def rot_x(a: float) -> np.ndarray:
-    """Rotation by ``a`` radians about x."""
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(a: float) -> np.ndarray:
-    """Rotation by ``a`` radians about y (positive turns +x towards -z)."""
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_z(a: float) -> np.ndarray:
-    """Rotation by ``a`` radians about z."""
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+from wair_gym.rotations import rot_x, rot_y, rot_z
 
 
 def rotation_matrix(euler_rad: np.ndarray) -> np.ndarray:

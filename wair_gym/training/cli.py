@@ -22,6 +22,7 @@ import typing
 from pathlib import Path
 from typing import Any
 
+from wair_gym.field_docs import field_docs
 from wair_gym.training.config import (
     ACTIVATIONS,
     DEVICES,
@@ -31,7 +32,6 @@ from wair_gym.training.config import (
     PPOConfig,
     TrainConfig,
     check_field,
-    field_docs,
     load_config,
 )
 

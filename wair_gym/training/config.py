@@ -8,15 +8,11 @@ saved as YAML beside its results and can be loaded back with :func:`load_config`
 
 from __future__ import annotations
 
-import ast
 import dataclasses
-import inspect
-import itertools
 import math
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from functools import cache
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -349,24 +345,6 @@ def check_field(cls: type, field_name: str, value: Any, name: str) -> Any:
     """Check one value with the rule of ``cls.field_name``, naming it ``name`` in errors (the CLI
     passes its flag)."""
     return cls._RULES[field_name](name, value)  # type: ignore[attr-defined]
-
-
-@cache
-def field_docs(cls: type) -> dict[str, str]:
-    """The one-line docstrings under each field of a dataclass, read from its source."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    docs: dict[str, str] = {}
-    for stmt, nxt in itertools.pairwise(body):
-        if (
-            isinstance(stmt, ast.AnnAssign)
-            and isinstance(stmt.target, ast.Name)
-            and isinstance(nxt, ast.Expr)
-            and isinstance(nxt.value, ast.Constant)
-            and isinstance(nxt.value.value, str)
-        ):
-            docs[stmt.target.id] = " ".join(nxt.value.value.split())
-    return docs
 
 
 def save_config(config: TrainConfig, path: str | os.PathLike[str]) -> Path:

@@ -1,0 +1,27 @@
+"""Read the one-line docstrings under dataclass fields: our configs document each field once,
+and the command lines use that text as their --help."""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import itertools
+from functools import cache
+
+
+@cache
+def field_docs(cls: type) -> dict[str, str]:
+    """The one-line docstrings under each field of a dataclass, read from its source."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for stmt, nxt in itertools.pairwise(body):
+        if (
+            isinstance(stmt, ast.AnnAssign)
+            and isinstance(stmt.target, ast.Name)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        ):
+            docs[stmt.target.id] = " ".join(nxt.value.value.split())
+    return docs
