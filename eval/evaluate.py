@@ -1,0 +1,15 @@
+"""Seeded comparison of the baselines and a trained policy (the ``wair-eval`` command).
+
+    python eval/evaluate.py --controller none collocation mpc --slope-deg 30 --mu 0.35 \
+        --episodes 5 --seed 0 --out results/eval
+    python eval/evaluate.py --controller collocation policy --policy runs/bc_ppo --out results/eval
+
+Every option is described by ``--help``; see wair_gym.evaluation for the Python API.
+"""
+
+import sys
+
+from wair_gym.evaluation.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,55 @@
+"""wair-eval: seeded baseline episodes and the metrics file."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from wair_gym.evaluation.cli import main
+from wair_gym.evaluation.metrics import METRIC_NAMES
+
+
+def test_eval_writes_metrics_for_every_controller(tmp_path: Path) -> None:
+    out = tmp_path / "eval"
+    proc = subprocess.run(
+        [sys.executable, "-m", "wair_gym.evaluation.cli", "--controller", "none", "collocation",
+         "--slope-deg", "10", "--episodes", "2", "--seed", "0", "--out", str(out), "--quiet"],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) == {"none", "collocation"}
+    for name in ("none", "collocation"):
+        assert set(METRIC_NAMES) <= set(metrics[name])
+        for m in METRIC_NAMES:
+            assert {"mean", "std"} <= set(metrics[name][m])
+    # 10 degrees, mu 0.35: friction alone holds, both succeed; only collocation spends thrust.
+    assert metrics["none"]["success_rate"]["mean"] == 1.0
+    assert metrics["none"]["thrust_energy"]["mean"] == 0.0
+    assert (out / "comparison.png").stat().st_size > 10_000
+    assert "success_rate" in proc.stdout
+
+
+def test_same_seed_same_metrics(tmp_path: Path) -> None:
+    args = ["--controller", "none", "--slope-deg", "30", "--episodes", "2", "--quiet"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert main([*args, "--out", str(tmp_path / "b")]) == 0
+    a = json.loads((tmp_path / "a" / "episodes.json").read_text())
+    b = json.loads((tmp_path / "b" / "episodes.json").read_text())
+    assert a == b
+
+
+@pytest.mark.parametrize(
+    ("argv", "name"),
+    [(["--controller", "oracle"], "oracle"), (["--episodes", "0"], "--episodes"),
+     (["--mu", "-1"], "--mu"), (["--controller", "policy"], "--policy"),
+     (["--slope-deg", "90"], "--slope-deg")],
+)
+def test_bad_flags_exit_2(argv: list[str], name: str, tmp_path: Path,
+                          capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*argv, "--out", str(tmp_path)]) == 2
+    assert name in capsys.readouterr().err
