@@ -14,7 +14,7 @@ from gymnasium import spaces
 
 from wair_gym._validation import check_choice, check_range
 from wair_gym.control.trot import TrotController
-from wair_gym.envs.contacts import FootContacts, foot_contacts
+from wair_gym.envs.contacts import FootContacts, FootContactSensor
 from wair_gym.envs.rewards import (
     REWARD_TERMS,
     RewardParams,
@@ -365,6 +365,9 @@ class WairHuskyEnv(gym.Env):
             np.flatnonzero(self.model.geom_bodyid == self.index.torso_body).tolist()
         )
         self._ground_geoms = set(self.index.ground_geoms.tolist())
+        self._contact_sensor = FootContactSensor(
+            self.model, self.index.foot_geoms, self.index.ground_geoms
+        )
         if getattr(self, "_renderer", None) is not None:
             self._renderer.close()
             self._renderer = None
@@ -506,9 +509,7 @@ class WairHuskyEnv(gym.Env):
             )
         mujoco.mj_forward(self.model, self.data)
         self._warnings_seen = self._warning_counts()
-        self._contacts = foot_contacts(
-            self.model, self.data, self.index.foot_geoms, self.index.ground_geoms
-        )
+        self._contacts = self._contact_sensor.read(self.data)
         obs = self._observation()
         self._last_obs = obs
         return obs, self._info(np.zeros(6), False, False, False, False, dict.fromkeys(REWARD_TERMS, 0.0))
@@ -569,9 +570,7 @@ class WairHuskyEnv(gym.Env):
             info = self._info(np.zeros(6), saturated, True, False, False, terms)
             return self._last_obs.copy(), 0.0, True, False, info
 
-        self._contacts = c = foot_contacts(
-            self.model, self.data, self.index.foot_geoms, self.index.ground_geoms
-        )
+        self._contacts = c = self._contact_sensor.read(self.data)
         stance_plan = self.gait.stance(self._time_s - 0.5 * self.dt)
         stance = stance_plan & c.in_contact
         self._stance = stance

@@ -133,15 +133,11 @@ def applied_wrench(
     """
     com = data.xipos[index.torso_body]
     body_rot = data.xmat[index.torso_body].reshape(3, 3)
-    acts = index.thrust_actuators  # (4, 3): EDF x body axis
-    force = data.actuator_force[acts]
-    gear = model.actuator_gear[acts]  # (4, 3, 6): force and torque along the site's axes
+    acts = index.thrust_actuators  # (4, 3): EDF x thrust axis
+    # Per EDF, the thrust in its site frame is the sum over its three actuators of force x gear.
+    f_site = np.einsum("ea,eaj->ej", data.actuator_force[acts], model.actuator_gear[acts, :3])
     site_rot = data.site_xmat[index.edf_sites].reshape(-1, 3, 3)
-    f_site = np.einsum("ea,eak->ek", force, gear[:, :, :3])
-    m_site = np.einsum("ea,eak->ek", force, gear[:, :, 3:])
     f_world = np.einsum("eij,ej->ei", site_rot, f_site)
-    m_world = np.einsum("eij,ej->ei", site_rot, m_site)
-    lever = data.site_xpos[index.edf_sites] - com
-    force_total = f_world.sum(axis=0)
-    moment_total = np.cross(lever, f_world).sum(axis=0) + m_world.sum(axis=0)
-    return np.concatenate([body_rot.T @ force_total, body_rot.T @ moment_total])
+    force = f_world.sum(axis=0)
+    moment = np.cross(data.site_xpos[index.edf_sites] - com, f_world).sum(axis=0)
+    return np.concatenate([body_rot.T @ force, body_rot.T @ moment])
