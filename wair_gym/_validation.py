@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
+from typing import Any, TypeVar
+
+T = TypeVar("T")
 
 
 def check_finite(name: str, value: float) -> float:
@@ -50,3 +54,19 @@ def check_choice(name: str, value: object, allowed: Iterable[object]) -> object:
     if value not in choices:
         raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}")
     return value
+
+
+def dataclass_from_mapping(cls: type[T], value: Mapping[str, Any] | T | None, what: str) -> T:
+    """An instance of the dataclass ``cls`` from a partial mapping of its fields (lists become
+    tuples), the instance itself, or None for the defaults. An unknown key is a ValueError naming
+    ``what`` and the allowed keys, so a typo never silently drops a setting."""
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = set(value) - names  # type: ignore[arg-type]
+    if unknown:
+        raise ValueError(f"{what} has unknown keys {sorted(unknown)}; allowed: {sorted(names)}")
+    items = value.items()  # type: ignore[union-attr]
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in items})

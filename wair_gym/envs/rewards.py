@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from wair_gym._validation import check_finite, check_range
+from wair_gym._validation import check_finite, check_range, dataclass_from_mapping
 
 
 @dataclass(frozen=True)
@@ -46,17 +46,7 @@ class RewardWeights:
     @classmethod
     def from_mapping(cls, weights: dict[str, Any] | RewardWeights | None) -> RewardWeights:
         """Build from a partial mapping; an unknown term name is a ValueError (no silent typo)."""
-        if weights is None:
-            return cls()
-        if isinstance(weights, RewardWeights):
-            return weights
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(weights) - names
-        if unknown:
-            raise ValueError(
-                f"reward_weights has unknown terms {sorted(unknown)}; allowed: {sorted(names)}"
-            )
-        return cls(**{k: float(v) for k, v in weights.items()})
+        return dataclass_from_mapping(cls, weights, "reward_weights")
 
 
 @dataclass(frozen=True)

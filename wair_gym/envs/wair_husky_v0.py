@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from wair_gym._validation import check_choice, check_range
+from wair_gym._validation import check_choice, check_range, dataclass_from_mapping
 from wair_gym.control.trot import TrotController
 from wair_gym.envs.contacts import FootContacts, FootContactSensor
 from wair_gym.envs.rewards import (
@@ -90,18 +90,7 @@ class DomainRandomization:
 
     @classmethod
     def from_mapping(cls, value: dict[str, Any] | DomainRandomization | None) -> DomainRandomization:
-        if value is None:
-            return cls()
-        if isinstance(value, DomainRandomization):
-            return value
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(value) - names
-        if unknown:
-            raise ValueError(
-                f"domain_randomization has unknown keys {sorted(unknown)}; allowed: {sorted(names)}"
-            )
-        conv = {k: tuple(v) if isinstance(v, list) else v for k, v in value.items()}
-        return cls(**conv)
+        return dataclass_from_mapping(cls, value, "domain_randomization")
 
 
 def _quat_to_rpy(q: np.ndarray) -> tuple[float, float, float]:
