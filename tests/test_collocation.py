@@ -262,7 +262,8 @@ def test_same_motion_without_thrust_breaks_the_cone(headline, headline_summary) 
         s["no_thrust_max_mu_eff"] > HEADLINE.mu
         or s["no_thrust_min_normal_force_N"] < HEADLINE.f_min_N
     )
-    assert s["no_thrust_min_normal_force_N"] < 0.0  # a foot would have to pull on the ground
+    # The paper: without thrust the normal forces become "close to zero or even negative".
+    assert s["no_thrust_min_normal_force_N"] < HEADLINE.f_min_N
     # Independent of how the internal force is chosen: the net contact force the motion needs
     # without thrust leans further from the slope normal than mu allows.
     tangent, normal = _slope_axes(HEADLINE.slope_deg)

@@ -79,7 +79,10 @@ def test_body_reference_parallel_to_ground_at_body_height(gait: TrotGait) -> Non
     assert ref.pitch_rad == pytest.approx(-a)
     foot_of_slope = np.array([gait.ramp.slope_start_m, 0.0, 0.0])
     height_along_normal = (ref.centre_m - foot_of_slope) @ gait.ramp.slope_normal
-    assert height_along_normal == pytest.approx(h, abs=1e-3)
+    # Lowered so that a leg leaning by stance_lean * alpha from the normal keeps its flat length.
+    leg = h - gait.params.foot_radius_m
+    lean = gait.config.stance_lean * a
+    assert height_along_normal == pytest.approx(h - leg * (1.0 - math.cos(lean)), abs=1e-3)
     # Body x axis is parallel to the incline: R_y(pitch) maps x to the slope tangent.
     np.testing.assert_allclose(rot_y(ref.pitch_rad)[:, 0], gait.ramp.slope_tangent, atol=1e-9)
 

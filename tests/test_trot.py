@@ -60,12 +60,18 @@ def _fallen(model: mujoco.MjModel, data: mujoco.MjData, idx: ModelIndex, ramp: R
     )
 
 
-def run_trot(body_mode: str, ramp: RampConfig, trot: TrotConfig, duration_s: float) -> Run:
+def run_trot(
+    body_mode: str,
+    ramp: RampConfig,
+    trot: TrotConfig,
+    duration_s: float,
+    config: TrotControllerConfig | None = None,
+) -> Run:
     model = build_model(PARAMS, ramp, body_mode)
     data = mujoco.MjData(model)
     idx = ModelIndex.from_model(model)
     gait = TrotGait(PARAMS, ramp, trot)
-    ctrl = TrotController(model, PARAMS, gait, TrotControllerConfig())
+    ctrl = TrotController(model, PARAMS, gait, config if config is not None else TrotControllerConfig())
     mujoco.mj_resetData(model, data)
     ctrl.reset(model, data)
     torso_geoms = set(np.flatnonzero(model.geom_bodyid == idx.torso_body).tolist())
@@ -112,6 +118,17 @@ def test_trots_over_a_metre_in_4_s_on_flat_ground(body_mode: str) -> None:
 
 
 @pytest.mark.parametrize("body_mode", BODY_MODES)
+def test_velocity_heuristic_footholds_walk_on_flat_ground(body_mode: str) -> None:
+    """The other foothold source: the paper's heuristic on the measured hip and speed."""
+    ramp = RampConfig(slope_deg=30.0, mu=0.35)
+    config = TrotControllerConfig(foothold_source="measured")
+    run = run_trot(body_mode, ramp, TrotConfig(start_path_length_m=-2.5), 4.0, config)
+    assert not run.fell
+    assert run.forward_m >= 1.0
+    assert run.stance_slip_m < 0.015
+
+
+@pytest.mark.parametrize("body_mode", BODY_MODES)
 def test_climbs_a_10_deg_slope(body_mode: str) -> None:
     ramp = RampConfig(slope_deg=10.0, mu=0.35)
     run = run_trot(body_mode, ramp, TrotConfig(), 6.0)  # 2 s of flat, then 4 s of slope
@@ -132,8 +149,7 @@ def test_fails_on_30_deg_with_mu_035(body_mode: str) -> None:
 @pytest.mark.parametrize("body_mode", BODY_MODES)
 def test_friction_is_what_stops_it_on_20_deg(body_mode: str) -> None:
     """20 deg is just past arctan(0.35) = 19.3 deg: with mu 0.35 the trot fails, with mu 1.0 the
-    same trot climbs. (On 30 deg the trot fails even with mu 1.0, so there friction is not the
-    only limit.)"""
+    same trot climbs (tests/test_climb.py has the 30 deg climbs)."""
     slippery = RampConfig(slope_deg=20.0, mu=0.35)
     run = run_trot(body_mode, slippery, TrotConfig(), 6.0)
     assert run.fell or slippery.path_length_m(float(run.com_m[-1, 0])) < 0.5
@@ -171,3 +187,9 @@ def test_controller_config_rejects_bad_values() -> None:
         TrotControllerConfig(max_tracking_error_m=0.0)
     with pytest.raises(ValueError, match=r"lateral_velocity_gain_s must be in \[0, 1\]"):
         TrotControllerConfig(lateral_velocity_gain_s=-0.1)
+    with pytest.raises(ValueError, match="foothold_source must be one of"):
+        TrotControllerConfig(foothold_source="random")
+    with pytest.raises(ValueError, match=r"attitude_stiffness_per_s2 must be in \[0, 10000\]"):
+        TrotControllerConfig(attitude_stiffness_per_s2=-1.0)
+    with pytest.raises(ValueError, match=r"early_touchdown_fraction must be in \[0, 1\]"):
+        TrotControllerConfig(early_touchdown_fraction=1.5)

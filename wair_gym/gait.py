@@ -8,10 +8,12 @@ The pair (FR, HL) is in stance for phase in [0, 0.5).
 Footholds are chosen, at touchdown, from a fixed set laid along the path every
 ``foothold_spacing_m`` (the paper's "predefined fixed footholds"): the one nearest to where the hip
 will be at touchdown plus half the distance the body covers during stance, corrected by the body's
-speed error (a Raibert-style heuristic on body velocity). Swing feet follow a quintic Bezier curve
-with zero velocity at both ends. The body reference keeps the body parallel to the ground
-(pitch = -slope on the incline, since pitch is a rotation about +y and the incline rises along +x),
-blended smoothly over the body length at the foot and the top of the incline.
+speed error (a Raibert-style heuristic on body velocity) and, on the incline, moved downhill so
+the legs lean towards the vertical (posture manipulation, ``TrotConfig.stance_lean``). Swing feet
+follow a quintic Bezier curve with zero velocity at both ends. The body reference keeps the body
+parallel to the ground (pitch = -slope on the incline, since pitch is a rotation about +y and the
+incline rises along +x), blended smoothly over the body length at the foot and the top of the
+incline, and a little lower on the incline, where the legs lean.
 
 Footholds and planned foot positions are ground contact points; a sphere foot's centre lies
 ``foot_radius_m`` above them along the ground normal.
@@ -58,6 +60,14 @@ class TrotConfig:
     ``params.nominal_leg_length_m + params.foot_radius_m``."""
     velocity_gain_s: float = 0.05
     """Foothold shift per unit of speed error (m per m/s): the velocity part of the heuristic."""
+    stance_lean: float = 0.5
+    """Posture on inclined ground: the footholds move downhill so that the line from a hip to its
+    foothold leans from the ground normal towards the vertical by this fraction of the ground's
+    inclination (0: legs perpendicular to the ground, 1: vertical legs; see
+    :meth:`TrotGait.lean_shift_m`). The ground force is close to vertical (or, at the friction
+    limit, at the friction angle from the normal), so legs standing perpendicular to a steep
+    slope hold it on a long lever about their hips. On the incline the body rides lower, by
+    the amount that keeps a leaning leg as long as a leg standing on the flat."""
     duration_s: float = 6.0
     """Length of the scenario (paper: 6 s)."""
 
@@ -70,6 +80,7 @@ class TrotConfig:
         if self.body_height_m is not None:
             check_positive("body_height_m", self.body_height_m)
         check_range("velocity_gain_s", self.velocity_gain_s, 0.0, 1.0)
+        check_range("stance_lean", self.stance_lean, 0.0, 1.0)
         check_positive("duration_s", self.duration_s)
 
     @property
@@ -178,6 +189,9 @@ class TrotGait:
             for leg in range(4)
         ]
         self._com_offset = np.asarray(p.com_offset_m, dtype=float)
+        self._incline_x = (self.ramp.slope_start_m, self.ramp.slope_end_x_m)
+        self._slope_normal = self.ramp.slope_normal
+        self._up = np.array([0.0, 0.0, 1.0])
         self._build_centre_path()
 
     # --- contact schedule ---
@@ -207,7 +221,8 @@ class TrotGait:
     def _build_centre_path(self) -> None:
         """Tabulate the body-centre path: the curve at body_height above the ground, with its
         corners at the foot and the top of the incline rounded by a quintic blend of its direction
-        over the body length. The body moves along it at constant speed."""
+        over the body length, lowered on the incline where the legs lean. The body moves along
+        it at constant speed."""
         a = self.ramp.slope_rad
         w = self._half_span_m
         h = self.body_height_m
@@ -232,6 +247,18 @@ class TrotGait:
         else:
             x_meet = float(np.interp(corner_flat, sig, x))
         x = x - x_meet + self.ramp.slope_start_m + corner_flat
+        if a > 0.0:
+            # Lower the body where the legs lean (see TrotConfig.stance_lean) so that a leg
+            # leaning by stance_lean * alpha keeps the length it has standing on the flat; the
+            # drop follows the same blend as the pitch.
+            leg_m = h + float(self._sagittal_hips[0, 2]) - self.params.foot_radius_m
+            drop = leg_m * (1.0 - math.cos(self.config.stance_lean * a)) * (theta / a)
+            x = x + drop * np.sin(theta)
+            z = z - drop * np.cos(theta)
+            # The lowered curve is no longer parametrised by its arc length where the drop
+            # changes; re-tabulate it by arc length so the body keeps a constant speed.
+            seg = np.hypot(np.diff(x), np.diff(z))
+            sig = sig[0] + np.concatenate([[0.0], np.cumsum(seg)])
         self._sigma = sig
         self._centre_x = x
         self._centre_z = z
@@ -309,8 +336,9 @@ class TrotGait:
         self, leg: int, t_touchdown_s: float, hip_path_length_m: float, body_speed_mps: float
     ) -> np.ndarray:
         """The paper's velocity heuristic: the predefined foothold nearest to
-        ``hip_path_length_m + v T_stance / 2 + k_v (v - v_ref)``, with v the body speed along the
-        path, v_ref the reference speed at touchdown and k_v ``velocity_gain_s``.
+        ``hip_path_length_m + v T_stance / 2 + k_v (v - v_ref) + lean_shift``, with v the body
+        speed along the path, v_ref the reference speed at touchdown, k_v ``velocity_gain_s`` and
+        lean_shift the posture term of :meth:`lean_shift_m` for the coming stance.
 
         :param leg: index into LEG_NAMES.
         :param t_touchdown_s: time of the coming touchdown (sets the reference speed).
@@ -322,17 +350,50 @@ class TrotGait:
             hip_path_length_m
             + 0.5 * body_speed_mps * self.config.stance_duration_s
             + self.config.velocity_gain_s * (body_speed_mps - v_ref)
+            + self.lean_shift_m(leg, t_touchdown_s + 0.5 * self.config.stance_duration_s)
         )
         k = int(np.argmin(np.abs(self._foothold_s_m - target)))
         return self._footholds[leg][k].copy()
+
+    def lean_shift_m(self, leg: int, t_s: float) -> float:
+        """Posture term of the foothold heuristic: the shift along the path (m; negative is
+        downhill) from the footprint of ``leg``'s hip along the body's down axis to the footprint
+        along the leaning line of :attr:`TrotConfig.stance_lean`, for the reference body at
+        ``t_s`` (the middle of the coming stance).
+
+        The body is parallel to the ground, so its down axis is the ground normal; the leaning
+        line turns from it towards the vertical by ``stance_lean`` times the body's pitch. It
+        follows the body rather than the ground under the foot so that at the foot of the
+        incline, where the body is still pitching up, a leading foot is not sent further ahead
+        of its hip than the hip's joint range can reach.
+        """
+        c, pitch = self._centre_at(self.body_path_length_m(t_s))
+        hip = c + rot_y(pitch) @ self._sagittal_hips[leg]
+        s_axis = self.ground_path_length_below_m(hip, pitch)
+        s_lean = self.ground_path_length_below_m(hip, (1.0 - self.config.stance_lean) * pitch)
+        return s_lean - s_axis
 
     def _reference_speed_mps(self, t_s: float) -> float:
         del t_s  # the reference speed is constant along the path in this gait
         return self.config.speed_mps
 
     def ground_normal_at(self, point: np.ndarray) -> np.ndarray:
-        """Ground normal under a world point."""
-        return self.ramp.normal_at(float(point[0]))
+        """Ground normal under a world point (``RampConfig.normal_at``, for plain floats: the
+        swing curve asks for it several times per leg and control step)."""
+        x = float(point[0])
+        on_incline = self._incline_x[0] <= x <= self._incline_x[1]
+        return (self._slope_normal if on_incline else self._up).copy()
+
+    def body_acceleration(self, t_s: float) -> tuple[np.ndarray, float]:
+        """(COM acceleration (3,) in m/s^2, pitch acceleration in rad/s^2) of the reference at
+        ``t_s``, by second differences (zero on the straight parts, where it moves uniformly)."""
+        dt = _DIFF_STEP_S * 100.0
+        out = []
+        for t in (t_s - dt, t_s, t_s + dt):
+            c, p = self._centre_at(self.body_path_length_m(t))
+            out.append((c + rot_y(p) @ self._com_offset, p))
+        (c_m, p_m), (c_0, p_0), (c_p, p_p) = out
+        return (c_p - 2.0 * c_0 + c_m) / (dt * dt), (p_p - 2.0 * p_0 + p_m) / (dt * dt)
 
     # --- swing ---
     def swing_point(self, p_liftoff: np.ndarray, p_target: np.ndarray, u: float) -> np.ndarray:

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from wair_gym._validation import check_range
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.problem import CollocationResult, solve_collocation
 from wair_gym.config_hash import config_hash
@@ -23,9 +24,20 @@ from wair_gym.model.thrusters import sagittal_to_wrench
 _PLAN_CACHE: dict[str, CollocationResult] = {}
 """Plans by scenario hash: every episode of an evaluation reuses one solve."""
 
+PLAN_FRICTION_MARGIN = 0.2
+"""Fraction of the ground's friction coefficient the open-loop plan leaves unused (it plans with
+mu (1 - margin)). The minimum-thrust plan puts the ground forces on the edge of their cones, so
+the trot in MuJoCo would have no friction left to correct its speed: every disturbance would
+slow the body for good, and on the 30 deg, mu 0.35 slope it slides back. Planning with 0.8 mu
+costs about a third more thrust."""
 
-def collocation_config_for(env: WairHuskyEnv, **overrides: Any) -> CollocationConfig:
-    """The collocation scenario that matches ``env``'s nominal ramp, gait and robot."""
+
+def collocation_config_for(
+    env: WairHuskyEnv, friction_margin: float = 0.0, **overrides: Any
+) -> CollocationConfig:
+    """The collocation scenario that matches ``env``'s nominal ramp, gait and robot, planned
+    with the friction coefficient ``env.ramp.mu * (1 - friction_margin)``."""
+    check_range("friction_margin", friction_margin, 0.0, 1.0, high_inclusive=False)
     trot = env.gait.config
     if trot.start_path_length_m > 0.0 or trot.speed_mps <= 0.0:
         raise ValueError(
@@ -37,7 +49,7 @@ def collocation_config_for(env: WairHuskyEnv, **overrides: Any) -> CollocationCo
     slope_s = trot.duration_s - flat_s
     cfg = CollocationConfig(
         slope_deg=env.ramp.slope_deg,
-        mu=env.ramp.mu,
+        mu=env.ramp.mu * (1.0 - friction_margin),
         flat_duration_s=flat_s,
         slope_duration_s=slope_s,
         slope_distance_m=trot.speed_mps * slope_s,
@@ -78,16 +90,22 @@ class CollocationController:
     :param lookahead_s: how far ahead of the current time the plan is sampled. Default: half a
         control step (the action holds over the step) plus the EDF spool-up time constant, which
         the first-order lag would otherwise add as delay.
+    :param friction_margin: fraction of the friction coefficient the plan leaves unused (see
+        :data:`PLAN_FRICTION_MARGIN`); 0 plans with the ground's own mu, as the paper does.
     """
 
     name = "collocation"
 
-    def __init__(self, lookahead_s: float | None = None) -> None:
+    def __init__(
+        self, lookahead_s: float | None = None, friction_margin: float = PLAN_FRICTION_MARGIN
+    ) -> None:
+        check_range("friction_margin", friction_margin, 0.0, 1.0, high_inclusive=False)
         self.lookahead_s = lookahead_s
+        self.friction_margin = float(friction_margin)
         self.plan: CollocationResult | None = None
 
     def reset(self, env: WairHuskyEnv) -> None:
-        self.plan = plan_for(env)
+        self.plan = plan_for(env, collocation_config_for(env, self.friction_margin))
         self._lookahead = (
             self.lookahead_s
             if self.lookahead_s is not None
