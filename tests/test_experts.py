@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import gymnasium as gym
@@ -15,9 +16,11 @@ from wair_gym.experts.generate import ExpertGenConfig, episode_specs, generate, 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory: pytest.TempPathFactory) -> tuple[ExpertDataset, Path]:
     path = tmp_path_factory.mktemp("experts") / "experts.npz"
+    # Slopes steeper than friction allows (tan 20 deg = 0.36 > mu): the experts must thrust,
+    # so their actions carry information for the cloning check.
     cfg = ExpertGenConfig(
-        out=str(path), episodes=4, slope_deg_range=(0.0, 12.0), action_noise_std=0.1,
-        noisy_fraction=0.5, seed=3, workers=2,
+        out=str(path), episodes=6, slope_deg_range=(20.0, 32.0), mu_range=(0.30, 0.40),
+        action_noise_std=0.05, noisy_fraction=0.5, seed=3, workers=2,
     )
     return generate(cfg, progress=False), path
 
@@ -26,7 +29,7 @@ def test_dataset_is_valid_and_tied_to_its_env(dataset: tuple[ExpertDataset, Path
     ds, path = dataset
     env = gym.make("WairHusky-v0")
     back = ExpertDataset.load(path, env=env)
-    assert back.n_episodes == 4 and len(back) == len(ds) > 100
+    assert back.n_episodes == 6 and len(back) == len(ds) > 100
     meta = back.metadata
     assert {e["expert"] for e in meta["episodes"]} == {"collocation", "mpc"}
     assert meta["package_version"] and meta["env_config_hash"] and meta["config_hash"]
@@ -52,10 +55,32 @@ def test_replaying_stored_actions_reproduces_the_observations(
             np.testing.assert_array_equal(obs, stored_obs[k + 1])
 
 
-def test_experts_succeed_on_gentle_slopes(dataset: tuple[ExpertDataset, Path]) -> None:
+def test_experts_climb_slopes_friction_cannot_hold(dataset: tuple[ExpertDataset, Path]) -> None:
     ds, _ = dataset
     for ep in ds.metadata["episodes"]:
         assert ep["is_success"], ep
+
+
+def test_behaviour_cloning_reproduces_expert_actions(
+    dataset: tuple[ExpertDataset, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from wair_gym.training.cli import main as train_main
+
+    _, path = dataset
+    out = tmp_path / "run"
+    rc = train_main([
+        "--env", "WairHusky-v0", "--experts", str(path), "--out", str(out), "--seed", "0",
+        "--bc-epochs", "60", "--ppo-timesteps", "0", "--bc-eval-episodes", "0", "--quiet",
+    ])
+    assert rc == 0
+    bc = json.loads((out / "train_summary.json").read_text())["bc"]
+    with capsys.disabled():
+        print(f"\nBC held-out action MSE {bc['final_val_action_mse']:.2e}, mean-action baseline "
+              f"{bc['mean_action_val_mse']:.2e}")
+    # Held-out expert episodes: well below predicting the mean action, and within 5 % of the
+    # action range RMS (under 3 N of thrust).
+    assert bc["final_val_action_mse"] < 0.5 * bc["mean_action_val_mse"], bc
+    assert bc["final_val_action_mse"] ** 0.5 < 0.05, bc
 
 
 def test_scenario_draws_are_reproducible_and_cover_the_ranges() -> None:
