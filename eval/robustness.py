@@ -12,7 +12,7 @@ from wair_gym.evaluation.cli import main as evaluate
 
 CASES: dict[str, list[str]] = {
     "nominal": [],
-    "mu_0.30": ["--mu", "0.30"],
+    "ground_mu_0.30": ["--ground-mu", "0.30"],
     "mass_+10pct": ["--mass-scale", "1.1"],
     "push_15N": ["--push-N", "15"],
 }

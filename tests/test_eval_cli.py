@@ -47,9 +47,18 @@ def test_same_seed_same_metrics(tmp_path: Path) -> None:
     ("argv", "name"),
     [(["--controller", "oracle"], "oracle"), (["--episodes", "0"], "--episodes"),
      (["--mu", "-1"], "--mu"), (["--controller", "policy"], "--policy"),
-     (["--slope-deg", "90"], "--slope-deg")],
+     (["--slope-deg", "90"], "--slope-deg"), (["--ground-mu", "0"], "--ground-mu")],
 )
 def test_bad_flags_exit_2(argv: list[str], name: str, tmp_path: Path,
                           capsys: pytest.CaptureFixture[str]) -> None:
     assert main([*argv, "--out", str(tmp_path)]) == 2
     assert name in capsys.readouterr().err
+
+
+def test_ground_mu_is_hidden_from_the_planners(tmp_path: Path) -> None:
+    from wair_gym.evaluation.cli import EvalConfig
+
+    cfg = EvalConfig(mu=0.35, ground_mu=0.3, out=str(tmp_path))
+    kw = cfg.env_kwargs_resolved()
+    assert kw["mu"] == 0.35  # what the controllers plan with
+    assert kw["domain_randomization"]["friction_mu"] == (0.3, 0.3)  # what the ground has

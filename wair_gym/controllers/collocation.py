@@ -59,7 +59,18 @@ def collocation_config_for(
         swing_height_m=trot.swing_height_m,
         foothold_spacing_m=trot.foothold_spacing_m,
     )
-    return cfg.replace(**overrides) if overrides else cfg
+    cfg = cfg.replace(**overrides) if overrides else cfg
+    planned = cfg.trot_config()
+    differing = [
+        f for f in ("stance_lean", "body_height_m", "velocity_gain_s")
+        if getattr(planned, f) != getattr(trot, f)
+    ]
+    if differing:
+        raise ValueError(
+            f"the collocation plan cannot represent the environment's gait: TrotConfig fields "
+            f"{differing} differ from the defaults the collocation scenario uses"
+        )
+    return cfg
 
 
 def plan_for(env: WairHuskyEnv, config: CollocationConfig | None = None) -> CollocationResult:

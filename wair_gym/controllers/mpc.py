@@ -20,6 +20,7 @@ from wair_gym._validation import check_range
 from wair_gym.collocation.problem import CollocationResult, solve_collocation
 from wair_gym.controllers.base import wrench_to_action
 from wair_gym.controllers.collocation import (
+    PLAN_FRICTION_MARGIN,
     collocation_config_for,
     plan_for,
     world_wrench_to_body,
@@ -46,12 +47,16 @@ class MPCConfig:
     is kept."""
     terminal_constraint: bool = False
     """Pin the horizon's final state to the reference (off: the tracking cost steers it)."""
+    friction_margin: float = PLAN_FRICTION_MARGIN
+    """Fraction of the friction coefficient the plans leave unused, as for the open-loop
+    baseline (see :data:`wair_gym.controllers.collocation.PLAN_FRICTION_MARGIN`)."""
 
     def __post_init__(self) -> None:
         check_range("horizon_s", self.horizon_s, 0.1, 10.0)
         check_range("intervals_per_s", self.intervals_per_s, 2.0, 200.0)
         check_range("replan_period_s", self.replan_period_s, 0.0, 10.0, low_inclusive=False)
         check_range("min_horizon_s", self.min_horizon_s, 0.05, self.horizon_s)
+        check_range("friction_margin", self.friction_margin, 0.0, 1.0, high_inclusive=False)
 
 
 @dataclass
@@ -101,7 +106,7 @@ class MPCController:
         self.plan: CollocationResult | None = None
 
     def reset(self, env: WairHuskyEnv) -> None:
-        self._base = collocation_config_for(env)
+        self._base = collocation_config_for(env, self.config.friction_margin)
         # The full open-loop plan is the fall-back and the first warm start.
         self.plan = plan_for(env, self._base)
         self._next_replan_s = 0.0

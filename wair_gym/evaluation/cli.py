@@ -37,7 +37,9 @@ class EvalConfig:
     slope_deg: float = 30.0
     """Incline angle, degrees."""
     mu: float = 0.35
-    """Ground friction coefficient."""
+    """Ground friction coefficient (the controllers plan with it)."""
+    ground_mu: float | None = None
+    """Actual ground friction, unknown to the controllers (robustness test); None: ``mu``."""
     body_mass_scale: float = 1.0
     """Torso mass multiplier the controllers do not know about (robustness test)."""
     push_force_N: float = 0.0
@@ -64,6 +66,8 @@ class EvalConfig:
             raise ValueError(f"--env must be one of {', '.join(ENV_IDS)}; got {self.env_id!r}")
         check_range("--slope-deg", self.slope_deg, 0.0, 90.0, high_inclusive=False)
         check_range("--mu", self.mu, 0.0, None, low_inclusive=False)
+        if self.ground_mu is not None:
+            check_range("--ground-mu", self.ground_mu, 0.0, None, low_inclusive=False)
         check_range("--mass-scale", self.body_mass_scale, 0.1, 10.0)
         check_range("--push-N", self.push_force_N, 0.0, 1000.0)
         if int(self.episodes) != self.episodes or self.episodes < 1:
@@ -76,6 +80,8 @@ class EvalConfig:
     def env_kwargs_resolved(self) -> dict[str, Any]:
         kw: dict[str, Any] = {"slope_deg": self.slope_deg, "mu": self.mu, **self.env_kwargs}
         dr: dict[str, Any] = dict(kw.pop("domain_randomization", None) or {})
+        if self.ground_mu is not None:
+            dr["friction_mu"] = (self.ground_mu, self.ground_mu)
         if self.body_mass_scale != 1.0:
             dr["body_mass_scale"] = (self.body_mass_scale, self.body_mass_scale)
         if self.push_force_N > 0.0:
@@ -143,6 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--env", default="WairHusky-v0", help="environment id")
     ap.add_argument("--slope-deg", type=float, default=30.0)
     ap.add_argument("--mu", type=float, default=0.35)
+    ap.add_argument("--ground-mu", type=float, default=None,
+                    help="actual ground friction, unknown to the controllers")
     ap.add_argument("--mass-scale", type=float, default=1.0,
                     help="torso mass multiplier unknown to the controllers")
     ap.add_argument("--push-N", type=float, default=0.0, help="random push magnitude, N")
@@ -159,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = EvalConfig(
             controllers=tuple(args.controller), env_id=args.env, slope_deg=args.slope_deg,
-            mu=args.mu, body_mass_scale=args.mass_scale, push_force_N=args.push_N,
+            mu=args.mu, ground_mu=args.ground_mu, body_mass_scale=args.mass_scale, push_force_N=args.push_N,
             episodes=args.episodes, seed=args.seed, policy_dir=args.policy, out=args.out,
         )
     except ValueError as exc:
