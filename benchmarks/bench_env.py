@@ -11,7 +11,12 @@ ratio (target >= 0.8: the environment costs at most 25 % over bare physics), and
 from __future__ import annotations
 
 import argparse
+import os
 import time
+
+# One BLAS thread per process: with two workers on two cores, more would oversubscribe them.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 import gymnasium as gym
 import mujoco

@@ -33,8 +33,9 @@ from wair_gym.model.thrusters import sagittal_to_wrench
 class MPCConfig:
     """Receding-horizon settings."""
 
-    horizon_s: float = 1.0
-    """Length of every re-solved horizon, s (two trot cycles)."""
+    horizon_s: float = 0.75
+    """Length of every re-solved horizon, s (one and a half trot cycles: long enough to see the
+    next stance of both pairs, short enough to re-solve in a third of the period)."""
     intervals_per_s: float = 20.0
     """Collocation intervals per second of horizon (the full plan uses 20)."""
     replan_period_s: float = 0.2

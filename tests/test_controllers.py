@@ -1,0 +1,70 @@
+"""The baselines in MuJoCo: none, the open-loop collocation plan, and the receding-horizon MPC."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from wair_gym.controllers.base import NoThrustController, wrench_to_action
+from wair_gym.controllers.collocation import CollocationController, world_wrench_to_body
+from wair_gym.controllers.mpc import MPCConfig, MPCController, measured_com_state
+from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.rotations import rot_y
+
+
+def _episode(controller, seed: int = 0, **env_kwargs) -> tuple[dict, WairHuskyEnv]:
+    env = WairHuskyEnv(**env_kwargs)
+    obs, info = env.reset(seed=seed)
+    controller.reset(env)
+    for _ in range(400):
+        obs, _, term, trunc, info = env.step(controller.act(obs, env))
+        if term or trunc:
+            break
+    return info, env
+
+
+def test_headline_slope_none_fails_collocation_climbs() -> None:
+    none, _ = _episode(NoThrustController())
+    assert not none["is_success"] and (none["fell"] or none["distance_along_slope_m"] < 0.5)
+    coll, _ = _episode(CollocationController())
+    assert coll["is_success"] and not coll["fell"]
+    assert coll["distance_along_slope_m"] >= 1.2
+    assert coll["foot_slip_m"] < 0.10
+
+
+def test_mpc_climbs_and_replans_at_its_rate() -> None:
+    ctl = MPCController()
+    info, _ = _episode(ctl)
+    assert info["is_success"] and info["foot_slip_m"] < 0.10
+    expected = info["time_s"] / MPCConfig().replan_period_s
+    assert abs(len(ctl.stats.solve_times_s) - expected) <= 2
+    assert ctl.stats.failures == 0
+
+
+def test_measured_state_is_the_whole_robot_com() -> None:
+    env = WairHuskyEnv(slope_deg=0.0)
+    env.reset(seed=0)
+    x = measured_com_state(env)
+    masses = env.model.body_mass[1:]
+    com = (env.data.xipos[1:] * masses[:, None]).sum(axis=0) / masses.sum()
+    np.testing.assert_allclose(x[[0, 1]], com[[0, 2]], atol=1e-9)
+    assert x[2] == pytest.approx(0.0, abs=0.05)
+
+
+def test_world_to_body_wrench_rotation() -> None:
+    pitch = -math.radians(30.0)
+    f_world = np.array([3.0, 0.0, 4.0])
+    b = world_wrench_to_body(np.array([3.0, 4.0, 0.5]), pitch)
+    np.testing.assert_allclose([b[0], 0.0, b[1]], rot_y(pitch).T @ f_world, atol=1e-12)
+    assert b[2] == 0.5
+
+
+def test_wrench_to_action_scales_and_clips() -> None:
+    env = WairHuskyEnv()
+    a = wrench_to_action(env, np.array([env.force_limit_N / 2, 0, -2 * env.force_limit_N, 0,
+                                        env.moment_limit_Nm / 4, 0]))
+    np.testing.assert_allclose(a, [0.5, -1.0, 0.25], atol=1e-6)
+    with pytest.raises(ValueError, match="action_mode"):
+        wrench_to_action(WairHuskyEnv(action_mode="edf"), np.zeros(6))
