@@ -14,10 +14,6 @@ import argparse
 import os
 import time
 
-# One BLAS thread per process: with two workers on two cores, more would oversubscribe them.
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -69,6 +65,9 @@ def vec_rate(n_envs: int, steps: int) -> float:
 
 
 def main() -> None:
+    # One BLAS thread per worker process (they inherit this): two workers on two cores.
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000)
     args = ap.parse_args()
