@@ -16,18 +16,7 @@ import numpy as np
 
 from wair_gym._validation import check_range
 from wair_gym.params import LEG_NAMES, LEG_SIGN_Y, HuskyParams
-
-
-def rot_x(angle_rad: float) -> np.ndarray:
-    """Right-handed rotation about +x."""
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(angle_rad: float) -> np.ndarray:
-    """Right-handed rotation about +y (positive turns +x towards -z: nose down)."""
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+from wair_gym.rotations import rot_x, rot_y
 
 
 @dataclass(frozen=True)

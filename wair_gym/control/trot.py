@@ -39,11 +39,12 @@ import numpy as np
 from wair_gym._validation import check_choice, check_range
 from wair_gym.control.kinematics import IKSolution, LegKinematics
 from wair_gym.control.stance import StanceForceConfig, stance_forces
-from wair_gym.gait import TrotGait, rot_y
+from wair_gym.gait import TrotGait
 from wair_gym.model.names import ModelIndex
 from wair_gym.model.poses import hold_targets, root_qpos
 from wair_gym.model.thrusters import applied_wrench
 from wair_gym.params import GRAVITY_MPS2, LEG_NAMES, HuskyParams
+from wair_gym.rotations import rot_y
 
 FOOTHOLD_SOURCES: tuple[str, ...] = ("measured", "plan")
 
