@@ -145,9 +145,38 @@ def _build(
     )
 
 
-class Hrom3D:
+class _HromNumeric:
+    """NumPy evaluation shared by the 3-D and sagittal models (``_dim`` is the size of a contact
+    point and of a GRF: 3, or 2 for [x, z])."""
+
+    functions: HromFunctions
+    _dim: int
+
+    def accelerations(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        u_e: np.ndarray,
+        contacts_m: np.ndarray | None = None,
+        grfs_N: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """dv/dt for NumPy inputs; ``contacts_m``/``grfs_N`` are (4, dim), rows in LEG_NAMES
+        order (dim 3 in 3-D, 2 [x, z] in the sagittal plane)."""
+        shape = (self._dim, N_LEGS)
+        c = np.zeros(shape) if contacts_m is None else np.asarray(contacts_m, float).T
+        g = np.zeros(shape) if grfs_N is None else np.asarray(grfs_N, float).T
+        return np.asarray(self.functions.accelerations(q, v, u_e, c, g)).ravel()
+
+    def energy_J(self, q: np.ndarray, v: np.ndarray) -> float:
+        """Kinetic plus potential energy, J."""
+        return float(self.functions.energy(q, v))
+
+
+class Hrom3D(_HromNumeric):
     """The full 6-DOF HROM: q = [x, y, z, roll, pitch, yaw] (COM position in metres, Z-Y-X Euler
     angles in radians), u_e = [f_x, f_y, f_z, m_x, m_y, m_z] in world axes (N, N m), GRFs in R^3."""
+
+    _dim = 3
 
     def __init__(self, params: HuskyParams | None = None, gravity_mps2: float = GRAVITY_MPS2):
         self.params = params if params is not None else HuskyParams()
@@ -181,30 +210,17 @@ class Hrom3D:
             nu=6,
         )
 
-    def accelerations(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        u_e: np.ndarray,
-        contacts_m: np.ndarray | None = None,
-        grfs_N: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """dv/dt for NumPy inputs; ``contacts_m``/``grfs_N`` are (4, 3), rows in LEG_NAMES order."""
-        c = np.zeros((3, N_LEGS)) if contacts_m is None else np.asarray(contacts_m, float).T
-        g = np.zeros((3, N_LEGS)) if grfs_N is None else np.asarray(grfs_N, float).T
-        return np.asarray(self.functions.accelerations(q, v, u_e, c, g)).ravel()
-
-    def energy_J(self, q: np.ndarray, v: np.ndarray) -> float:
-        return float(self.functions.energy(q, v))
 
 
-class HromSagittal:
+class HromSagittal(_HromNumeric):
     """The sagittal-plane HROM: q = [x, z, pitch] (COM in metres, pitch about +y in radians),
     u_e = [f_x, f_z, m_y] (N, N, N m, world axes; m_y is the same in body axes), GRFs [f_x, f_z].
 
     Frontal-plane motion (y, roll, yaw) is constrained, as in the paper's results: the lateral
     GRF components and roll/yaw moments that constraint needs are not modelled.
     """
+
+    _dim = 2
 
     def __init__(self, params: HuskyParams | None = None, gravity_mps2: float = GRAVITY_MPS2):
         self.params = params if params is not None else HuskyParams()
@@ -237,22 +253,6 @@ class HromSagittal:
             nu=3,
         )
 
-    def accelerations(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        u_e: np.ndarray,
-        contacts_m: np.ndarray | None = None,
-        grfs_N: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """dv/dt for NumPy inputs; ``contacts_m``/``grfs_N`` are (4, 2) [x, z] rows in LEG_NAMES
-        order."""
-        c = np.zeros((2, N_LEGS)) if contacts_m is None else np.asarray(contacts_m, float).T
-        g = np.zeros((2, N_LEGS)) if grfs_N is None else np.asarray(grfs_N, float).T
-        return np.asarray(self.functions.accelerations(q, v, u_e, c, g)).ravel()
-
-    def energy_J(self, q: np.ndarray, v: np.ndarray) -> float:
-        return float(self.functions.energy(q, v))
 
 
 def wrench_world_to_body(wrench_world: np.ndarray, pitch_rad: np.ndarray) -> np.ndarray:
