@@ -73,6 +73,41 @@ def _rod_inertia(mass_kg: float, length_m: float, radius_m: float) -> list[float
     return [transverse, transverse, 0.5 * mass_kg * radius_m**2]
 
 
+def _add_link(
+    parent: mujoco.MjsBody,
+    body_name: str,
+    pos: list[float],
+    joint_name: str,
+    range_deg: tuple[float, float],
+    mass_kg: float,
+    length_m: float,
+    collision_length_m: float,
+    joint_default: mujoco.MjsDefault,
+    visual: mujoco.MjsDefault,
+    collision: mujoco.MjsDefault,
+) -> mujoco.MjsBody:
+    """A leg link hanging along -z from a y-axis hinge: a rod of ``mass_kg`` and ``length_m``,
+    drawn whole and colliding over its first ``collision_length_m``."""
+    link = parent.add_body(name=body_name, pos=pos)
+    link.add_joint(
+        default=joint_default, name=joint_name, axis=[0.0, 1.0, 0.0],
+        range=np.radians(range_deg).tolist(),
+    )
+    link.explicitinertial = True
+    link.mass = mass_kg
+    link.ipos = [0.0, 0.0, -length_m / 2.0]
+    link.inertia = _rod_inertia(mass_kg, length_m, LINK_RADIUS_M)
+    link.add_geom(
+        default=visual, type=mujoco.mjtGeom.mjGEOM_CAPSULE, material="link",
+        size=[LINK_RADIUS_M, 0.0, 0.0], fromto=[0.0, 0.0, 0.0, 0.0, 0.0, -length_m],
+    )
+    link.add_geom(
+        default=collision, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[LINK_RADIUS_M, 0.0, 0.0], fromto=[0.0, 0.0, 0.0, 0.0, 0.0, -collision_length_m],
+    )
+    return link
+
+
 def _add_leg(spec: mujoco.MjSpec, torso: mujoco.MjsBody, params: HuskyParams, leg: int) -> None:
     name = LEG_NAMES[leg]
     sy = LEG_SIGN_Y[leg]
@@ -107,42 +142,15 @@ def _add_leg(spec: mujoco.MjSpec, torso: mujoco.MjsBody, params: HuskyParams, le
         quat=[math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0],
     )
 
-    femur = hip.add_body(name=names.femur_body(name), pos=hs_offset.tolist())
-    femur.add_joint(
-        default=husky, name=names.leg_joint(name, "HS"), axis=[0.0, 1.0, 0.0],
-        range=np.radians(ranges["HS"]).tolist(),
-    )
-    femur.explicitinertial = True
-    femur.mass = params.femur_mass_kg
-    femur.ipos = [0.0, 0.0, -a / 2.0]
-    femur.inertia = _rod_inertia(params.femur_mass_kg, a, LINK_RADIUS_M)
-    femur.add_geom(
-        default=visual, type=mujoco.mjtGeom.mjGEOM_CAPSULE, material="link",
-        size=[LINK_RADIUS_M, 0.0, 0.0], fromto=[0.0, 0.0, 0.0, 0.0, 0.0, -a],
-    )
-    femur.add_geom(
-        default=collision, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-        size=[LINK_RADIUS_M, 0.0, 0.0], fromto=[0.0, 0.0, 0.0, 0.0, 0.0, -a],
-    )
-
-    tibia = femur.add_body(name=names.tibia_body(name), pos=[0.0, 0.0, -a])
-    tibia.add_joint(
-        default=husky, name=names.leg_joint(name, "K"), axis=[0.0, 1.0, 0.0],
-        range=np.radians(ranges["K"]).tolist(),
-    )
-    tibia.explicitinertial = True
-    tibia.mass = params.tibia_mass_kg
-    tibia.ipos = [0.0, 0.0, -b / 2.0]
-    tibia.inertia = _rod_inertia(params.tibia_mass_kg, b, LINK_RADIUS_M)
-    tibia.add_geom(
-        default=visual, type=mujoco.mjtGeom.mjGEOM_CAPSULE, material="link",
-        size=[LINK_RADIUS_M, 0.0, 0.0], fromto=[0.0, 0.0, 0.0, 0.0, 0.0, -b],
-    )
     # The shin's collision capsule stops short of the foot so that only the sphere meets the ground
     # during stance.
-    tibia.add_geom(
-        default=collision, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-        size=[LINK_RADIUS_M, 0.0, 0.0], fromto=[0.0, 0.0, 0.0, 0.0, 0.0, -(b - rf)],
+    femur = _add_link(
+        hip, names.femur_body(name), hs_offset.tolist(), names.leg_joint(name, "HS"),
+        ranges["HS"], params.femur_mass_kg, a, a, husky, visual, collision,
+    )
+    tibia = _add_link(
+        femur, names.tibia_body(name), [0.0, 0.0, -a], names.leg_joint(name, "K"),
+        ranges["K"], params.tibia_mass_kg, b, b - rf, husky, visual, collision,
     )
     tibia.add_geom(
         default=foot_cls, name=names.foot_geom(name), size=[rf, 0.0, 0.0], pos=[0.0, 0.0, -b],
