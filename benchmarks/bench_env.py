@@ -1,7 +1,8 @@
 """WairHusky-v0 steps per second against bare MuJoCo physics, and the 2-worker vector speed-up.
 
 Prints, from one run: environment steps per second, the rate of a bare ``mj_step`` loop doing the
-same physics per control step (same model, same frame skip, no controller, no rewards), their
+same physics per control step (the env's own episodes replayed: same model, start states,
+controls and forces, hence the same contacts; no controller, no rewards), their
 ratio (target >= 0.8: the environment costs at most 25 % over bare physics), and the speed-up of a
 2-worker SubprocVecEnv over one environment (target >= 1.6 on 2 cores).
 
@@ -21,29 +22,70 @@ import numpy as np
 import wair_gym  # noqa: F401  (registers the ids)
 
 
-def env_rate(steps: int) -> tuple[float, gym.Env]:
+def _episodes(steps: int) -> tuple[float, gym.Env, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+    """Step the env ``steps`` times with zero thrust; return its rate, the env and, per
+    episode, the full physics state after reset, the ctrl and the applied forces of every
+    control step (what the bare loop replays)."""
     env = gym.make("WairHusky-v0", slope_deg=10.0)
-    env.reset(seed=0)
+    base = env.unwrapped
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    state = np.empty(mujoco.mj_stateSize(base.model, spec))
+    episodes = []
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
+    elapsed = 0.0
+    done = steps
+    while done > 0:
+        env.reset(seed=len(episodes))
+        mujoco.mj_getState(base.model, base.data, state, spec)
+        start, ctrls, forces = state.copy(), [], []
+        t0 = time.perf_counter()
+        for _ in range(done):
+            _, _, term, trunc, _ = env.step(zero)
+            ctrls.append(base.data.ctrl.copy())
+            forces.append(base.data.xfrc_applied.copy())
+            if term or trunc:
+                break
+        elapsed += time.perf_counter() - t0
+        done -= len(ctrls)
+        final = np.empty_like(state)
+        mujoco.mj_getState(base.model, base.data, final, spec)
+        episodes.append((start, np.array(ctrls), np.array(forces), final))
+    # The copies for the replay are taken inside the timed loop; time them alone and remove
+    # them, so the env's rate is its own.
     t0 = time.perf_counter()
     for _ in range(steps):
-        _, _, term, trunc, _ = env.step(zero)
-        if term or trunc:
-            env.reset()
-    return steps / (time.perf_counter() - t0), env
+        base.data.ctrl.copy()
+        base.data.xfrc_applied.copy()
+    elapsed -= time.perf_counter() - t0
+    return steps / elapsed, env, episodes
 
 
-def bare_rate(env: gym.Env, steps: int) -> float:
+def env_rate(steps: int) -> tuple[float, gym.Env]:
+    rate, env, _ = _episodes(steps)
+    return rate, env
+
+
+def bare_rate(env: gym.Env, episodes: list) -> tuple[float, float]:
+    """Rate of bare ``mj_step`` replaying the env's episodes: the same model, start states,
+    controls and forces, so the same physics (contacts included) step for step. Also returns
+    the largest state difference at the episodes' ends (0: the replay is the env's physics)."""
     base = env.unwrapped
     model, data = base.model, mujoco.MjData(base.model)
-    base.reset(seed=0)
-    data.qpos[:] = base.data.qpos
-    data.ctrl[:] = base.data.ctrl
-    mujoco.mj_forward(model, data)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        mujoco.mj_step(model, data, nstep=base.frame_skip)
-    return steps / (time.perf_counter() - t0)
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    steps, elapsed, worst = 0, 0.0, 0.0
+    end = np.empty(mujoco.mj_stateSize(model, spec))
+    for start, ctrls, forces, final in episodes:
+        mujoco.mj_setState(model, data, start, spec)
+        t0 = time.perf_counter()
+        for ctrl, force in zip(ctrls, forces):
+            data.ctrl[:] = ctrl
+            data.xfrc_applied[:] = force
+            mujoco.mj_step(model, data, nstep=base.frame_skip)
+        elapsed += time.perf_counter() - t0
+        steps += len(ctrls)
+        mujoco.mj_getState(model, data, end, spec)
+        worst = max(worst, float(np.max(np.abs(end - final))))
+    return steps / elapsed, worst
 
 
 def vec_rate(n_envs: int, steps: int) -> float:
@@ -72,17 +114,19 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=2000)
     args = ap.parse_args()
     # Interleave the two measurements so machine noise hits both alike.
-    env_rates, bare_rates = [], []
+    env_rates, bare_rates, worst = [], [], 0.0
     env = None
     for _ in range(3):
-        r, env = env_rate(args.steps // 3)
+        r, env, episodes = _episodes(args.steps // 3)
         env_rates.append(r)
-        bare_rates.append(bare_rate(env, args.steps // 3))
+        b, w = bare_rate(env, episodes)
+        bare_rates.append(b)
+        worst = max(worst, w)
     e, b = float(np.median(env_rates)), float(np.median(bare_rates))
     frame_skip = env.unwrapped.frame_skip
     print(f"control step = {frame_skip} physics steps of {env.unwrapped.model.opt.timestep:g} s")
     print(f"{'WairHusky-v0 env steps/s':34s} {e:10.0f}")
-    print(f"{'bare mj_step loop, same physics':34s} {b:10.0f}")
+    print(f"{'bare mj_step replay, same physics':34s} {b:10.0f}   (end-state difference {worst:.1e})")
     print(f"{'ratio env / bare (target >= 0.8)':34s} {e / b:10.2f}")
     two = vec_rate(2, args.steps // 4)
     single, _ = env_rate(args.steps // 3)
