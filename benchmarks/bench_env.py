@@ -77,7 +77,7 @@ def bare_rate(env: gym.Env, episodes: list) -> tuple[float, float]:
     for start, ctrls, forces, final in episodes:
         mujoco.mj_setState(model, data, start, spec)
         t0 = time.perf_counter()
-        for ctrl, force in zip(ctrls, forces):
+        for ctrl, force in zip(ctrls, forces, strict=True):
             data.ctrl[:] = ctrl
             data.xfrc_applied[:] = force
             mujoco.mj_step(model, data, nstep=base.frame_skip)

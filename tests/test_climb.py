@@ -13,8 +13,9 @@ from wair_gym.control.stance import StanceForceConfig, friction_cone_rays, stanc
 from wair_gym.controllers.collocation import CollocationController
 from wair_gym.envs.contacts import FootContactSensor
 from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
-from wair_gym.gait import TrotConfig, TrotGait, rot_y
+from wair_gym.gait import TrotConfig, TrotGait
 from wair_gym.params import GRAVITY_MPS2, HuskyParams
+from wair_gym.rotations import rot_y
 from wair_gym.terrain import RampConfig
 
 PARAMS = HuskyParams()

@@ -6,6 +6,7 @@ import pickle
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -227,3 +228,194 @@ def test_reset_options_rebuild_the_ramp() -> None:
         env.reset(options={"slope_deg": 95.0})
     with pytest.raises(ValueError, match="unknown"):
         env.reset(options={"gravity": 1.0})
+
+
+def test_body_rpy_kernel_matches_mujocos_quaternion() -> None:
+    import mujoco
+
+    from wair_gym.envs.wair_husky_v0 import body_rpy_kernel
+
+    rng = np.random.default_rng(3)
+    quats = list(rng.standard_normal((300, 4)))
+    # Rotations by about pi about each axis exercise every branch of mju_mat2Quat.
+    quats += [np.array([1e-3, 1.0, 0.0, 0.0]), np.array([1e-3, 0.0, 1.0, 0.0]),
+              np.array([1e-3, 0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0, 0.0])]
+    for q in quats:
+        q = q / np.linalg.norm(q)
+        mat = np.zeros((2, 9))
+        mujoco.mju_quat2Mat(mat[1], q)
+        ref = np.zeros(4)
+        mujoco.mju_mat2Quat(ref, mat[1])
+        w, x, y, z = ref
+        want = (
+            np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+            np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0)),
+            np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
+        )
+        np.testing.assert_allclose(body_rpy_kernel(mat, 1), want, rtol=0, atol=1e-12)
+
+
+def _outputs_from_the_python_api(env: WairHuskyEnv, d_before: float) -> dict:
+    """What a step reports, recomputed from env.data with the public functions."""
+    import mujoco
+
+    from wair_gym.envs import rewards as rw
+    from wair_gym.envs.contacts import FootContactSensor
+    from wair_gym.model.thrusters import applied_wrench
+
+    d, idx, t, dt = env.data, env.index, env.time_s, env.dt
+    c = FootContactSensor(env.model, idx.foot_geoms, idx.ground_geoms).read(d)
+    plan = env.gait.stance(t - 0.5 * dt)
+    stance = plan & c.in_contact
+    wrench = applied_wrench(env.model, d, idx)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, d.xmat[idx.torso_body])
+    w, x, y, z = quat
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    d_after = env.ramp.distance_along_slope_m(d.xipos[idx.torso_body])
+    pitch_err = pitch - env.gait.body_reference(t).pitch_rad
+    com = d.xipos[idx.torso_body]
+    torso = set(np.flatnonzero(env.model.geom_bodyid == idx.torso_body).tolist())
+    ground = set(idx.ground_geoms.tolist())
+    touch = any(
+        (int(k.geom1) in torso and int(k.geom2) in ground)
+        or (int(k.geom2) in torso and int(k.geom1) in ground)
+        for k in (d.contact[i] for i in range(d.ncon))
+    )
+    fell = bool(
+        com[2] - env.ramp.height_m(float(com[0])) < env.min_body_height_m
+        or abs(roll) > env.max_tilt_rad or abs(pitch_err) > env.max_tilt_rad or touch
+    )
+    p = env.reward_params
+    raw = {
+        "progress": rw.progress_term(d_before, d_after),
+        "posture": rw.posture_term(pitch_err, roll, dt),
+        "friction_cone": rw.friction_cone_term(c.mu_eff, stance, env._mu, p.cone_margin, dt),
+        "foot_slip": rw.foot_slip_term(c.slip_speed_mps, stance, dt),
+        "normal_force": rw.normal_force_term(c.normal_force_N, plan, p.f_min_N, dt),
+        "thrust_effort": rw.thrust_effort_term(wrench[:3], wrench[3:], p, dt),
+    }
+    xmat = d.xmat[idx.torso_body].reshape(3, 3)
+    phase = 2 * np.pi * env.gait.phase(t)
+    obs = np.concatenate([
+        xmat.T @ [0.0, 0.0, -1.0], d.sensordata[idx.gyro_adr:idx.gyro_adr + 3],
+        d.sensordata[idx.linvel_adr:idx.linvel_adr + 3], d.qpos[idx.leg_qpos_adr.ravel()],
+        d.qvel[idx.leg_dof_adr.ravel()], [np.sin(phase), np.cos(phase)], c.in_contact,
+        env._prev_action, [env.ramp.slope_rad],
+    ])
+    obs = np.clip(obs, env.observation_space.low, env.observation_space.high).astype(np.float32)
+    return {"contacts": c, "stance": stance, "wrench": wrench, "raw": raw, "obs": obs,
+            "d_after": d_after, "fell": fell}
+
+
+@pytest.mark.parametrize("env_id", list(wair_gym.ENV_IDS))
+def test_step_outputs_equal_the_python_api_on_the_same_state(env_id: str) -> None:
+    env = gym.make(env_id, slope_deg=15.0,
+                   domain_randomization={"friction_mu": (0.3, 0.5), "push_force_N": (5, 20),
+                                         "push_probability": 0.1}).unwrapped
+    env.reset(seed=5)
+    rng = np.random.default_rng(6)
+    weights = env.weights.as_dict()
+    for _ in range(60):
+        d_before = env.ramp.distance_along_slope_m(env.data.xipos[env.index.torso_body])
+        obs, reward, term, _, info = env.step(
+            rng.uniform(-1.2, 1.2, env.action_space.shape).astype(np.float32))
+        ref = _outputs_from_the_python_api(env, d_before)
+        assert reward == sum(info["reward_terms"].values())
+        c = ref["contacts"]
+        np.testing.assert_allclose(obs, ref["obs"], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(info["mu_eff"], c.mu_eff, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(info["normal_force_N"], c.normal_force_N, rtol=1e-12,
+                                   atol=1e-12)
+        np.testing.assert_array_equal(info["stance_feet"], ref["stance"])
+        np.testing.assert_allclose(info["thrust_wrench"], ref["wrench"], rtol=1e-12, atol=1e-12)
+        assert info["distance_along_slope_m"] == ref["d_after"]
+        for k, v in ref["raw"].items():
+            assert info["reward_terms"][k] == pytest.approx(weights[k] * v, rel=1e-12,
+                                                            abs=1e-15), k
+        assert info["fell"] == ref["fell"]
+        assert info["reward_terms"]["fall"] == (weights["fall"] if ref["fell"] else 0.0)
+        if term:
+            env.reset(seed=int(rng.integers(100)))
+
+
+def test_info_keys_and_types() -> None:
+    env = WairHuskyEnv()
+    _, info0 = env.reset(seed=0)
+    _, reward, term, trunc, info = env.step(np.zeros(3, dtype=np.float32))
+    types = {
+        "reward_terms": dict, "distance_along_slope_m": float, "foot_slip_m": float,
+        "mu_eff": np.ndarray, "normal_force_N": np.ndarray, "thrust_wrench": np.ndarray,
+        "thrust_saturated": bool, "physics_error": bool, "is_success": bool,
+        "stance_feet": np.ndarray, "mu": float, "fell": bool, "time_s": float,
+    }
+    for i in (info0, info):
+        assert set(i) == set(types)
+        for k, t in types.items():
+            assert type(i[k]) is t, k
+        assert all(type(v) is float for v in i["reward_terms"].values())
+        assert i["stance_feet"].dtype == bool and i["thrust_wrench"].shape == (6,)
+    assert type(reward) is float and type(term) is bool and type(trunc) is bool
+    # The info owns its arrays.
+    info["mu_eff"][:] = 7.0
+    assert not np.any(env._contacts.mu_eff == 7.0)
+
+
+def test_progress_adds_up_to_the_distance_travelled() -> None:
+    env = WairHuskyEnv(slope_deg=10.0)
+    _, info = env.reset(seed=1)
+    start, total = info["distance_along_slope_m"], 0.0
+    for _ in range(80):
+        _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+        total += info["reward_terms"]["progress"] / env.weights.progress
+    assert total == pytest.approx(info["distance_along_slope_m"] - start, abs=1e-12)
+
+
+def test_physics_error_keeps_the_last_observation(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT in the cwd
+    env = WairHuskyEnv(slope_deg=10.0)
+    env.reset(seed=0)
+    for _ in range(5):
+        obs, *_ = env.step(np.zeros(3, dtype=np.float32))
+    env.data.qvel[:] = 1e11  # MuJoCo warns and resets the state
+    bad_obs, reward, term, trunc, info = env.step(np.zeros(3, dtype=np.float32))
+    np.testing.assert_array_equal(bad_obs, obs)
+    assert info["physics_error"] and term and not trunc and reward == 0.0
+    assert np.isnan(info["distance_along_slope_m"])
+    assert set(info["reward_terms"].values()) == {0.0}
+
+
+@pytest.mark.parametrize("env_id", ["WairHusky-v0", "WairHusky3D-v0", "WairHuskyEDF-v0"])
+def test_thrust_commands_follow_the_action(env_id: str) -> None:
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(7)
+    ctrl = env.index.thrust_actuators
+    limit = env.params.max_thrust_per_edf_N
+    saturated = 0
+    for _ in range(20):
+        a = rng.uniform(-1.5, 1.5, env.action_space.shape).astype(np.float32)
+        _, _, _, _, info = env.step(a)
+        u = np.clip(a.astype(float), -1.0, 1.0)
+        if env.action_mode == "edf":
+            f = u.reshape(4, 3) * limit
+            norms = np.linalg.norm(f, axis=1)
+            want_sat = bool(np.any(norms > limit * (1 + 1e-9)))
+            f = f * np.minimum(1.0, limit / np.maximum(norms, 1e-12))[:, None]
+        else:
+            if env.body_mode == "sagittal":
+                wrench = np.array([u[0] * env.force_limit_N, 0.0, u[1] * env.force_limit_N, 0.0,
+                                   u[2] * env.moment_limit_Nm, 0.0])
+            else:
+                wrench = u * np.array([env.force_limit_N] * 3 + [env.moment_limit_Nm] * 3)
+            alloc = env.allocator.allocate(wrench)
+            f, want_sat = alloc.edf_thrust_N, alloc.saturated
+        np.testing.assert_allclose(env.data.ctrl[ctrl], f, rtol=1e-12, atol=1e-12)
+        assert info["thrust_saturated"] == want_sat
+        saturated += want_sat
+        if info["fell"] or info["is_success"]:
+            env.reset(seed=1)
+    assert saturated > 0

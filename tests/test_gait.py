@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from wair_gym.gait import TrotConfig, TrotGait, rot_y
+from wair_gym.gait import TrotConfig, TrotGait
 from wair_gym.params import TROT_PAIRS, HuskyParams
+from wair_gym.rotations import rot_y
 from wair_gym.terrain import RampConfig
 
 

@@ -159,3 +159,55 @@ def test_thrust_below_the_minimum_slides_at_the_coulomb_rate(body_mode: str) -> 
     window = t > 0.2
     fitted = 2.0 * np.polyfit(t[window], disp[window], 2)[0]
     assert fitted == pytest.approx(expected, rel=0.05)
+
+
+def test_allocation_matches_the_pseudo_inverse_and_norm_limits() -> None:
+    # First principles: f = pinv(A) w per EDF, scaled to the limit where its norm exceeds it.
+    rng = np.random.default_rng(11)
+    limit = PARAMS.max_thrust_per_edf_N
+    n_saturated = 0
+    for _ in range(300):
+        wrench = rng.uniform(-1.0, 1.0, 6) * np.array([80, 80, 80, 6, 6, 6]) * rng.uniform(0, 1.5)
+        alloc = ALLOC.allocate(wrench)
+        f = (np.linalg.pinv(ALLOC.allocation_matrix) @ wrench).reshape(4, 3)
+        norms = np.linalg.norm(f, axis=1)
+        over = norms > limit
+        f[over] *= (limit / norms[over])[:, None]
+        np.testing.assert_allclose(alloc.edf_thrust_N, f, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(alloc.saturated_edfs, over)
+        np.testing.assert_allclose(alloc.achieved_wrench, ALLOC.allocation_matrix @ f.ravel(),
+                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(alloc.requested_wrench, wrench)
+        n_saturated += int(over.any())
+    assert 30 < n_saturated < 270
+
+
+@pytest.mark.parametrize("body_mode", BODY_MODES)
+def test_applied_wrench_matches_mujocos_transmission_in_random_states(body_mode: str) -> None:
+    # Independent of the site frames read here: MuJoCo's own transmission of the thrust
+    # actuators (leg servos switched off) to generalized forces equals the applied wrench's.
+    model = build_model(PARAMS, RampConfig(slope_deg=20.0, mu=0.35), body_mode)
+    idx = ModelIndex.from_model(model)
+    legs = idx.leg_actuators.ravel()
+    model.actuator_gainprm[legs] = 0.0
+    model.actuator_biasprm[legs] = 0.0
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(12)
+    thrust = idx.thrust_actuators.ravel()
+    for _ in range(25):
+        mujoco.mj_resetDataKeyframe(model, data, idx.home_key)
+        data.qpos[idx.leg_qpos_adr.ravel()] += rng.uniform(-0.3, 0.3, 12)
+        if body_mode == "3d":
+            quat = rng.standard_normal(4)
+            data.qpos[idx.root_qpos_adr[3:7]] = quat / np.linalg.norm(quat)
+        else:
+            data.qpos[idx.root_qpos_adr[2]] = rng.uniform(-1.0, 1.0)
+        data.act[model.actuator_actadr[thrust]] = rng.uniform(-15.0, 15.0, thrust.size)
+        mujoco.mj_forward(model, data)
+        w = applied_wrench(model, data, idx)
+        rot = data.xmat[idx.torso_body].reshape(3, 3)
+        expected = np.zeros(model.nv)
+        mujoco.mj_applyFT(model, data, rot @ w[:3], rot @ w[3:],
+                          data.xipos[idx.torso_body].copy(), idx.torso_body, expected)
+        np.testing.assert_allclose(data.qfrc_actuator, expected, rtol=1e-10, atol=1e-10)
+        assert np.abs(w).max() > 1.0

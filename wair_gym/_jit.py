@@ -6,21 +6,72 @@ a microsecond or more each. The hot paths are therefore written as scalar loops 
 numba. Each kernel is the only implementation of what it computes: the Python classes call it,
 so the tests of those classes test the compiled code.
 
-``cache=True`` keeps the machine code beside the sources (or in numba's user cache when that is
-read-only), so only the first import on a machine pays the compile time.
+Compiled code is cached on disk (beside the sources, or in numba's user cache directory when
+that is read-only), so only the first import on a machine pays the compile time. Kernels call
+kernels of other modules and numba inlines them, but numba's cache checks only the caller's own
+source file; here every kernel's cache entry is stamped with the contents of all the package's
+kernel modules instead, so editing any of them recompiles all, and a stale entry never runs.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 from numba import njit
+from numba.core.caching import (
+    CompileResultCacheImpl,
+    FunctionCache,
+    InTreeCacheLocator,
+    UserWideCacheLocator,
+)
 
 F = TypeVar("F", bound=Callable[..., Any])
 
+_PACKAGE_DIR = Path(__file__).resolve().parent
+_MARKER = b"@kernel"
+
+
+@functools.cache
+def kernel_sources_stamp() -> str:
+    """SHA-256 of the package's modules that define kernels (paths and contents)."""
+    digest = hashlib.sha256()
+    for path in sorted(_PACKAGE_DIR.rglob("*.py")):
+        text = path.read_bytes()
+        if _MARKER in text and path.name != "_jit.py":
+            digest.update(path.relative_to(_PACKAGE_DIR).as_posix().encode())
+            digest.update(text)
+    return digest.hexdigest()
+
+
+class _PackageStamp:
+    def get_source_stamp(self) -> str:
+        return kernel_sources_stamp()
+
+
+class _InTreeLocator(_PackageStamp, InTreeCacheLocator):
+    pass
+
+
+class _UserWideLocator(_PackageStamp, UserWideCacheLocator):
+    pass
+
+
+class _PackageCacheImpl(CompileResultCacheImpl):
+    _locator_classes = [_InTreeLocator, _UserWideLocator]  # noqa: RUF012 (numba's own layout)
+
+
+class _PackageFunctionCache(FunctionCache):
+    _impl_class = _PackageCacheImpl
+
 
 def kernel(fn: F) -> F:
-    """Compile ``fn`` with numba (nopython mode, cached, no fast-math so that results equal the
-    IEEE arithmetic of the NumPy code they replace)."""
-    return njit(cache=True, nogil=True)(fn)  # type: ignore[return-value]
+    """Compile ``fn`` with numba (nopython mode, cached with the package-wide stamp, no
+    fast-math so that results equal the IEEE arithmetic of the NumPy code they replace)."""
+    dispatcher = njit(nogil=True)(fn)
+    # What njit(cache=True) does, with the cache class that stamps entries package-wide.
+    dispatcher._cache = _PackageFunctionCache(fn)
+    return dispatcher  # type: ignore[return-value]

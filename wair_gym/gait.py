@@ -28,16 +28,10 @@ from typing import Any
 
 import numpy as np
 
+from wair_gym import gait_kernels as gk
 from wair_gym._validation import check_positive, check_range
 from wair_gym.params import TROT_PAIRS, HuskyParams
-from wair_gym.rotations import rot_y
 from wair_gym.terrain import RampConfig
-
-_DIFF_STEP_S = 1e-4
-# Lift of the middle Bezier control points that puts the curve's apex at swing_height: for
-# control points (p0, p0, p0+c n, p1+c n, p1, p1) the apex height is c * 20/32.
-_BEZIER_APEX_FACTOR = 32.0 / 20.0
-_BINOMIAL_5 = np.array([1.0, 5.0, 10.0, 10.0, 5.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -188,11 +182,34 @@ class TrotGait:
             np.array([self._ground_point(s, self._foot_y_m[leg]) for s in self._foothold_s_m])
             for leg in range(4)
         ]
-        self._com_offset = np.asarray(p.com_offset_m, dtype=float)
-        self._incline_x = (self.ramp.slope_start_m, self.ramp.slope_end_x_m)
-        self._slope_normal = self.ramp.slope_normal
-        self._up = np.array([0.0, 0.0, 1.0])
         self._build_centre_path()
+        gp = np.zeros(gk.GP_SIZE)
+        c, r = self.config, self.ramp
+        gp[gk.GP_START_S] = c.start_path_length_m
+        gp[gk.GP_SPEED] = c.speed_mps
+        gp[gk.GP_CYCLE] = c.cycle_period_s
+        gp[gk.GP_HALF] = c.stance_duration_s
+        gp[gk.GP_SWING_HEIGHT] = c.swing_height_m
+        gp[gk.GP_VELOCITY_GAIN] = c.velocity_gain_s
+        gp[gk.GP_LEAN] = c.stance_lean
+        gp[gk.GP_SLOPE_X0] = r.slope_start_m
+        gp[gk.GP_SLOPE_X1] = r.slope_end_x_m
+        gp[gk.GP_SLOPE_RAD] = r.slope_rad
+        gp[gk.GP_TAN] = math.tan(r.slope_rad)
+        gp[gk.GP_SLOPE_LENGTH] = r.slope_length_m
+        self.arrays = gk.GaitArrays(
+            gp=gp,
+            sigma=self._sigma,
+            centre_x=self._centre_x,
+            centre_z=self._centre_z,
+            incl=self._incl,
+            com_offset=np.asarray(p.com_offset_m, dtype=float).copy(),
+            sagittal_hips=np.ascontiguousarray(sag, dtype=float),
+            pair_of_leg=self._pair_of_leg.astype(np.int64),
+            foothold_s=self._foothold_s_m.astype(float),
+            footholds=np.ascontiguousarray(np.array(self._footholds, dtype=float)),
+        )
+        """The gait as the compiled kernels of :mod:`wair_gym.gait_kernels` see it."""
 
     # --- contact schedule ---
     def phase(self, t_s: float) -> float:
@@ -206,12 +223,8 @@ class TrotGait:
 
     def stance_interval(self, leg: int, t_s: float) -> tuple[bool, float, float]:
         """(in_stance, start_s, end_s) of the stance or swing interval of ``leg`` containing t_s."""
-        half = self.config.stance_duration_s
-        offset = 0.0 if self._pair_of_leg[leg] == 0 else half
-        k = math.floor((t_s - offset) / half)
-        start = offset + k * half
-        in_stance = (k % 2) == 0
-        return in_stance, start, start + half
+        in_stance, start, end = gk.stance_interval(self.arrays, int(leg), float(t_s))
+        return bool(in_stance), float(start), float(end)
 
     # --- body reference ---
     def body_path_length_m(self, t_s: float) -> float:
@@ -270,62 +283,31 @@ class TrotGait:
         return p
 
     def _centre_at(self, s_m: float) -> tuple[np.ndarray, float]:
-        x = float(np.interp(s_m, self._sigma, self._centre_x))
-        z = float(np.interp(s_m, self._sigma, self._centre_z))
-        incl = float(np.interp(s_m, self._sigma, self._incl))
-        return np.array([x, 0.0, z]), -incl
+        x, z, pitch = gk.centre_at(self.arrays, float(s_m))
+        return np.array([x, 0.0, z]), pitch
 
     def body_reference(self, t_s: float) -> BodyReference:
         """Reference body pose and velocity at ``t_s`` (velocities by central differences)."""
-        dt = _DIFF_STEP_S * 10.0
-        c0, p0 = self._centre_at(self.body_path_length_m(t_s))
-        cm, pm = self._centre_at(self.body_path_length_m(t_s - dt))
-        cp, pp = self._centre_at(self.body_path_length_m(t_s + dt))
-        com = c0 + rot_y(p0) @ self._com_offset
-        com_m = cm + rot_y(pm) @ self._com_offset
-        com_p = cp + rot_y(pp) @ self._com_offset
+        r = gk.body_reference(self.arrays, float(t_s))
         return BodyReference(
-            centre_m=c0,
-            com_m=com,
-            vel_mps=(cp - cm) / (2.0 * dt),
-            com_vel_mps=(com_p - com_m) / (2.0 * dt),
-            pitch_rad=p0,
-            pitch_rate_radps=(pp - pm) / (2.0 * dt),
+            centre_m=r[0:3],
+            com_m=r[3:6],
+            vel_mps=r[6:9],
+            com_vel_mps=r[9:12],
+            pitch_rad=float(r[12]),
+            pitch_rate_radps=float(r[13]),
         )
 
     def ground_path_length_below_m(self, point: np.ndarray, pitch_rad: float) -> float:
         """Ground path length of the point where the body's down axis through ``point`` meets the
         ground (the footprint of a hip)."""
-        down = -rot_y(pitch_rad)[:, 2]
-        px, pz = float(point[0]), float(point[2])
-        dx, dz = float(down[0]), float(down[2])
-        r = self.ramp
-        x0, xe = r.slope_start_m, r.slope_end_x_m
-        m = math.tan(r.slope_rad)
-        # The ground is three lines z = slope * x + offset over x-ranges; the footprint is the
-        # nearest crossing of the ray p + lam * down (lam >= 0) inside its line's range.
-        best = math.inf
-        for slope, offset, lo, hi in (
-            (0.0, 0.0, -math.inf, x0),
-            (m, -m * x0, x0, xe),
-            (0.0, float(r.height_m(xe)), xe, math.inf),
-        ):
-            den = dz - slope * dx
-            if abs(den) < 1e-12:
-                continue
-            lam = (slope * px + offset - pz) / den
-            x = px + lam * dx
-            if lam >= 0.0 and lo - 1e-12 <= x <= hi + 1e-12:
-                best = min(best, lam)
-        if not math.isfinite(best):  # the point is under the ground: use the point itself
-            return r.path_length_m(px)
-        return r.path_length_m(px + best * dx)
+        return gk.ground_path_length_below_m(
+            self.arrays.gp, float(point[0]), float(point[2]), float(pitch_rad)
+        )
 
     def hip_path_length_m(self, leg: int, t_s: float) -> float:
         """Reference ground path length below a leg's hip-sagittal joint at ``t_s``."""
-        c, pitch = self._centre_at(self.body_path_length_m(t_s))
-        hip = c + rot_y(pitch) @ self._sagittal_hips[leg]
-        return self.ground_path_length_below_m(hip, pitch)
+        return gk.hip_path_length_m(self.arrays, int(leg), float(t_s))
 
     # --- footholds ---
     def footholds(self, leg: int) -> np.ndarray:
@@ -345,15 +327,10 @@ class TrotGait:
         :param hip_path_length_m: path length of the hip at touchdown (measured or predicted).
         :param body_speed_mps: body speed along the path (measured in closed loop).
         """
-        v_ref = self._reference_speed_mps(t_touchdown_s)
-        target = (
-            hip_path_length_m
-            + 0.5 * body_speed_mps * self.config.stance_duration_s
-            + self.config.velocity_gain_s * (body_speed_mps - v_ref)
-            + self.lean_shift_m(leg, t_touchdown_s + 0.5 * self.config.stance_duration_s)
+        return gk.select_foothold(
+            self.arrays, int(leg), float(t_touchdown_s), float(hip_path_length_m),
+            float(body_speed_mps),
         )
-        k = int(np.argmin(np.abs(self._foothold_s_m - target)))
-        return self._footholds[leg][k].copy()
 
     def lean_shift_m(self, leg: int, t_s: float) -> float:
         """Posture term of the foothold heuristic: the shift along the path (m; negative is
@@ -367,49 +344,27 @@ class TrotGait:
         incline, where the body is still pitching up, a leading foot is not sent further ahead
         of its hip than the hip's joint range can reach.
         """
-        c, pitch = self._centre_at(self.body_path_length_m(t_s))
-        hip = c + rot_y(pitch) @ self._sagittal_hips[leg]
-        s_axis = self.ground_path_length_below_m(hip, pitch)
-        s_lean = self.ground_path_length_below_m(hip, (1.0 - self.config.stance_lean) * pitch)
-        return s_lean - s_axis
-
-    def _reference_speed_mps(self, t_s: float) -> float:
-        del t_s  # the reference speed is constant along the path in this gait
-        return self.config.speed_mps
+        return gk.lean_shift_m(self.arrays, int(leg), float(t_s))
 
     def ground_normal_at(self, point: np.ndarray) -> np.ndarray:
         """Ground normal under a world point (``RampConfig.normal_at``, for plain floats: the
         swing curve asks for it several times per leg and control step)."""
-        x = float(point[0])
-        on_incline = self._incline_x[0] <= x <= self._incline_x[1]
-        return (self._slope_normal if on_incline else self._up).copy()
+        return gk.normal_at(self.arrays.gp, float(point[0]))
 
     def body_acceleration(self, t_s: float) -> tuple[np.ndarray, float]:
         """(COM acceleration (3,) in m/s^2, pitch acceleration in rad/s^2) of the reference at
         ``t_s``, by second differences (zero on the straight parts, where it moves uniformly)."""
-        dt = _DIFF_STEP_S * 100.0
-        out = []
-        for t in (t_s - dt, t_s, t_s + dt):
-            c, p = self._centre_at(self.body_path_length_m(t))
-            out.append((c + rot_y(p) @ self._com_offset, p))
-        (c_m, p_m), (c_0, p_0), (c_p, p_p) = out
-        return (c_p - 2.0 * c_0 + c_m) / (dt * dt), (p_p - 2.0 * p_0 + p_m) / (dt * dt)
+        a = gk.body_acceleration(self.arrays, float(t_s))
+        return a[:3], float(a[3])
 
     # --- swing ---
     def swing_point(self, p_liftoff: np.ndarray, p_target: np.ndarray, u: float) -> np.ndarray:
         """Point of the quintic Bezier swing from ``p_liftoff`` to ``p_target`` at swing fraction
         ``u`` in [0, 1]; zero velocity at both ends, apex ``swing_height_m`` above the chord along
         the mean ground normal."""
-        u = min(max(float(u), 0.0), 1.0)
-        p0 = np.asarray(p_liftoff, dtype=float)
-        p1 = np.asarray(p_target, dtype=float)
-        n = self.ground_normal_at(p0) + self.ground_normal_at(p1)
-        n = n / np.linalg.norm(n)
-        lift = _BEZIER_APEX_FACTOR * self.config.swing_height_m * n
-        ctrl = np.array([p0, p0, p0 + lift, p1 + lift, p1, p1])
-        k = np.arange(6)
-        basis = _BINOMIAL_5 * u**k * (1.0 - u) ** (5 - k)
-        return basis @ ctrl
+        p0 = np.asarray(p_liftoff, dtype=float).reshape(3)
+        p1 = np.asarray(p_target, dtype=float).reshape(3)
+        return gk.swing_point(self.arrays, p0, p1, float(u))
 
     # --- the open-loop plan ---
     def planned_foothold(self, leg: int, t_touchdown_s: float) -> np.ndarray:

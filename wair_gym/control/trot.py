@@ -37,47 +37,16 @@ import mujoco
 import numpy as np
 
 from wair_gym._validation import check_choice, check_range
-from wair_gym.control.kinematics import IKSolution, LegKinematics
-from wair_gym.control.stance import StanceForceConfig, stance_forces
+from wair_gym.control import trot_kernel as tk
+from wair_gym.control.kinematics import LegKinematics
+from wair_gym.control.stance import StanceForceConfig
 from wair_gym.gait import TrotGait
 from wair_gym.model.names import ModelIndex
 from wair_gym.model.poses import hold_targets, root_qpos
 from wair_gym.model.thrusters import applied_wrench
 from wair_gym.params import GRAVITY_MPS2, LEG_NAMES, HuskyParams
-from wair_gym.rotations import rot_y
 
 FOOTHOLD_SOURCES: tuple[str, ...] = ("measured", "plan")
-
-_REACH_INTO_GROUND_M = 0.005
-"""A stance foot not yet touching aims this far into the ground, so that it does touch."""
-
-
-def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two 3-vectors (np.cross costs tens of microseconds per call)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
-def _rotation_vector(r: np.ndarray) -> np.ndarray:
-    """Axis times angle (rad) of a rotation matrix."""
-    cos_a = min(max(0.5 * (float(np.trace(r)) - 1.0), -1.0), 1.0)
-    angle = math.acos(cos_a)
-    v = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    s = math.sin(angle)
-    if s < 1e-9:
-        return 0.5 * v  # small angles (the near-pi case does not occur in walking)
-    return v * (0.5 * angle / s)
-
-
-def _composite_inertia(data: mujoco.MjData, bodies: np.ndarray) -> np.ndarray:
-    """(3, 3) rotational inertia of the bodies about their subtree COM, world axes.
-
-    MuJoCo's ``cinert`` holds each body's inertia about the COM of its kinematic tree, so the
-    whole robot's inertia is their sum."""
-    c = data.cinert[bodies].sum(axis=0)
-    return np.array([[c[0], c[3], c[4]], [c[3], c[1], c[5]], [c[4], c[5], c[2]]])
-
 
 @dataclass(frozen=True)
 class TrotControllerConfig:
@@ -160,6 +129,9 @@ def body_pitch_rad(rot: np.ndarray) -> float:
 class TrotController:
     """Closed-loop trot of the MuJoCo Husky Carbon.
 
+    The control step itself is compiled (:func:`wair_gym.control.trot_kernel.trot_targets`);
+    this class holds its settings and memory as arrays and hands it MuJoCo's state.
+
     :param model: the compiled scene (either body mode).
     :param params: robot parameters the scene was built from.
     :param gait: the trot to run (schedule, footholds, swing curve, body reference).
@@ -177,76 +149,128 @@ class TrotController:
         self.gait = gait
         self.ramp = gait.ramp
         self.config = config if config is not None else TrotControllerConfig()
-        self.index = ModelIndex.from_model(model)
-        self.kinematics = LegKinematics(params)
+        self.index = idx = ModelIndex.from_model(model)
+        self.kinematics = kin = LegKinematics(params)
         self.foot_radius_m = params.foot_radius_m
-        self._sagittal_hips_m = params.sagittal_hip_positions_m()
-        self._kp = model.actuator_gainprm[self.index.leg_actuators, 0].copy()
+        self._jac = np.zeros((3, model.nv))
+        cfg = self.config
+        sagittal_hips = params.sagittal_hip_positions_m()
+        kp = model.actuator_gainprm[idx.leg_actuators, 0].copy()
+        subtree = np.flatnonzero(model.body_rootid == idx.torso_body)
+        centre_on_com = (
+            idx.body_mode == "3d"
+            if cfg.centre_footholds_on_com is None
+            else bool(cfg.centre_footholds_on_com)
+        )
+        cp = np.zeros(tk.CP_SIZE)
+        cp[tk.CP_FOOT_R] = params.foot_radius_m
+        cp[tk.CP_MAX_TRACK] = cfg.max_tracking_error_m
+        cp[tk.CP_LAT_VGAIN] = cfg.lateral_velocity_gain_s
+        cp[tk.CP_LAT_PGAIN] = cfg.lateral_position_gain
+        cp[tk.CP_EARLY_FRAC] = cfg.early_touchdown_fraction
+        cp[tk.CP_CONE_MARGIN] = cfg.stance_force.cone_margin
+        cp[tk.CP_F_MIN] = cfg.stance_force.f_min_N
+        cp[tk.CP_MOMENT_WEIGHT] = cfg.stance_force.moment_weight_per_m
+        cp[tk.CP_REGULARIZATION] = cfg.stance_force.regularization
+        cp[tk.CP_BODY_KP] = cfg.body_stiffness_per_s2
+        cp[tk.CP_BODY_KD] = cfg.body_damping_per_s
+        cp[tk.CP_ATT_KP] = cfg.attitude_stiffness_per_s2
+        cp[tk.CP_ATT_KD] = cfg.attitude_damping_per_s
+        cp[tk.CP_MAX_VEL_ERR] = cfg.max_velocity_error_mps
+        cp[tk.CP_MU] = self.ramp.mu
         # Where the diagonals of the gait's hip-symmetric footholds cross (mean hip-sagittal x)
         # and how high the torso COM rides above the ground along its normal.
-        self._com_lead_m = float(params.com_offset_m[0] - np.mean(self._sagittal_hips_m[:, 0]))
-        self._com_height_m = float(gait.body_height_m + params.com_offset_m[2])
-        # A position servo's bias is -kp q - kv qdot: biasprm[2] holds -kv.
-        self._kd_over_kp = -model.actuator_biasprm[self.index.leg_actuators, 2] / self._kp
-        self._jac = np.zeros((3, model.nv))
-        self._jac_com = np.zeros((3, model.nv))
-        self._vel6 = np.zeros(6)
-        # Plain-float copies of the ramp geometry: these are evaluated many times per step.
-        self._incline_x_m = (self.ramp.slope_start_m, self.ramp.slope_end_x_m)
-        self._tan_slope = math.tan(self.ramp.slope_rad)
-        self._slope_normal = self.ramp.slope_normal
-        self._flat_normal = np.array([0.0, 0.0, 1.0])
-        self._leg_of_foot_geom = {int(g): leg for leg, g in enumerate(self.index.foot_geoms)}
-        self._ground_geoms = {int(g) for g in self.index.ground_geoms}
-        self._subtree_bodies = np.flatnonzero(model.body_rootid == self.index.torso_body)
-        self._centre_on_com = (
-            self.index.body_mode == "3d"
-            if self.config.centre_footholds_on_com is None
-            else bool(self.config.centre_footholds_on_com)
+        cp[tk.CP_COM_LEAD] = float(params.com_offset_m[0] - np.mean(sagittal_hips[:, 0]))
+        cp[tk.CP_COM_HEIGHT] = float(gait.body_height_m + params.com_offset_m[2])
+        cp[tk.CP_MASS] = float(np.sum(model.body_mass[subtree]))
+        cp[tk.CP_FEMUR] = kin.femur_m
+        cp[tk.CP_TIBIA] = kin.tibia_m
+        cp[tk.CP_MIN_LEN] = kin.min_length_m
+        cp[tk.CP_MAX_LEN] = kin.max_length_m
+        cp[tk.CP_GRAVITY] = GRAVITY_MPS2
+        ci = np.zeros(tk.CI_SIZE, dtype=np.int64)
+        ci[tk.CI_VEL_FF] = int(cfg.velocity_feedforward)
+        ci[tk.CI_LAT_UPDATE] = int(cfg.lateral_update_in_swing)
+        ci[tk.CI_CENTRE_ON_COM] = int(centre_on_com)
+        ci[tk.CI_PLAN_SOURCE] = int(cfg.foothold_source == "plan")
+        ci[tk.CI_SAGITTAL] = int(idx.body_mode == "sagittal")
+        ci[tk.CI_TORSO_BODY] = idx.torso_body
+        ci[tk.CI_TORSO_SITE] = idx.torso_site
+        leg_of_geom = np.full(model.ngeom, -1, dtype=np.int64)
+        leg_of_geom[np.asarray(idx.foot_geoms, dtype=int)] = np.arange(len(LEG_NAMES))
+        is_ground = np.zeros(model.ngeom, dtype=np.bool_)
+        is_ground[np.asarray(idx.ground_geoms, dtype=int)] = True
+        as_int = lambda v: np.ascontiguousarray(v, dtype=np.int64)  # noqa: E731
+        self._arrays = tk.TrotArrays(
+            cp=cp,
+            ci=ci,
+            hip_m=np.ascontiguousarray(kin.hip_m, dtype=float),
+            hs_offset_m=np.ascontiguousarray(kin.hs_offset_m, dtype=float),
+            sign_y=np.ascontiguousarray(kin.sign_y, dtype=float),
+            limits_rad=np.ascontiguousarray(kin.limits_rad, dtype=float),
+            sagittal_hips_m=np.ascontiguousarray(sagittal_hips, dtype=float),
+            leg_qpos_adr=as_int(idx.leg_qpos_adr),
+            leg_dof_adr=as_int(idx.leg_dof_adr),
+            leg_joints=as_int(idx.leg_joints),
+            foot_sites=as_int(idx.foot_sites),
+            foot_site_body=as_int(model.site_bodyid[idx.foot_sites]),
+            subtree_bodies=as_int(subtree),
+            body_rootid=as_int(model.body_rootid),
+            body_parentid=as_int(model.body_parentid),
+            body_dofadr=as_int(np.maximum(model.body_dofadr, 0)),
+            body_dofnum=as_int(model.body_dofnum),
+            leg_of_geom=leg_of_geom,
+            is_ground=is_ground,
+            kp=kp,
+            # A position servo's bias is -kp q - kv qdot: biasprm[2] holds -kv.
+            kd_over_kp=-model.actuator_biasprm[idx.leg_actuators, 2] / kp,
+            ctrl_lo=model.actuator_ctrlrange[idx.leg_actuators, 0].copy(),
+            ctrl_hi=model.actuator_ctrlrange[idx.leg_actuators, 1].copy(),
         )
-        self._total_mass_kg = float(np.sum(model.body_mass[self._subtree_bodies]))
+        n = len(LEG_NAMES)
+        self._state = tk.TrotState(
+            in_stance=np.ones(n, dtype=np.bool_),
+            interval_start_s=np.full(n, -np.inf),
+            anchor_m=np.zeros((n, 3)),
+            liftoff_m=np.zeros((n, 3)),
+            target_m=np.zeros((n, 3)),
+            reachable=np.ones(n, dtype=np.bool_),
+            early_touchdown=np.zeros(n, dtype=np.bool_),
+            last_forces_N=np.zeros((n, 3)),
+            last_call_s=np.full(1, -math.inf),
+        )
+        self._views_of: tuple[mujoco.MjModel, mujoco.MjData] | None = None
+        self._views: tuple[np.ndarray, ...] = ()
         self._clear()
 
-    def _clear(self) -> None:
-        n = len(LEG_NAMES)
-        self._in_stance = np.ones(n, dtype=bool)
-        self._interval_start_s = np.full(n, -np.inf)
-        self._anchor_m = np.zeros((n, 3))
-        self._liftoff_m = np.zeros((n, 3))
-        self._target_m = np.zeros((n, 3))
-        self.reachable = np.ones(n, dtype=bool)
+    @property
+    def reachable(self) -> np.ndarray:
         """(4,) whether each leg's last foot target was inside its workspace and joint limits."""
-        self._early_touchdown = np.zeros(n, dtype=bool)
-        self.last_stance_forces_N = np.zeros((n, 3))
+        return self._state.reachable
+
+    @property
+    def last_stance_forces_N(self) -> np.ndarray:
         """(4, 3) ground forces the stance feet were last asked for (world; zero for others)."""
-        self._last_call_s = -math.inf
+        return self._state.last_forces_N
 
-    # --- geometry helpers ---
-    def _normal_at(self, x: float) -> np.ndarray:
-        """RampConfig.normal_at, for a float."""
-        lo, hi = self._incline_x_m
-        return self._slope_normal if lo <= x <= hi else self._flat_normal
-
-    def _height_m(self, x: float) -> float:
-        """RampConfig.height_m, for a float."""
-        lo, hi = self._incline_x_m
-        return (min(max(x, lo), hi) - lo) * self._tan_slope
+    def _clear(self) -> None:
+        s = self._state
+        s.in_stance[:] = True
+        s.interval_start_s[:] = -np.inf
+        s.anchor_m[:] = 0.0
+        s.liftoff_m[:] = 0.0
+        s.target_m[:] = 0.0
+        s.reachable[:] = True
+        s.early_touchdown[:] = False
+        s.last_forces_N[:] = 0.0
+        s.last_call_s[0] = -math.inf
 
     def _ground_below(self, point: np.ndarray) -> np.ndarray:
         """Ground contact point under a foot centre (off the centre by the radius along the
         normal, then onto the surface)."""
-        n = self._normal_at(float(point[0]))
+        n = self.ramp.normal_at(float(point[0]))
         p = np.asarray(point, dtype=float) - self.foot_radius_m * n
-        return np.array([p[0], p[1], self._height_m(p[0])])
-
-    def _measured_body(
-        self, model: mujoco.MjModel, data: mujoco.MjData
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Body-centre position, rotation and linear velocity (world)."""
-        idx = self.index
-        mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_SITE, idx.torso_site, self._vel6, 0)
-        rot = data.xmat[idx.torso_body].reshape(3, 3).copy()
-        return data.xpos[idx.torso_body].copy(), rot, self._vel6[3:].copy()
+        return np.array([p[0], p[1], self.ramp.height_m(float(p[0]))])
 
     def _foot_centre(self, data: mujoco.MjData, leg: int) -> np.ndarray:
         return data.site_xpos[self.index.foot_sites[leg]].copy()
@@ -281,7 +305,7 @@ class TrotController:
             self._set_start_velocity(model, data, ref.vel_mps)
         self._clear()
         for leg in range(len(LEG_NAMES)):
-            self._anchor_m[leg] = self._ground_below(self._foot_centre(data, leg))
+            self._state.anchor_m[leg] = self._ground_below(self._foot_centre(data, leg))
 
     def _set_start_velocity(
         self, model: mujoco.MjModel, data: mujoco.MjData, vel_mps: np.ndarray
@@ -302,372 +326,44 @@ class TrotController:
             )
         mujoco.mj_forward(model, data)
 
-    def joint_targets(self, model: mujoco.MjModel, data: mujoco.MjData, t_s: float) -> np.ndarray:
+    def joint_targets(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        t_s: float,
+        thrust_wrench: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Joint position targets (4, 3) [HF, HS, K] per leg for the servos at time ``t_s``.
 
         Called once per control step; the time since the previous call is taken as the time
-        the targets will be held.
+        the targets will be held. ``thrust_wrench`` is the thrust MuJoCo applies now (body
+        frame, as :func:`~wair_gym.model.thrusters.applied_wrench` returns it); the caller may
+        pass it when it has it already, otherwise it is read here.
         """
-        cfg = self.config
-        n = len(LEG_NAMES)
-        centre, rot, vel = self._measured_body(model, data)
-        omega = self._vel6[:3].copy()  # world angular velocity, from the same query
-        contact = self._feet_in_contact(data)
-        hold_s = t_s - self._last_call_s if 0.0 < t_s - self._last_call_s < 1.0 else 0.0
-        self._last_call_s = t_s
-        feet_body = np.zeros((n, 3))
-        feet_vel_body = np.zeros((n, 3))
-        swing_down = np.zeros((n, 3))
-        swing_lift = np.zeros(n)
-        stance_now = np.zeros(n, dtype=bool)
-        early = np.zeros(n, dtype=bool)
-        for leg in range(n):
-            in_stance, start, end = self.gait.stance_interval(leg, t_s)
-            stance_now[leg] = in_stance
-            new_interval = start != self._interval_start_s[leg]
-            self._interval_start_s[leg] = start
-            if in_stance:
-                if new_interval and not self._in_stance[leg]:
-                    # Touchdown: hold the foot where it is (on the ground under it), so the
-                    # stance leg does not drag the foot to a point it missed.
-                    self._anchor_m[leg] = self._ground_below(self._foot_centre(data, leg))
-                self._in_stance[leg] = True
-                # Until it touches, reach for the ground a little into it, the foot held still
-                # in the world so that it does not land sliding; the force fit takes over once
-                # it touches.
-                normal = self._normal_at(float(self._anchor_m[leg][0]))
-                foot_w = self._anchor_m[leg] + (self.foot_radius_m - _REACH_INTO_GROUND_M) * normal
-                feet_body[leg] = rot.T @ (foot_w - centre)
-                feet_vel_body[leg] = rot.T @ (-vel - _cross3(omega, foot_w - centre))
-                continue
-            self._in_stance[leg] = False
-            if new_interval:
-                self._start_swing(data, leg, t_s, end, centre, rot, vel)
-                self._early_touchdown[leg] = False
-            u = (t_s - start) / (end - start)
-            if contact[leg] and (self._early_touchdown[leg] or u >= cfg.early_touchdown_fraction):
-                # Landed before the schedule's touchdown: from here on a stance foot, held where
-                # it landed, instead of being dragged along the ground to the end of its curve.
-                if not self._early_touchdown[leg]:
-                    self._anchor_m[leg] = self._ground_below(self._foot_centre(data, leg))
-                    self._early_touchdown[leg] = True
-                early[leg] = True
-                continue
-            target = self._target_m[leg].copy()
-            if cfg.lateral_update_in_swing:
-                target[1] = self._lateral_target_m(leg, centre, rot, vel, t_s, end)
-            p = self.gait.swing_point(self._liftoff_m[leg], target, u)
-            n0 = self._normal_at(float(self._liftoff_m[leg][0]))
-            n1 = self._normal_at(float(self._target_m[leg][0]))
-            normal = (1.0 - u) * n0 + u * n1
-            normal = normal / np.linalg.norm(normal)
-            foot_w = p + self.foot_radius_m * normal
-            feet_body[leg] = rot.T @ (foot_w - centre)
-            swing_down[leg] = rot.T @ normal
-            swing_lift[leg] = max(float(p[2] - self._height_m(p[0])) * normal[2], 0.0)
-            du = 1e-3
-            dp = self.gait.swing_point(self._liftoff_m[leg], target, min(u + du, 1.0)) - (
-                self.gait.swing_point(self._liftoff_m[leg], target, max(u - du, 0.0))
+        if self._views_of is None or self._views_of[0] is not model or self._views_of[1] is not data:
+            # The fixed-size arrays of MjModel and MjData never move, so their NumPy views are
+            # made once per (model, data) (the contacts, whose count changes, on every call).
+            # The body masses are the model's own: domain randomisation rescales the torso.
+            self._views = (
+                data.xpos, data.xmat, data.xipos, data.cvel, data.cdof, data.subtree_com, data.cinert,
+                model.body_mass, data.qpos, data.qvel, data.qfrc_bias, data.site_xpos,
+                data.xaxis, data.xanchor,
             )
-            span = min(u + du, 1.0) - max(u - du, 0.0)
-            # The leg moves the foot relative to the body, which moves too: without the body's
-            # velocity here the foot would land moving with the body.
-            foot_vel_w = dp / (span * (end - start))
-            feet_vel_body[leg] = rot.T @ (foot_vel_w - vel - _cross3(omega, foot_w - centre))
-        pushing = (stance_now | early) & contact
-        targets = np.zeros((n, 3))
-        for leg in np.flatnonzero(~pushing):
-            sol = self.kinematics.inverse(leg, feet_body[leg])
-            if not sol.reachable and not stance_now[leg] and swing_lift[leg] > 0.0:
-                sol = self._lowered_swing(leg, feet_body[leg], swing_down[leg], swing_lift[leg])
-            if not sol.reachable and not stance_now[leg] and self._below_ground(
-                centre + rot @ self.kinematics.foot_position(leg, sol.angles_rad)
-            ):
-                foot_now = rot.T @ (self._foot_centre(data, leg) - centre)
-                sol = self._partial_swing(leg, foot_now, feet_body[leg])
-            targets[leg] = sol.angles_rad
-            self.reachable[leg] = sol.reachable
-        if cfg.velocity_feedforward:
-            targets += self._velocity_feedforward(model, data, rot, feet_vel_body, hold_s, pushing)
-        self.last_stance_forces_N = np.zeros((n, 3))
-        if pushing.any():
-            targets[pushing] = self._stance_force_targets(
-                model, data, t_s, centre, rot, omega, pushing, hold_s
-            )[pushing]
-            self.reachable[pushing] = True
-        lo = model.actuator_ctrlrange[self.index.leg_actuators, 0]
-        hi = model.actuator_ctrlrange[self.index.leg_actuators, 1]
-        return np.clip(targets, lo, hi)
-
-    def _feet_in_contact(self, data: mujoco.MjData) -> np.ndarray:
-        """(4,) bool: each foot sphere touches a ground geom."""
-        touching = np.zeros(len(LEG_NAMES), dtype=bool)
-        for c in range(data.ncon):
-            con = data.contact[c]
-            for g, other in ((int(con.geom1), int(con.geom2)), (int(con.geom2), int(con.geom1))):
-                leg = self._leg_of_foot_geom.get(g)
-                if leg is not None and other in self._ground_geoms:
-                    touching[leg] = True
-        return touching
-
-    def _body_wrench_request(
-        self,
-        model: mujoco.MjModel,
-        data: mujoco.MjData,
-        t_s: float,
-        centre: np.ndarray,
-        rot: np.ndarray,
-        omega: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(wrench (6,) the ground must apply to the robot about its COM, the COM (3,)), world
-        frame: weight less thrust, plus the body feedback towards the gait's reference.
-
-        The commanded COM acceleration is the reference's plus PD terms on the body-centre error
-        (clipped to ``max_tracking_error_m``) and velocity error; the commanded angular
-        acceleration is the reference's pitch acceleration plus PD terms on the attitude error.
-        """
-        cfg = self.config
-        idx = self.index
-        ref = self.gait.body_reference(t_s)
-        com = data.subtree_com[idx.torso_body].copy()
-        # The velocity fed back is the whole robot's COM velocity: the swing legs' motion moves
-        # the torso to and fro but not the COM, and feeding that back would ask the ground for
-        # forces the legs' motion does not need.
-        mujoco.mj_jacSubtreeCom(model, data, self._jac_com, idx.torso_body)
-        vel = self._jac_com @ data.qvel
-        acc_ref, pitch_acc_ref = self.gait.body_acceleration(t_s)
-        e_p = ref.centre_m - centre
-        n_p = float(np.linalg.norm(e_p))
-        if n_p > cfg.max_tracking_error_m:
-            e_p *= cfg.max_tracking_error_m / n_p
-        e_v = ref.com_vel_mps - vel
-        n_v = float(np.linalg.norm(e_v))
-        if n_v > cfg.max_velocity_error_mps:
-            e_v *= cfg.max_velocity_error_mps / n_v
-        acc = acc_ref + cfg.body_stiffness_per_s2 * e_p + cfg.body_damping_per_s * e_v
-        # Attitude error as a rotation vector (world axes) from the measured to the reference
-        # body orientation; the reference has no roll or yaw.
-        e_r = _rotation_vector(rot_y(ref.pitch_rad) @ rot.T)
-        omega_ref = np.array([0.0, ref.pitch_rate_radps, 0.0])
-        alpha = (
-            np.array([0.0, pitch_acc_ref, 0.0])
-            + cfg.attitude_stiffness_per_s2 * e_r
-            + cfg.attitude_damping_per_s * (omega_ref - omega)
-        )
-        inertia = _composite_inertia(data, self._subtree_bodies)
-        thrust = applied_wrench(model, data, idx)
-        f_thrust = rot @ thrust[:3]
-        m_thrust = rot @ thrust[3:] + _cross3(data.xipos[idx.torso_body] - com, f_thrust)
-        force = self._total_mass_kg * (acc + np.array([0.0, 0.0, GRAVITY_MPS2])) - f_thrust
-        moment = inertia @ alpha - m_thrust
-        return np.concatenate([force, moment]), com
-
-    def _stance_force_targets(
-        self,
-        model: mujoco.MjModel,
-        data: mujoco.MjData,
-        t_s: float,
-        centre: np.ndarray,
-        rot: np.ndarray,
-        omega: np.ndarray,
-        pushing: np.ndarray,
-        hold_s: float,
-    ) -> np.ndarray:
-        """Servo targets (4, 3) (rows of ``pushing`` legs only) that make the stance feet in
-        contact push with the fitted stance forces.
-
-        A stance leg is a torque source: tau = bias - J^T f (its static torque for the ground
-        force f, plus the gravity and velocity terms of its own links). A position servo gives
-        kp (target - q) - kd qdot, so the target q + qdot h/2 + (tau + kd qdot) / kp yields tau on
-        average over the hold time h of the target, while the joint moves with the velocity
-        qdot that keeps the foot still on the ground.
-        """
-        idx = self.index
-        wrench, com = self._body_wrench_request(model, data, t_s, centre, rot, omega)
-        legs = np.flatnonzero(pushing)
-        points = np.array([self._ground_below(self._foot_centre(data, leg)) for leg in legs])
-        normals = np.array([self._normal_at(float(p[0])) for p in points])
-        fit = stance_forces(
-            points, normals, com, wrench, self.ramp.mu, self.config.stance_force,
-            sagittal=idx.body_mode == "sagittal",
-        )
-        targets = np.zeros((len(LEG_NAMES), 3))
-        for k, leg in enumerate(legs):
-            site = idx.foot_sites[leg]
-            mujoco.mj_jac(model, data, self._jac, None, points[k], model.site_bodyid[site])
-            dofs = idx.leg_dof_adr[leg]
-            tau = data.qfrc_bias[dofs] - self._jac[:, dofs].T @ fit.forces_N[k]
-            q = data.qpos[idx.leg_qpos_adr[leg]]
-            # The joint velocity that keeps the contact point still (J_leg qdot cancels the
-            # point's velocity from everything else): the servo's damping then acts on the
-            # foot's sliding only.
-            jac_leg = self._jac[:, dofs]
-            try:
-                qdot = data.qvel[dofs] - np.linalg.solve(jac_leg, self._jac @ data.qvel)
-            except np.linalg.LinAlgError:
-                qdot = data.qvel[dofs]  # singular leg (fully stretched): keep its velocity
-            kd = self._kd_over_kp[leg] * self._kp[leg]
-            targets[leg] = q + 0.5 * hold_s * qdot + (tau + kd * qdot) / self._kp[leg]
-            self.last_stance_forces_N[leg] = fit.forces_N[k]
-        return targets
-
-    def _below_ground(self, foot_centre_m: np.ndarray) -> bool:
-        """True if a foot sphere at this centre (world) would sink into the ground."""
-        p = np.asarray(foot_centre_m, dtype=float)
-        depth = self._height_m(float(p[0])) - (float(p[2]) - self.foot_radius_m)
-        return depth * self._normal_at(float(p[0]))[2] > 0.0
-
-    def _partial_swing(
-        self, leg: int, foot_now_body: np.ndarray, target_body: np.ndarray
-    ) -> IKSolution:
-        """IK of the furthest reachable point on the segment from the foot's current position to
-        its swing target (body frame), used when neither the target nor the ground below it can
-        be reached and the target's clamped angles would put the foot into the ground: the foot
-        gets as far as the joints allow at its current clearance instead of being dragged.
-        """
-        best = self.kinematics.inverse(leg, foot_now_body)
-        if not best.reachable:
-            return best
-        lo, hi = 0.0, 1.0  # fraction of the way to the target: lo reachable, hi not
-        for _ in range(8):
-            mid = 0.5 * (lo + hi)
-            sol = self.kinematics.inverse(leg, foot_now_body + mid * (target_body - foot_now_body))
-            if sol.reachable:
-                lo, best = mid, sol
-            else:
-                hi = mid
-        return IKSolution(best.angles_rad, False, "swing target beyond reach; partial step")
-
-    def _lowered_swing(
-        self, leg: int, foot_body: np.ndarray, normal_body: np.ndarray, lift_m: float
-    ) -> IKSolution:
-        """IK of the highest reachable point between a swing target and the ground below it.
-
-        Near its front edge the leg's workspace is low (the HS joint limit stops the femur from
-        swinging further forward), so a swing apex can lie outside it; lowering the foot along
-        the ground normal keeps the step's progress and gives up clearance only.
-        """
-        lo, hi = 0.0, lift_m  # lowering by hi is known reachable only once checked
-        best = self.kinematics.inverse(leg, foot_body - hi * normal_body)
-        if not best.reachable:
-            return best
-        for _ in range(8):  # lift resolved to 1/256 of the apex height
-            mid = 0.5 * (lo + hi)
-            sol = self.kinematics.inverse(leg, foot_body - mid * normal_body)
-            if sol.reachable:
-                hi, best = mid, sol
-            else:
-                lo = mid
-        return best
-
-    def _start_swing(
-        self,
-        data: mujoco.MjData,
-        leg: int,
-        t_s: float,
-        t_touchdown_s: float,
-        centre: np.ndarray,
-        rot: np.ndarray,
-        vel: np.ndarray,
-    ) -> None:
-        """Liftoff: remember where the foot leaves from and pick its foothold with the paper's
-        velocity heuristic on the measured body state."""
-        self._liftoff_m[leg] = self._ground_below(self._foot_centre(data, leg))
-        normal = self._normal_at(float(centre[0]))
-        tangent = np.array([normal[2], 0.0, -normal[0]])
-        speed = float(vel @ tangent)
-        pitch = body_pitch_rad(rot)
-        hip = centre + rot @ self._sagittal_hips_m[leg]
-        hip_s = self.gait.ground_path_length_below_m(hip, pitch)
-        # Until touchdown the stance legs carry the body along the reference, so the hip advances
-        # by the reference's displacement; the measured speed drives the heuristic itself.
-        if self.config.foothold_source == "plan":
-            # The plan's foothold for the hip where it will really be: the reference hip at
-            # touchdown, moved back by how far the measured hip trails the reference now.
-            lag = self.gait.hip_path_length_m(leg, t_s) - hip_s
-            hip_s_touchdown = (
-                self.gait.hip_path_length_m(leg, t_touchdown_s) - lag
-                + self._foothold_shift_m(leg, t_touchdown_s)
-            )
-            self._target_m[leg] = self.gait.select_foothold(
-                leg, t_touchdown_s, hip_s_touchdown, self.gait.config.speed_mps
-            )
-        else:
-            travel = self.gait.body_path_length_m(t_touchdown_s) - self.gait.body_path_length_m(t_s)
-            hip_s_touchdown = hip_s + travel + self._foothold_shift_m(leg, t_touchdown_s)
-            self._target_m[leg] = self.gait.select_foothold(
-                leg, t_touchdown_s, hip_s_touchdown, speed
-            )
-        self._target_m[leg][1] = self._lateral_target_m(leg, centre, rot, vel, t_s, t_touchdown_s)
-
-    def _foothold_shift_m(self, leg: int, t_touchdown_s: float) -> float:
-        """Shift of ``leg``'s foothold along the path that puts the diagonal support lines under
-        the COM's vertical projection on the ground (0 unless footholds are centred on the COM,
-        see ``centre_footholds_on_com``).
-
-        With two point feet on a diagonal, any offset of the gravity line from that diagonal
-        tips the free robot about it, and the stance legs cannot stop it. The gravity line
-        passes ``com_lead`` ahead of the hips' diagonals' crossing and, on ground inclined by
-        alpha, ``h tan(alpha)`` downhill of the COM's normal projection; the gait's own posture
-        shift (:meth:`TrotGait.lean_shift_m`) already moves the foothold part of the way.
-        """
-        if not self._centre_on_com:
-            return 0.0
-        t_mid_s = t_touchdown_s + 0.5 * self.gait.config.stance_duration_s
-        ground_rad = -self.gait.body_reference(t_mid_s).pitch_rad
-        support = self._com_lead_m - self._com_height_m * math.tan(ground_rad)
-        return support - self.gait.lean_shift_m(leg, t_mid_s)
-
-    def _lateral_target_m(
-        self,
-        leg: int,
-        centre: np.ndarray,
-        rot: np.ndarray,
-        vel: np.ndarray,
-        t_s: float,
-        t_touchdown_s: float,
-    ) -> float:
-        """World y of a foothold across the path (3-D trot): Raibert's placement about the hip,
-        y_hip(touchdown) + v_y T_stance / 2 + k_v v_y + k_p (y - y_ref). Two point feet give the
-        stance legs no moment about the diagonal support line, so this placement is what catches
-        the body's sideways tipping. In the sagittal model y and v_y are zero and this is the
-        gait's own foothold line."""
-        cfg = self.config
-        half = 0.5 * self.gait.config.stance_duration_s
-        vy = float(vel[1])
-        hip_y = float((centre + rot @ self._sagittal_hips_m[leg])[1])
-        return (
-            hip_y
-            + vy * (t_touchdown_s - t_s)
-            + vy * half
-            + cfg.lateral_velocity_gain_s * vy
-            + cfg.lateral_position_gain * float(centre[1])
+            self._views_of = (model, data)
+        (xpos, xmat, xipos, cvel, cdof, subtree_com, cinert, mass, qpos, qvel, bias, site_xpos,
+         axis, anchor) = self._views
+        if thrust_wrench is None:
+            thrust_wrench = applied_wrench(model, data, self.index)
+        geoms = data.contact.geom[: data.ncon]
+        return tk.trot_targets(
+            self.gait.arrays, self._arrays, self._state, float(t_s), xpos, xmat, xipos, cvel,
+            cdof, subtree_com, cinert, mass, qpos, qvel, bias, site_xpos, axis, anchor, geoms,
+            np.asarray(thrust_wrench, dtype=float),
         )
 
-    def _velocity_feedforward(
-        self,
-        model: mujoco.MjModel,
-        data: mujoco.MjData,
-        rot: np.ndarray,
-        feet_vel_body: np.ndarray,
-        hold_s: float,
-        skip: np.ndarray,
-    ) -> np.ndarray:
-        """Target offsets (4, 3) for the planned joint velocities qdot_des (legs in ``skip``
-        get none): with target q_des + (kd/kp + h/2) qdot_des, held for h seconds, the torque
-        is on average kp (q_des(t) - q) + kd (qdot_des - qdot) for the moving q_des(t), instead
-        of dragging against every planned joint motion and lagging it by half a hold."""
-        idx = self.index
-        offsets = np.zeros((len(LEG_NAMES), 3))
-        for leg in range(len(LEG_NAMES)):
-            if skip[leg]:
-                continue
-            site = idx.foot_sites[leg]
-            mujoco.mj_jac(model, data, self._jac, None, data.site_xpos[site], model.site_bodyid[site])
-            jac_body = rot.T @ self._jac[:, idx.leg_dof_adr[leg]]
-            try:
-                qdot = np.linalg.solve(jac_body, feet_vel_body[leg])
-            except np.linalg.LinAlgError:
-                continue  # singular leg (fully stretched): no feedforward this step
-            offsets[leg] = (self._kd_over_kp[leg] + 0.5 * hold_s) * qdot
-        return offsets
+    def __getstate__(self) -> dict[str, object]:
+        # Views into MuJoCo's buffers would unpickle as detached copies; they are remade.
+        state = self.__dict__.copy()
+        state["_views_of"] = None
+        state["_views"] = ()
+        return state

@@ -12,25 +12,22 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from wair_gym import gait_kernels as gk
+from wair_gym._jit import kernel
 from wair_gym._validation import check_choice, check_range, dataclass_from_mapping
 from wair_gym.control.trot import TrotController
-from wair_gym.envs.contacts import FootContacts, FootContactSensor
-from wair_gym.envs.rewards import (
-    REWARD_TERMS,
-    RewardParams,
-    RewardWeights,
-    fall_term,
-    foot_slip_term,
-    friction_cone_term,
-    normal_force_term,
-    posture_term,
-    progress_term,
-    thrust_effort_term,
+from wair_gym.envs.contacts import (
+    CONTACTS_OK,
+    FootContacts,
+    FootContactSensor,
+    foot_contacts_kernel,
+    touching_kernel,
 )
+from wair_gym.envs.rewards import REWARD_TERMS, RewardParams, RewardWeights, raw_terms_kernel
 from wair_gym.gait import TrotConfig, TrotGait
 from wair_gym.model.builder import build_model
 from wair_gym.model.names import ModelIndex
-from wair_gym.model.thrusters import ThrustAllocator, applied_wrench
+from wair_gym.model.thrusters import ThrustAllocator, allocate_kernel, applied_wrench_kernel
 from wair_gym.params import HuskyParams
 from wair_gym.terrain import RampConfig
 
@@ -52,6 +49,7 @@ _PHYSICS_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQPOS,
     mujoco.mjtWarning.mjWARN_BADCTRL,
 )
+_PHYSICS_WARNING_IDS = np.array([int(w) for w in _PHYSICS_WARNINGS], dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -93,13 +91,331 @@ class DomainRandomization:
         return dataclass_from_mapping(cls, value, "domain_randomization")
 
 
-def _quat_to_rpy(q: np.ndarray) -> tuple[float, float, float]:
-    """Roll, pitch, yaw (rotations about x, y, z; Z-Y-X order) of a unit quaternion w, x, y, z."""
-    w, x, y, z = q
+_MJ_MINVAL = 1e-15  # MuJoCo's mjMINVAL
+
+
+@kernel
+def body_rpy_kernel(xmat: np.ndarray, body: int) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (rotations about x, y, z; Z-Y-X order) of a body's rotation matrix
+    (MjData ``xmat`` row), through the unit quaternion that ``mju_mat2Quat`` makes of it."""
+    m = xmat[body]
+    # mju_mat2Quat: from the largest quaternion component, then normalised.
+    if m[0] + m[4] + m[8] > 0.0:
+        w = 0.5 * math.sqrt(1.0 + m[0] + m[4] + m[8])
+        x = 0.25 * (m[7] - m[5]) / w
+        y = 0.25 * (m[2] - m[6]) / w
+        z = 0.25 * (m[3] - m[1]) / w
+    elif m[0] > m[4] and m[0] > m[8]:
+        x = 0.5 * math.sqrt(1.0 + m[0] - m[4] - m[8])
+        w = 0.25 * (m[7] - m[5]) / x
+        y = 0.25 * (m[1] + m[3]) / x
+        z = 0.25 * (m[2] + m[6]) / x
+    elif m[4] > m[8]:
+        y = 0.5 * math.sqrt(1.0 - m[0] + m[4] - m[8])
+        w = 0.25 * (m[2] - m[6]) / y
+        x = 0.25 * (m[1] + m[3]) / y
+        z = 0.25 * (m[5] + m[7]) / y
+    else:
+        z = 0.5 * math.sqrt(1.0 - m[0] - m[4] + m[8])
+        w = 0.25 * (m[3] - m[1]) / z
+        x = 0.25 * (m[2] + m[6]) / z
+        y = 0.25 * (m[5] + m[7]) / z
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if norm < _MJ_MINVAL:
+        w, x, y, z = 1.0, 0.0, 0.0, 0.0
+    elif abs(norm - 1.0) > _MJ_MINVAL:
+        inv = 1.0 / norm
+        w, x, y, z = w * inv, x * inv, y * inv, z * inv
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+THRUST_OK = 0
+THRUST_SATURATED = 1
+THRUST_NOT_FINITE = 2
+"""Status of :func:`thrust_command_kernel`."""
+
+
+@kernel
+def thrust_command_kernel(
+    action: np.ndarray,
+    n_thrust: int,
+    edf_mode: bool,
+    sagittal: bool,
+    force_limit_N: float,
+    moment_limit_Nm: float,
+    max_thrust_per_edf_N: float,
+    pseudo_inverse: np.ndarray,
+    ctrl: np.ndarray,
+    thrust_ctrl: np.ndarray,
+) -> tuple[np.ndarray, int]:
+    """Clip an action to [-1, 1] and write its EDF commands into ``ctrl`` at ``thrust_ctrl``
+    ((n_edf * 3,) actuator ids); returns (clipped action, status). A non-finite action writes
+    nothing and returns THRUST_NOT_FINITE."""
+    n = action.shape[0]
+    for i in range(n):
+        if not math.isfinite(action[i]):
+            return action.copy(), THRUST_NOT_FINITE
+    a = np.empty(n)
+    for i in range(n):
+        a[i] = min(max(action[i], -1.0), 1.0)
+    saturated = False
+    if edf_mode:
+        # Each EDF's vector, scaled by its maximum and clipped to that norm.
+        n_edf = n_thrust // 3
+        edf = np.empty((n_edf, 3))
+        for e in range(n_edf):
+            for j in range(3):
+                edf[e, j] = a[3 * e + j] * max_thrust_per_edf_N
+            norm = math.sqrt(edf[e, 0] * edf[e, 0] + edf[e, 1] * edf[e, 1] + edf[e, 2] * edf[e, 2])
+            if norm > max_thrust_per_edf_N * (1.0 + 1e-9):
+                saturated = True
+            scale = min(1.0, max_thrust_per_edf_N / max(norm, 1e-12))
+            for j in range(3):
+                edf[e, j] = edf[e, j] * scale
+    else:
+        wrench = np.zeros(6)
+        if sagittal:
+            wrench[0] = a[0] * force_limit_N
+            wrench[2] = a[1] * force_limit_N
+            wrench[4] = a[2] * moment_limit_Nm
+        else:
+            for i in range(3):
+                wrench[i] = a[i] * force_limit_N
+                wrench[3 + i] = a[3 + i] * moment_limit_Nm
+        edf, sat = allocate_kernel(pseudo_inverse, wrench, max_thrust_per_edf_N)
+        saturated = bool(np.any(sat))
+    for e in range(edf.shape[0]):
+        for j in range(3):
+            ctrl[thrust_ctrl[3 * e + j]] = edf[e, j]
+    return a, THRUST_SATURATED if saturated else THRUST_OK
+
+
+@kernel
+def leg_command_kernel(
+    targets: np.ndarray,
+    action: np.ndarray,
+    n_thrust: int,
+    residual_joints: np.ndarray,
+    residual_limit_rad: float,
+    ctrl: np.ndarray,
+    leg_ctrl: np.ndarray,
+) -> None:
+    """Write the (n_legs, 3) joint targets into ``ctrl`` at ``leg_ctrl`` ((n_legs * 3,) actuator
+    ids), plus the action's residuals on ``residual_joints`` ((n_legs, k) joint kinds)."""
+    n_legs = targets.shape[0]
+    res = np.zeros((n_legs, 3))
+    k = residual_joints.shape[1]
+    for leg in range(n_legs):
+        for r in range(k):
+            res[leg, residual_joints[leg, r]] = action[n_thrust + leg * k + r] * residual_limit_rad
+    for leg in range(n_legs):
+        for j in range(3):
+            v = targets[leg, j]
+            if k > 0:
+                v = v + res[leg, j]
+            ctrl[leg_ctrl[3 * leg + j]] = v
+
+
+@kernel
+def observation_kernel(
+    xmat: np.ndarray,
+    torso_body: int,
+    sensordata: np.ndarray,
+    gyro_adr: int,
+    linvel_adr: int,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    leg_qpos_adr: np.ndarray,
+    leg_dof_adr: np.ndarray,
+    phase_rad: float,
+    in_contact: np.ndarray,
+    prev_action: np.ndarray,
+    slope_rad: float,
+    obs_low: np.ndarray,
+    obs_high: np.ndarray,
+) -> np.ndarray:
+    """The float32 observation (see the environment's table), each entry clipped to the float64
+    copies of the observation space's bounds."""
+    obs = np.empty(obs_low.shape[0])
+    m = xmat[torso_body]
+    for i in range(3):
+        # Gravity direction (0, 0, -1) in body axes: the transpose of the rotation applied to it.
+        obs[i] = m[i] * 0.0 + m[3 + i] * 0.0 + m[6 + i] * -1.0
+        obs[3 + i] = sensordata[gyro_adr + i]
+        obs[6 + i] = sensordata[linvel_adr + i]
+    n_joints = leg_qpos_adr.shape[0]
+    for j in range(n_joints):
+        obs[9 + j] = qpos[leg_qpos_adr[j]]
+        obs[9 + n_joints + j] = qvel[leg_dof_adr[j]]
+    k = 9 + 2 * n_joints
+    obs[k] = math.sin(phase_rad)
+    obs[k + 1] = math.cos(phase_rad)
+    k += 2
+    for leg in range(in_contact.shape[0]):
+        obs[k + leg] = 1.0 if in_contact[leg] else 0.0
+    k += in_contact.shape[0]
+    for i in range(prev_action.shape[0]):
+        obs[k + i] = prev_action[i]
+    obs[k + prev_action.shape[0]] = slope_rad
+    out = np.empty(obs.shape[0], dtype=np.float32)
+    for i in range(obs.shape[0]):
+        v = obs[i]
+        if v < obs_low[i]:
+            v = obs_low[i]
+        if v > obs_high[i]:
+            v = obs_high[i]
+        out[i] = v
+    return out
+
+
+STEP_OK = 0
+STEP_PHYSICS_ERROR = 1
+STEP_BAD_CONDIM = 2
+STEP_FELL = 4
+STEP_SUCCESS = 8
+"""Status bits of :func:`post_step_kernel`."""
+
+
+@kernel
+def post_step_kernel(
+    warnings_seen: np.ndarray,
+    warning_number: np.ndarray,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    cvel: np.ndarray,
+    subtree_com: np.ndarray,
+    geom_xpos: np.ndarray,
+    actuator_force: np.ndarray,
+    site_xmat: np.ndarray,
+    site_xpos: np.ndarray,
+    xipos: np.ndarray,
+    xmat: np.ndarray,
+    sensordata: np.ndarray,
+    geom1: np.ndarray,
+    geom2: np.ndarray,
+    efc_address: np.ndarray,
+    dim: np.ndarray,
+    frame: np.ndarray,
+    pos: np.ndarray,
+    efc_force: np.ndarray,
+    time_s: float,
+    distance_before_m: float,
+    distance_after_m: float,
+    phase_rad: float,
+    prev_action: np.ndarray,
+    mu: float,
+    dt_s: float,
+    min_body_height_m: float,
+    max_tilt_rad: float,
+    success_distance_m: float,
+    reward_params: np.ndarray,
+    weights: np.ndarray,
+    actuator_gear: np.ndarray,
+    leg_of_geom: np.ndarray,
+    is_ground: np.ndarray,
+    is_torso: np.ndarray,
+    foot_geoms: np.ndarray,
+    geom_bodyid: np.ndarray,
+    body_rootid: np.ndarray,
+    thrust_actuators: np.ndarray,
+    edf_sites: np.ndarray,
+    torso_body: int,
+    gyro_adr: int,
+    linvel_adr: int,
+    leg_qpos_adr: np.ndarray,
+    leg_dof_adr: np.ndarray,
+    slope_rad: float,
+    obs_low: np.ndarray,
+    obs_high: np.ndarray,
+    *gait_fields: np.ndarray,
+) -> tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+           np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
+    """Everything the environment reads after the physics of a step: (status bits,
+    FootContacts fields, stance (n_legs,) bool, applied thrust wrench (6,), weighted reward terms
+    (7,), stance slip of the step in m, observation).
+
+    The arguments are, in order: the warning counts seen so far, MjData's fixed arrays, its
+    contact fields (length ``ncon``) and
+    ``efc_force``; the step's time, distances along the slope before and after it, gait phase
+    (rad), previous action, ground friction, the control period and the fall and success
+    thresholds; the reward constants and weights; what is fixed for a scene (model ids and
+    addresses, slope, observation bounds); and the fields of the
+    gait's :class:`~wair_gym.gait_kernels.GaitArrays`, in their order (as separate arguments
+    they cost less to hand over than the named tuple).
+    ``warnings_seen`` (the counts of _PHYSICS_WARNING_IDS at the previous step) is updated in
+    place. On a physics error (a new warning among those or a non-finite state) nothing else is
+    computed and the other outputs are empty.
+    """
+    status = STEP_OK
+    for k in range(_PHYSICS_WARNING_IDS.shape[0]):
+        count = warning_number[_PHYSICS_WARNING_IDS[k]]
+        if count > warnings_seen[k]:
+            status = STEP_PHYSICS_ERROR
+        warnings_seen[k] = count
+    for i in range(qpos.shape[0]):
+        if not math.isfinite(qpos[i]):
+            status = STEP_PHYSICS_ERROR
+    for i in range(qvel.shape[0]):
+        if not math.isfinite(qvel[i]):
+            status = STEP_PHYSICS_ERROR
+    empty = np.zeros(0)
+    no_contacts = (np.zeros(0, dtype=np.bool_), empty, np.zeros((0, 3)), empty, empty,
+                   np.zeros((0, 3)))
+    if status != STEP_OK:
+        return (status, no_contacts, np.zeros(0, dtype=np.bool_), empty, empty, 0.0,
+                np.zeros(0, dtype=np.float32))
+    c_status, in_contact, normal, tangential, mu_eff, slip, grf = foot_contacts_kernel(
+        geom1, geom2, efc_address, dim, frame, pos, efc_force, leg_of_geom, is_ground,
+        foot_geoms, geom_bodyid, body_rootid, cvel, subtree_com, geom_xpos,
+    )
+    if c_status != CONTACTS_OK:
+        return (STEP_BAD_CONDIM, no_contacts, np.zeros(0, dtype=np.bool_), empty, empty, 0.0,
+                np.zeros(0, dtype=np.float32))
+    gait = gk.GaitArrays(*gait_fields)
+    n_legs = foot_geoms.shape[0]
+    # The planned contacts over the step: the gait's schedule (the one the trot follows, and
+    # TrotGait.stance) at the middle of the step.
+    stance_plan = np.empty(n_legs, dtype=np.bool_)
+    stance = np.empty(n_legs, dtype=np.bool_)
+    for leg in range(n_legs):
+        stance_plan[leg] = gk.stance_interval(gait, leg, time_s - 0.5 * dt_s)[0]
+        stance[leg] = stance_plan[leg] and in_contact[leg]
+    wrench = applied_wrench_kernel(
+        actuator_force, actuator_gear, thrust_actuators, site_xmat, site_xpos, edf_sites,
+        xipos, xmat, torso_body,
+    )
+    roll, pitch, _ = body_rpy_kernel(xmat, torso_body)
+    pitch_ref = gk.centre_at(gait, gk.body_path_length_m(gait.gp, time_s))[2]
+    pitch_err = pitch - pitch_ref
+    height = xipos[torso_body, 2] - gk.height_m(gait.gp, xipos[torso_body, 0])
+    torso_touch = touching_kernel(geom1, geom2, is_torso, is_ground)
+    fell = (
+        height < min_body_height_m
+        or abs(roll) > max_tilt_rad
+        or abs(pitch_err) > max_tilt_rad
+        or torso_touch
+    )
+    if fell:
+        status |= STEP_FELL
+    elif distance_after_m >= success_distance_m:
+        status |= STEP_SUCCESS
+    raw = raw_terms_kernel(
+        distance_before_m, distance_after_m, pitch_err, roll, mu_eff, slip, normal, stance,
+        stance_plan, fell, wrench, mu, reward_params, dt_s,
+    )
+    terms = np.empty(raw.shape[0])
+    for k in range(raw.shape[0]):
+        terms[k] = weights[k] * raw[k]
+    obs = observation_kernel(
+        xmat, torso_body, sensordata, gyro_adr, linvel_adr, qpos, qvel, leg_qpos_adr,
+        leg_dof_adr, phase_rad, in_contact, prev_action, slope_rad, obs_low, obs_high,
+    )
+    # The unweighted foot_slip term is the metres slid in the step.
+    return (status, (in_contact, normal, tangential, mu_eff, slip, grf), stance, wrench, terms,
+            raw[3], obs)
 
 
 class WairHuskyEnv(gym.Env):
@@ -306,11 +622,40 @@ class WairHuskyEnv(gym.Env):
         self._obs_low[35:39] = 0.0
         self._obs_low[-1] = 0.0
         self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
+        # The compiled observation clips in float64 against the float32 bounds, as np.clip did.
+        self._obs_low64 = self._obs_low.astype(np.float64)
+        self._obs_high64 = self._obs_high.astype(np.float64)
+        self._action_shape = self.action_space.shape
+        self._edf_mode = action_mode == "edf"
+        self._sagittal = body_mode == "sagittal"
+        self._pseudo_inverse = self.allocator.pseudo_inverse
+        self._max_thrust_per_edf_N = float(self.params.max_thrust_per_edf_N)
 
         self._mu = self.ramp.mu
         self._renderer: mujoco.Renderer | None = None
         self._viewer: Any = None
         self._reset_state()
+        self._bind_views()
+
+    @property
+    def weights(self) -> RewardWeights:
+        """Weight of every reward term."""
+        return self._weights
+
+    @weights.setter
+    def weights(self, value: RewardWeights) -> None:
+        self._weights = value
+        self._weights_vec = value.as_array()
+
+    @property
+    def reward_params(self) -> RewardParams:
+        """Constants of the reward terms."""
+        return self._reward_params
+
+    @reward_params.setter
+    def reward_params(self, value: RewardParams) -> None:
+        self._reward_params = value
+        self._reward_params_vec = value.as_array()
 
     @property
     def time_s(self) -> float:
@@ -350,16 +695,38 @@ class WairHuskyEnv(gym.Env):
             "actuator_gear": self.model.actuator_gear.copy(),
             "actuator_dynprm": self.model.actuator_dynprm.copy(),
         }
-        self._torso_geoms = set(
-            np.flatnonzero(self.model.geom_bodyid == self.index.torso_body).tolist()
-        )
-        self._ground_geoms = set(self.index.ground_geoms.tolist())
+        self._is_torso_geom = self.model.geom_bodyid == self.index.torso_body
         self._contact_sensor = FootContactSensor(
             self.model, self.index.foot_geoms, self.index.ground_geoms
         )
+        idx = self.index
+        self._thrust_ctrl = np.ascontiguousarray(idx.thrust_actuators.ravel())
+        self._leg_ctrl = np.ascontiguousarray(idx.leg_actuators.ravel())
+        self._leg_qpos = np.ascontiguousarray(idx.leg_qpos_adr.ravel())
+        self._leg_dof = np.ascontiguousarray(idx.leg_dof_adr.ravel())
         if getattr(self, "_renderer", None) is not None:
             self._renderer.close()
             self._renderer = None
+
+    def _bind_views(self) -> None:
+        """Gather what the step hands its kernels: MjData's arrays that never move (every buffer
+        outside the arena; contacts and constraint forces live in the arena and are fetched per
+        step) and what is fixed for the scene."""
+        d, m, idx, sensor = self.data, self.model, self.index, self._contact_sensor
+        self._data_views = (
+            d.warning.number, d.qpos, d.qvel, d.cvel, d.subtree_com,
+            d.geom_xpos, d.actuator_force, d.site_xmat, d.site_xpos, d.xipos, d.xmat,
+            d.sensordata,
+        )
+        self._scene_args = (
+            m.actuator_gear, sensor.leg_of_geom, sensor.is_ground,
+            self._is_torso_geom, sensor.foot_geoms, sensor.geom_bodyid, sensor.body_rootid,
+            idx.thrust_actuators, idx.edf_sites, idx.torso_body, idx.gyro_adr, idx.linvel_adr,
+            self._leg_qpos, self._leg_dof, self.ramp.slope_rad, self._obs_low64, self._obs_high64,
+            *self.gait.arrays,
+        )
+        self._torso_xfrc = d.xfrc_applied[idx.torso_body, :3]
+        self._torso_xipos = d.xipos[idx.torso_body]
 
     def _scenario_for_reset(self, options: dict[str, Any] | None) -> RampConfig:
         """The ramp of the coming episode: ``options`` override the constructor's slope and
@@ -387,21 +754,17 @@ class WairHuskyEnv(gym.Env):
         self._thrust_gain = 1.0
         self._contacts: FootContacts | None = None
         self._stance = np.zeros(4, dtype=bool)
-        self._warnings_seen = np.zeros(len(_PHYSICS_WARNINGS), dtype=int)
+        self._warnings_seen = np.zeros(len(_PHYSICS_WARNINGS), dtype=np.int64)
+        self._distance_now_m = float("nan")
 
     def _warning_counts(self) -> np.ndarray:
-        return np.array([self.data.warning[w].number for w in _PHYSICS_WARNINGS], dtype=int)
-
-    def _com_world(self) -> np.ndarray:
-        return self.data.xipos[self.index.torso_body].copy()
+        return self.data.warning.number[_PHYSICS_WARNING_IDS].astype(np.int64)
 
     def _distance_m(self) -> float:
-        return self.ramp.distance_along_slope_m(self._com_world())
+        return self.ramp.distance_along_slope_m(self._torso_xipos)
 
     def _body_rpy(self) -> tuple[float, float, float]:
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, self.data.xmat[self.index.torso_body])
-        return _quat_to_rpy(quat)
+        return body_rpy_kernel(self.data.xmat, self.index.torso_body)
 
     def _apply_randomization(self) -> None:
         m, nom, r, rng = self.model, self._nominal, self.randomization, self.np_random
@@ -427,57 +790,14 @@ class WairHuskyEnv(gym.Env):
 
     def _observation(self) -> np.ndarray:
         d, idx = self.data, self.index
-        xmat = d.xmat[idx.torso_body].reshape(3, 3)
-        gravity_body = xmat.T @ np.array([0.0, 0.0, -1.0])
-        gyro = d.sensordata[idx.gyro_adr : idx.gyro_adr + 3]
-        linvel = d.sensordata[idx.linvel_adr : idx.linvel_adr + 3]
-        qpos = d.qpos[idx.leg_qpos_adr.ravel()]
-        qvel = d.qvel[idx.leg_dof_adr.ravel()]
-        phase = 2.0 * math.pi * self.gait.phase(self._time_s)
-        contacts = self._contacts.in_contact if self._contacts is not None else np.zeros(4)
-        obs = np.concatenate(
-            [
-                gravity_body,
-                gyro,
-                linvel,
-                qpos,
-                qvel,
-                [math.sin(phase), math.cos(phase)],
-                contacts.astype(float),
-                self._prev_action,
-                [self.ramp.slope_rad],
-            ]
+        contacts = (
+            self._contacts.in_contact if self._contacts is not None else np.zeros(4, dtype=bool)
         )
-        return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
-
-    def _set_thrust(self, thrust_action: np.ndarray) -> bool:
-        """Write the EDF commands for a thrust action; return True if the EDFs saturate."""
-        if self.action_mode == "wrench":
-            if self.body_mode == "sagittal":
-                wrench = np.array(
-                    [
-                        thrust_action[0] * self.force_limit_N,
-                        0.0,
-                        thrust_action[1] * self.force_limit_N,
-                        0.0,
-                        thrust_action[2] * self.moment_limit_Nm,
-                        0.0,
-                    ]
-                )
-            else:
-                scale = np.array([self.force_limit_N] * 3 + [self.moment_limit_Nm] * 3)
-                wrench = thrust_action * scale
-            alloc = self.allocator.allocate(wrench)
-            edf = alloc.edf_thrust_N
-            saturated = bool(alloc.saturated)
-        else:
-            edf = thrust_action.reshape(4, 3) * self.params.max_thrust_per_edf_N
-            norms = np.linalg.norm(edf, axis=1)
-            limit = self.params.max_thrust_per_edf_N
-            saturated = bool(np.any(norms > limit * (1.0 + 1e-9)))
-            edf = edf * np.minimum(1.0, limit / np.maximum(norms, 1e-12))[:, None]
-        self.data.ctrl[self.index.thrust_actuators.ravel()] = edf.ravel()
-        return saturated
+        return observation_kernel(
+            d.xmat, idx.torso_body, d.sensordata, idx.gyro_adr, idx.linvel_adr, d.qpos, d.qvel,
+            self._leg_qpos, self._leg_dof, 2.0 * math.pi * self.gait.phase(self._time_s),
+            contacts, self._prev_action, self.ramp.slope_rad, self._obs_low64, self._obs_high64,
+        )
 
     # --- gymnasium API ---
     def reset(
@@ -487,6 +807,7 @@ class WairHuskyEnv(gym.Env):
         ramp = self._scenario_for_reset(options)
         if ramp != self.ramp:
             self._build_scene(ramp)
+            self._bind_views()
         self._reset_state()
         self._apply_randomization()
         mujoco.mj_resetData(self.model, self.data)
@@ -498,6 +819,7 @@ class WairHuskyEnv(gym.Env):
             )
         mujoco.mj_forward(self.model, self.data)
         self._warnings_seen = self._warning_counts()
+        self._distance_now_m = self._distance_m()
         self._contacts = self._contact_sensor.read(self.data)
         obs = self._observation()
         self._last_obs = obs
@@ -505,23 +827,25 @@ class WairHuskyEnv(gym.Env):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != self.action_space.shape:
+        if a.shape != self._action_shape:
             raise ValueError(
                 f"action must have shape {self.action_space.shape}, got {np.shape(action)}"
             )
-        if not np.all(np.isfinite(a)):
+        ctrl = self.data.ctrl
+        a, thrust_status = thrust_command_kernel(
+            a, self._n_thrust, self._edf_mode, self._sagittal, self.force_limit_N,
+            self.moment_limit_Nm, self._max_thrust_per_edf_N, self._pseudo_inverse, ctrl,
+            self._thrust_ctrl,
+        )
+        if thrust_status == THRUST_NOT_FINITE:
             raise ValueError(f"action must be finite, got {a.tolist()}")
-        a = np.clip(a, -1.0, 1.0)
-        saturated = self._set_thrust(a[: self._n_thrust])
+        saturated = thrust_status == THRUST_SATURATED
 
         targets = self.trot.joint_targets(self.model, self.data, self._time_s)
-        if self._n_residual:
-            res = np.zeros((4, 3))
-            res[np.arange(4)[:, None], self._residual_joints] = (
-                a[self._n_thrust :].reshape(4, -1) * self.residual_limit_rad
-            )
-            targets = targets + res
-        self.data.ctrl[self.index.leg_actuators.ravel()] = targets.ravel()
+        leg_command_kernel(
+            np.asarray(targets, dtype=np.float64), a, self._n_thrust, self._residual_joints,
+            self.residual_limit_rad, ctrl, self._leg_ctrl,
+        )
 
         r = self.randomization
         push_starts = (
@@ -537,78 +861,48 @@ class WairHuskyEnv(gym.Env):
                 self._push_force[1] = 0.0
             self._push_steps_left = max(1, round(r.push_duration_s / self.dt))
         if self._push_steps_left > 0:
-            self.data.xfrc_applied[self.index.torso_body, :3] = self._push_force
+            self._torso_xfrc[:] = self._push_force
             self._push_steps_left -= 1
         else:
-            self.data.xfrc_applied[self.index.torso_body, :3] = 0.0
+            self._torso_xfrc[:] = 0.0
 
-        d_before = self._distance_m()
+        # Nothing between the last step (or reset) and here recomputes the kinematics, so the
+        # distance measured then is the distance now (and the progress terms add up exactly).
+        d_before = self._distance_now_m
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         self._time_s += self.dt
-
-        warn = self._warning_counts()
-        physics_error = bool(np.any(warn > self._warnings_seen)) or not (
-            np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))
-        )
-        self._warnings_seen = warn
         self._prev_action = a.astype(np.float32)
 
-        if physics_error:
+        t = self._time_s
+        self._distance_now_m = d_after = self.ramp.distance_along_slope_m(self._torso_xipos)
+        con = self.data.contact
+        status, contacts, stance, wrench, terms_vec, slip_m, obs = post_step_kernel(
+            self._warnings_seen, *self._data_views, con.geom1, con.geom2, con.efc_address,
+            con.dim, con.frame, con.pos, self.data.efc_force, t, d_before, d_after,
+            2.0 * math.pi * self.gait.phase(t), self._prev_action, self._mu, self.dt,
+            self.min_body_height_m, self.max_tilt_rad, self.success_distance_m,
+            self._reward_params_vec, self._weights_vec, *self._scene_args,
+        )
+        if status & STEP_PHYSICS_ERROR:
             # The state is not trustworthy; report it and keep the last finite observation.
             terms = dict.fromkeys(REWARD_TERMS, 0.0)
             info = self._info(np.zeros(6), saturated, True, False, False, terms)
             return self._last_obs.copy(), 0.0, True, False, info
+        if status & STEP_BAD_CONDIM:
+            raise ValueError("foot contacts must have condim 3")
 
-        self._contacts = c = self._contact_sensor.read(self.data)
-        stance_plan = self.gait.stance(self._time_s - 0.5 * self.dt)
-        stance = stance_plan & c.in_contact
+        self._contacts = FootContacts(*contacts)
         self._stance = stance
-        wrench = applied_wrench(self.model, self.data, self.index)
-        self._foot_slip_m += float(np.sum(np.where(stance, c.slip_speed_mps, 0.0)) * self.dt)
-
-        roll, pitch, _ = self._body_rpy()
-        ref = self.gait.body_reference(self._time_s)
-        com = self._com_world()
-        height = float((com - np.array([com[0], 0.0, self.ramp.height_m(com[0])]))[2])
-        pitch_err = pitch - ref.pitch_rad
-        torso_touch = self._torso_touches_ground()
-        fell = (
-            height < self.min_body_height_m
-            or abs(roll) > self.max_tilt_rad
-            or abs(pitch_err) > self.max_tilt_rad
-            or torso_touch
-        )
-        d_after = self._distance_m()
-        success = (not fell) and d_after >= self.success_distance_m
-
-        rp = self.reward_params
-        raw = {
-            "progress": progress_term(d_before, d_after),
-            "posture": posture_term(pitch_err, roll, self.dt),
-            "friction_cone": friction_cone_term(c.mu_eff, stance, self._mu, rp.cone_margin, self.dt),
-            "foot_slip": foot_slip_term(c.slip_speed_mps, stance, self.dt),
-            "normal_force": normal_force_term(c.normal_force_N, stance_plan, rp.f_min_N, self.dt),
-            "thrust_effort": thrust_effort_term(wrench[:3], wrench[3:], rp, self.dt),
-            "fall": fall_term(fell),
-        }
-        weights = self.weights.as_dict()
-        terms = {k: weights[k] * raw[k] for k in REWARD_TERMS}
+        self._foot_slip_m += slip_m
+        fell = bool(status & STEP_FELL)
+        success = bool(status & STEP_SUCCESS)
+        terms = dict(zip(REWARD_TERMS, terms_vec.tolist(), strict=True))
         reward = float(sum(terms.values()))
-        obs = self._observation()
         self._last_obs = obs
         info = self._info(wrench, saturated, False, success, fell, terms)
         if self.render_mode == "human":
             self.render()
         return obs, reward, bool(fell or success), False, info
-
-    def _torso_touches_ground(self) -> bool:
-        torso, ground = self._torso_geoms, self._ground_geoms
-        for i in range(self.data.ncon):
-            con = self.data.contact[i]
-            g1, g2 = int(con.geom1), int(con.geom2)
-            if (g1 in torso and g2 in ground) or (g2 in torso and g1 in ground):
-                return True
-        return False
 
     def _info(
         self,
@@ -619,14 +913,15 @@ class WairHuskyEnv(gym.Env):
         fell: bool,
         terms: dict[str, float],
     ) -> dict[str, Any]:
+        # ``wrench`` is a fresh array: the info keeps it.
         c = self._contacts
         return {
             "reward_terms": terms,
-            "distance_along_slope_m": self._distance_m() if not physics_error else float("nan"),
+            "distance_along_slope_m": self._distance_now_m if not physics_error else float("nan"),
             "foot_slip_m": self._foot_slip_m,
             "mu_eff": c.mu_eff.copy() if c is not None else np.zeros(4),
             "normal_force_N": c.normal_force_N.copy() if c is not None else np.zeros(4),
-            "thrust_wrench": np.asarray(wrench, dtype=float).copy(),
+            "thrust_wrench": wrench,
             "thrust_saturated": bool(saturated),
             "physics_error": bool(physics_error),
             "is_success": bool(success),
@@ -670,4 +965,11 @@ class WairHuskyEnv(gym.Env):
         state = self.__dict__.copy()
         state["_renderer"] = None
         state["_viewer"] = None
+        # Views into this MjData; the unpickled env binds its own.
+        for key in ("_data_views", "_scene_args", "_torso_xfrc", "_torso_xipos"):
+            state.pop(key, None)
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._bind_views()

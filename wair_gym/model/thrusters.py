@@ -16,11 +16,103 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from wair_gym._jit import kernel
 from wair_gym.model.names import ModelIndex
 from wair_gym.params import EDF_NAMES, HuskyParams
 
 SAGITTAL_ROWS: tuple[int, int, int] = (0, 2, 4)
 """Rows of the 6-D wrench [fx, fy, fz, mx, my, mz] that form the sagittal wrench [fx, fz, my]."""
+
+
+@kernel
+def allocate_kernel(
+    pseudo_inverse: np.ndarray, wrench: np.ndarray, max_thrust_N: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least-norm EDF vectors (n_edf, 3) for a 6-D wrench, each scaled into ``max_thrust_N``,
+    and (n_edf,) which were scaled. ``pseudo_inverse`` is (3 n_edf, 6)."""
+    n_edf = pseudo_inverse.shape[0] // 3
+    f = np.empty((n_edf, 3))
+    saturated = np.zeros(n_edf, dtype=np.bool_)
+    for e in range(n_edf):
+        for j in range(3):
+            row = 3 * e + j
+            acc = 0.0
+            for k in range(6):
+                acc += pseudo_inverse[row, k] * wrench[k]
+            f[e, j] = acc
+        norm = math.sqrt(f[e, 0] * f[e, 0] + f[e, 1] * f[e, 1] + f[e, 2] * f[e, 2])
+        # The tolerance keeps a vector that is at its limit by construction unflagged.
+        if norm > max_thrust_N * (1.0 + 1e-12):
+            saturated[e] = True
+            scale = max_thrust_N / norm
+            for j in range(3):
+                f[e, j] = f[e, j] * scale
+    return f, saturated
+
+
+@kernel
+def wrench_of_kernel(allocation_matrix: np.ndarray, edf_thrust_flat: np.ndarray) -> np.ndarray:
+    """(6,) COM wrench of the stacked EDF vectors (3 n_edf,): ``allocation_matrix @ f``."""
+    out = np.empty(6)
+    for r in range(6):
+        acc = 0.0
+        for k in range(edf_thrust_flat.shape[0]):
+            acc += allocation_matrix[r, k] * edf_thrust_flat[k]
+        out[r] = acc
+    return out
+
+
+@kernel
+def applied_wrench_kernel(
+    actuator_force: np.ndarray,
+    actuator_gear: np.ndarray,
+    thrust_actuators: np.ndarray,
+    site_xmat: np.ndarray,
+    site_xpos: np.ndarray,
+    edf_sites: np.ndarray,
+    xipos: np.ndarray,
+    xmat: np.ndarray,
+    torso_body: int,
+) -> np.ndarray:
+    """(6,) thrust wrench at the torso COM in body axes (see :func:`applied_wrench`), from
+    MjData's ``actuator_force``, ``site_xmat``, ``site_xpos``, ``xipos``, ``xmat`` and the
+    model's ``actuator_gear``; ``thrust_actuators`` is (n_edf, 3), ``edf_sites`` (n_edf,)."""
+    force = np.zeros(3)
+    moment = np.zeros(3)
+    f_site = np.empty(3)
+    f_world = np.empty(3)
+    for e in range(thrust_actuators.shape[0]):
+        # In its site frame an EDF pushes with the sum over its actuators of force x gear.
+        for j in range(3):
+            acc = 0.0
+            for a in range(thrust_actuators.shape[1]):
+                act = thrust_actuators[e, a]
+                acc += actuator_force[act] * actuator_gear[act, j]
+            f_site[j] = acc
+        site = edf_sites[e]
+        for i in range(3):
+            f_world[i] = (
+                site_xmat[site, 3 * i] * f_site[0]
+                + site_xmat[site, 3 * i + 1] * f_site[1]
+                + site_xmat[site, 3 * i + 2] * f_site[2]
+            )
+        r0 = site_xpos[site, 0] - xipos[torso_body, 0]
+        r1 = site_xpos[site, 1] - xipos[torso_body, 1]
+        r2 = site_xpos[site, 2] - xipos[torso_body, 2]
+        force[0] += f_world[0]
+        force[1] += f_world[1]
+        force[2] += f_world[2]
+        moment[0] += r1 * f_world[2] - r2 * f_world[1]
+        moment[1] += r2 * f_world[0] - r0 * f_world[2]
+        moment[2] += r0 * f_world[1] - r1 * f_world[0]
+    out = np.empty(6)
+    for i in range(3):
+        # Body axes: the transpose of the torso's rotation.
+        out[i] = (xmat[torso_body, i] * force[0] + xmat[torso_body, 3 + i] * force[1]
+                  + xmat[torso_body, 6 + i] * force[2])
+        out[3 + i] = (xmat[torso_body, i] * moment[0] + xmat[torso_body, 3 + i] * moment[1]
+                      + xmat[torso_body, 6 + i] * moment[2])
+    return out
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -70,13 +162,13 @@ class ThrustAllocator:
 
     def __init__(self, params: HuskyParams) -> None:
         self.params = params
-        self.max_thrust_N = params.max_thrust_per_edf_N
+        self.max_thrust_N = float(params.max_thrust_per_edf_N)
         self.lever_m = params.edf_positions_from_com_m()
         # wrench = A @ stacked thrusts: forces add up, moments are r_i x f_i about the COM.
         self.allocation_matrix = np.hstack(
             [np.vstack([np.eye(3), _skew(r)]) for r in self.lever_m]
         )
-        self.pseudo_inverse = np.linalg.pinv(self.allocation_matrix)
+        self.pseudo_inverse = np.ascontiguousarray(np.linalg.pinv(self.allocation_matrix))
         self.max_force_N = self._largest_unsaturated(slice(0, 3))
         """Largest pure force along any body axis that needs no EDF beyond its limit."""
         self.max_moment_Nm = self._largest_unsaturated(slice(3, 6))
@@ -96,20 +188,18 @@ class ThrustAllocator:
 
     def wrench_of(self, edf_thrust_N: np.ndarray) -> np.ndarray:
         """(6,) COM wrench of per-EDF thrust vectors (4, 3), body frame."""
-        f = np.asarray(edf_thrust_N, dtype=float).reshape(len(EDF_NAMES) * 3)
-        return self.allocation_matrix @ f
+        f = np.ascontiguousarray(edf_thrust_N, dtype=float).reshape(len(EDF_NAMES) * 3)
+        return wrench_of_kernel(self.allocation_matrix, f)
 
     def allocate(self, wrench: np.ndarray) -> ThrustAllocation:
         """Per-EDF thrust vectors for a 6-D body-frame wrench [fx, fy, fz, mx, my, mz] (N, N m)."""
         w = np.asarray(wrench, dtype=float)
         if w.shape != (6,) or not np.all(np.isfinite(w)):
             raise ValueError(f"wrench must be a finite array of shape (6,), got {wrench!r}")
-        f = (self.pseudo_inverse @ w).reshape(len(EDF_NAMES), 3)
-        norms = np.linalg.norm(f, axis=1)
-        saturated = norms > self.max_thrust_N * (1.0 + 1e-12)
-        scale = np.where(saturated, self.max_thrust_N / np.maximum(norms, 1e-300), 1.0)
-        f = f * scale[:, None]
-        return ThrustAllocation(w.copy(), f, saturated, self.wrench_of(f))
+        w = w.copy()
+        f, saturated = allocate_kernel(self.pseudo_inverse, w, self.max_thrust_N)
+        achieved = wrench_of_kernel(self.allocation_matrix, f.ravel())
+        return ThrustAllocation(w, f, saturated, achieved)
 
     def allocate_sagittal(self, wrench_sagittal: np.ndarray) -> ThrustAllocation:
         """Allocation of the sagittal wrench [fx_N, fz_N, my_Nm] (the paper's 2-D wrench)."""
@@ -131,13 +221,7 @@ def applied_wrench(
     along their sites' axes, and their moments about the torso COM. Needs positions and actuator
     forces of the current state (any ``mj_forward`` or ``mj_step`` computes them).
     """
-    com = data.xipos[index.torso_body]
-    body_rot = data.xmat[index.torso_body].reshape(3, 3)
-    acts = index.thrust_actuators  # (4, 3): EDF x thrust axis
-    # Per EDF, the thrust in its site frame is the sum over its three actuators of force x gear.
-    f_site = np.einsum("ea,eaj->ej", data.actuator_force[acts], model.actuator_gear[acts, :3])
-    site_rot = data.site_xmat[index.edf_sites].reshape(-1, 3, 3)
-    f_world = np.einsum("eij,ej->ei", site_rot, f_site)
-    force = f_world.sum(axis=0)
-    moment = np.cross(data.site_xpos[index.edf_sites] - com, f_world).sum(axis=0)
-    return np.concatenate([body_rot.T @ force, body_rot.T @ moment])
+    return applied_wrench_kernel(
+        data.actuator_force, model.actuator_gear, index.thrust_actuators, data.site_xmat,
+        data.site_xpos, index.edf_sites, data.xipos, data.xmat, index.torso_body,
+    )

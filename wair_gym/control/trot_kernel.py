@@ -1,0 +1,747 @@
+"""The compiled control step of :class:`~wair_gym.control.trot.TrotController`.
+
+:func:`trot_targets` is the whole of ``TrotController.joint_targets``: the contact schedule, the
+footholds picked at liftoff, the swing curves and their inverse kinematics, the body feedback,
+the friction-cone force split of the stance feet and the servo targets that realise it. The
+controller class builds the arrays (:class:`TrotArrays`, :class:`TrotState`) once and passes
+MuJoCo's state arrays on each call; see the class for what each part does and why.
+
+MuJoCo quantities are recomputed here from ``data`` arrays rather than by calls into MuJoCo:
+
+* velocity of a point p fixed to body b: ``cvel[b]`` (angular; linear at the subtree COM of b's
+  root) moved to p, v = v_c + omega x (p - subtree_com[root]) (what ``mj_objectVelocity``
+  does);
+* the 3 x 3 block of a point Jacobian for a leg's hinges: column j is axis_j x (p - anchor_j)
+  (what ``mj_jac`` gives for those dofs);
+* the whole robot's COM velocity: the mass-weighted velocities of the body COMs (what
+  ``mj_jacSubtreeCom`` times qvel gives).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from wair_gym import gait_kernels as gk
+from wair_gym._jit import kernel
+from wair_gym.control.kinematics import fk_leg, ik_leg
+from wair_gym.control.stance import stance_force_fit
+
+# cp: float parameters
+CP_FOOT_R = 0
+CP_MAX_TRACK = 1
+CP_LAT_VGAIN = 2
+CP_LAT_PGAIN = 3
+CP_EARLY_FRAC = 4
+CP_CONE_MARGIN = 5
+CP_F_MIN = 6
+CP_MOMENT_WEIGHT = 7
+CP_REGULARIZATION = 8
+CP_BODY_KP = 9
+CP_BODY_KD = 10
+CP_ATT_KP = 11
+CP_ATT_KD = 12
+CP_MAX_VEL_ERR = 13
+CP_MU = 14
+CP_COM_LEAD = 15
+CP_COM_HEIGHT = 16
+CP_MASS = 17
+CP_FEMUR = 18
+CP_TIBIA = 19
+CP_MIN_LEN = 20
+CP_MAX_LEN = 21
+CP_GRAVITY = 22
+CP_SIZE = 23
+# ci: integer parameters and switches
+CI_VEL_FF = 0
+CI_LAT_UPDATE = 1
+CI_CENTRE_ON_COM = 2
+CI_PLAN_SOURCE = 3
+CI_SAGITTAL = 4
+CI_TORSO_BODY = 5
+CI_TORSO_SITE = 6
+CI_SIZE = 7
+
+REACH_INTO_GROUND_M = 0.005
+"""A stance foot not yet touching aims this far into the ground, so that it does touch."""
+
+
+class TrotArrays(NamedTuple):
+    """What the control step needs of the model, the legs and the controller's settings."""
+
+    cp: np.ndarray
+    """(CP_SIZE,) float parameters (``CP_*``)."""
+    ci: np.ndarray
+    """(CI_SIZE,) int parameters and switches (``CI_*``)."""
+    hip_m: np.ndarray
+    """(4, 3) hip-frontal joints, body frame."""
+    hs_offset_m: np.ndarray
+    """(4, 3) hip-sagittal joint from the hip-frontal joint."""
+    sign_y: np.ndarray
+    """(4,) side of each leg."""
+    limits_rad: np.ndarray
+    """(3, 2) joint ranges HF, HS, K."""
+    sagittal_hips_m: np.ndarray
+    """(4, 3) hip-sagittal joints, body frame."""
+    leg_qpos_adr: np.ndarray
+    """(4, 3) int."""
+    leg_dof_adr: np.ndarray
+    """(4, 3) int."""
+    leg_joints: np.ndarray
+    """(4, 3) int joint ids."""
+    foot_sites: np.ndarray
+    """(4,) int."""
+    foot_site_body: np.ndarray
+    """(4,) int body of each foot site (the shank)."""
+    subtree_bodies: np.ndarray
+    """(B,) int bodies of the robot."""
+    body_rootid: np.ndarray
+    """(nbody,) int."""
+    body_parentid: np.ndarray
+    """(nbody,) int."""
+    body_dofadr: np.ndarray
+    """(nbody,) int."""
+    body_dofnum: np.ndarray
+    """(nbody,) int."""
+    leg_of_geom: np.ndarray
+    """(ngeom,) int leg of a foot geom, -1 for other geoms."""
+    is_ground: np.ndarray
+    """(ngeom,) bool."""
+    kp: np.ndarray
+    """(4, 3) servo stiffness."""
+    kd_over_kp: np.ndarray
+    """(4, 3) servo damping over stiffness (s)."""
+    ctrl_lo: np.ndarray
+    """(4, 3) servo target range."""
+    ctrl_hi: np.ndarray
+    """(4, 3)"""
+
+
+class TrotState(NamedTuple):
+    """The controller's memory between control steps (arrays updated in place)."""
+
+    in_stance: np.ndarray
+    """(4,) bool: the leg was in stance at the last call."""
+    interval_start_s: np.ndarray
+    """(4,) start of the schedule interval of the last call."""
+    anchor_m: np.ndarray
+    """(4, 3) where each stance foot is held (ground point)."""
+    liftoff_m: np.ndarray
+    """(4, 3) where each swing started (ground point)."""
+    target_m: np.ndarray
+    """(4, 3) foothold of each swing (ground point)."""
+    reachable: np.ndarray
+    """(4,) bool: the last target of each leg was reachable."""
+    early_touchdown: np.ndarray
+    """(4,) bool: the swing foot landed early and is held where it landed."""
+    last_forces_N: np.ndarray
+    """(4, 3) stance forces asked for at the last call (world)."""
+    last_call_s: np.ndarray
+    """(1,) time of the last call."""
+
+
+# --- small vector helpers ---
+@kernel
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+@kernel
+def _mat_vec(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """r (9,) row-major times v."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = r[3 * i] * v[0] + r[3 * i + 1] * v[1] + r[3 * i + 2] * v[2]
+    return out
+
+
+@kernel
+def _mat_t_vec(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """r (9,) row-major, transposed, times v."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = r[i] * v[0] + r[3 + i] * v[1] + r[6 + i] * v[2]
+    return out
+
+
+@kernel
+def _mat3_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b for (3, 3) arrays (NumPy's matmul would go through BLAS for nine numbers)."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+    return out
+
+
+@kernel
+def _norm(v: np.ndarray) -> float:
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+@kernel
+def solve3(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Solution of the 3 x 3 system a x = b by Gaussian elimination with partial pivoting (as
+    LAPACK's gesv); ok is False when a pivot is exactly zero (singular)."""
+    m = a.copy()
+    x = b.copy()
+    for c in range(3):
+        p = c
+        for r in range(c + 1, 3):
+            if abs(m[r, c]) > abs(m[p, c]):
+                p = r
+        if m[p, c] == 0.0:
+            return x, False
+        if p != c:
+            for k in range(3):
+                m[c, k], m[p, k] = m[p, k], m[c, k]
+            x[c], x[p] = x[p], x[c]
+        for r in range(c + 1, 3):
+            f = m[r, c] / m[c, c]
+            for k in range(c, 3):
+                m[r, k] -= f * m[c, k]
+            x[r] -= f * x[c]
+    for c in range(2, -1, -1):
+        s = x[c]
+        for k in range(c + 1, 3):
+            s -= m[c, k] * x[k]
+        x[c] = s / m[c, c]
+    return x, True
+
+
+# --- MuJoCo quantities from data arrays ---
+@kernel
+def _point_velocity(
+    cvel: np.ndarray, subtree_com: np.ndarray, rootid: np.ndarray, body: int, p: np.ndarray
+) -> np.ndarray:
+    """(6,) [angular; linear] velocity of the point p fixed to ``body`` (world axes)."""
+    c = subtree_com[rootid[body]]
+    out = np.empty(6)
+    w = cvel[body, 0:3]
+    d = np.empty(3)
+    for i in range(3):
+        out[i] = w[i]
+        d[i] = p[i] - c[i]
+    wd = _cross(w, d)
+    for i in range(3):
+        out[3 + i] = cvel[body, 3 + i] + wd[i]
+    return out
+
+
+@kernel
+def _body_velocities(
+    cdof: np.ndarray,
+    qvel: np.ndarray,
+    parent: np.ndarray,
+    dofadr: np.ndarray,
+    dofnum: np.ndarray,
+) -> np.ndarray:
+    """(nbody, 6) ``cvel`` for the current ``qvel``: the dof axes ``cdof`` of the last
+    position update times the velocities now, summed down the tree. ``data.cvel`` holds the
+    velocities of the last ``mj_forward`` stage, one integration step older; this is what
+    MuJoCo's Jacobians times ``data.qvel`` give."""
+    nbody = parent.size
+    out = np.zeros((nbody, 6))
+    for b in range(1, nbody):
+        for i in range(6):
+            out[b, i] = out[parent[b], i]
+        for j in range(dofadr[b], dofadr[b] + dofnum[b]):
+            for i in range(6):
+                out[b, i] += cdof[j, i] * qvel[j]
+    return out
+
+
+@kernel
+def _leg_jacobian(
+    xaxis: np.ndarray, xanchor: np.ndarray, joints: np.ndarray, p: np.ndarray
+) -> np.ndarray:
+    """(3, 3) d(point)/d(leg joint angles) of a point moving with the shank."""
+    jac = np.empty((3, 3))
+    d = np.empty(3)
+    for j in range(3):
+        jid = joints[j]
+        for i in range(3):
+            d[i] = p[i] - xanchor[jid, i]
+        col = _cross(xaxis[jid], d)
+        for i in range(3):
+            jac[i, j] = col[i]
+    return jac
+
+
+# --- ground ---
+@kernel
+def _ground_below(gp: np.ndarray, foot_r: float, p: np.ndarray) -> np.ndarray:
+    """Ground contact point under a foot centre (off the centre by the radius along the
+    normal, then onto the surface)."""
+    n = gk.normal_at(gp, p[0])
+    out = np.empty(3)
+    out[0] = p[0] - foot_r * n[0]
+    out[1] = p[1] - foot_r * n[1]
+    out[2] = gk.height_m(gp, out[0])
+    return out
+
+
+@kernel
+def _below_ground(gp: np.ndarray, foot_r: float, p: np.ndarray) -> bool:
+    """True if a foot sphere at this centre (world) would sink into the ground."""
+    depth = gk.height_m(gp, p[0]) - (p[2] - foot_r)
+    return depth * gk.normal_at(gp, p[0])[2] > 0.0
+
+
+# --- IK helpers ---
+@kernel
+def _ik(a: TrotArrays, leg: int, foot_body: np.ndarray) -> tuple[np.ndarray, bool]:
+    cp = a.cp
+    q, flags, _ = ik_leg(
+        a.hip_m[leg], a.hs_offset_m[leg], a.sign_y[leg], cp[CP_FEMUR], cp[CP_TIBIA],
+        a.limits_rad, cp[CP_MIN_LEN], cp[CP_MAX_LEN], foot_body,
+    )
+    return q, flags == 0
+
+
+@kernel
+def _lowered_swing(
+    a: TrotArrays, leg: int, foot_body: np.ndarray, normal_body: np.ndarray, lift_m: float
+) -> tuple[np.ndarray, bool]:
+    """IK of the highest reachable point between a swing target and the ground below it.
+
+    Near its front edge the leg's workspace is low (the HS joint limit stops the femur from
+    swinging further forward), so a swing apex can lie outside it; lowering the foot along the
+    ground normal keeps the step's progress and gives up clearance only."""
+    lo, hi = 0.0, lift_m
+    best, ok = _ik(a, leg, foot_body - hi * normal_body)
+    if not ok:
+        return best, ok
+    for _ in range(8):  # lift resolved to 1/256 of the apex height
+        mid = 0.5 * (lo + hi)
+        sol, ok_mid = _ik(a, leg, foot_body - mid * normal_body)
+        if ok_mid:
+            hi, best = mid, sol
+        else:
+            lo = mid
+    return best, True
+
+
+@kernel
+def _partial_swing(
+    a: TrotArrays, leg: int, foot_now_body: np.ndarray, target_body: np.ndarray
+) -> tuple[np.ndarray, bool]:
+    """IK of the furthest reachable point on the segment from the foot's current position to
+    its swing target (body frame): the foot gets as far as the joints allow at its current
+    clearance instead of being dragged. Never reported reachable."""
+    best, ok = _ik(a, leg, foot_now_body)
+    if not ok:
+        return best, False
+    lo, hi = 0.0, 1.0  # fraction of the way to the target: lo reachable, hi not
+    for _ in range(8):
+        mid = 0.5 * (lo + hi)
+        sol, ok_mid = _ik(a, leg, foot_now_body + mid * (target_body - foot_now_body))
+        if ok_mid:
+            lo, best = mid, sol
+        else:
+            hi = mid
+    return best, False
+
+
+# --- footholds ---
+@kernel
+def _foothold_shift_m(g: gk.GaitArrays, a: TrotArrays, leg: int, t_touchdown_s: float) -> float:
+    """Shift of ``leg``'s foothold along the path that puts the diagonal support lines under the
+    COM's vertical projection (see ``TrotController._foothold_shift_m``)."""
+    if a.ci[CI_CENTRE_ON_COM] == 0:
+        return 0.0
+    t_mid_s = t_touchdown_s + 0.5 * g.gp[gk.GP_HALF]
+    ground_rad = -gk.body_reference(g, t_mid_s)[12]
+    support = a.cp[CP_COM_LEAD] - a.cp[CP_COM_HEIGHT] * math.tan(ground_rad)
+    return support - gk.lean_shift_m(g, leg, t_mid_s)
+
+
+@kernel
+def _lateral_target_m(
+    g: gk.GaitArrays,
+    a: TrotArrays,
+    leg: int,
+    centre: np.ndarray,
+    rot: np.ndarray,
+    vel: np.ndarray,
+    t_s: float,
+    t_touchdown_s: float,
+) -> float:
+    """World y of a foothold across the path: Raibert's placement about the hip,
+    y_hip + v_y (t_td - t) + v_y T_stance / 2 + k_v v_y + k_p y."""
+    half = 0.5 * g.gp[gk.GP_HALF]
+    vy = vel[1]
+    hip_y = centre[1] + _mat_vec(rot, a.sagittal_hips_m[leg])[1]
+    return (
+        hip_y
+        + vy * (t_touchdown_s - t_s)
+        + vy * half
+        + a.cp[CP_LAT_VGAIN] * vy
+        + a.cp[CP_LAT_PGAIN] * centre[1]
+    )
+
+
+@kernel
+def _start_swing(
+    g: gk.GaitArrays,
+    a: TrotArrays,
+    s: TrotState,
+    site_xpos: np.ndarray,
+    leg: int,
+    t_s: float,
+    t_touchdown_s: float,
+    centre: np.ndarray,
+    rot: np.ndarray,
+    vel: np.ndarray,
+) -> None:
+    """Liftoff: remember where the foot leaves from and pick its foothold."""
+    gp = g.gp
+    s.liftoff_m[leg] = _ground_below(gp, a.cp[CP_FOOT_R], site_xpos[a.foot_sites[leg]])
+    normal = gk.normal_at(gp, centre[0])
+    speed = vel[0] * normal[2] - vel[2] * normal[0]  # along the tangent (n_z, 0, -n_x)
+    pitch = math.atan2(-rot[6], rot[0])
+    hip = centre + _mat_vec(rot, a.sagittal_hips_m[leg])
+    hip_s = gk.ground_path_length_below_m(gp, hip[0], hip[2], pitch)
+    if a.ci[CI_PLAN_SOURCE] != 0:
+        # The plan's foothold for the hip where it will really be: the reference hip at
+        # touchdown, moved back by how far the measured hip trails the reference now.
+        lag = gk.hip_path_length_m(g, leg, t_s) - hip_s
+        hip_s_touchdown = (
+            gk.hip_path_length_m(g, leg, t_touchdown_s) - lag
+            + _foothold_shift_m(g, a, leg, t_touchdown_s)
+        )
+        s.target_m[leg] = gk.select_foothold(g, leg, t_touchdown_s, hip_s_touchdown, gp[gk.GP_SPEED])
+    else:
+        travel = gk.body_path_length_m(gp, t_touchdown_s) - gk.body_path_length_m(gp, t_s)
+        hip_s_touchdown = hip_s + travel + _foothold_shift_m(g, a, leg, t_touchdown_s)
+        s.target_m[leg] = gk.select_foothold(g, leg, t_touchdown_s, hip_s_touchdown, speed)
+    s.target_m[leg, 1] = _lateral_target_m(g, a, leg, centre, rot, vel, t_s, t_touchdown_s)
+
+
+# --- stance ---
+@kernel
+def _rotation_vector(r: np.ndarray) -> np.ndarray:
+    """Axis times angle (rad) of a (3, 3) rotation matrix."""
+    cos_a = min(max(0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0), -1.0), 1.0)
+    angle = math.acos(cos_a)
+    v = np.empty(3)
+    v[0], v[1], v[2] = r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]
+    sn = math.sin(angle)
+    if sn < 1e-9:
+        return 0.5 * v  # small angles (the near-pi case does not occur in walking)
+    return v * (0.5 * angle / sn)
+
+
+@kernel
+def _body_wrench_request(
+    g: gk.GaitArrays,
+    a: TrotArrays,
+    t_s: float,
+    centre: np.ndarray,
+    rot: np.ndarray,
+    omega: np.ndarray,
+    xipos: np.ndarray,
+    cvel: np.ndarray,
+    subtree_com: np.ndarray,
+    cinert: np.ndarray,
+    body_mass: np.ndarray,
+    thrust: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(wrench (6,) the ground must apply about the COM, the COM (3,)), world frame: weight
+    less thrust, plus PD feedback towards the gait's reference."""
+    cp = a.cp
+    torso = a.ci[CI_TORSO_BODY]
+    ref = gk.body_reference(g, t_s)
+    com = subtree_com[torso].copy()
+    # The whole robot's COM velocity: the swing legs move the torso to and fro but not the
+    # COM, and feeding that back would ask the ground for forces the legs' motion does not need.
+    vel = np.zeros(3)
+    mass = 0.0
+    for b in a.subtree_bodies:
+        v = _point_velocity(cvel, subtree_com, a.body_rootid, b, xipos[b])
+        m = body_mass[b]
+        mass += m
+        for i in range(3):
+            vel[i] += m * v[3 + i]
+    vel /= mass
+    acc_ref = gk.body_acceleration(g, t_s)
+    e_p = ref[0:3] - centre
+    n_p = _norm(e_p)
+    if n_p > cp[CP_MAX_TRACK]:
+        e_p *= cp[CP_MAX_TRACK] / n_p
+    e_v = ref[9:12] - vel
+    n_v = _norm(e_v)
+    if n_v > cp[CP_MAX_VEL_ERR]:
+        e_v *= cp[CP_MAX_VEL_ERR] / n_v
+    acc = acc_ref[0:3] + cp[CP_BODY_KP] * e_p + cp[CP_BODY_KD] * e_v
+    # Attitude error as a rotation vector (world axes) from the measured to the reference
+    # orientation R_y(pitch_ref) rot^T; the reference has no roll or yaw.
+    c, sn = math.cos(ref[12]), math.sin(ref[12])
+    ry = np.array([[c, 0.0, sn], [0.0, 1.0, 0.0], [-sn, 0.0, c]])
+    rm = rot.reshape(3, 3)
+    e_r = _rotation_vector(_mat3_mul(ry, rm.T))
+    alpha = np.empty(3)
+    omega_ref = np.array([0.0, ref[13], 0.0])
+    pitch_acc_ref = np.array([0.0, acc_ref[3], 0.0])
+    for i in range(3):
+        alpha[i] = (
+            pitch_acc_ref[i] + cp[CP_ATT_KP] * e_r[i] + cp[CP_ATT_KD] * (omega_ref[i] - omega[i])
+        )
+    ci = np.zeros(6)
+    for b in a.subtree_bodies:
+        for k in range(6):
+            ci[k] += cinert[b, k]
+    inertia = np.array(
+        [[ci[0], ci[3], ci[4]], [ci[3], ci[1], ci[5]], [ci[4], ci[5], ci[2]]]
+    )
+    f_thrust = _mat_vec(rot, thrust[0:3])
+    m_thrust = _mat_vec(rot, thrust[3:6]) + _cross(xipos[torso] - com, f_thrust)
+    wrench = np.empty(6)
+    for i in range(3):
+        wrench[i] = cp[CP_MASS] * (acc[i] + (cp[CP_GRAVITY] if i == 2 else 0.0)) - f_thrust[i]
+    moment = np.empty(3)
+    for i in range(3):
+        moment[i] = (
+            inertia[i, 0] * alpha[0] + inertia[i, 1] * alpha[1] + inertia[i, 2] * alpha[2]
+        ) - m_thrust[i]
+    wrench[3:6] = moment
+    return wrench, com
+
+
+@kernel
+def _stance_force_targets(
+    g: gk.GaitArrays,
+    a: TrotArrays,
+    s: TrotState,
+    t_s: float,
+    centre: np.ndarray,
+    rot: np.ndarray,
+    omega: np.ndarray,
+    pushing: np.ndarray,
+    hold_s: float,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    qfrc_bias: np.ndarray,
+    xipos: np.ndarray,
+    cvel: np.ndarray,
+    subtree_com: np.ndarray,
+    cinert: np.ndarray,
+    body_mass: np.ndarray,
+    site_xpos: np.ndarray,
+    xaxis: np.ndarray,
+    xanchor: np.ndarray,
+    thrust: np.ndarray,
+    targets: np.ndarray,
+) -> None:
+    """Servo targets of the ``pushing`` legs (written into ``targets``) that make them push with
+    the fitted stance forces: tau = bias - J^T f through target q + qdot h/2 + (tau + kd qdot)/kp,
+    with qdot the joint velocity that keeps the contact point still."""
+    cp = a.cp
+    gp = g.gp
+    wrench, com = _body_wrench_request(
+        g, a, t_s, centre, rot, omega, xipos, cvel, subtree_com, cinert, body_mass, thrust
+    )
+    k = 0
+    for leg in range(4):
+        if pushing[leg]:
+            k += 1
+    legs = np.empty(k, dtype=np.int64)
+    points = np.empty((k, 3))
+    normals = np.empty((k, 3))
+    k = 0
+    for leg in range(4):
+        if pushing[leg]:
+            legs[k] = leg
+            points[k] = _ground_below(gp, cp[CP_FOOT_R], site_xpos[a.foot_sites[leg]])
+            normals[k] = gk.normal_at(gp, points[k, 0])
+            k += 1
+    forces = stance_force_fit(
+        points, normals, com, wrench, (1.0 - cp[CP_CONE_MARGIN]) * cp[CP_MU], cp[CP_F_MIN],
+        cp[CP_MOMENT_WEIGHT], cp[CP_REGULARIZATION], a.ci[CI_SAGITTAL] != 0,
+    )
+    for k in range(legs.size):
+        leg = legs[k]
+        jac = _leg_jacobian(xaxis, xanchor, a.leg_joints[leg], points[k])
+        v = _point_velocity(cvel, subtree_com, a.body_rootid, a.foot_site_body[leg], points[k])
+        dofs = a.leg_dof_adr[leg]
+        f = forces[k]
+        qdot_leg = np.empty(3)
+        tau = np.empty(3)
+        for j in range(3):
+            qdot_leg[j] = qvel[dofs[j]]
+            tau[j] = qfrc_bias[dofs[j]] - (jac[0, j] * f[0] + jac[1, j] * f[1] + jac[2, j] * f[2])
+        # The joint velocity that keeps the contact point still (J_leg qdot cancels the point's
+        # velocity from everything else): the servo's damping then acts on the foot's sliding.
+        dq, ok = solve3(jac, v[3:6])
+        qdot = qdot_leg - dq if ok else qdot_leg  # singular (stretched) leg: keep its velocity
+        for j in range(3):
+            kp = a.kp[leg, j]
+            kd = a.kd_over_kp[leg, j] * kp
+            q = qpos[a.leg_qpos_adr[leg, j]]
+            targets[leg, j] = q + 0.5 * hold_s * qdot[j] + (tau[j] + kd * qdot[j]) / kp
+        s.last_forces_N[leg] = f
+
+
+# --- the control step ---
+@kernel
+def trot_targets(
+    g: gk.GaitArrays,
+    a: TrotArrays,
+    s: TrotState,
+    t_s: float,
+    xpos: np.ndarray,
+    xmat: np.ndarray,
+    xipos: np.ndarray,
+    cvel: np.ndarray,
+    cdof: np.ndarray,
+    subtree_com: np.ndarray,
+    cinert: np.ndarray,
+    body_mass: np.ndarray,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    qfrc_bias: np.ndarray,
+    site_xpos: np.ndarray,
+    xaxis: np.ndarray,
+    xanchor: np.ndarray,
+    contact_geoms: np.ndarray,
+    thrust: np.ndarray,
+) -> np.ndarray:
+    """Joint position targets (4, 3) for the servos at ``t_s`` (see ``joint_targets``)."""
+    cp, ci, gp = a.cp, a.ci, g.gp
+    foot_r = cp[CP_FOOT_R]
+    torso = ci[CI_TORSO_BODY]
+    centre = xpos[torso].copy()
+    rot = xmat[torso].copy()
+    site = ci[CI_TORSO_SITE]
+    v6 = _point_velocity(cvel, subtree_com, a.body_rootid, torso, site_xpos[site])
+    omega = v6[0:3].copy()
+    vel = v6[3:6].copy()
+    contact = np.zeros(4, dtype=np.bool_)
+    for c in range(contact_geoms.shape[0]):
+        g1, g2 = contact_geoms[c, 0], contact_geoms[c, 1]
+        if a.leg_of_geom[g1] >= 0 and a.is_ground[g2]:
+            contact[a.leg_of_geom[g1]] = True
+        if a.leg_of_geom[g2] >= 0 and a.is_ground[g1]:
+            contact[a.leg_of_geom[g2]] = True
+    since = t_s - s.last_call_s[0]
+    hold_s = since if 0.0 < since < 1.0 else 0.0
+    s.last_call_s[0] = t_s
+    feet_body = np.zeros((4, 3))
+    feet_vel_body = np.zeros((4, 3))
+    swing_down = np.zeros((4, 3))
+    swing_lift = np.zeros(4)
+    stance_now = np.zeros(4, dtype=np.bool_)
+    early = np.zeros(4, dtype=np.bool_)
+    for leg in range(4):
+        in_stance, start, end = gk.stance_interval(g, leg, t_s)
+        stance_now[leg] = in_stance
+        new_interval = start != s.interval_start_s[leg]
+        s.interval_start_s[leg] = start
+        if in_stance:
+            if new_interval and not s.in_stance[leg]:
+                # Touchdown: hold the foot where it is (on the ground under it), so the stance
+                # leg does not drag the foot to a point it missed.
+                s.anchor_m[leg] = _ground_below(gp, foot_r, site_xpos[a.foot_sites[leg]])
+            s.in_stance[leg] = True
+            # Until it touches, reach for the ground a little into it, the foot held still in
+            # the world so that it does not land sliding.
+            normal = gk.normal_at(gp, s.anchor_m[leg, 0])
+            foot_w = s.anchor_m[leg] + (foot_r - REACH_INTO_GROUND_M) * normal
+            rel = foot_w - centre
+            feet_body[leg] = _mat_t_vec(rot, rel)
+            feet_vel_body[leg] = _mat_t_vec(rot, -vel - _cross(omega, rel))
+            continue
+        s.in_stance[leg] = False
+        if new_interval:
+            _start_swing(g, a, s, site_xpos, leg, t_s, end, centre, rot, vel)
+            s.early_touchdown[leg] = False
+        u = (t_s - start) / (end - start)
+        if contact[leg] and (s.early_touchdown[leg] or u >= cp[CP_EARLY_FRAC]):
+            # Landed before the schedule's touchdown: from here on a stance foot, held where it
+            # landed, instead of being dragged along the ground to the end of its curve.
+            if not s.early_touchdown[leg]:
+                s.anchor_m[leg] = _ground_below(gp, foot_r, site_xpos[a.foot_sites[leg]])
+                s.early_touchdown[leg] = True
+            early[leg] = True
+            continue
+        target = s.target_m[leg].copy()
+        if ci[CI_LAT_UPDATE] != 0:
+            target[1] = _lateral_target_m(g, a, leg, centre, rot, vel, t_s, end)
+        p = gk.swing_point(g, s.liftoff_m[leg], target, u)
+        n0 = gk.normal_at(gp, s.liftoff_m[leg, 0])
+        n1 = gk.normal_at(gp, s.target_m[leg, 0])
+        normal = (1.0 - u) * n0 + u * n1
+        normal = normal / _norm(normal)
+        foot_w = p + foot_r * normal
+        rel = foot_w - centre
+        feet_body[leg] = _mat_t_vec(rot, rel)
+        swing_down[leg] = _mat_t_vec(rot, normal)
+        swing_lift[leg] = max((p[2] - gk.height_m(gp, p[0])) * normal[2], 0.0)
+        du = 1e-3
+        u_hi, u_lo = min(u + du, 1.0), max(u - du, 0.0)
+        dp = gk.swing_point(g, s.liftoff_m[leg], target, u_hi) - gk.swing_point(
+            g, s.liftoff_m[leg], target, u_lo
+        )
+        # The leg moves the foot relative to the body, which moves too: without the body's
+        # velocity here the foot would land moving with the body.
+        foot_vel_w = dp / ((u_hi - u_lo) * (end - start))
+        feet_vel_body[leg] = _mat_t_vec(rot, foot_vel_w - vel - _cross(omega, rel))
+    pushing = np.zeros(4, dtype=np.bool_)
+    for leg in range(4):
+        pushing[leg] = (stance_now[leg] or early[leg]) and contact[leg]
+    targets = np.zeros((4, 3))
+    for leg in range(4):
+        if pushing[leg]:
+            continue
+        q, ok = _ik(a, leg, feet_body[leg])
+        if not ok and not stance_now[leg] and swing_lift[leg] > 0.0:
+            q, ok = _lowered_swing(a, leg, feet_body[leg], swing_down[leg], swing_lift[leg])
+        if not ok and not stance_now[leg]:
+            foot = centre + _mat_vec(
+                rot, fk_leg(a.hip_m[leg], a.hs_offset_m[leg], a.sign_y[leg], cp[CP_FEMUR],
+                            cp[CP_TIBIA], q)
+            )
+            if _below_ground(gp, foot_r, foot):
+                foot_now = _mat_t_vec(rot, site_xpos[a.foot_sites[leg]] - centre)
+                q, ok = _partial_swing(a, leg, foot_now, feet_body[leg])
+        targets[leg] = q
+        s.reachable[leg] = ok
+    if ci[CI_VEL_FF] != 0:
+        # Planned joint velocities of the position-servoed legs: with target
+        # q_des + (kd/kp + h/2) qdot_des held for h, the torque is on average
+        # kp (q_des(t) - q) + kd (qdot_des - qdot) for the moving q_des(t).
+        for leg in range(4):
+            if pushing[leg]:
+                continue
+            jac = _leg_jacobian(xaxis, xanchor, a.leg_joints[leg], site_xpos[a.foot_sites[leg]])
+            jac_body = _mat3_mul(rot.reshape(3, 3).T, jac)
+            qdot, ok = solve3(jac_body, feet_vel_body[leg])
+            if not ok:
+                continue  # singular leg (fully stretched): no feedforward this step
+            for j in range(3):
+                targets[leg, j] += (a.kd_over_kp[leg, j] + 0.5 * hold_s) * qdot[j]
+    s.last_forces_N[:] = 0.0
+    any_pushing = False
+    for leg in range(4):
+        any_pushing = any_pushing or pushing[leg]
+    if any_pushing:
+        # The stance legs act on the velocities of now (see _body_velocities); the torso
+        # velocity above, like the contact list, is that of the last forward stage.
+        cvel_now = _body_velocities(cdof, qvel, a.body_parentid, a.body_dofadr, a.body_dofnum)
+        _stance_force_targets(
+            g, a, s, t_s, centre, rot, omega, pushing, hold_s, qpos, qvel, qfrc_bias, xipos,
+            cvel_now, subtree_com, cinert, body_mass, site_xpos, xaxis, xanchor, thrust, targets,
+        )
+        for leg in range(4):
+            if pushing[leg]:
+                s.reachable[leg] = True
+    for leg in range(4):
+        for j in range(3):
+            targets[leg, j] = min(max(targets[leg, j], a.ctrl_lo[leg, j]), a.ctrl_hi[leg, j])
+    return targets
