@@ -32,6 +32,7 @@ def _episodes(steps: int) -> tuple[float, gym.Env, list[tuple[np.ndarray, np.nda
     state = np.empty(mujoco.mj_stateSize(base.model, spec))
     episodes = []
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
+    _warm_up(env, zero)
     elapsed = 0.0
     done = steps
     while done > 0:
@@ -58,6 +59,19 @@ def _episodes(steps: int) -> tuple[float, gym.Env, list[tuple[np.ndarray, np.nda
         base.data.xfrc_applied.copy()
     elapsed -= time.perf_counter() - t0
     return steps / elapsed, env, episodes
+
+
+WARM_UP_STEPS = 400
+"""Untimed steps first, a reset among them: the compiled kernels are loaded from numba's cache
+(or compiled) at their first call, which must not be timed."""
+
+
+def _warm_up(env: gym.Env, zero: np.ndarray) -> None:
+    env.reset(seed=0)
+    for _ in range(WARM_UP_STEPS):
+        _, _, term, trunc, _ = env.step(zero)
+        if term or trunc:
+            env.reset()
 
 
 def env_rate(steps: int) -> tuple[float, gym.Env]:
@@ -96,7 +110,7 @@ def vec_rate(n_envs: int, steps: int) -> float:
                         env_kwargs={"slope_deg": 10.0})
     venv.reset()
     zero = np.zeros((n_envs, *venv.action_space.shape), dtype=np.float32)
-    for _ in range(20):
+    for _ in range(WARM_UP_STEPS):  # the workers load their kernels (see WARM_UP_STEPS)
         venv.step(zero)
     t0 = time.perf_counter()
     for _ in range(steps):

@@ -330,7 +330,7 @@ def test_step_outputs_equal_the_python_api_on_the_same_state(env_id: str) -> Non
                                    atol=1e-12)
         np.testing.assert_array_equal(info["stance_feet"], ref["stance"])
         np.testing.assert_allclose(info["thrust_wrench"], ref["wrench"], rtol=1e-12, atol=1e-12)
-        assert info["distance_along_slope_m"] == ref["d_after"]
+        assert info["distance_along_slope_m"] == pytest.approx(ref["d_after"], abs=1e-12)
         for k, v in ref["raw"].items():
             assert info["reward_terms"][k] == pytest.approx(weights[k] * v, rel=1e-12,
                                                             abs=1e-15), k

@@ -72,14 +72,20 @@ def height_m(gp: np.ndarray, x: float) -> float:
 
 
 @kernel
-def normal_at(gp: np.ndarray, x: float) -> np.ndarray:
-    """Unit ground normal under world x."""
-    n = np.empty(3)
+def normal_xz(gp: np.ndarray, x: float) -> tuple[float, float]:
+    """x and z of the unit ground normal under world x (its y is 0)."""
     if gp[GP_SLOPE_X0] <= x <= gp[GP_SLOPE_X1]:
         a = gp[GP_SLOPE_RAD]
-        n[0], n[1], n[2] = -math.sin(a), 0.0, math.cos(a)
-    else:
-        n[0], n[1], n[2] = 0.0, 0.0, 1.0
+        return -math.sin(a), math.cos(a)
+    return 0.0, 1.0
+
+
+@kernel
+def normal_at(gp: np.ndarray, x: float) -> np.ndarray:
+    """Unit ground normal under world x."""
+    nx, nz = normal_xz(gp, x)
+    n = np.empty(3)
+    n[0], n[1], n[2] = nx, 0.0, nz
     return n
 
 
@@ -268,20 +274,37 @@ def select_foothold(
 
 # --- swing ---
 @kernel
-def swing_point(g: GaitArrays, p0: np.ndarray, p1: np.ndarray, u: float) -> np.ndarray:
-    """Point of the quintic Bezier swing from ``p0`` to ``p1`` at swing fraction ``u``."""
+def swing_point_xyz(
+    g: GaitArrays,
+    p0x: float, p0y: float, p0z: float,
+    p1x: float, p1y: float, p1z: float,
+    u: float,
+) -> tuple[float, float, float]:
+    """:func:`swing_point` on scalars (no allocation: the trot evaluates it thrice per swing
+    leg and step)."""
     u = min(max(u, 0.0), 1.0)
-    n = normal_at(g.gp, p0[0]) + normal_at(g.gp, p1[0])
-    n = n / math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    ax, az = normal_xz(g.gp, p0x)
+    bx, bz = normal_xz(g.gp, p1x)
+    nx, nz = ax + bx, az + bz
+    norm = math.sqrt(nx * nx + 0.0 * 0.0 + nz * nz)
+    nx, ny, nz = nx / norm, 0.0 / norm, nz / norm
     c = BEZIER_APEX_FACTOR * g.gp[GP_SWING_HEIGHT]
     v = 1.0 - u
     # Bernstein weights of the control points (p0, p0, p0 + lift, p1 + lift, p1, p1).
     b0, b1, b2 = v**5, 5.0 * u * v**4, 10.0 * u**2 * v**3
     b3, b4, b5 = 10.0 * u**3 * v**2, 5.0 * u**4 * v, u**5
+    x = b0 * p0x + b1 * p0x + b2 * (p0x + c * nx) + b3 * (p1x + c * nx) + b4 * p1x + b5 * p1x
+    y = b0 * p0y + b1 * p0y + b2 * (p0y + c * ny) + b3 * (p1y + c * ny) + b4 * p1y + b5 * p1y
+    z = b0 * p0z + b1 * p0z + b2 * (p0z + c * nz) + b3 * (p1z + c * nz) + b4 * p1z + b5 * p1z
+    return x, y, z
+
+
+@kernel
+def swing_point(g: GaitArrays, p0: np.ndarray, p1: np.ndarray, u: float) -> np.ndarray:
+    """Point of the quintic Bezier swing from ``p0`` to ``p1`` at swing fraction ``u``: zero
+    velocity at both ends, apex ``swing_height`` above the chord along the mean ground
+    normal."""
+    x, y, z = swing_point_xyz(g, p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], u)
     out = np.empty(3)
-    for i in range(3):
-        out[i] = (
-            b0 * p0[i] + b1 * p0[i] + b2 * (p0[i] + c * n[i])
-            + b3 * (p1[i] + c * n[i]) + b4 * p1[i] + b5 * p1[i]
-        )
+    out[0], out[1], out[2] = x, y, z
     return out

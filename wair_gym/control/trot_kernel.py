@@ -181,6 +181,13 @@ def _mat3_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @kernel
+def _set_mat_t_vec(out: np.ndarray, row: int, r: np.ndarray, x: float, y: float, z: float) -> None:
+    """out[row] = r (9,) row-major, transposed, times (x, y, z)."""
+    for i in range(3):
+        out[row, i] = r[i] * x + r[3 + i] * y + r[6 + i] * z
+
+
+@kernel
 def _norm(v: np.ndarray) -> float:
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
@@ -232,6 +239,27 @@ def _point_velocity(
     for i in range(3):
         out[3 + i] = cvel[body, 3 + i] + wd[i]
     return out
+
+
+@kernel
+def _point_linear_velocity(
+    cvel: np.ndarray,
+    subtree_com: np.ndarray,
+    rootid: np.ndarray,
+    body: int,
+    px: float,
+    py: float,
+    pz: float,
+) -> tuple[float, float, float]:
+    """Linear part of :func:`_point_velocity`, on scalars."""
+    c = subtree_com[rootid[body]]
+    dx, dy, dz = px - c[0], py - c[1], pz - c[2]
+    wx, wy, wz = cvel[body, 0], cvel[body, 1], cvel[body, 2]
+    return (
+        cvel[body, 3] + (wy * dz - wz * dy),
+        cvel[body, 4] + (wz * dx - wx * dz),
+        cvel[body, 5] + (wx * dy - wy * dx),
+    )
 
 
 @kernel
@@ -461,15 +489,18 @@ def _body_wrench_request(
     com = subtree_com[torso].copy()
     # The whole robot's COM velocity: the swing legs move the torso to and fro but not the
     # COM, and feeding that back would ask the ground for forces the legs' motion does not need.
-    vel = np.zeros(3)
-    mass = 0.0
+    vx = vy = vz = mass = 0.0
     for b in a.subtree_bodies:
-        v = _point_velocity(cvel, subtree_com, a.body_rootid, b, xipos[b])
+        px, py, pz = _point_linear_velocity(
+            cvel, subtree_com, a.body_rootid, b, xipos[b, 0], xipos[b, 1], xipos[b, 2]
+        )
         m = body_mass[b]
         mass += m
-        for i in range(3):
-            vel[i] += m * v[3 + i]
-    vel /= mass
+        vx += m * px
+        vy += m * py
+        vz += m * pz
+    vel = np.empty(3)
+    vel[0], vel[1], vel[2] = vx / mass, vy / mass, vz / mass
     acc_ref = gk.body_acceleration(g, t_s)
     e_p = ref[0:3] - centre
     n_p = _norm(e_p)
@@ -483,23 +514,25 @@ def _body_wrench_request(
     # Attitude error as a rotation vector (world axes) from the measured to the reference
     # orientation R_y(pitch_ref) rot^T; the reference has no roll or yaw.
     c, sn = math.cos(ref[12]), math.sin(ref[12])
-    ry = np.array([[c, 0.0, sn], [0.0, 1.0, 0.0], [-sn, 0.0, c]])
-    rm = rot.reshape(3, 3)
-    e_r = _rotation_vector(_mat3_mul(ry, rm.T))
+    ry = np.zeros((3, 3))
+    ry[0, 0], ry[0, 2], ry[1, 1], ry[2, 0], ry[2, 2] = c, sn, 1.0, -sn, c
+    e_r = _rotation_vector(_mat3_mul(ry, rot.reshape(3, 3).T))
     alpha = np.empty(3)
-    omega_ref = np.array([0.0, ref[13], 0.0])
-    pitch_acc_ref = np.array([0.0, acc_ref[3], 0.0])
     for i in range(3):
+        omega_ref_i = ref[13] if i == 1 else 0.0
+        pitch_acc_ref_i = acc_ref[3] if i == 1 else 0.0
         alpha[i] = (
-            pitch_acc_ref[i] + cp[CP_ATT_KP] * e_r[i] + cp[CP_ATT_KD] * (omega_ref[i] - omega[i])
+            pitch_acc_ref_i + cp[CP_ATT_KP] * e_r[i] + cp[CP_ATT_KD] * (omega_ref_i - omega[i])
         )
     ci = np.zeros(6)
     for b in a.subtree_bodies:
         for k in range(6):
             ci[k] += cinert[b, k]
-    inertia = np.array(
-        [[ci[0], ci[3], ci[4]], [ci[3], ci[1], ci[5]], [ci[4], ci[5], ci[2]]]
-    )
+    inertia = np.empty((3, 3))
+    inertia[0, 0], inertia[1, 1], inertia[2, 2] = ci[0], ci[1], ci[2]
+    inertia[0, 1] = inertia[1, 0] = ci[3]
+    inertia[0, 2] = inertia[2, 0] = ci[4]
+    inertia[1, 2] = inertia[2, 1] = ci[5]
     f_thrust = _mat_vec(rot, thrust[0:3])
     m_thrust = _mat_vec(rot, thrust[3:6]) + _cross(xipos[torso] - com, f_thrust)
     wrench = np.empty(6)
@@ -651,11 +684,18 @@ def trot_targets(
             s.in_stance[leg] = True
             # Until it touches, reach for the ground a little into it, the foot held still in
             # the world so that it does not land sliding.
-            normal = gk.normal_at(gp, s.anchor_m[leg, 0])
-            foot_w = s.anchor_m[leg] + (foot_r - REACH_INTO_GROUND_M) * normal
-            rel = foot_w - centre
-            feet_body[leg] = _mat_t_vec(rot, rel)
-            feet_vel_body[leg] = _mat_t_vec(rot, -vel - _cross(omega, rel))
+            nx, nz = gk.normal_xz(gp, s.anchor_m[leg, 0])
+            k = foot_r - REACH_INTO_GROUND_M
+            rx = s.anchor_m[leg, 0] + k * nx - centre[0]
+            ry = s.anchor_m[leg, 1] + k * 0.0 - centre[1]
+            rz = s.anchor_m[leg, 2] + k * nz - centre[2]
+            _set_mat_t_vec(feet_body, leg, rot, rx, ry, rz)
+            _set_mat_t_vec(
+                feet_vel_body, leg, rot,
+                -vel[0] - (omega[1] * rz - omega[2] * ry),
+                -vel[1] - (omega[2] * rx - omega[0] * rz),
+                -vel[2] - (omega[0] * ry - omega[1] * rx),
+            )
             continue
         s.in_stance[leg] = False
         if new_interval:
@@ -670,28 +710,37 @@ def trot_targets(
                 s.early_touchdown[leg] = True
             early[leg] = True
             continue
-        target = s.target_m[leg].copy()
+        ty = s.target_m[leg, 1]
         if ci[CI_LAT_UPDATE] != 0:
-            target[1] = _lateral_target_m(g, a, leg, centre, rot, vel, t_s, end)
-        p = gk.swing_point(g, s.liftoff_m[leg], target, u)
-        n0 = gk.normal_at(gp, s.liftoff_m[leg, 0])
-        n1 = gk.normal_at(gp, s.target_m[leg, 0])
-        normal = (1.0 - u) * n0 + u * n1
-        normal = normal / _norm(normal)
-        foot_w = p + foot_r * normal
-        rel = foot_w - centre
-        feet_body[leg] = _mat_t_vec(rot, rel)
-        swing_down[leg] = _mat_t_vec(rot, normal)
-        swing_lift[leg] = max((p[2] - gk.height_m(gp, p[0])) * normal[2], 0.0)
+            ty = _lateral_target_m(g, a, leg, centre, rot, vel, t_s, end)
+        lo_x, lo_y, lo_z = s.liftoff_m[leg, 0], s.liftoff_m[leg, 1], s.liftoff_m[leg, 2]
+        tx, tz = s.target_m[leg, 0], s.target_m[leg, 2]
+        px, py, pz = gk.swing_point_xyz(g, lo_x, lo_y, lo_z, tx, ty, tz, u)
+        n0x, n0z = gk.normal_xz(gp, lo_x)
+        n1x, n1z = gk.normal_xz(gp, tx)
+        nx, nz = (1.0 - u) * n0x + u * n1x, (1.0 - u) * n0z + u * n1z
+        nn = math.sqrt(nx * nx + 0.0 * 0.0 + nz * nz)
+        nx, ny, nz = nx / nn, 0.0 / nn, nz / nn
+        rx = px + foot_r * nx - centre[0]
+        ry = py + foot_r * ny - centre[1]
+        rz = pz + foot_r * nz - centre[2]
+        _set_mat_t_vec(feet_body, leg, rot, rx, ry, rz)
+        _set_mat_t_vec(swing_down, leg, rot, nx, ny, nz)
+        swing_lift[leg] = max((pz - gk.height_m(gp, px)) * nz, 0.0)
         du = 1e-3
         u_hi, u_lo = min(u + du, 1.0), max(u - du, 0.0)
-        dp = gk.swing_point(g, s.liftoff_m[leg], target, u_hi) - gk.swing_point(
-            g, s.liftoff_m[leg], target, u_lo
-        )
+        hx, hy, hz = gk.swing_point_xyz(g, lo_x, lo_y, lo_z, tx, ty, tz, u_hi)
+        lx, ly, lz = gk.swing_point_xyz(g, lo_x, lo_y, lo_z, tx, ty, tz, u_lo)
         # The leg moves the foot relative to the body, which moves too: without the body's
         # velocity here the foot would land moving with the body.
-        foot_vel_w = dp / ((u_hi - u_lo) * (end - start))
-        feet_vel_body[leg] = _mat_t_vec(rot, foot_vel_w - vel - _cross(omega, rel))
+        dt_curve = (u_hi - u_lo) * (end - start)
+        fvx, fvy, fvz = (hx - lx) / dt_curve, (hy - ly) / dt_curve, (hz - lz) / dt_curve
+        _set_mat_t_vec(
+            feet_vel_body, leg, rot,
+            fvx - vel[0] - (omega[1] * rz - omega[2] * ry),
+            fvy - vel[1] - (omega[2] * rx - omega[0] * rz),
+            fvz - vel[2] - (omega[0] * ry - omega[1] * rx),
+        )
     pushing = np.zeros(4, dtype=np.bool_)
     for leg in range(4):
         pushing[leg] = (stance_now[leg] or early[leg]) and contact[leg]

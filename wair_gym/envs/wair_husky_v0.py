@@ -27,7 +27,12 @@ from wair_gym.envs.rewards import REWARD_TERMS, RewardParams, RewardWeights, raw
 from wair_gym.gait import TrotConfig, TrotGait
 from wair_gym.model.builder import build_model
 from wair_gym.model.names import ModelIndex
-from wair_gym.model.thrusters import ThrustAllocator, allocate_kernel, applied_wrench_kernel
+from wair_gym.model.thrusters import (
+    ThrustAllocator,
+    allocate_kernel,
+    applied_wrench,
+    applied_wrench_kernel,
+)
 from wair_gym.params import HuskyParams
 from wair_gym.terrain import RampConfig
 
@@ -727,6 +732,8 @@ class WairHuskyEnv(gym.Env):
         )
         self._torso_xfrc = d.xfrc_applied[idx.torso_body, :3]
         self._torso_xipos = d.xipos[idx.torso_body]
+        tangent = self.ramp.slope_tangent
+        self._slope_frame = (self.ramp.slope_start_m, float(tangent[0]), float(tangent[2]))
 
     def _scenario_for_reset(self, options: dict[str, Any] | None) -> RampConfig:
         """The ramp of the coming episode: ``options`` override the constructor's slope and
@@ -761,7 +768,10 @@ class WairHuskyEnv(gym.Env):
         return self.data.warning.number[_PHYSICS_WARNING_IDS].astype(np.int64)
 
     def _distance_m(self) -> float:
-        return self.ramp.distance_along_slope_m(self._torso_xipos)
+        """RampConfig.distance_along_slope_m of the torso COM, on plain floats (per step)."""
+        p = self._torso_xipos
+        x0, cos_a, sin_a = self._slope_frame
+        return ((float(p[0]) - x0) * cos_a + float(p[1]) * 0.0) + float(p[2]) * sin_a
 
     def _body_rpy(self) -> tuple[float, float, float]:
         return body_rpy_kernel(self.data.xmat, self.index.torso_body)
@@ -821,6 +831,8 @@ class WairHuskyEnv(gym.Env):
         self._warnings_seen = self._warning_counts()
         self._distance_now_m = self._distance_m()
         self._contacts = self._contact_sensor.read(self.data)
+        # The thrust MuJoCo applies in this state: the trot's next step needs it.
+        self._applied_wrench = applied_wrench(self.model, self.data, self.index)
         obs = self._observation()
         self._last_obs = obs
         return obs, self._info(np.zeros(6), False, False, False, False, dict.fromkeys(REWARD_TERMS, 0.0))
@@ -841,7 +853,10 @@ class WairHuskyEnv(gym.Env):
             raise ValueError(f"action must be finite, got {a.tolist()}")
         saturated = thrust_status == THRUST_SATURATED
 
-        targets = self.trot.joint_targets(self.model, self.data, self._time_s)
+        # The thrust wrench applied in the current state was read by the last step (or reset).
+        targets = self.trot.joint_targets(
+            self.model, self.data, self._time_s, thrust_wrench=self._applied_wrench
+        )
         leg_command_kernel(
             np.asarray(targets, dtype=np.float64), a, self._n_thrust, self._residual_joints,
             self.residual_limit_rad, ctrl, self._leg_ctrl,
@@ -874,7 +889,7 @@ class WairHuskyEnv(gym.Env):
         self._prev_action = a.astype(np.float32)
 
         t = self._time_s
-        self._distance_now_m = d_after = self.ramp.distance_along_slope_m(self._torso_xipos)
+        self._distance_now_m = d_after = self._distance_m()
         con = self.data.contact
         status, contacts, stance, wrench, terms_vec, slip_m, obs = post_step_kernel(
             self._warnings_seen, *self._data_views, con.geom1, con.geom2, con.efc_address,
@@ -892,6 +907,7 @@ class WairHuskyEnv(gym.Env):
             raise ValueError("foot contacts must have condim 3")
 
         self._contacts = FootContacts(*contacts)
+        self._applied_wrench = wrench.copy()  # the info keeps (and may hand out) its own
         self._stance = stance
         self._foot_slip_m += slip_m
         fell = bool(status & STEP_FELL)
