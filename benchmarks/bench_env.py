@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from typing import Any
 
 import gymnasium as gym
 import mujoco
@@ -120,6 +121,36 @@ def vec_rate(n_envs: int, steps: int) -> float:
     return rate
 
 
+def _independent_worker(steps: int, barrier: Any, queue: Any) -> None:
+    env = gym.make("WairHusky-v0", slope_deg=10.0)
+    zero = np.zeros(env.action_space.shape, dtype=np.float32)
+    _warm_up(env, zero)
+    barrier.wait()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(zero)
+        if term or trunc:
+            env.reset()
+    queue.put(steps / (time.perf_counter() - t0))
+
+
+def independent_rate(n_procs: int, steps: int) -> float:
+    """Summed rate of ``n_procs`` processes each stepping its own env at the same time, with no
+    communication: what the machine's cores give in parallel, the ceiling of any vector env."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("forkserver")
+    barrier, queue = ctx.Barrier(n_procs), ctx.Queue()
+    procs = [ctx.Process(target=_independent_worker, args=(steps, barrier, queue))
+             for _ in range(n_procs)]
+    for p in procs:
+        p.start()
+    rates = [queue.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return float(sum(rates))
+
+
 def main() -> None:
     # One BLAS thread per worker process (they inherit this): two workers on two cores.
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -142,11 +173,14 @@ def main() -> None:
     print(f"{'WairHusky-v0 env steps/s':34s} {e:10.0f}")
     print(f"{'bare mj_step replay, same physics':34s} {b:10.0f}   (end-state difference {worst:.1e})")
     print(f"{'ratio env / bare (target >= 0.8)':34s} {e / b:10.2f}")
-    two = vec_rate(2, args.steps // 4)
-    single, _ = env_rate(args.steps // 3)
+    two = vec_rate(2, args.steps // 2)
+    single, _ = env_rate(args.steps // 2)
+    free = independent_rate(2, args.steps // 2)
     print(f"{'SubprocVecEnv 2 workers steps/s':34s} {two:10.0f}")
     print(f"{'one env in process, steps/s':34s} {single:10.0f}")
     print(f"{'speed-up 2 workers vs one env':34s} {two / single:10.2f}  (target >= 1.6)")
+    print(f"{'2 independent env processes':34s} {free:10.0f}   "
+          f"({free / single:.2f} x one env: the machine's parallel ceiling now)")
 
 
 if __name__ == "__main__":

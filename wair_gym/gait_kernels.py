@@ -151,20 +151,25 @@ def body_path_length_m(gp: np.ndarray, t_s: float) -> float:
 @kernel
 def centre_at(g: GaitArrays, s_m: float) -> tuple[float, float, float]:
     """(x, z, pitch) of the body-centre reference at path length ``s_m``: ``np.interp`` of the
-    three tables, sharing one bisection (the tables have some 10^4 rows)."""
+    three tables, sharing one search for the interval.
+
+    The tables have some 10^4 rows at nearly even spacing, so the search starts at the row the
+    mean spacing predicts and walks from there: a bisection would touch a dozen cache lines of
+    a 100 kB table per lookup, several lookups per control step."""
     xp = g.sigma
     last = xp.size - 1
     if s_m <= xp[0]:
         return g.centre_x[0], g.centre_z[0], -g.incl[0]
     if s_m >= xp[last]:
         return g.centre_x[last], g.centre_z[last], -g.incl[last]
-    lo, hi = 0, last
-    while hi - lo > 1:
-        mid = (lo + hi) >> 1
-        if xp[mid] <= s_m:
-            lo = mid
-        else:
-            hi = mid
+    # The interval [xp[lo], xp[lo + 1]) holding s_m (xp strictly increasing).
+    lo = int((s_m - xp[0]) / (xp[last] - xp[0]) * last)
+    lo = min(max(lo, 0), last - 1)
+    while xp[lo] > s_m:
+        lo -= 1
+    while xp[lo + 1] <= s_m:
+        lo += 1
+    hi = lo + 1
     w = s_m - xp[lo]
     dx = xp[hi] - xp[lo]
     # NumPy's form: slope * (x - xp[j]) + fp[j].
