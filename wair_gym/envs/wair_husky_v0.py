@@ -514,8 +514,15 @@ class WairHuskyEnv(gym.Env):
     ``thrust_to_weight`` (overrides params), ``residual_limit_rad`` (0.2), ``reset_noise_scale``
     (0.01), ``render_mode`` (None | "rgb_array" | "human"), ``width``/``height`` (480 x 360).
 
+    ## Speed
+    The per-step work (thrust allocation, the trot controller, contacts, rewards, observation)
+    runs in numba-compiled kernels; the first step in a fresh installation compiles them (tens of
+    seconds, once: the machine code is cached on disk). ``benchmarks/bench_env.py`` measures the
+    step against bare MuJoCo physics.
+
     ## Version History
-    - v0: first release.
+    - v0: first release. The compiled per-step path came later without a version bump: it gives
+      the same observations, rewards and infos (to floating-point round-off, tested).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 50}
