@@ -27,8 +27,15 @@ def main() -> None:
     env = WairHuskyEnv(slope_deg=30.0, mu=1.0)
     env.reset(seed=0)
     model, data, idx = env.model, env.data, env.index
+    # Untimed first: the compiled controller is loaded (or compiled) at its first call.
+    t_s = 0.0
+    for _ in range(100):
+        data.ctrl[idx.leg_actuators.ravel()] = env.trot.joint_targets(model, data, t_s).ravel()
+        mujoco.mj_step(model, data, nstep=env.frame_skip)
+        t_s += env.dt
     t_ctrl = t_phys = 0.0
     t_s = 0.0
+    env.reset(seed=0)
     for k in range(args.steps):
         if k % 250 == 0:  # restart before the reference runs off the end of the ramp
             env.reset(seed=k)
