@@ -115,3 +115,16 @@ def test_kernel_cache_stamp_covers_every_kernel_module(tmp_path, monkeypatch) ->
         assert _jit.kernel_sources_stamp() != before  # a callee changed: every entry is stale
     finally:
         _jit.kernel_sources_stamp.cache_clear()
+
+
+def test_kernels_still_compile_where_no_cache_folder_is_writable(monkeypatch) -> None:
+    def no_locator(*args, **kwargs):
+        raise RuntimeError("cannot cache function: no locator available")
+
+    monkeypatch.setattr(_jit, "_PackageFunctionCache", no_locator)
+
+    @_jit.kernel
+    def twice(x: float) -> float:
+        return 2.0 * x
+
+    assert twice(1.5) == 3.0

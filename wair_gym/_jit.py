@@ -15,6 +15,7 @@ kernel modules instead, so editing any of them recompiles all, and a stale entry
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 from collections.abc import Callable
@@ -72,6 +73,9 @@ def kernel(fn: F) -> F:
     """Compile ``fn`` with numba (nopython mode, cached with the package-wide stamp, no
     fast-math so that results equal the IEEE arithmetic of the NumPy code they replace)."""
     dispatcher = njit(nogil=True)(fn)
-    # What njit(cache=True) does, with the cache class that stamps entries package-wide.
-    dispatcher._cache = _PackageFunctionCache(fn)
+    # What njit(cache=True) does, with the cache class that stamps entries package-wide. Where
+    # neither the package folder nor a user cache folder is writable numba refuses to cache
+    # (RuntimeError): then every process compiles instead of the import failing.
+    with contextlib.suppress(RuntimeError):
+        dispatcher._cache = _PackageFunctionCache(fn)
     return dispatcher  # type: ignore[return-value]
