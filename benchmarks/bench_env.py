@@ -173,15 +173,22 @@ def main() -> None:
     print(f"{'WairHusky-v0 env steps/s':34s} {e:10.0f}")
     print(f"{'bare mj_step replay, same physics':34s} {b:10.0f}   (end-state difference {worst:.1e})")
     print(f"{'ratio env / bare (target >= 0.8)':34s} {e / b:10.2f}")
-    two = vec_rate(2, args.steps // 2)
-    single, _ = env_rate(args.steps // 2)
-    free = independent_rate(2, args.steps // 2)
-    print(f"{'SubprocVecEnv 2 workers steps/s':34s} {two:10.0f}")
-    print(f"{'one env in process, steps/s':34s} {single:10.0f}")
-    print(f"{'speed-up 2 workers vs one env':34s} {two / single:10.2f}  (target >= 1.6)")
-    print(f"{'2 independent env processes':34s} {free:10.0f}   "
-          f"({free / single:.2f} x one env: the machine's parallel ceiling now)")
-
+    # The vector measurements swing the most on a shared machine: three rounds, each measuring
+    # the three side by side, and the medians of the per-round ratios.
+    vec, free, single = [], [], []
+    for _ in range(3):
+        two = vec_rate(2, args.steps // 2)
+        one, _ = env_rate(args.steps // 2)
+        both = independent_rate(2, args.steps // 2)
+        vec.append(two / one)
+        free.append(both / one)
+        single.append(one)
+    print(f"{'one env in process, steps/s':34s} {float(np.median(single)):10.0f}")
+    print(f"{'speed-up 2-worker SubprocVecEnv':34s} {float(np.median(vec)):10.2f}  (target >= 1.6; "
+          f"rounds {', '.join(f'{v:.2f}' for v in vec)})")
+    print(f"{'speed-up 2 independent processes':34s} {float(np.median(free)):10.2f}  (no "
+          f"communication: the machine's parallel ceiling; rounds "
+          f"{', '.join(f'{v:.2f}' for v in free)})")
 
 if __name__ == "__main__":
     main()
