@@ -233,7 +233,7 @@ def test_reset_options_rebuild_the_ramp() -> None:
 def test_body_rpy_kernel_matches_mujocos_quaternion() -> None:
     import mujoco
 
-    from wair_gym.envs.wair_husky_v0 import body_rpy_kernel
+    from wair_gym.envs.step_kernels import body_rpy_kernel
 
     rng = np.random.default_rng(3)
     quats = list(rng.standard_normal((300, 4)))

@@ -1,0 +1,356 @@
+"""The compiled arithmetic of one :class:`~wair_gym.envs.wair_husky_v0.WairHuskyEnv` step.
+
+Before the physics, :func:`thrust_command_kernel` turns the action into EDF commands and
+:func:`leg_command_kernel` writes the trot's servo targets (plus residuals); after it,
+:func:`post_step_kernel` reads MuJoCo's warnings, the foot contacts, the applied thrust, the
+attitude and fall checks, the reward terms and the observation in one call. The environment
+class holds the arrays these kernels read and documents what each quantity means.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from wair_gym import gait_kernels as gk
+from wair_gym._jit import kernel
+from wair_gym.envs.contacts import CONTACTS_OK, foot_contacts_kernel, touching_kernel
+from wair_gym.envs.rewards import raw_terms_kernel
+from wair_gym.model.thrusters import allocate_kernel, applied_wrench_kernel
+
+# MuJoCo warnings that mean the simulation is no longer trustworthy (it auto-resets on BADQACC).
+PHYSICS_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+)
+PHYSICS_WARNING_IDS = np.array([int(w) for w in PHYSICS_WARNINGS], dtype=np.int64)
+
+_MJ_MINVAL = 1e-15  # MuJoCo's mjMINVAL
+
+
+@kernel
+def body_rpy_kernel(xmat: np.ndarray, body: int) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (rotations about x, y, z; Z-Y-X order) of a body's rotation matrix
+    (MjData ``xmat`` row), through the unit quaternion that ``mju_mat2Quat`` makes of it."""
+    m = xmat[body]
+    # mju_mat2Quat: from the largest quaternion component, then normalised.
+    if m[0] + m[4] + m[8] > 0.0:
+        w = 0.5 * math.sqrt(1.0 + m[0] + m[4] + m[8])
+        x = 0.25 * (m[7] - m[5]) / w
+        y = 0.25 * (m[2] - m[6]) / w
+        z = 0.25 * (m[3] - m[1]) / w
+    elif m[0] > m[4] and m[0] > m[8]:
+        x = 0.5 * math.sqrt(1.0 + m[0] - m[4] - m[8])
+        w = 0.25 * (m[7] - m[5]) / x
+        y = 0.25 * (m[1] + m[3]) / x
+        z = 0.25 * (m[2] + m[6]) / x
+    elif m[4] > m[8]:
+        y = 0.5 * math.sqrt(1.0 - m[0] + m[4] - m[8])
+        w = 0.25 * (m[2] - m[6]) / y
+        x = 0.25 * (m[1] + m[3]) / y
+        z = 0.25 * (m[5] + m[7]) / y
+    else:
+        z = 0.5 * math.sqrt(1.0 - m[0] - m[4] + m[8])
+        w = 0.25 * (m[3] - m[1]) / z
+        x = 0.25 * (m[2] + m[6]) / z
+        y = 0.25 * (m[5] + m[7]) / z
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if norm < _MJ_MINVAL:
+        w, x, y, z = 1.0, 0.0, 0.0, 0.0
+    elif abs(norm - 1.0) > _MJ_MINVAL:
+        inv = 1.0 / norm
+        w, x, y, z = w * inv, x * inv, y * inv, z * inv
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+THRUST_OK = 0
+THRUST_SATURATED = 1
+THRUST_NOT_FINITE = 2
+"""Status of :func:`thrust_command_kernel`."""
+
+
+@kernel
+def thrust_command_kernel(
+    action: np.ndarray,
+    n_thrust: int,
+    edf_mode: bool,
+    sagittal: bool,
+    force_limit_N: float,
+    moment_limit_Nm: float,
+    max_thrust_per_edf_N: float,
+    pseudo_inverse: np.ndarray,
+    ctrl: np.ndarray,
+    thrust_ctrl: np.ndarray,
+) -> tuple[np.ndarray, int]:
+    """Clip an action to [-1, 1] and write its EDF commands into ``ctrl`` at ``thrust_ctrl``
+    ((n_edf * 3,) actuator ids); returns (clipped action, status). A non-finite action writes
+    nothing and returns THRUST_NOT_FINITE."""
+    n = action.shape[0]
+    for i in range(n):
+        if not math.isfinite(action[i]):
+            return action.copy(), THRUST_NOT_FINITE
+    a = np.empty(n)
+    for i in range(n):
+        a[i] = min(max(action[i], -1.0), 1.0)
+    saturated = False
+    if edf_mode:
+        # Each EDF's vector, scaled by its maximum and clipped to that norm.
+        n_edf = n_thrust // 3
+        edf = np.empty((n_edf, 3))
+        for e in range(n_edf):
+            for j in range(3):
+                edf[e, j] = a[3 * e + j] * max_thrust_per_edf_N
+            norm = math.sqrt(edf[e, 0] * edf[e, 0] + edf[e, 1] * edf[e, 1] + edf[e, 2] * edf[e, 2])
+            if norm > max_thrust_per_edf_N * (1.0 + 1e-9):
+                saturated = True
+            scale = min(1.0, max_thrust_per_edf_N / max(norm, 1e-12))
+            for j in range(3):
+                edf[e, j] = edf[e, j] * scale
+    else:
+        wrench = np.zeros(6)
+        if sagittal:
+            wrench[0] = a[0] * force_limit_N
+            wrench[2] = a[1] * force_limit_N
+            wrench[4] = a[2] * moment_limit_Nm
+        else:
+            for i in range(3):
+                wrench[i] = a[i] * force_limit_N
+                wrench[3 + i] = a[3 + i] * moment_limit_Nm
+        edf, sat = allocate_kernel(pseudo_inverse, wrench, max_thrust_per_edf_N)
+        saturated = bool(np.any(sat))
+    for e in range(edf.shape[0]):
+        for j in range(3):
+            ctrl[thrust_ctrl[3 * e + j]] = edf[e, j]
+    return a, THRUST_SATURATED if saturated else THRUST_OK
+
+
+@kernel
+def leg_command_kernel(
+    targets: np.ndarray,
+    action: np.ndarray,
+    n_thrust: int,
+    residual_joints: np.ndarray,
+    residual_limit_rad: float,
+    ctrl: np.ndarray,
+    leg_ctrl: np.ndarray,
+) -> None:
+    """Write the (n_legs, 3) joint targets into ``ctrl`` at ``leg_ctrl`` ((n_legs * 3,) actuator
+    ids), plus the action's residuals on ``residual_joints`` ((n_legs, k) joint kinds)."""
+    n_legs = targets.shape[0]
+    res = np.zeros((n_legs, 3))
+    k = residual_joints.shape[1]
+    for leg in range(n_legs):
+        for r in range(k):
+            res[leg, residual_joints[leg, r]] = action[n_thrust + leg * k + r] * residual_limit_rad
+    for leg in range(n_legs):
+        for j in range(3):
+            v = targets[leg, j]
+            if k > 0:
+                v = v + res[leg, j]
+            ctrl[leg_ctrl[3 * leg + j]] = v
+
+
+@kernel
+def observation_kernel(
+    xmat: np.ndarray,
+    torso_body: int,
+    sensordata: np.ndarray,
+    gyro_adr: int,
+    linvel_adr: int,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    leg_qpos_adr: np.ndarray,
+    leg_dof_adr: np.ndarray,
+    phase_rad: float,
+    in_contact: np.ndarray,
+    prev_action: np.ndarray,
+    slope_rad: float,
+    obs_low: np.ndarray,
+    obs_high: np.ndarray,
+) -> np.ndarray:
+    """The float32 observation (see the environment's table), each entry clipped to the float64
+    copies of the observation space's bounds."""
+    obs = np.empty(obs_low.shape[0])
+    m = xmat[torso_body]
+    for i in range(3):
+        # Gravity direction (0, 0, -1) in body axes: the transpose of the rotation applied to it.
+        obs[i] = m[i] * 0.0 + m[3 + i] * 0.0 + m[6 + i] * -1.0
+        obs[3 + i] = sensordata[gyro_adr + i]
+        obs[6 + i] = sensordata[linvel_adr + i]
+    n_joints = leg_qpos_adr.shape[0]
+    for j in range(n_joints):
+        obs[9 + j] = qpos[leg_qpos_adr[j]]
+        obs[9 + n_joints + j] = qvel[leg_dof_adr[j]]
+    k = 9 + 2 * n_joints
+    obs[k] = math.sin(phase_rad)
+    obs[k + 1] = math.cos(phase_rad)
+    k += 2
+    for leg in range(in_contact.shape[0]):
+        obs[k + leg] = 1.0 if in_contact[leg] else 0.0
+    k += in_contact.shape[0]
+    for i in range(prev_action.shape[0]):
+        obs[k + i] = prev_action[i]
+    obs[k + prev_action.shape[0]] = slope_rad
+    out = np.empty(obs.shape[0], dtype=np.float32)
+    for i in range(obs.shape[0]):
+        v = obs[i]
+        if v < obs_low[i]:
+            v = obs_low[i]
+        if v > obs_high[i]:
+            v = obs_high[i]
+        out[i] = v
+    return out
+
+
+STEP_OK = 0
+STEP_PHYSICS_ERROR = 1
+STEP_BAD_CONDIM = 2
+STEP_FELL = 4
+STEP_SUCCESS = 8
+"""Status bits of :func:`post_step_kernel`."""
+
+
+@kernel
+def post_step_kernel(
+    warnings_seen: np.ndarray,
+    warning_number: np.ndarray,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    cvel: np.ndarray,
+    subtree_com: np.ndarray,
+    geom_xpos: np.ndarray,
+    actuator_force: np.ndarray,
+    site_xmat: np.ndarray,
+    site_xpos: np.ndarray,
+    xipos: np.ndarray,
+    xmat: np.ndarray,
+    sensordata: np.ndarray,
+    geom1: np.ndarray,
+    geom2: np.ndarray,
+    efc_address: np.ndarray,
+    dim: np.ndarray,
+    frame: np.ndarray,
+    pos: np.ndarray,
+    efc_force: np.ndarray,
+    time_s: float,
+    distance_before_m: float,
+    distance_after_m: float,
+    phase_rad: float,
+    prev_action: np.ndarray,
+    mu: float,
+    dt_s: float,
+    min_body_height_m: float,
+    max_tilt_rad: float,
+    success_distance_m: float,
+    reward_params: np.ndarray,
+    weights: np.ndarray,
+    actuator_gear: np.ndarray,
+    leg_of_geom: np.ndarray,
+    is_ground: np.ndarray,
+    is_torso: np.ndarray,
+    foot_geoms: np.ndarray,
+    geom_bodyid: np.ndarray,
+    body_rootid: np.ndarray,
+    thrust_actuators: np.ndarray,
+    edf_sites: np.ndarray,
+    torso_body: int,
+    gyro_adr: int,
+    linvel_adr: int,
+    leg_qpos_adr: np.ndarray,
+    leg_dof_adr: np.ndarray,
+    slope_rad: float,
+    obs_low: np.ndarray,
+    obs_high: np.ndarray,
+    *gait_fields: np.ndarray,
+) -> tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+           np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
+    """Everything the environment reads after the physics of a step: (status bits,
+    FootContacts fields, stance (n_legs,) bool, applied thrust wrench (6,), weighted reward terms
+    (7,), stance slip of the step in m, observation).
+
+    The arguments are, in order: the warning counts seen so far, MjData's fixed arrays, its
+    contact fields (length ``ncon``) and
+    ``efc_force``; the step's time, distances along the slope before and after it, gait phase
+    (rad), previous action, ground friction, the control period and the fall and success
+    thresholds; the reward constants and weights; what is fixed for a scene (model ids and
+    addresses, slope, observation bounds); and the fields of the
+    gait's :class:`~wair_gym.gait_kernels.GaitArrays`, in their order (as separate arguments
+    they cost less to hand over than the named tuple).
+    ``warnings_seen`` (the counts of PHYSICS_WARNING_IDS at the previous step) is updated in
+    place. On a physics error (a new warning among those or a non-finite state) nothing else is
+    computed and the other outputs are empty.
+    """
+    status = STEP_OK
+    for k in range(PHYSICS_WARNING_IDS.shape[0]):
+        count = warning_number[PHYSICS_WARNING_IDS[k]]
+        if count > warnings_seen[k]:
+            status = STEP_PHYSICS_ERROR
+        warnings_seen[k] = count
+    for i in range(qpos.shape[0]):
+        if not math.isfinite(qpos[i]):
+            status = STEP_PHYSICS_ERROR
+    for i in range(qvel.shape[0]):
+        if not math.isfinite(qvel[i]):
+            status = STEP_PHYSICS_ERROR
+    empty = np.zeros(0)
+    no_contacts = (np.zeros(0, dtype=np.bool_), empty, np.zeros((0, 3)), empty, empty,
+                   np.zeros((0, 3)))
+    if status != STEP_OK:
+        return (status, no_contacts, np.zeros(0, dtype=np.bool_), empty, empty, 0.0,
+                np.zeros(0, dtype=np.float32))
+    c_status, in_contact, normal, tangential, mu_eff, slip, grf = foot_contacts_kernel(
+        geom1, geom2, efc_address, dim, frame, pos, efc_force, leg_of_geom, is_ground,
+        foot_geoms, geom_bodyid, body_rootid, cvel, subtree_com, geom_xpos,
+    )
+    if c_status != CONTACTS_OK:
+        return (STEP_BAD_CONDIM, no_contacts, np.zeros(0, dtype=np.bool_), empty, empty, 0.0,
+                np.zeros(0, dtype=np.float32))
+    gait = gk.GaitArrays(*gait_fields)
+    n_legs = foot_geoms.shape[0]
+    # The planned contacts over the step: the gait's schedule (the one the trot follows, and
+    # TrotGait.stance) at the middle of the step.
+    stance_plan = np.empty(n_legs, dtype=np.bool_)
+    stance = np.empty(n_legs, dtype=np.bool_)
+    for leg in range(n_legs):
+        stance_plan[leg] = gk.stance_interval(gait, leg, time_s - 0.5 * dt_s)[0]
+        stance[leg] = stance_plan[leg] and in_contact[leg]
+    wrench = applied_wrench_kernel(
+        actuator_force, actuator_gear, thrust_actuators, site_xmat, site_xpos, edf_sites,
+        xipos, xmat, torso_body,
+    )
+    roll, pitch, _ = body_rpy_kernel(xmat, torso_body)
+    pitch_ref = gk.centre_at(gait, gk.body_path_length_m(gait.gp, time_s))[2]
+    pitch_err = pitch - pitch_ref
+    height = xipos[torso_body, 2] - gk.height_m(gait.gp, xipos[torso_body, 0])
+    torso_touch = touching_kernel(geom1, geom2, is_torso, is_ground)
+    fell = (
+        height < min_body_height_m
+        or abs(roll) > max_tilt_rad
+        or abs(pitch_err) > max_tilt_rad
+        or torso_touch
+    )
+    if fell:
+        status |= STEP_FELL
+    elif distance_after_m >= success_distance_m:
+        status |= STEP_SUCCESS
+    raw = raw_terms_kernel(
+        distance_before_m, distance_after_m, pitch_err, roll, mu_eff, slip, normal, stance,
+        stance_plan, fell, wrench, mu, reward_params, dt_s,
+    )
+    terms = np.empty(raw.shape[0])
+    for k in range(raw.shape[0]):
+        terms[k] = weights[k] * raw[k]
+    obs = observation_kernel(
+        xmat, torso_body, sensordata, gyro_adr, linvel_adr, qpos, qvel, leg_qpos_adr,
+        leg_dof_adr, phase_rad, in_contact, prev_action, slope_rad, obs_low, obs_high,
+    )
+    # The unweighted foot_slip term is the metres slid in the step.
+    return (status, (in_contact, normal, tangential, mu_eff, slip, grf), stance, wrench, terms,
+            raw[3], obs)
