@@ -153,6 +153,7 @@ class TrotController:
         self.kinematics = kin = LegKinematics(params)
         self.foot_radius_m = params.foot_radius_m
         self._jac = np.zeros((3, model.nv))
+        self._scratch = mujoco.MjData(model)
         cfg = self.config
         sagittal_hips = params.sagittal_hip_positions_m()
         kp = model.actuator_gainprm[idx.leg_actuators, 0].copy()
@@ -299,7 +300,7 @@ class TrotController:
         data.qvel[:] = 0.0
         data.act[:] = 0.0
         data.ctrl[idx.thrust_actuators] = 0.0
-        data.ctrl[idx.leg_actuators] = hold_targets(model, data, idx)
+        data.ctrl[idx.leg_actuators] = hold_targets(model, data, idx, scratch=self._scratch)
         mujoco.mj_forward(model, data)
         if self.config.start_moving:
             self._set_start_velocity(model, data, ref.vel_mps)

@@ -76,6 +76,7 @@ def hold_targets(
     index: ModelIndex,
     extra_qfrc: np.ndarray | None = None,
     stance: np.ndarray | None = None,
+    scratch: mujoco.MjData | None = None,
 ) -> np.ndarray:
     """Leg servo targets (4, 3) that hold the pose in ``data`` at rest under gravity.
 
@@ -83,9 +84,13 @@ def hold_targets(
     ``extra_qfrc`` (a generalized force on the robot, e.g. thrust, N or N m per dof) on the root
     coordinates, all parallel to their total; each joint then needs the static torque left over
     on its row, and its target is the current angle plus that torque over the servo's kp.
-    ``data`` is not modified.
+    ``data`` is not modified. ``scratch``, an MjData of ``model`` to work in (reset here), saves
+    allocating one per call (an env reset calls this every episode).
     """
-    scratch = mujoco.MjData(model)
+    if scratch is None:
+        scratch = mujoco.MjData(model)
+    else:
+        mujoco.mj_resetData(model, scratch)
     scratch.qpos[:] = data.qpos
     mujoco.mj_forward(model, scratch)  # qvel = 0: qfrc_bias is gravity alone
     feet = np.arange(len(LEG_NAMES)) if stance is None else np.flatnonzero(stance)
