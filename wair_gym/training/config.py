@@ -212,7 +212,9 @@ class PPOConfig:
     progress_every_steps: int = 5_000
     """Log a progress line this often, env steps (0 = silent)."""
     vec_env: str = "dummy"
-    """'dummy' (envs in this process) or 'subproc' (one process per env)."""
+    """'dummy' (envs in this process) or 'subproc' (one process per env). An env step is a
+    fraction of a millisecond, less than a lock-step exchange with worker processes costs on
+    small machines, so 'dummy' is usually the faster (``benchmarks/bench_env.py`` measures it)."""
     device: str = "cpu"
     """Torch device: 'cpu', 'cuda' or 'auto' (small MLPs are fastest on the CPU)."""
 
