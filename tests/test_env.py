@@ -419,3 +419,36 @@ def test_thrust_commands_follow_the_action(env_id: str) -> None:
         if info["fell"] or info["is_success"]:
             env.reset(seed=1)
     assert saturated > 0
+
+
+def test_human_render_mode_drives_a_passive_viewer(monkeypatch) -> None:
+    """No display here: a stand-in for mujoco.viewer.launch_passive records what the env does
+    with it (opened once on the env's own model and data, synced every step, closed)."""
+    from mujoco import viewer
+
+    class FakeViewer:
+        def __init__(self, model, data) -> None:
+            self.model, self.data, self.syncs, self.closed = model, data, 0, False
+
+        def sync(self) -> None:
+            self.syncs += 1
+
+        def close(self) -> None:
+            self.closed = True
+
+    opened: list[FakeViewer] = []
+
+    def launch_passive(model, data):
+        opened.append(FakeViewer(model, data))
+        return opened[-1]
+
+    monkeypatch.setattr(viewer, "launch_passive", launch_passive)
+    env = WairHuskyEnv(slope_deg=10.0, render_mode="human")
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+    assert len(opened) == 1
+    assert opened[0].model is env.model and opened[0].data is env.data
+    assert opened[0].syncs == 3
+    env.close()
+    assert opened[0].closed
