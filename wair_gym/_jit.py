@@ -54,11 +54,11 @@ class _PackageStamp:
 
 
 class _InTreeLocator(_PackageStamp, InTreeCacheLocator):
-    pass
+    """numba's ``__pycache__`` locator, with the package-wide stamp."""
 
 
 class _UserWideLocator(_PackageStamp, UserWideCacheLocator):
-    pass
+    """numba's user-cache-folder locator (read-only installs), with the package-wide stamp."""
 
 
 class _PackageCacheImpl(CompileResultCacheImpl):

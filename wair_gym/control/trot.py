@@ -269,9 +269,9 @@ class TrotController:
     def _ground_below(self, point: np.ndarray) -> np.ndarray:
         """Ground contact point under a foot centre (off the centre by the radius along the
         normal, then onto the surface)."""
-        n = self.ramp.normal_at(float(point[0]))
-        p = np.asarray(point, dtype=float) - self.foot_radius_m * n
-        return np.array([p[0], p[1], self.ramp.height_m(float(p[0]))])
+        return tk._ground_below(
+            self.gait.arrays.gp, self.foot_radius_m, np.asarray(point, dtype=float)
+        )
 
     def _foot_centre(self, data: mujoco.MjData, leg: int) -> np.ndarray:
         return data.site_xpos[self.index.foot_sites[leg]].copy()

@@ -224,24 +224,6 @@ def solve3(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
 
 # --- MuJoCo quantities from data arrays ---
 @kernel
-def _point_velocity(
-    cvel: np.ndarray, subtree_com: np.ndarray, rootid: np.ndarray, body: int, p: np.ndarray
-) -> np.ndarray:
-    """(6,) [angular; linear] velocity of the point p fixed to ``body`` (world axes)."""
-    c = subtree_com[rootid[body]]
-    out = np.empty(6)
-    w = cvel[body, 0:3]
-    d = np.empty(3)
-    for i in range(3):
-        out[i] = w[i]
-        d[i] = p[i] - c[i]
-    wd = _cross(w, d)
-    for i in range(3):
-        out[3 + i] = cvel[body, 3 + i] + wd[i]
-    return out
-
-
-@kernel
 def _point_linear_velocity(
     cvel: np.ndarray,
     subtree_com: np.ndarray,
@@ -260,6 +242,17 @@ def _point_linear_velocity(
         cvel[body, 4] + (wz * dx - wx * dz),
         cvel[body, 5] + (wx * dy - wy * dx),
     )
+
+
+@kernel
+def _point_velocity(
+    cvel: np.ndarray, subtree_com: np.ndarray, rootid: np.ndarray, body: int, p: np.ndarray
+) -> np.ndarray:
+    """(6,) [angular; linear] velocity of the point p fixed to ``body`` (world axes)."""
+    out = np.empty(6)
+    out[0], out[1], out[2] = cvel[body, 0], cvel[body, 1], cvel[body, 2]
+    out[3], out[4], out[5] = _point_linear_velocity(cvel, subtree_com, rootid, body, p[0], p[1], p[2])
+    return out
 
 
 @kernel
