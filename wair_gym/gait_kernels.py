@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from wair_gym._jit import kernel
+from wair_gym._views import f8_1, f8_2, f8_3, i8_1
 
 GP_START_S = 0
 GP_SPEED = 1
@@ -61,6 +62,19 @@ class GaitArrays(NamedTuple):
     """(K,) path lengths of the predefined footholds."""
     footholds: np.ndarray
     """(4, K, 3) the predefined footholds of each leg (ground contact points)."""
+
+
+GAIT_ARRAYS_LEN = len(GaitArrays._fields)
+
+
+@kernel
+def gait_arrays_at(t: np.ndarray, i: int) -> GaitArrays:
+    """The :class:`GaitArrays` whose fields are rows ``i``... of view table ``t``
+    (:class:`~wair_gym._views.ViewTable`), in field order."""
+    return GaitArrays(
+        f8_1(t, i), f8_1(t, i + 1), f8_1(t, i + 2), f8_1(t, i + 3), f8_1(t, i + 4),
+        f8_1(t, i + 5), f8_2(t, i + 6), i8_1(t, i + 7), f8_1(t, i + 8), f8_3(t, i + 9),
+    )
 
 
 # --- the ramp ---

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from wair_gym import gait_kernels as gk
 from wair_gym._validation import check_choice, check_range
 from wair_gym.control import trot_kernel as tk
 from wair_gym.control.kinematics import LegKinematics
@@ -327,6 +328,27 @@ class TrotController:
             )
         mujoco.mj_forward(model, data)
 
+    def kernel_arrays(self) -> tuple[gk.GaitArrays, tk.TrotArrays, tk.TrotState]:
+        """The gait's, the controller's and its memory's arrays that
+        :func:`~wair_gym.control.trot_kernel.trot_targets` takes (made once; the memory is
+        updated in place)."""
+        return self.gait.arrays, self._arrays, self._state
+
+    def mj_views(self, model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, ...]:
+        """The MjModel and MjData arrays :func:`~wair_gym.control.trot_kernel.trot_targets`
+        reads, in its argument order (after the time, before the contacts)."""
+        if self._views_of is None or self._views_of[0] is not model or self._views_of[1] is not data:
+            # The fixed-size arrays of MjModel and MjData never move, so their NumPy views are
+            # made once per (model, data) (the contacts, whose count changes, on every call).
+            # The body masses are the model's own: domain randomisation rescales the torso.
+            self._views = (
+                data.xpos, data.xmat, data.xipos, data.cvel, data.cdof, data.subtree_com, data.cinert,
+                model.body_mass, data.qpos, data.qvel, data.qfrc_bias, data.site_xpos,
+                data.xaxis, data.xanchor,
+            )
+            self._views_of = (model, data)
+        return self._views
+
     def joint_targets(
         self,
         model: mujoco.MjModel,
@@ -341,18 +363,8 @@ class TrotController:
         frame, as :func:`~wair_gym.model.thrusters.applied_wrench` returns it); the caller may
         pass it when it has it already, otherwise it is read here.
         """
-        if self._views_of is None or self._views_of[0] is not model or self._views_of[1] is not data:
-            # The fixed-size arrays of MjModel and MjData never move, so their NumPy views are
-            # made once per (model, data) (the contacts, whose count changes, on every call).
-            # The body masses are the model's own: domain randomisation rescales the torso.
-            self._views = (
-                data.xpos, data.xmat, data.xipos, data.cvel, data.cdof, data.subtree_com, data.cinert,
-                model.body_mass, data.qpos, data.qvel, data.qfrc_bias, data.site_xpos,
-                data.xaxis, data.xanchor,
-            )
-            self._views_of = (model, data)
         (xpos, xmat, xipos, cvel, cdof, subtree_com, cinert, mass, qpos, qvel, bias, site_xpos,
-         axis, anchor) = self._views
+         axis, anchor) = self.mj_views(model, data)
         if thrust_wrench is None:
             thrust_wrench = applied_wrench(model, data, self.index)
         geoms = data.contact.geom[: data.ncon]

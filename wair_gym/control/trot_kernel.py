@@ -26,6 +26,7 @@ import numpy as np
 
 from wair_gym import gait_kernels as gk
 from wair_gym._jit import kernel
+from wair_gym._views import b1_1, f8_1, f8_2, i8_1, i8_2
 from wair_gym.control.kinematics import fk_leg, ik_leg
 from wair_gym.control.stance import stance_force_fit
 
@@ -140,6 +141,31 @@ class TrotState(NamedTuple):
     """(4, 3) stance forces asked for at the last call (world)."""
     last_call_s: np.ndarray
     """(1,) time of the last call."""
+
+
+TROT_ARRAYS_LEN = len(TrotArrays._fields)
+TROT_STATE_LEN = len(TrotState._fields)
+
+
+@kernel
+def trot_arrays_at(t: np.ndarray, i: int) -> TrotArrays:
+    """The :class:`TrotArrays` whose fields are rows ``i``... of view table ``t``, in order."""
+    return TrotArrays(
+        f8_1(t, i), i8_1(t, i + 1), f8_2(t, i + 2), f8_2(t, i + 3), f8_1(t, i + 4),
+        f8_2(t, i + 5), f8_2(t, i + 6), i8_2(t, i + 7), i8_2(t, i + 8), i8_2(t, i + 9),
+        i8_1(t, i + 10), i8_1(t, i + 11), i8_1(t, i + 12), i8_1(t, i + 13), i8_1(t, i + 14),
+        i8_1(t, i + 15), i8_1(t, i + 16), i8_1(t, i + 17), b1_1(t, i + 18), f8_2(t, i + 19),
+        f8_2(t, i + 20), f8_2(t, i + 21), f8_2(t, i + 22),
+    )
+
+
+@kernel
+def trot_state_at(t: np.ndarray, i: int) -> TrotState:
+    """The :class:`TrotState` whose fields are rows ``i``... of view table ``t``, in order."""
+    return TrotState(
+        b1_1(t, i), f8_1(t, i + 1), f8_2(t, i + 2), f8_2(t, i + 3), f8_2(t, i + 4),
+        b1_1(t, i + 5), b1_1(t, i + 6), f8_2(t, i + 7), f8_1(t, i + 8),
+    )
 
 
 # --- small vector helpers ---

@@ -1,10 +1,14 @@
 """The compiled arithmetic of one :class:`~wair_gym.envs.wair_husky_v0.WairHuskyEnv` step.
 
-Before the physics, :func:`thrust_command_kernel` turns the action into EDF commands and
-:func:`leg_command_kernel` writes the trot's servo targets (plus residuals); after it,
-:func:`post_step_kernel` reads MuJoCo's warnings, the foot contacts, the applied thrust, the
-attitude and fall checks, the reward terms and the observation in one call. The environment
-class holds the arrays these kernels read and documents what each quantity means.
+A step makes two calls: before the physics, :func:`pre_step_kernel` turns the action into EDF
+commands (:func:`thrust_command_kernel`), runs the trot controller and writes its servo targets
+plus residuals (:func:`leg_command_kernel`); after it, :func:`post_step_kernel` reads MuJoCo's
+warnings, the foot contacts, the applied thrust, the attitude and fall checks, the reward terms
+and the observation. The environment class holds the arrays these kernels read and documents
+what each quantity means; it hands them over as two view tables
+(:class:`~wair_gym._views.ViewTable`, laid out by :func:`pre_step_views` and
+:func:`post_step_views`), since about a hundred separate arguments cost more to pass than the
+arithmetic done with them.
 """
 
 from __future__ import annotations
@@ -16,6 +20,8 @@ import numpy as np
 
 from wair_gym import gait_kernels as gk
 from wair_gym._jit import kernel
+from wair_gym._views import ViewTable, b1_1, f4_1, f8_1, f8_2, i4_1, i8_1, i8_2
+from wair_gym.control import trot_kernel as tk
 from wair_gym.envs.contacts import CONTACTS_OK, foot_contacts_kernel, touching_kernel
 from wair_gym.envs.rewards import raw_terms_kernel
 from wair_gym.model.thrusters import allocate_kernel, applied_wrench_kernel
@@ -217,21 +223,123 @@ STEP_SUCCESS = 8
 """Status bits of :func:`post_step_kernel`."""
 
 
+# The pre-step view table: the gait, the trot's arrays and memory, the MjModel and MjData arrays
+# the trot reads (TrotController.mj_views, in that order), then these.
+PRE_GAIT = 0
+PRE_TROT = PRE_GAIT + gk.GAIT_ARRAYS_LEN
+PRE_STATE = PRE_TROT + tk.TROT_ARRAYS_LEN
+PRE_MJ = PRE_STATE + tk.TROT_STATE_LEN
+PRE_MJ_LEN = 14
+PRE_PSEUDO_INVERSE = PRE_MJ + PRE_MJ_LEN
+PRE_CTRL = PRE_PSEUDO_INVERSE + 1
+PRE_THRUST_CTRL = PRE_CTRL + 1
+PRE_APPLIED_WRENCH = PRE_THRUST_CTRL + 1
+PRE_RESIDUAL_JOINTS = PRE_APPLIED_WRENCH + 1
+PRE_LEG_CTRL = PRE_RESIDUAL_JOINTS + 1
+PRE_PREV_ACTION = PRE_LEG_CTRL + 1
+PRE_LEN = PRE_PREV_ACTION + 1
+
+
+def pre_step_views(
+    gait: gk.GaitArrays,
+    trot_arrays: tk.TrotArrays,
+    trot_state: tk.TrotState,
+    trot_mj_views: tuple[np.ndarray, ...],
+    pseudo_inverse: np.ndarray,
+    ctrl: np.ndarray,
+    thrust_ctrl: np.ndarray,
+    applied_wrench: np.ndarray,
+    residual_joints: np.ndarray,
+    leg_ctrl: np.ndarray,
+    prev_action: np.ndarray,
+) -> ViewTable:
+    """The view table of :func:`pre_step_kernel`. ``applied_wrench`` (6,) is the thrust
+    MuJoCo applies in the current state (the trot's input; :func:`post_step_kernel` updates
+    it); ``prev_action`` (float32) receives the clipped action."""
+    if len(trot_mj_views) != PRE_MJ_LEN:
+        raise ValueError(f"trot_mj_views must hold {PRE_MJ_LEN} arrays, got {len(trot_mj_views)}")
+    return ViewTable([
+        *gait, *trot_arrays, *trot_state, *trot_mj_views, pseudo_inverse, ctrl, thrust_ctrl,
+        applied_wrench, residual_joints, leg_ctrl, prev_action,
+    ])
+
+
+@kernel
+def pre_step_kernel(
+    pre: np.ndarray,
+    action: np.ndarray,
+    time_s: float,
+    contact_geoms: np.ndarray,
+    n_thrust: int,
+    edf_mode: bool,
+    sagittal: bool,
+    force_limit_N: float,
+    moment_limit_Nm: float,
+    max_thrust_per_edf_N: float,
+    residual_limit_rad: float,
+) -> int:
+    """Everything before the physics of a step: the action clipped into the table's
+    ``prev_action``, its EDF commands and the trot's servo targets (plus residuals) written into
+    ``ctrl``. ``pre`` is :func:`pre_step_views`'s table, ``contact_geoms`` MjData's
+    ``contact.geom[:ncon]``. Returns the thrust status (``THRUST_*``); a non-finite action
+    writes nothing."""
+    ctrl = f8_1(pre, PRE_CTRL)
+    a, status = thrust_command_kernel(
+        action, n_thrust, edf_mode, sagittal, force_limit_N, moment_limit_Nm,
+        max_thrust_per_edf_N, f8_2(pre, PRE_PSEUDO_INVERSE), ctrl, i8_1(pre, PRE_THRUST_CTRL),
+    )
+    if status == THRUST_NOT_FINITE:
+        return status
+    m = PRE_MJ
+    targets = tk.trot_targets(
+        gk.gait_arrays_at(pre, PRE_GAIT), tk.trot_arrays_at(pre, PRE_TROT),
+        tk.trot_state_at(pre, PRE_STATE), time_s, f8_2(pre, m), f8_2(pre, m + 1),
+        f8_2(pre, m + 2), f8_2(pre, m + 3), f8_2(pre, m + 4), f8_2(pre, m + 5), f8_2(pre, m + 6),
+        f8_1(pre, m + 7), f8_1(pre, m + 8), f8_1(pre, m + 9), f8_1(pre, m + 10),
+        f8_2(pre, m + 11), f8_2(pre, m + 12), f8_2(pre, m + 13), contact_geoms,
+        f8_1(pre, PRE_APPLIED_WRENCH),
+    )
+    leg_command_kernel(
+        targets, a, n_thrust, i8_2(pre, PRE_RESIDUAL_JOINTS), residual_limit_rad, ctrl,
+        i8_1(pre, PRE_LEG_CTRL),
+    )
+    prev = f4_1(pre, PRE_PREV_ACTION)
+    for i in range(a.shape[0]):
+        prev[i] = a[i]
+    return status
+
+
+# The post-step view table.
+POST_GAIT = 0
+POST_MJ = POST_GAIT + gk.GAIT_ARRAYS_LEN
+(POST_QPOS, POST_QVEL, POST_CVEL, POST_SUBTREE_COM, POST_GEOM_XPOS, POST_ACTUATOR_FORCE,
+ POST_SITE_XMAT, POST_SITE_XPOS, POST_XIPOS, POST_XMAT, POST_SENSORDATA, POST_ACTUATOR_GEAR,
+ POST_LEG_OF_GEOM, POST_IS_GROUND, POST_IS_TORSO, POST_FOOT_GEOMS, POST_GEOM_BODYID,
+ POST_BODY_ROOTID, POST_THRUST_ACTUATORS, POST_EDF_SITES, POST_LEG_QPOS_ADR, POST_LEG_DOF_ADR,
+ POST_OBS_LOW, POST_OBS_HIGH, POST_REWARD_PARAMS, POST_WEIGHTS, POST_WARNINGS_SEEN,
+ POST_PREV_ACTION, POST_APPLIED_WRENCH) = range(POST_MJ, POST_MJ + 29)
+POST_LEN = POST_APPLIED_WRENCH + 1
+
+
+def post_step_views(gait: gk.GaitArrays, *arrays: np.ndarray) -> ViewTable:
+    """The view table of :func:`post_step_kernel`: the gait's arrays, then ``arrays`` in the
+    order of the ``POST_*`` indices from POST_QPOS: MjData's qpos, qvel, cvel, subtree_com,
+    geom_xpos, actuator_force, site_xmat, site_xpos, xipos, xmat, sensordata; MjModel's
+    actuator_gear; per geom the leg of a foot geom (or -1), ground and torso flags; the foot
+    geoms, geom_bodyid, body_rootid, the thrust actuators (n_edf, 3), the EDF sites, the leg
+    joints' qpos and dof addresses, the observation bounds (float64), the reward constants and
+    weights, the physics-warning counts seen so far (int64, updated), the previous action
+    (float32) and the applied thrust wrench (6,), which the kernel updates."""
+    n = POST_LEN - POST_MJ
+    if len(arrays) != n:
+        raise ValueError(f"post_step_views takes {n} arrays after the gait, got {len(arrays)}")
+    return ViewTable([*gait, *arrays])
+
+
 @kernel
 def post_step_kernel(
-    warnings_seen: np.ndarray,
+    post: np.ndarray,
     warning_number: np.ndarray,
-    qpos: np.ndarray,
-    qvel: np.ndarray,
-    cvel: np.ndarray,
-    subtree_com: np.ndarray,
-    geom_xpos: np.ndarray,
-    actuator_force: np.ndarray,
-    site_xmat: np.ndarray,
-    site_xpos: np.ndarray,
-    xipos: np.ndarray,
-    xmat: np.ndarray,
-    sensordata: np.ndarray,
     geom1: np.ndarray,
     geom2: np.ndarray,
     efc_address: np.ndarray,
@@ -241,52 +349,43 @@ def post_step_kernel(
     efc_force: np.ndarray,
     time_s: float,
     distance_before_m: float,
-    distance_after_m: float,
-    phase_rad: float,
-    prev_action: np.ndarray,
+    slope_x0_m: float,
+    slope_cos: float,
+    slope_sin: float,
+    cycle_period_s: float,
     mu: float,
     dt_s: float,
     min_body_height_m: float,
     max_tilt_rad: float,
     success_distance_m: float,
-    reward_params: np.ndarray,
-    weights: np.ndarray,
-    actuator_gear: np.ndarray,
-    leg_of_geom: np.ndarray,
-    is_ground: np.ndarray,
-    is_torso: np.ndarray,
-    foot_geoms: np.ndarray,
-    geom_bodyid: np.ndarray,
-    body_rootid: np.ndarray,
-    thrust_actuators: np.ndarray,
-    edf_sites: np.ndarray,
     torso_body: int,
     gyro_adr: int,
     linvel_adr: int,
-    leg_qpos_adr: np.ndarray,
-    leg_dof_adr: np.ndarray,
     slope_rad: float,
-    obs_low: np.ndarray,
-    obs_high: np.ndarray,
-    *gait_fields: np.ndarray,
 ) -> tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-           np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
+           np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, float]:
     """Everything the environment reads after the physics of a step: (status bits,
     FootContacts fields, stance (n_legs,) bool, applied thrust wrench (6,), weighted reward terms
-    (7,), stance slip of the step in m, observation).
+    (7,), stance slip of the step in m, observation, distance along the slope after the step).
 
-    The arguments are, in order: the warning counts seen so far, MjData's fixed arrays, its
-    contact fields (length ``ncon``) and
-    ``efc_force``; the step's time, distances along the slope before and after it, gait phase
-    (rad), previous action, ground friction, the control period and the fall and success
-    thresholds; the reward constants and weights; what is fixed for a scene (model ids and
-    addresses, slope, observation bounds); and the fields of the
-    gait's :class:`~wair_gym.gait_kernels.GaitArrays`, in their order (as separate arguments
-    they cost less to hand over than the named tuple).
-    ``warnings_seen`` (the counts of PHYSICS_WARNING_IDS at the previous step) is updated in
-    place. On a physics error (a new warning among those or a non-finite state) nothing else is
-    computed and the other outputs are empty.
+    ``post`` is :func:`post_step_views`'s table; then MjData's ``warning.number`` and its
+    contact fields (length ``ncon``) and ``efc_force``; the step's time, the distance along the
+    slope before it and the slope frame (start x, cos and sin of the angle: the distance is
+    RampConfig.distance_along_slope_m of the torso COM), the gait's cycle period, ground
+    friction, the control period, the fall and success thresholds, the torso body, the gyro and
+    velocimeter addresses and the slope angle.
+    The table's warning counts (of PHYSICS_WARNING_IDS at the previous step) are updated in
+    place, and so is its applied wrench. On a physics error (a new warning among those or a
+    non-finite state) nothing else is computed and the other outputs are empty.
     """
+    warnings_seen = i8_1(post, POST_WARNINGS_SEEN)
+    qpos, qvel = f8_1(post, POST_QPOS), f8_1(post, POST_QVEL)
+    cvel, subtree_com = f8_2(post, POST_CVEL), f8_2(post, POST_SUBTREE_COM)
+    xipos, xmat = f8_2(post, POST_XIPOS), f8_2(post, POST_XMAT)
+    leg_of_geom, is_ground = i8_1(post, POST_LEG_OF_GEOM), b1_1(post, POST_IS_GROUND)
+    foot_geoms = i8_1(post, POST_FOOT_GEOMS)
+    p = xipos[torso_body]
+    distance_after_m = ((p[0] - slope_x0_m) * slope_cos + p[1] * 0.0) + p[2] * slope_sin
     status = STEP_OK
     for k in range(PHYSICS_WARNING_IDS.shape[0]):
         count = warning_number[PHYSICS_WARNING_IDS[k]]
@@ -304,15 +403,17 @@ def post_step_kernel(
                    np.zeros((0, 3)))
     if status != STEP_OK:
         return (status, no_contacts, np.zeros(0, dtype=np.bool_), empty, empty, 0.0,
-                np.zeros(0, dtype=np.float32))
+                np.zeros(0, dtype=np.float32), distance_after_m)
+    geom_xpos = f8_2(post, POST_GEOM_XPOS)
+    geom_bodyid, body_rootid = i4_1(post, POST_GEOM_BODYID), i4_1(post, POST_BODY_ROOTID)
     c_status, in_contact, normal, tangential, mu_eff, slip, grf = foot_contacts_kernel(
         geom1, geom2, efc_address, dim, frame, pos, efc_force, leg_of_geom, is_ground,
         foot_geoms, geom_bodyid, body_rootid, cvel, subtree_com, geom_xpos,
     )
     if c_status != CONTACTS_OK:
         return (STEP_BAD_CONDIM, no_contacts, np.zeros(0, dtype=np.bool_), empty, empty, 0.0,
-                np.zeros(0, dtype=np.float32))
-    gait = gk.GaitArrays(*gait_fields)
+                np.zeros(0, dtype=np.float32), distance_after_m)
+    gait = gk.gait_arrays_at(post, POST_GAIT)
     n_legs = foot_geoms.shape[0]
     # The planned contacts over the step: the gait's schedule (the one the trot follows, and
     # TrotGait.stance) at the middle of the step.
@@ -322,14 +423,18 @@ def post_step_kernel(
         stance_plan[leg] = gk.stance_interval(gait, leg, time_s - 0.5 * dt_s)[0]
         stance[leg] = stance_plan[leg] and in_contact[leg]
     wrench = applied_wrench_kernel(
-        actuator_force, actuator_gear, thrust_actuators, site_xmat, site_xpos, edf_sites,
-        xipos, xmat, torso_body,
+        f8_1(post, POST_ACTUATOR_FORCE), f8_2(post, POST_ACTUATOR_GEAR),
+        i8_2(post, POST_THRUST_ACTUATORS), f8_2(post, POST_SITE_XMAT),
+        f8_2(post, POST_SITE_XPOS), i8_1(post, POST_EDF_SITES), xipos, xmat, torso_body,
     )
+    applied = f8_1(post, POST_APPLIED_WRENCH)
+    for k in range(6):
+        applied[k] = wrench[k]
     roll, pitch, _ = body_rpy_kernel(xmat, torso_body)
     pitch_ref = gk.centre_at(gait, gk.body_path_length_m(gait.gp, time_s))[2]
     pitch_err = pitch - pitch_ref
     height = xipos[torso_body, 2] - gk.height_m(gait.gp, xipos[torso_body, 0])
-    torso_touch = touching_kernel(geom1, geom2, is_torso, is_ground)
+    torso_touch = touching_kernel(geom1, geom2, b1_1(post, POST_IS_TORSO), is_ground)
     fell = (
         height < min_body_height_m
         or abs(roll) > max_tilt_rad
@@ -342,15 +447,19 @@ def post_step_kernel(
         status |= STEP_SUCCESS
     raw = raw_terms_kernel(
         distance_before_m, distance_after_m, pitch_err, roll, mu_eff, slip, normal, stance,
-        stance_plan, fell, wrench, mu, reward_params, dt_s,
+        stance_plan, fell, wrench, mu, f8_1(post, POST_REWARD_PARAMS), dt_s,
     )
+    weights = f8_1(post, POST_WEIGHTS)
     terms = np.empty(raw.shape[0])
     for k in range(raw.shape[0]):
         terms[k] = weights[k] * raw[k]
+    phase_rad = 2.0 * math.pi * ((time_s / cycle_period_s) % 1.0)
     obs = observation_kernel(
-        xmat, torso_body, sensordata, gyro_adr, linvel_adr, qpos, qvel, leg_qpos_adr,
-        leg_dof_adr, phase_rad, in_contact, prev_action, slope_rad, obs_low, obs_high,
+        xmat, torso_body, f8_1(post, POST_SENSORDATA), gyro_adr, linvel_adr, qpos, qvel,
+        i4_1(post, POST_LEG_QPOS_ADR), i4_1(post, POST_LEG_DOF_ADR), phase_rad, in_contact,
+        f4_1(post, POST_PREV_ACTION), slope_rad, f8_1(post, POST_OBS_LOW),
+        f8_1(post, POST_OBS_HIGH),
     )
     # The unweighted foot_slip term is the metres slid in the step.
     return (status, (in_contact, normal, tangential, mu_eff, slip, grf), stance, wrench, terms,
-            raw[3], obs)
+            raw[3], obs, distance_after_m)

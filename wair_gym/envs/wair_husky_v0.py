@@ -26,10 +26,11 @@ from wair_gym.envs.step_kernels import (
     THRUST_NOT_FINITE,
     THRUST_SATURATED,
     body_rpy_kernel,
-    leg_command_kernel,
     observation_kernel,
     post_step_kernel,
-    thrust_command_kernel,
+    post_step_views,
+    pre_step_kernel,
+    pre_step_views,
 )
 from wair_gym.gait import TrotConfig, TrotGait
 from wair_gym.model.builder import build_model
@@ -313,6 +314,9 @@ class WairHuskyEnv(gym.Env):
         self._mu = self.ramp.mu
         self._renderer: mujoco.Renderer | None = None
         self._viewer: Any = None
+        self._prev_action = np.zeros(self.action_space.shape, dtype=np.float32)
+        self._applied_wrench = np.zeros(6)
+        self._warnings_seen = np.zeros(len(PHYSICS_WARNINGS), dtype=np.int64)
         self._reset_state()
         self._bind_views()
 
@@ -324,7 +328,10 @@ class WairHuskyEnv(gym.Env):
     @weights.setter
     def weights(self, value: RewardWeights) -> None:
         self._weights = value
-        self._weights_vec = value.as_array()
+        if hasattr(self, "_weights_vec"):
+            self._weights_vec[:] = value.as_array()  # in place: the step's view table has it
+        else:
+            self._weights_vec = value.as_array()
 
     @property
     def reward_params(self) -> RewardParams:
@@ -334,7 +341,10 @@ class WairHuskyEnv(gym.Env):
     @reward_params.setter
     def reward_params(self, value: RewardParams) -> None:
         self._reward_params = value
-        self._reward_params_vec = value.as_array()
+        if hasattr(self, "_reward_params_vec"):
+            self._reward_params_vec[:] = value.as_array()  # in place: the step's view table has it
+        else:
+            self._reward_params_vec = value.as_array()
 
     @property
     def time_s(self) -> float:
@@ -388,26 +398,35 @@ class WairHuskyEnv(gym.Env):
             self._renderer = None
 
     def _bind_views(self) -> None:
-        """Gather what the step hands its kernels: MjData's arrays that never move (every buffer
-        outside the arena; contacts and constraint forces live in the arena and are fetched per
-        step) and what is fixed for the scene."""
+        """Gather what the step hands its kernels (see step_kernels): MjData's arrays that never
+        move (every buffer outside the arena; contacts and constraint forces live in the arena
+        and are fetched per step), what is fixed for the scene and the env's own arrays that the
+        kernels update. Whatever replaces one of these arrays must call this again."""
         d, m, idx, sensor = self.data, self.model, self.index, self._contact_sensor
-        self._data_views = (
-            d.warning.number, d.qpos, d.qvel, d.cvel, d.subtree_com,
-            d.geom_xpos, d.actuator_force, d.site_xmat, d.site_xpos, d.xipos, d.xmat,
-            d.sensordata,
+        gait, trot_arrays, trot_state = self.trot.kernel_arrays()
+        self._pre_views = pre_step_views(
+            gait, trot_arrays, trot_state, self.trot.mj_views(m, d), self._pseudo_inverse,
+            d.ctrl, self._thrust_ctrl, self._applied_wrench, self._residual_joints,
+            self._leg_ctrl, self._prev_action,
         )
-        self._scene_args = (
-            m.actuator_gear, sensor.leg_of_geom, sensor.is_ground,
-            self._is_torso_geom, sensor.foot_geoms, sensor.geom_bodyid, sensor.body_rootid,
-            idx.thrust_actuators, idx.edf_sites, idx.torso_body, idx.gyro_adr, idx.linvel_adr,
-            self._leg_qpos, self._leg_dof, self.ramp.slope_rad, self._obs_low64, self._obs_high64,
-            *self.gait.arrays,
+        self._post_views = post_step_views(
+            gait, d.qpos, d.qvel, d.cvel, d.subtree_com, d.geom_xpos, d.actuator_force,
+            d.site_xmat, d.site_xpos, d.xipos, d.xmat, d.sensordata, m.actuator_gear,
+            sensor.leg_of_geom, sensor.is_ground, self._is_torso_geom, sensor.foot_geoms,
+            sensor.geom_bodyid, sensor.body_rootid, idx.thrust_actuators, idx.edf_sites,
+            self._leg_qpos, self._leg_dof, self._obs_low64, self._obs_high64,
+            self._reward_params_vec, self._weights_vec, self._warnings_seen, self._prev_action,
+            self._applied_wrench,
         )
+        self._pre_table, self._post_table = self._pre_views.table, self._post_views.table
         self._torso_xfrc = d.xfrc_applied[idx.torso_body, :3]
         self._torso_xipos = d.xipos[idx.torso_body]
         tangent = self.ramp.slope_tangent
         self._slope_frame = (self.ramp.slope_start_m, float(tangent[0]), float(tangent[2]))
+        self._slope_rad = float(self.ramp.slope_rad)
+        self._cycle_period_s = float(self.gait.config.cycle_period_s)
+        self._torso_body, self._gyro_adr = int(idx.torso_body), int(idx.gyro_adr)
+        self._linvel_adr = int(idx.linvel_adr)
 
     def _scenario_for_reset(self, options: dict[str, Any] | None) -> RampConfig:
         """The ramp of the coming episode: ``options`` override the constructor's slope and
@@ -426,7 +445,9 @@ class WairHuskyEnv(gym.Env):
         return self._base_ramp.replace(slope_deg=float(slope), mu=float(mu))
 
     def _reset_state(self) -> None:
-        self._prev_action = np.zeros(self.action_space.shape, dtype=np.float32)
+        # Arrays the step's view tables hold are reset in place (made once, in __init__).
+        self._prev_action[:] = 0.0
+        self._applied_wrench[:] = 0.0
         self._time_s = 0.0
         self._foot_slip_m = 0.0
         self._last_obs = np.zeros(self._obs_size, dtype=np.float32)
@@ -435,7 +456,7 @@ class WairHuskyEnv(gym.Env):
         self._thrust_gain = 1.0
         self._contacts: FootContacts | None = None
         self._stance = np.zeros(4, dtype=bool)
-        self._warnings_seen = np.zeros(len(PHYSICS_WARNINGS), dtype=np.int64)
+        self._warnings_seen[:] = 0
         self._distance_now_m = float("nan")
 
     def _warning_counts(self) -> np.ndarray:
@@ -502,11 +523,11 @@ class WairHuskyEnv(gym.Env):
                 -self.reset_noise_scale, self.reset_noise_scale, size=adr.size
             )
         mujoco.mj_forward(self.model, self.data)
-        self._warnings_seen = self._warning_counts()
+        self._warnings_seen[:] = self._warning_counts()
         self._distance_now_m = self._distance_m()
         self._contacts = self._contact_sensor.read(self.data)
         # The thrust MuJoCo applies in this state: the trot's next step needs it.
-        self._applied_wrench = applied_wrench(self.model, self.data, self.index)
+        self._applied_wrench[:] = applied_wrench(self.model, self.data, self.index)
         obs = self._observation()
         self._last_obs = obs
         return obs, self._info(np.zeros(6), False, False, False, False, dict.fromkeys(REWARD_TERMS, 0.0))
@@ -517,24 +538,16 @@ class WairHuskyEnv(gym.Env):
             raise ValueError(
                 f"action must have shape {self.action_space.shape}, got {np.shape(action)}"
             )
-        ctrl = self.data.ctrl
-        a, thrust_status = thrust_command_kernel(
-            a, self._n_thrust, self._edf_mode, self._sagittal, self.force_limit_N,
-            self.moment_limit_Nm, self._max_thrust_per_edf_N, self._pseudo_inverse, ctrl,
-            self._thrust_ctrl,
+        d = self.data
+        # The thrust wrench applied in the current state was read by the last step (or reset).
+        thrust_status = pre_step_kernel(
+            self._pre_table, a, self._time_s, d.contact.geom, self._n_thrust, self._edf_mode,
+            self._sagittal, self.force_limit_N, self.moment_limit_Nm, self._max_thrust_per_edf_N,
+            self.residual_limit_rad,
         )
         if thrust_status == THRUST_NOT_FINITE:
             raise ValueError(f"action must be finite, got {a.tolist()}")
         saturated = thrust_status == THRUST_SATURATED
-
-        # The thrust wrench applied in the current state was read by the last step (or reset).
-        targets = self.trot.joint_targets(
-            self.model, self.data, self._time_s, thrust_wrench=self._applied_wrench
-        )
-        leg_command_kernel(
-            np.asarray(targets, dtype=np.float64), a, self._n_thrust, self._residual_joints,
-            self.residual_limit_rad, ctrl, self._leg_ctrl,
-        )
 
         r = self.randomization
         push_starts = (
@@ -558,19 +571,17 @@ class WairHuskyEnv(gym.Env):
         # Nothing between the last step (or reset) and here recomputes the kinematics, so the
         # distance measured then is the distance now (and the progress terms add up exactly).
         d_before = self._distance_now_m
-        mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
+        mujoco.mj_step(self.model, d, nstep=self.frame_skip)
         self._time_s += self.dt
-        self._prev_action = a.astype(np.float32)
-
-        t = self._time_s
-        self._distance_now_m = d_after = self._distance_m()
-        con = self.data.contact
-        status, contacts, stance, wrench, terms_vec, slip_m, obs = post_step_kernel(
-            self._warnings_seen, *self._data_views, con.geom1, con.geom2, con.efc_address,
-            con.dim, con.frame, con.pos, self.data.efc_force, t, d_before, d_after,
-            2.0 * math.pi * self.gait.phase(t), self._prev_action, self._mu, self.dt,
-            self.min_body_height_m, self.max_tilt_rad, self.success_distance_m,
-            self._reward_params_vec, self._weights_vec, *self._scene_args,
+        con = d.contact
+        status, contacts, stance, wrench, terms_vec, slip_m, obs, self._distance_now_m = (
+            post_step_kernel(
+                self._post_table, d.warning.number, con.geom1, con.geom2, con.efc_address,
+                con.dim, con.frame, con.pos, d.efc_force, self._time_s, d_before,
+                *self._slope_frame, self._cycle_period_s, self._mu, self.dt,
+                self.min_body_height_m, self.max_tilt_rad, self.success_distance_m,
+                self._torso_body, self._gyro_adr, self._linvel_adr, self._slope_rad,
+            )
         )
         if status & STEP_PHYSICS_ERROR:
             # The state is not trustworthy; report it and keep the last finite observation.
@@ -581,7 +592,6 @@ class WairHuskyEnv(gym.Env):
             raise ValueError("foot contacts must have condim 3")
 
         self._contacts = FootContacts(*contacts)
-        self._applied_wrench = wrench.copy()  # the info keeps (and may hand out) its own
         self._stance = stance
         self._foot_slip_m += slip_m
         fell = bool(status & STEP_FELL)
@@ -656,7 +666,8 @@ class WairHuskyEnv(gym.Env):
         state["_renderer"] = None
         state["_viewer"] = None
         # Views into this MjData; the unpickled env binds its own.
-        for key in ("_data_views", "_scene_args", "_torso_xfrc", "_torso_xipos"):
+        for key in ("_pre_views", "_post_views", "_pre_table", "_post_table", "_torso_xfrc",
+                    "_torso_xipos"):
             state.pop(key, None)
         return state
 
