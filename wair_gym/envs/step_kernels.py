@@ -8,7 +8,9 @@ and the observation. The environment class holds the arrays these kernels read a
 what each quantity means; it hands them over as two view tables
 (:class:`~wair_gym._views.ViewTable`, laid out by :func:`pre_step_views` and
 :func:`post_step_views`), since about a hundred separate arguments cost more to pass than the
-arithmetic done with them.
+arithmetic done with them. Where MuJoCo's C step can be called from compiled code
+(:mod:`wair_gym._mjnative`), :func:`native_step_kernel` makes the two calls and the physics
+between them in one, otherwise the environment calls ``mujoco.mj_step`` between them.
 """
 
 from __future__ import annotations
@@ -20,6 +22,13 @@ import numpy as np
 
 from wair_gym import gait_kernels as gk
 from wair_gym._jit import kernel
+from wair_gym._mjnative import (
+    native_contact_geoms,
+    native_contacts,
+    native_efc_force,
+    native_mj_step,
+    native_warning_numbers,
+)
 from wair_gym._views import ViewTable, b1_1, f4_1, f8_1, f8_2, i4_1, i8_1, i8_2
 from wair_gym.control import trot_kernel as tk
 from wair_gym.envs.contacts import CONTACTS_OK, foot_contacts_kernel, touching_kernel
@@ -34,6 +43,8 @@ PHYSICS_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADCTRL,
 )
 PHYSICS_WARNING_IDS = np.array([int(w) for w in PHYSICS_WARNINGS], dtype=np.int64)
+N_WARNINGS = int(PHYSICS_WARNING_IDS.max()) + 1
+"""How many of MjData's warning counters the step reads (up to the last of PHYSICS_WARNINGS)."""
 
 _MJ_MINVAL = 1e-15  # MuJoCo's mjMINVAL
 
@@ -463,3 +474,60 @@ def post_step_kernel(
     # The unweighted foot_slip term is the metres slid in the step.
     return (status, (in_contact, normal, tangential, mu_eff, slip, grf), stance, wrench, terms,
             raw[3], obs, distance_after_m)
+
+
+@kernel
+def native_step_kernel(
+    pre: np.ndarray,
+    post: np.ndarray,
+    layout: np.ndarray,
+    action: np.ndarray,
+    time_s: float,
+    nstep: int,
+    n_thrust: int,
+    edf_mode: bool,
+    sagittal: bool,
+    force_limit_N: float,
+    moment_limit_Nm: float,
+    max_thrust_per_edf_N: float,
+    residual_limit_rad: float,
+    distance_before_m: float,
+    slope_x0_m: float,
+    slope_cos: float,
+    slope_sin: float,
+    cycle_period_s: float,
+    mu: float,
+    dt_s: float,
+    min_body_height_m: float,
+    max_tilt_rad: float,
+    success_distance_m: float,
+    torso_body: int,
+    gyro_adr: int,
+    linvel_adr: int,
+    slope_rad: float,
+) -> tuple[int, tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                   np.ndarray], np.ndarray, np.ndarray, np.ndarray, float,
+                      np.ndarray, float]]:
+    """A whole step in one call: :func:`pre_step_kernel`, ``nstep`` MuJoCo steps through the C
+    library (:mod:`wair_gym._mjnative`; ``layout`` is its layout vector) and
+    :func:`post_step_kernel` at ``time_s + dt_s``. Returns (thrust status, the post-step
+    outputs); after a non-finite action nothing is stepped and the outputs are empty."""
+    status = pre_step_kernel(
+        pre, action, time_s, native_contact_geoms(layout), n_thrust, edf_mode, sagittal,
+        force_limit_N, moment_limit_Nm, max_thrust_per_edf_N, residual_limit_rad,
+    )
+    empty = np.zeros(0)
+    if status == THRUST_NOT_FINITE:
+        no_contacts = (np.zeros(0, dtype=np.bool_), empty, np.zeros((0, 3)), empty, empty,
+                       np.zeros((0, 3)))
+        return status, (STEP_OK, no_contacts, np.zeros(0, dtype=np.bool_), empty, empty, 0.0,
+                        np.zeros(0, dtype=np.float32), distance_before_m)
+    native_mj_step(layout, nstep)
+    _, geom1, geom2, efc_address, dim, frame, pos = native_contacts(layout)
+    warnings = native_warning_numbers(layout, N_WARNINGS)
+    return status, post_step_kernel(
+        post, warnings, geom1, geom2, efc_address, dim, frame, pos, native_efc_force(layout),
+        time_s + dt_s, distance_before_m, slope_x0_m, slope_cos, slope_sin, cycle_period_s, mu,
+        dt_s, min_body_height_m, max_tilt_rad, success_distance_m, torso_body, gyro_adr,
+        linvel_adr, slope_rad,
+    )

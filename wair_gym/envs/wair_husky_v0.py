@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from wair_gym._mjnative import step_layout
 from wair_gym._validation import check_choice, check_range, dataclass_from_mapping
 from wair_gym.control.trot import TrotController
 from wair_gym.envs.contacts import FootContacts, FootContactSensor
@@ -26,6 +27,7 @@ from wair_gym.envs.step_kernels import (
     THRUST_NOT_FINITE,
     THRUST_SATURATED,
     body_rpy_kernel,
+    native_step_kernel,
     observation_kernel,
     post_step_kernel,
     post_step_views,
@@ -419,6 +421,8 @@ class WairHuskyEnv(gym.Env):
             self._applied_wrench,
         )
         self._pre_table, self._post_table = self._pre_views.table, self._post_views.table
+        layout = step_layout()
+        self._native = layout.vector(m, d) if layout is not None else None
         self._torso_xfrc = d.xfrc_applied[idx.torso_body, :3]
         self._torso_xipos = d.xipos[idx.torso_body]
         tangent = self.ramp.slope_tangent
@@ -538,51 +542,47 @@ class WairHuskyEnv(gym.Env):
             raise ValueError(
                 f"action must have shape {self.action_space.shape}, got {np.shape(action)}"
             )
+        if self.randomization.push_force_N is not None:
+            # The push draws random numbers: a bad action is refused before it changes them.
+            if not np.isfinite(a).all():
+                raise ValueError(f"action must be finite, got {a.tolist()}")
+            self._push()
         d = self.data
-        # The thrust wrench applied in the current state was read by the last step (or reset).
-        thrust_status = pre_step_kernel(
-            self._pre_table, a, self._time_s, d.contact.geom, self._n_thrust, self._edf_mode,
-            self._sagittal, self.force_limit_N, self.moment_limit_Nm, self._max_thrust_per_edf_N,
-            self.residual_limit_rad,
-        )
-        if thrust_status == THRUST_NOT_FINITE:
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        saturated = thrust_status == THRUST_SATURATED
-
-        r = self.randomization
-        push_starts = (
-            r.push_force_N is not None
-            and self._push_steps_left == 0
-            and self.np_random.uniform() < r.push_probability
-        )
-        if push_starts:
-            mag = float(self.np_random.uniform(*r.push_force_N))
-            ang = float(self.np_random.uniform(0.0, 2.0 * math.pi))
-            self._push_force = mag * np.array([math.cos(ang), math.sin(ang), 0.0])
-            if self.body_mode == "sagittal":
-                self._push_force[1] = 0.0
-            self._push_steps_left = max(1, round(r.push_duration_s / self.dt))
-        if self._push_steps_left > 0:
-            self._torso_xfrc[:] = self._push_force
-            self._push_steps_left -= 1
-        else:
-            self._torso_xfrc[:] = 0.0
-
         # Nothing between the last step (or reset) and here recomputes the kinematics, so the
         # distance measured then is the distance now (and the progress terms add up exactly).
+        # The thrust wrench applied in the current state was read then too (the trot's input).
         d_before = self._distance_now_m
-        mujoco.mj_step(self.model, d, nstep=self.frame_skip)
-        self._time_s += self.dt
-        con = d.contact
-        status, contacts, stance, wrench, terms_vec, slip_m, obs, self._distance_now_m = (
-            post_step_kernel(
-                self._post_table, d.warning.number, con.geom1, con.geom2, con.efc_address,
-                con.dim, con.frame, con.pos, d.efc_force, self._time_s, d_before,
-                *self._slope_frame, self._cycle_period_s, self._mu, self.dt,
-                self.min_body_height_m, self.max_tilt_rad, self.success_distance_m,
-                self._torso_body, self._gyro_adr, self._linvel_adr, self._slope_rad,
-            )
+        post_args = (
+            d_before, *self._slope_frame, self._cycle_period_s, self._mu, self.dt,
+            self.min_body_height_m, self.max_tilt_rad, self.success_distance_m,
+            self._torso_body, self._gyro_adr, self._linvel_adr, self._slope_rad,
         )
+        if self._native is not None:
+            thrust_status, out = native_step_kernel(
+                self._pre_table, self._post_table, self._native, a, self._time_s,
+                self.frame_skip, self._n_thrust, self._edf_mode, self._sagittal,
+                self.force_limit_N, self.moment_limit_Nm, self._max_thrust_per_edf_N,
+                self.residual_limit_rad, *post_args,
+            )
+            if thrust_status == THRUST_NOT_FINITE:
+                raise ValueError(f"action must be finite, got {a.tolist()}")
+        else:
+            thrust_status = pre_step_kernel(
+                self._pre_table, a, self._time_s, d.contact.geom, self._n_thrust,
+                self._edf_mode, self._sagittal, self.force_limit_N, self.moment_limit_Nm,
+                self._max_thrust_per_edf_N, self.residual_limit_rad,
+            )
+            if thrust_status == THRUST_NOT_FINITE:
+                raise ValueError(f"action must be finite, got {a.tolist()}")
+            mujoco.mj_step(self.model, d, nstep=self.frame_skip)
+            con = d.contact
+            out = post_step_kernel(
+                self._post_table, d.warning.number, con.geom1, con.geom2, con.efc_address,
+                con.dim, con.frame, con.pos, d.efc_force, self._time_s + self.dt, *post_args,
+            )
+        self._time_s += self.dt
+        saturated = thrust_status == THRUST_SATURATED
+        status, contacts, stance, wrench, terms_vec, slip_m, obs, self._distance_now_m = out
         if status & STEP_PHYSICS_ERROR:
             # The state is not trustworthy; report it and keep the last finite observation.
             terms = dict.fromkeys(REWARD_TERMS, 0.0)
@@ -603,6 +603,23 @@ class WairHuskyEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return obs, reward, bool(fell or success), False, info
+
+    def _push(self) -> None:
+        """Domain randomisation's pushes: maybe start one, and apply the current one (or none)
+        to the torso for this step."""
+        r = self.randomization
+        if self._push_steps_left == 0 and self.np_random.uniform() < r.push_probability:
+            mag = float(self.np_random.uniform(*r.push_force_N))
+            ang = float(self.np_random.uniform(0.0, 2.0 * math.pi))
+            self._push_force = mag * np.array([math.cos(ang), math.sin(ang), 0.0])
+            if self.body_mode == "sagittal":
+                self._push_force[1] = 0.0
+            self._push_steps_left = max(1, round(r.push_duration_s / self.dt))
+        if self._push_steps_left > 0:
+            self._torso_xfrc[:] = self._push_force
+            self._push_steps_left -= 1
+        else:
+            self._torso_xfrc[:] = 0.0
 
     def _info(
         self,
@@ -666,8 +683,8 @@ class WairHuskyEnv(gym.Env):
         state["_renderer"] = None
         state["_viewer"] = None
         # Views into this MjData; the unpickled env binds its own.
-        for key in ("_pre_views", "_post_views", "_pre_table", "_post_table", "_torso_xfrc",
-                    "_torso_xipos"):
+        for key in ("_pre_views", "_post_views", "_pre_table", "_post_table", "_native",
+                    "_torso_xfrc", "_torso_xipos"):
             state.pop(key, None)
         return state
 
