@@ -22,44 +22,58 @@ import numpy as np
 
 import wair_gym  # noqa: F401  (registers the ids)
 
+Episode = tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""(seed, physics state after reset, ctrl and applied forces of every control step, final
+physics state)."""
 
-def _episodes(steps: int) -> tuple[float, gym.Env, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]:
-    """Step the env ``steps`` times with zero thrust; return its rate, the env and, per
-    episode, the full physics state after reset, the ctrl and the applied forces of every
-    control step (what the bare loop replays)."""
-    env = gym.make("WairHusky-v0", slope_deg=10.0)
+
+def _record(env: gym.Env, steps: int, first_seed: int) -> list[Episode]:
+    """Step ``env`` ``steps`` times with zero thrust over episodes seeded from ``first_seed``,
+    untimed, recording what the bare loop replays."""
     base = env.unwrapped
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
     state = np.empty(mujoco.mj_stateSize(base.model, spec))
-    episodes = []
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
-    _warm_up(env, zero)
-    elapsed = 0.0
-    done = steps
-    while done > 0:
-        env.reset(seed=len(episodes))
+    episodes: list[Episode] = []
+    left = steps
+    while left > 0:
+        seed = first_seed + len(episodes)
+        env.reset(seed=seed)
         mujoco.mj_getState(base.model, base.data, state, spec)
         start, ctrls, forces = state.copy(), [], []
-        t0 = time.perf_counter()
-        for _ in range(done):
+        for _ in range(left):
             _, _, term, trunc, _ = env.step(zero)
             ctrls.append(base.data.ctrl.copy())
             forces.append(base.data.xfrc_applied.copy())
             if term or trunc:
                 break
+        left -= len(ctrls)
+        mujoco.mj_getState(base.model, base.data, state, spec)
+        episodes.append((seed, start, np.array(ctrls), np.array(forces), state.copy()))
+    return episodes
+
+
+def _time_env(env: gym.Env, episodes: list[Episode]) -> tuple[float, float]:
+    """Steps per second of ``env`` running ``episodes`` again (same seeds and step counts;
+    only ``env.step`` is timed), and the largest difference from their recorded final states
+    (0: the env is deterministic and the replay below is its physics)."""
+    base = env.unwrapped
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    end = np.empty(mujoco.mj_stateSize(base.model, spec))
+    zero = np.zeros(env.action_space.shape, dtype=np.float32)
+    steps, elapsed, worst = 0, 0.0, 0.0
+    step = env.step
+    for seed, _, ctrls, _, final in episodes:
+        env.reset(seed=seed)
+        n = len(ctrls)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            step(zero)
         elapsed += time.perf_counter() - t0
-        done -= len(ctrls)
-        final = np.empty_like(state)
-        mujoco.mj_getState(base.model, base.data, final, spec)
-        episodes.append((start, np.array(ctrls), np.array(forces), final))
-    # The copies for the replay are taken inside the timed loop; time them alone and remove
-    # them, so the env's rate is its own.
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        base.data.ctrl.copy()
-        base.data.xfrc_applied.copy()
-    elapsed -= time.perf_counter() - t0
-    return steps / elapsed, env, episodes
+        steps += n
+        mujoco.mj_getState(base.model, base.data, end, spec)
+        worst = max(worst, float(np.max(np.abs(end - final))))
+    return steps / elapsed, worst
 
 
 WARM_UP_STEPS = 400
@@ -75,9 +89,11 @@ def _warm_up(env: gym.Env, zero: np.ndarray) -> None:
             env.reset()
 
 
-def env_rate(steps: int) -> tuple[float, gym.Env]:
-    rate, env, _ = _episodes(steps)
-    return rate, env
+def env_rate(steps: int) -> float:
+    env = gym.make("WairHusky-v0", slope_deg=10.0)
+    _warm_up(env, np.zeros(env.action_space.shape, dtype=np.float32))
+    rate, _ = _time_env(env, _record(env, steps, first_seed=0))
+    return rate
 
 
 def bare_rate(env: gym.Env, episodes: list) -> tuple[float, float]:
@@ -89,7 +105,7 @@ def bare_rate(env: gym.Env, episodes: list) -> tuple[float, float]:
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
     steps, elapsed, worst = 0, 0.0, 0.0
     end = np.empty(mujoco.mj_stateSize(model, spec))
-    for start, ctrls, forces, final in episodes:
+    for _, start, ctrls, forces, final in episodes:
         mujoco.mj_setState(model, data, start, spec)
         t0 = time.perf_counter()
         for ctrl, force in zip(ctrls, forces, strict=True):
@@ -159,26 +175,29 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=2000)
     args = ap.parse_args()
     # Interleave the two measurements so machine noise hits both alike.
+    env = gym.make("WairHusky-v0", slope_deg=10.0)
+    _warm_up(env, np.zeros(env.action_space.shape, dtype=np.float32))
     env_rates, bare_rates, worst = [], [], 0.0
-    env = None
-    for _ in range(3):
-        r, env, episodes = _episodes(args.steps // 3)
+    for k in range(3):
+        episodes = _record(env, args.steps // 3, first_seed=100 * k)
+        r, w_env = _time_env(env, episodes)
         env_rates.append(r)
-        b, w = bare_rate(env, episodes)
+        b, w_bare = bare_rate(env, episodes)
         bare_rates.append(b)
-        worst = max(worst, w)
+        worst = max(worst, w_env, w_bare)
     e, b = float(np.median(env_rates)), float(np.median(bare_rates))
     frame_skip = env.unwrapped.frame_skip
     print(f"control step = {frame_skip} physics steps of {env.unwrapped.model.opt.timestep:g} s")
     print(f"{'WairHusky-v0 env steps/s':34s} {e:10.0f}")
     print(f"{'bare mj_step replay, same physics':34s} {b:10.0f}   (end-state difference {worst:.1e})")
-    print(f"{'ratio env / bare (target >= 0.8)':34s} {e / b:10.2f}")
+    print(f"{'ratio env / bare (target >= 0.8)':34s} {e / b:10.2f}  (rounds "
+          f"{', '.join(f'{x / y:.2f}' for x, y in zip(env_rates, bare_rates, strict=True))})")
     # The vector measurements swing the most on a shared machine: three rounds, each measuring
     # the three side by side, and the medians of the per-round ratios.
     vec, free, single = [], [], []
     for _ in range(3):
         two = vec_rate(2, args.steps // 2)
-        one, _ = env_rate(args.steps // 2)
+        one = env_rate(args.steps // 2)
         both = independent_rate(2, args.steps // 2)
         vec.append(two / one)
         free.append(both / one)

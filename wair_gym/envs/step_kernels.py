@@ -483,6 +483,7 @@ def native_step_kernel(
     layout: np.ndarray,
     action: np.ndarray,
     time_s: float,
+    distance_before_m: float,
     nstep: int,
     n_thrust: int,
     edf_mode: bool,
@@ -491,7 +492,6 @@ def native_step_kernel(
     moment_limit_Nm: float,
     max_thrust_per_edf_N: float,
     residual_limit_rad: float,
-    distance_before_m: float,
     slope_x0_m: float,
     slope_cos: float,
     slope_sin: float,
@@ -510,8 +510,9 @@ def native_step_kernel(
                       np.ndarray, float]]:
     """A whole step in one call: :func:`pre_step_kernel`, ``nstep`` MuJoCo steps through the C
     library (:mod:`wair_gym._mjnative`; ``layout`` is its layout vector) and
-    :func:`post_step_kernel` at ``time_s + dt_s``. Returns (thrust status, the post-step
-    outputs); after a non-finite action nothing is stepped and the outputs are empty."""
+    :func:`post_step_kernel` at ``time_s + dt_s``; the arguments after ``nstep`` are those of
+    the two kernels, in their order. Returns (thrust status, the post-step outputs); after a
+    non-finite action nothing is stepped and the outputs are empty."""
     status = pre_step_kernel(
         pre, action, time_s, native_contact_geoms(layout), n_thrust, edf_mode, sagittal,
         force_limit_N, moment_limit_Nm, max_thrust_per_edf_N, residual_limit_rad,

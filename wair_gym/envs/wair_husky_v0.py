@@ -41,6 +41,9 @@ from wair_gym.model.thrusters import ThrustAllocator, applied_wrench
 from wair_gym.params import HuskyParams
 from wair_gym.terrain import RampConfig
 
+_N_PRE_CONSTANTS = 8
+"""Physics steps and pre_step_kernel's constants: the first entries of ``_step_constants``."""
+
 ACTION_MODES: tuple[str, ...] = ("wrench", "edf")
 LEG_MODES: tuple[str, ...] = ("trot", "trot_residual")
 BODY_MODES: tuple[str, ...] = ("sagittal", "3d")
@@ -431,6 +434,7 @@ class WairHuskyEnv(gym.Env):
         self._cycle_period_s = float(self.gait.config.cycle_period_s)
         self._torso_body, self._gyro_adr = int(idx.torso_body), int(idx.gyro_adr)
         self._linvel_adr = int(idx.linvel_adr)
+        self._bind_step_constants()
 
     def _scenario_for_reset(self, options: dict[str, Any] | None) -> RampConfig:
         """The ramp of the coming episode: ``options`` override the constructor's slope and
@@ -519,6 +523,7 @@ class WairHuskyEnv(gym.Env):
             self._bind_views()
         self._reset_state()
         self._apply_randomization()
+        self._bind_step_constants()  # the friction may be new
         mujoco.mj_resetData(self.model, self.data)
         self.trot.reset(self.model, self.data)
         if self.reset_noise_scale > 0.0:
@@ -547,30 +552,20 @@ class WairHuskyEnv(gym.Env):
             if not np.isfinite(a).all():
                 raise ValueError(f"action must be finite, got {a.tolist()}")
             self._push()
-        d = self.data
         # Nothing between the last step (or reset) and here recomputes the kinematics, so the
         # distance measured then is the distance now (and the progress terms add up exactly).
         # The thrust wrench applied in the current state was read then too (the trot's input).
-        d_before = self._distance_now_m
-        post_args = (
-            d_before, *self._slope_frame, self._cycle_period_s, self._mu, self.dt,
-            self.min_body_height_m, self.max_tilt_rad, self.success_distance_m,
-            self._torso_body, self._gyro_adr, self._linvel_adr, self._slope_rad,
-        )
         if self._native is not None:
             thrust_status, out = native_step_kernel(
                 self._pre_table, self._post_table, self._native, a, self._time_s,
-                self.frame_skip, self._n_thrust, self._edf_mode, self._sagittal,
-                self.force_limit_N, self.moment_limit_Nm, self._max_thrust_per_edf_N,
-                self.residual_limit_rad, *post_args,
+                self._distance_now_m, *self._step_constants,
             )
             if thrust_status == THRUST_NOT_FINITE:
                 raise ValueError(f"action must be finite, got {a.tolist()}")
         else:
+            d, consts = self.data, self._step_constants
             thrust_status = pre_step_kernel(
-                self._pre_table, a, self._time_s, d.contact.geom, self._n_thrust,
-                self._edf_mode, self._sagittal, self.force_limit_N, self.moment_limit_Nm,
-                self._max_thrust_per_edf_N, self.residual_limit_rad,
+                self._pre_table, a, self._time_s, d.contact.geom, *consts[1:_N_PRE_CONSTANTS]
             )
             if thrust_status == THRUST_NOT_FINITE:
                 raise ValueError(f"action must be finite, got {a.tolist()}")
@@ -578,7 +573,8 @@ class WairHuskyEnv(gym.Env):
             con = d.contact
             out = post_step_kernel(
                 self._post_table, d.warning.number, con.geom1, con.geom2, con.efc_address,
-                con.dim, con.frame, con.pos, d.efc_force, self._time_s + self.dt, *post_args,
+                con.dim, con.frame, con.pos, d.efc_force, self._time_s + self.dt,
+                self._distance_now_m, *consts[_N_PRE_CONSTANTS:],
             )
         self._time_s += self.dt
         saturated = thrust_status == THRUST_SATURATED
@@ -603,6 +599,17 @@ class WairHuskyEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return obs, reward, bool(fell or success), False, info
+
+    def _bind_step_constants(self) -> None:
+        """The step kernels' arguments that stay fixed over an episode, in their order (see
+        native_step_kernel: physics steps, then pre_step_kernel's, then post_step_kernel's)."""
+        self._step_constants = (
+            self.frame_skip, self._n_thrust, self._edf_mode, self._sagittal, self.force_limit_N,
+            self.moment_limit_Nm, self._max_thrust_per_edf_N, self.residual_limit_rad,
+            *self._slope_frame, self._cycle_period_s, self._mu, self.dt, self.min_body_height_m,
+            self.max_tilt_rad, self.success_distance_m, self._torso_body, self._gyro_adr,
+            self._linvel_adr, self._slope_rad,
+        )
 
     def _push(self) -> None:
         """Domain randomisation's pushes: maybe start one, and apply the current one (or none)
