@@ -174,24 +174,32 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000)
     args = ap.parse_args()
-    # Interleave the two measurements so machine noise hits both alike.
+    # Interleave the two measurements episode by episode, so that machine noise hits both
+    # alike; three passes over the same episodes, and the median of the passes' ratios.
     env = gym.make("WairHusky-v0", slope_deg=10.0)
     _warm_up(env, np.zeros(env.action_space.shape, dtype=np.float32))
-    env_rates, bare_rates, worst = [], [], 0.0
-    for k in range(3):
-        episodes = _record(env, args.steps // 3, first_seed=100 * k)
-        r, w_env = _time_env(env, episodes)
-        env_rates.append(r)
-        b, w_bare = bare_rate(env, episodes)
-        bare_rates.append(b)
-        worst = max(worst, w_env, w_bare)
+    episodes = _record(env, args.steps, first_seed=100)
+    env_rates, bare_rates, ratios, worst = [], [], [], 0.0
+    for _ in range(3):
+        env_s = bare_s = 0.0
+        for episode in episodes:
+            n = len(episode[2])
+            r, w_env = _time_env(env, [episode])
+            b, w_bare = bare_rate(env, [episode])
+            env_s, bare_s = env_s + n / r, bare_s + n / b
+            worst = max(worst, w_env, w_bare)
+        steps = sum(len(ep[2]) for ep in episodes)
+        env_rates.append(steps / env_s)
+        bare_rates.append(steps / bare_s)
+        ratios.append(bare_s / env_s)
     e, b = float(np.median(env_rates)), float(np.median(bare_rates))
     frame_skip = env.unwrapped.frame_skip
-    print(f"control step = {frame_skip} physics steps of {env.unwrapped.model.opt.timestep:g} s")
+    print(f"control step = {frame_skip} physics steps of {env.unwrapped.model.opt.timestep:g} s; "
+          f"{len(episodes)} episodes, {steps} steps, 3 passes")
     print(f"{'WairHusky-v0 env steps/s':34s} {e:10.0f}")
     print(f"{'bare mj_step replay, same physics':34s} {b:10.0f}   (end-state difference {worst:.1e})")
-    print(f"{'ratio env / bare (target >= 0.8)':34s} {e / b:10.2f}  (rounds "
-          f"{', '.join(f'{x / y:.2f}' for x, y in zip(env_rates, bare_rates, strict=True))})")
+    print(f"{'ratio env / bare (target >= 0.8)':34s} {float(np.median(ratios)):10.2f}  (passes "
+          f"{', '.join(f'{x:.2f}' for x in ratios)})")
     # The vector measurements swing the most on a shared machine: three rounds, each measuring
     # the three side by side, and the medians of the per-round ratios.
     vec, free, single = [], [], []

@@ -201,46 +201,52 @@ def _com_of(g: GaitArrays, x: float, z: float, pitch: float) -> tuple[float, flo
 
 
 @kernel
+def body_reference_and_acceleration(g: GaitArrays, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`body_reference`, :func:`body_acceleration`) at ``t_s``, sharing the lookup at
+    ``t_s`` itself (the trot needs both every control step)."""
+    gp = g.gp
+    x0, z0, p0 = centre_at(g, body_path_length_m(gp, t_s))
+    c0 = _com_of(g, x0, z0, p0)
+    # Velocities by central differences of DIFF_STEP_S * 10.
+    dt = DIFF_STEP_S * 10.0
+    xm, zm, pm = centre_at(g, body_path_length_m(gp, t_s - dt))
+    xp, zp, pp = centre_at(g, body_path_length_m(gp, t_s + dt))
+    cxm, cym, czm = _com_of(g, xm, zm, pm)
+    cxp, cyp, czp = _com_of(g, xp, zp, pp)
+    ref = np.empty(14)
+    ref[0], ref[1], ref[2] = x0, 0.0, z0
+    ref[3], ref[4], ref[5] = c0[0], c0[1], c0[2]
+    ref[6], ref[7], ref[8] = (xp - xm) / (2.0 * dt), 0.0, (zp - zm) / (2.0 * dt)
+    ref[9] = (cxp - cxm) / (2.0 * dt)
+    ref[10] = (cyp - cym) / (2.0 * dt)
+    ref[11] = (czp - czm) / (2.0 * dt)
+    ref[12] = p0
+    ref[13] = (pp - pm) / (2.0 * dt)
+    # Accelerations by second differences of DIFF_STEP_S * 100.
+    dt2 = DIFF_STEP_S * 100.0
+    xm, zm, pm = centre_at(g, body_path_length_m(gp, t_s - dt2))
+    xp, zp, pp = centre_at(g, body_path_length_m(gp, t_s + dt2))
+    am = _com_of(g, xm, zm, pm)
+    ap = _com_of(g, xp, zp, pp)
+    acc = np.empty(4)
+    for i in range(3):
+        acc[i] = (ap[i] - 2.0 * c0[i] + am[i]) / (dt2 * dt2)
+    acc[3] = (pp - 2.0 * p0 + pm) / (dt2 * dt2)
+    return ref, acc
+
+
+@kernel
 def body_reference(g: GaitArrays, t_s: float) -> np.ndarray:
     """(14,) reference at ``t_s``: centre (3), COM (3), centre velocity (3), COM velocity (3),
     pitch, pitch rate (velocities by central differences)."""
-    dt = DIFF_STEP_S * 10.0
-    gp = g.gp
-    x0, z0, p0 = centre_at(g, body_path_length_m(gp, t_s))
-    xm, zm, pm = centre_at(g, body_path_length_m(gp, t_s - dt))
-    xp, zp, pp = centre_at(g, body_path_length_m(gp, t_s + dt))
-    cx0, cy0, cz0 = _com_of(g, x0, z0, p0)
-    cxm, cym, czm = _com_of(g, xm, zm, pm)
-    cxp, cyp, czp = _com_of(g, xp, zp, pp)
-    out = np.empty(14)
-    out[0], out[1], out[2] = x0, 0.0, z0
-    out[3], out[4], out[5] = cx0, cy0, cz0
-    out[6], out[7], out[8] = (xp - xm) / (2.0 * dt), 0.0, (zp - zm) / (2.0 * dt)
-    out[9] = (cxp - cxm) / (2.0 * dt)
-    out[10] = (cyp - cym) / (2.0 * dt)
-    out[11] = (czp - czm) / (2.0 * dt)
-    out[12] = p0
-    out[13] = (pp - pm) / (2.0 * dt)
-    return out
+    return body_reference_and_acceleration(g, t_s)[0]
 
 
 @kernel
 def body_acceleration(g: GaitArrays, t_s: float) -> np.ndarray:
     """(4,) reference COM acceleration (3, m/s^2) and pitch acceleration (rad/s^2) at ``t_s``,
     by second differences."""
-    dt = DIFF_STEP_S * 100.0
-    gp = g.gp
-    xm, zm, pm = centre_at(g, body_path_length_m(gp, t_s - dt))
-    x0, z0, p0 = centre_at(g, body_path_length_m(gp, t_s))
-    xp, zp, pp = centre_at(g, body_path_length_m(gp, t_s + dt))
-    am = _com_of(g, xm, zm, pm)
-    a0 = _com_of(g, x0, z0, p0)
-    ap = _com_of(g, xp, zp, pp)
-    out = np.empty(4)
-    for i in range(3):
-        out[i] = (ap[i] - 2.0 * a0[i] + am[i]) / (dt * dt)
-    out[3] = (pp - 2.0 * p0 + pm) / (dt * dt)
-    return out
+    return body_reference_and_acceleration(g, t_s)[1]
 
 
 # --- footholds ---

@@ -63,7 +63,7 @@ def fk_leg(
 
 
 @kernel
-def ik_leg(
+def ik_leg_xyz(
     hip_m: np.ndarray,
     hs_offset_m: np.ndarray,
     sign_y: float,
@@ -72,26 +72,27 @@ def ik_leg(
     limits_rad: np.ndarray,
     min_length_m: float,
     max_length_m: float,
-    foot_m: np.ndarray,
-) -> tuple[np.ndarray, int, np.ndarray]:
-    """Joint angles (HF, HS, K) placing one foot centre at ``foot_m`` (body frame), the knee-forward
-    branch, clamped to the joint and length limits.
+    foot_x: float,
+    foot_y: float,
+    foot_z: float,
+) -> tuple[float, float, float, int, float, float, float, float]:
+    """Joint angles (HF, HS, K) placing one foot centre at (``foot_x``, ``foot_y``, ``foot_z``)
+    (body frame), the knee-forward branch, clamped to the joint and length limits.
 
-    Returns ``(angles (3,), flags, diag (4,))``: ``flags`` ORs the ``IK_*`` bits of every limit
-    the target violates (0: reachable), ``diag`` holds HF, the leg length, HS and K before their
-    clamping, for the messages of :meth:`LegKinematics.inverse`.
+    The foot target is given as scalars and the result returned as scalars: (HF, HS, K,
+    flags, then HF, leg length, HS and K before their clamping); :func:`ik_leg` packs them into
+    arrays. The trot solves its bisections with this form, without allocating.
     """
     a, b = femur_m, tibia_m
     tol = _LIMIT_TOL
-    dx = foot_m[0] - hip_m[0]
-    dy = foot_m[1] - hip_m[1]
-    dz = foot_m[2] - hip_m[2]
+    dx = foot_x - hip_m[0]
+    dy = foot_y - hip_m[1]
+    dz = foot_z - hip_m[2]
     ox, oy, oz = hs_offset_m[0], hs_offset_m[1], hs_offset_m[2]
     hf_lo, hf_hi = limits_rad[0, 0], limits_rad[0, 1]
     hs_lo, hs_hi = limits_rad[1, 0], limits_rad[1, 1]
     k_lo, k_hi = limits_rad[2, 0], limits_rad[2, 1]
     flags = 0
-    diag = np.empty(4)
 
     # HF: the HS-plane (which holds the whole femur-tibia chain) must pass through the foot,
     # i.e. the foot's lateral coordinate in the HF-rotated frame equals the HS offset.
@@ -123,7 +124,7 @@ def ik_leg(
     elif theta2 < theta1:
         theta = theta2
     hf = sign_y * theta
-    diag[0] = hf
+    raw_hf = hf
     if not hf_lo - tol <= hf <= hf_hi + tol:
         flags |= IK_HF_RANGE
         hf = min(max(hf, hf_lo), hf_hi)
@@ -134,7 +135,7 @@ def ik_leg(
     vx = dx - ox
     vz = -st * dy + ct * dz - oz
     length = math.hypot(vx, vz)
-    diag[1] = length
+    raw_length = length
     if not min_length_m - tol <= length <= max_length_m + tol:
         flags |= IK_LENGTH
         clamped = min(max(length, min_length_m), max_length_m)
@@ -147,8 +148,7 @@ def ik_leg(
     k = math.acos(min(max(cos_k, -1.0), 1.0))
     hs = math.atan2(-vx, -vz) - math.atan2(b * math.sin(k), a + b * math.cos(k))
     hs = math.atan2(math.sin(hs), math.cos(hs))
-    diag[2] = hs
-    diag[3] = k
+    raw_hs, raw_k = hs, k
 
     if not hs_lo - tol <= hs <= hs_hi + tol:
         flags |= IK_HS_RANGE
@@ -156,10 +156,41 @@ def ik_leg(
     if not k_lo - tol <= k <= k_hi + tol:
         flags |= IK_K_RANGE
         k = min(max(k, k_lo), k_hi)
+    return hf, hs, k, flags, raw_hf, raw_length, raw_hs, raw_k
+
+
+@kernel
+def ik_leg(
+    hip_m: np.ndarray,
+    hs_offset_m: np.ndarray,
+    sign_y: float,
+    femur_m: float,
+    tibia_m: float,
+    limits_rad: np.ndarray,
+    min_length_m: float,
+    max_length_m: float,
+    foot_m: np.ndarray,
+) -> tuple[np.ndarray, int, np.ndarray]:
+    """Joint angles (HF, HS, K) placing one foot centre at ``foot_m`` (body frame), the knee-forward
+    branch, clamped to the joint and length limits (:func:`ik_leg_xyz` on arrays).
+
+    Returns ``(angles (3,), flags, diag (4,))``: ``flags`` ORs the ``IK_*`` bits of every limit
+    the target violates (0: reachable), ``diag`` holds HF, the leg length, HS and K before their
+    clamping, for the messages of :meth:`LegKinematics.inverse`.
+    """
+    hf, hs, k, flags, raw_hf, raw_length, raw_hs, raw_k = ik_leg_xyz(
+        hip_m, hs_offset_m, sign_y, femur_m, tibia_m, limits_rad, min_length_m, max_length_m,
+        foot_m[0], foot_m[1], foot_m[2],
+    )
     angles = np.empty(3)
     angles[0] = hf
     angles[1] = hs
     angles[2] = k
+    diag = np.empty(4)
+    diag[0] = raw_hf
+    diag[1] = raw_length
+    diag[2] = raw_hs
+    diag[3] = raw_k
     return angles, flags, diag
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from wair_gym import gait_kernels as gk
 from wair_gym._jit import kernel
 from wair_gym._views import b1_1, f8_1, f8_2, i8_1, i8_2
-from wair_gym.control.kinematics import fk_leg, ik_leg
+from wair_gym.control.kinematics import fk_leg, ik_leg_xyz
 from wair_gym.control.stance import stance_force_fit
 
 # cp: float parameters
@@ -343,13 +343,27 @@ def _below_ground(gp: np.ndarray, foot_r: float, p: np.ndarray) -> bool:
 
 # --- IK helpers ---
 @kernel
-def _ik(a: TrotArrays, leg: int, foot_body: np.ndarray) -> tuple[np.ndarray, bool]:
+def _ik_ok(a: TrotArrays, leg: int, x: float, y: float, z: float) -> tuple[float, float, float, bool]:
+    """IK of ``leg`` for the body-frame foot target (x, y, z): (HF, HS, K, reachable)."""
     cp = a.cp
-    q, flags, _ = ik_leg(
+    hf, hs, k, flags, _, _, _, _ = ik_leg_xyz(
         a.hip_m[leg], a.hs_offset_m[leg], a.sign_y[leg], cp[CP_FEMUR], cp[CP_TIBIA],
-        a.limits_rad, cp[CP_MIN_LEN], cp[CP_MAX_LEN], foot_body,
+        a.limits_rad, cp[CP_MIN_LEN], cp[CP_MAX_LEN], x, y, z,
     )
-    return q, flags == 0
+    return hf, hs, k, flags == 0
+
+
+@kernel
+def _angles(hf: float, hs: float, k: float) -> np.ndarray:
+    q = np.empty(3)
+    q[0], q[1], q[2] = hf, hs, k
+    return q
+
+
+@kernel
+def _ik(a: TrotArrays, leg: int, foot_body: np.ndarray) -> tuple[np.ndarray, bool]:
+    hf, hs, k, ok = _ik_ok(a, leg, foot_body[0], foot_body[1], foot_body[2])
+    return _angles(hf, hs, k), ok
 
 
 @kernel
@@ -362,17 +376,20 @@ def _lowered_swing(
     swinging further forward), so a swing apex can lie outside it; lowering the foot along the
     ground normal keeps the step's progress and gives up clearance only."""
     lo, hi = 0.0, lift_m
-    best, ok = _ik(a, leg, foot_body - hi * normal_body)
+    f, n = foot_body, normal_body
+    b0, b1, b2, ok = _ik_ok(a, leg, f[0] - hi * n[0], f[1] - hi * n[1], f[2] - hi * n[2])
     if not ok:
-        return best, ok
+        return _angles(b0, b1, b2), ok
     for _ in range(8):  # lift resolved to 1/256 of the apex height
         mid = 0.5 * (lo + hi)
-        sol, ok_mid = _ik(a, leg, foot_body - mid * normal_body)
+        q0, q1, q2, ok_mid = _ik_ok(
+            a, leg, f[0] - mid * n[0], f[1] - mid * n[1], f[2] - mid * n[2]
+        )
         if ok_mid:
-            hi, best = mid, sol
+            hi, b0, b1, b2 = mid, q0, q1, q2
         else:
             lo = mid
-    return best, True
+    return _angles(b0, b1, b2), True
 
 
 @kernel
@@ -382,18 +399,22 @@ def _partial_swing(
     """IK of the furthest reachable point on the segment from the foot's current position to
     its swing target (body frame): the foot gets as far as the joints allow at its current
     clearance instead of being dragged. Never reported reachable."""
-    best, ok = _ik(a, leg, foot_now_body)
+    p, t = foot_now_body, target_body
+    b0, b1, b2, ok = _ik_ok(a, leg, p[0], p[1], p[2])
     if not ok:
-        return best, False
+        return _angles(b0, b1, b2), False
     lo, hi = 0.0, 1.0  # fraction of the way to the target: lo reachable, hi not
     for _ in range(8):
         mid = 0.5 * (lo + hi)
-        sol, ok_mid = _ik(a, leg, foot_now_body + mid * (target_body - foot_now_body))
+        q0, q1, q2, ok_mid = _ik_ok(
+            a, leg, p[0] + mid * (t[0] - p[0]), p[1] + mid * (t[1] - p[1]),
+            p[2] + mid * (t[2] - p[2]),
+        )
         if ok_mid:
-            lo, best = mid, sol
+            lo, b0, b1, b2 = mid, q0, q1, q2
         else:
             hi = mid
-    return best, False
+    return _angles(b0, b1, b2), False
 
 
 # --- footholds ---
@@ -404,7 +425,7 @@ def _foothold_shift_m(g: gk.GaitArrays, a: TrotArrays, leg: int, t_touchdown_s: 
     if a.ci[CI_CENTRE_ON_COM] == 0:
         return 0.0
     t_mid_s = t_touchdown_s + 0.5 * g.gp[gk.GP_HALF]
-    ground_rad = -gk.body_reference(g, t_mid_s)[12]
+    ground_rad = -gk.centre_at(g, gk.body_path_length_m(g.gp, t_mid_s))[2]
     support = a.cp[CP_COM_LEAD] - a.cp[CP_COM_HEIGHT] * math.tan(ground_rad)
     return support - gk.lean_shift_m(g, leg, t_mid_s)
 
@@ -504,7 +525,7 @@ def _body_wrench_request(
     less thrust, plus PD feedback towards the gait's reference."""
     cp = a.cp
     torso = a.ci[CI_TORSO_BODY]
-    ref = gk.body_reference(g, t_s)
+    ref, acc_ref = gk.body_reference_and_acceleration(g, t_s)
     com = subtree_com[torso].copy()
     # The whole robot's COM velocity: the swing legs move the torso to and fro but not the
     # COM, and feeding that back would ask the ground for forces the legs' motion does not need.
@@ -520,7 +541,6 @@ def _body_wrench_request(
         vz += m * pz
     vel = np.empty(3)
     vel[0], vel[1], vel[2] = vx / mass, vy / mass, vz / mass
-    acc_ref = gk.body_acceleration(g, t_s)
     e_p = ref[0:3] - centre
     n_p = _norm(e_p)
     if n_p > cp[CP_MAX_TRACK]:

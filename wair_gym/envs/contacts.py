@@ -8,7 +8,7 @@ slip speed, never as utilisation above 1. Both are measured here, per foot.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -18,9 +18,9 @@ from wair_gym._jit import kernel
 _EPS_N = 1e-9
 
 
-@dataclass(frozen=True)
-class FootContacts:
-    """Per-foot contact state at one instant, LEG_NAMES order."""
+class FootContacts(NamedTuple):
+    """Per-foot contact state at one instant, LEG_NAMES order (a named tuple: the environment
+    makes one per step)."""
 
     in_contact: np.ndarray
     """(4,) bool: the foot touches the ground with a positive normal force."""

@@ -587,7 +587,7 @@ class WairHuskyEnv(gym.Env):
         if status & STEP_BAD_CONDIM:
             raise ValueError("foot contacts must have condim 3")
 
-        self._contacts = FootContacts(*contacts)
+        self._contacts = FootContacts._make(contacts)
         self._stance = stance
         self._foot_slip_m += slip_m
         fell = bool(status & STEP_FELL)
@@ -637,19 +637,22 @@ class WairHuskyEnv(gym.Env):
         fell: bool,
         terms: dict[str, float],
     ) -> dict[str, Any]:
-        # ``wrench`` is a fresh array: the info keeps it.
+        # ``wrench`` is a fresh array: the info keeps it, and owns copies of the others.
         c = self._contacts
+        mu_eff = c.mu_eff.copy() if c is not None else np.zeros(4)
+        normal = c.normal_force_N.copy() if c is not None else np.zeros(4)
+        stance = self._stance.copy()
         return {
             "reward_terms": terms,
             "distance_along_slope_m": self._distance_now_m if not physics_error else float("nan"),
             "foot_slip_m": self._foot_slip_m,
-            "mu_eff": c.mu_eff.copy() if c is not None else np.zeros(4),
-            "normal_force_N": c.normal_force_N.copy() if c is not None else np.zeros(4),
+            "mu_eff": mu_eff,
+            "normal_force_N": normal,
             "thrust_wrench": wrench,
             "thrust_saturated": bool(saturated),
             "physics_error": bool(physics_error),
             "is_success": bool(success),
-            "stance_feet": self._stance.copy(),
+            "stance_feet": stance,
             "mu": self._mu,
             "fell": bool(fell),
             "time_s": self._time_s,
