@@ -34,12 +34,15 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
 _MARKER = b"@kernel"
+_OPTIONS: dict[str, Any] = {"nogil": True}
+"""numba's compile options for every kernel (part of the cache stamp: changing them recompiles)."""
 
 
 @functools.cache
 def kernel_sources_stamp() -> str:
-    """SHA-256 of the package's modules that define kernels (paths and contents)."""
-    digest = hashlib.sha256()
+    """SHA-256 of the package's modules that define kernels (paths and contents) and of the
+    compile options."""
+    digest = hashlib.sha256(repr(sorted(_OPTIONS.items())).encode())
     for path in sorted(_PACKAGE_DIR.rglob("*.py")):
         text = path.read_bytes()
         if _MARKER in text and path.name != "_jit.py":
@@ -70,9 +73,10 @@ class _PackageFunctionCache(FunctionCache):
 
 
 def kernel(fn: F) -> F:
-    """Compile ``fn`` with numba (nopython mode, cached with the package-wide stamp, no
-    fast-math so that results equal the IEEE arithmetic of the NumPy code they replace)."""
-    dispatcher = njit(nogil=True)(fn)
+    """Compile ``fn`` with numba (nopython mode, ``_OPTIONS``, cached with the package-wide
+    stamp, no fast-math so that results equal the IEEE arithmetic of the NumPy code they
+    replace)."""
+    dispatcher = njit(**_OPTIONS)(fn)
     # What njit(cache=True) does, with the cache class that stamps entries package-wide. Where
     # neither the package folder nor a user cache folder is writable numba refuses to cache
     # (RuntimeError): then every process compiles instead of the import failing.

@@ -197,6 +197,9 @@ class TrotGait:
         gp[gk.GP_SLOPE_RAD] = r.slope_rad
         gp[gk.GP_TAN] = math.tan(r.slope_rad)
         gp[gk.GP_SLOPE_LENGTH] = r.slope_length_m
+        # Per call these would be a few dozen sin/cos of the same angle every control step.
+        gp[gk.GP_SIN] = math.sin(r.slope_rad)
+        gp[gk.GP_COS] = math.cos(r.slope_rad)
         self.arrays = gk.GaitArrays(
             gp=gp,
             sigma=self._sigma,

@@ -30,7 +30,9 @@ GP_SLOPE_X1 = 8
 GP_SLOPE_RAD = 9
 GP_TAN = 10
 GP_SLOPE_LENGTH = 11
-GP_SIZE = 12
+GP_SIN = 12
+GP_COS = 13
+GP_SIZE = 14
 
 DIFF_STEP_S = 1e-4
 """Base step of the reference's finite differences (velocity: 10x, acceleration: 100x)."""
@@ -89,8 +91,7 @@ def height_m(gp: np.ndarray, x: float) -> float:
 def normal_xz(gp: np.ndarray, x: float) -> tuple[float, float]:
     """x and z of the unit ground normal under world x (its y is 0)."""
     if gp[GP_SLOPE_X0] <= x <= gp[GP_SLOPE_X1]:
-        a = gp[GP_SLOPE_RAD]
-        return -math.sin(a), math.cos(a)
+        return -gp[GP_SIN], gp[GP_COS]
     return 0.0, 1.0
 
 
@@ -110,7 +111,7 @@ def path_length_m(gp: np.ndarray, x: float) -> float:
     if x < x0:
         return x - x0
     if x <= x1:
-        return (x - x0) / math.cos(gp[GP_SLOPE_RAD])
+        return (x - x0) / gp[GP_COS]
     return gp[GP_SLOPE_LENGTH] + (x - x1)
 
 
@@ -124,7 +125,7 @@ def ground_path_length_below_m(gp: np.ndarray, px: float, pz: float, pitch_rad: 
     # -R_y(pitch)[:, 2]
     dx, dz = -math.sin(pitch_rad), -math.cos(pitch_rad)
     x0, x1 = gp[GP_SLOPE_X0], gp[GP_SLOPE_X1]
-    m = math.tan(gp[GP_SLOPE_RAD])
+    m = gp[GP_TAN]
     best = math.inf
     for line in range(3):
         if line == 0:

@@ -328,8 +328,9 @@ POST_MJ = POST_GAIT + gk.GAIT_ARRAYS_LEN
  POST_LEG_OF_GEOM, POST_IS_GROUND, POST_IS_TORSO, POST_FOOT_GEOMS, POST_GEOM_BODYID,
  POST_BODY_ROOTID, POST_THRUST_ACTUATORS, POST_EDF_SITES, POST_LEG_QPOS_ADR, POST_LEG_DOF_ADR,
  POST_OBS_LOW, POST_OBS_HIGH, POST_REWARD_PARAMS, POST_WEIGHTS, POST_WARNINGS_SEEN,
- POST_PREV_ACTION, POST_APPLIED_WRENCH) = range(POST_MJ, POST_MJ + 29)
-POST_LEN = POST_APPLIED_WRENCH + 1
+ POST_PREV_ACTION, POST_APPLIED_WRENCH, POST_IN_CONTACT, POST_NORMAL_FORCE, POST_TANGENTIAL_FORCE,
+ POST_MU_EFF, POST_SLIP_SPEED, POST_GRF, POST_STANCE, POST_TERMS) = range(POST_MJ, POST_MJ + 37)
+POST_LEN = POST_TERMS + 1
 
 
 def post_step_views(gait: gk.GaitArrays, *arrays: np.ndarray) -> ViewTable:
@@ -340,7 +341,9 @@ def post_step_views(gait: gk.GaitArrays, *arrays: np.ndarray) -> ViewTable:
     geoms, geom_bodyid, body_rootid, the thrust actuators (n_edf, 3), the EDF sites, the leg
     joints' qpos and dof addresses, the observation bounds (float64), the reward constants and
     weights, the physics-warning counts seen so far (int64, updated), the previous action
-    (float32) and the applied thrust wrench (6,), which the kernel updates."""
+    (float32); then what the kernel writes: the applied thrust wrench (6,), the fields of
+    :class:`~wair_gym.envs.contacts.FootContacts` in their order, the stance feet (n_legs,)
+    bool and the weighted reward terms (as REWARD_TERMS)."""
     n = POST_LEN - POST_MJ
     if len(arrays) != n:
         raise ValueError(f"post_step_views takes {n} arrays after the gait, got {len(arrays)}")
@@ -373,11 +376,11 @@ def post_step_kernel(
     gyro_adr: int,
     linvel_adr: int,
     slope_rad: float,
-) -> tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-           np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, float]:
-    """Everything the environment reads after the physics of a step: (status bits,
-    FootContacts fields, stance (n_legs,) bool, applied thrust wrench (6,), weighted reward terms
-    (7,), stance slip of the step in m, observation, distance along the slope after the step).
+) -> tuple[int, float, np.ndarray, float]:
+    """Everything the environment reads after the physics of a step: (status bits, stance slip
+    of the step in m, observation, distance along the slope after the step); the applied thrust
+    wrench, the foot contacts, the stance feet and the weighted reward terms are written into
+    the table's arrays (a fresh array per output would cost more to return than to compute).
 
     ``post`` is :func:`post_step_views`'s table; then MjData's ``warning.number`` and its
     contact fields (length ``ncon``) and ``efc_force``; the step's time, the distance along the
@@ -386,8 +389,8 @@ def post_step_kernel(
     friction, the control period, the fall and success thresholds, the torso body, the gyro and
     velocimeter addresses and the slope angle.
     The table's warning counts (of PHYSICS_WARNING_IDS at the previous step) are updated in
-    place, and so is its applied wrench. On a physics error (a new warning among those or a
-    non-finite state) nothing else is computed and the other outputs are empty.
+    place. On a physics error (a new warning among those or a non-finite state) nothing else is
+    computed or written and the observation is empty.
     """
     warnings_seen = i8_1(post, POST_WARNINGS_SEEN)
     qpos, qvel = f8_1(post, POST_QPOS), f8_1(post, POST_QVEL)
@@ -409,12 +412,8 @@ def post_step_kernel(
     for i in range(qvel.shape[0]):
         if not math.isfinite(qvel[i]):
             status = STEP_PHYSICS_ERROR
-    empty = np.zeros(0)
-    no_contacts = (np.zeros(0, dtype=np.bool_), empty, np.zeros((0, 3)), empty, empty,
-                   np.zeros((0, 3)))
     if status != STEP_OK:
-        return (status, no_contacts, np.zeros(0, dtype=np.bool_), empty, empty, 0.0,
-                np.zeros(0, dtype=np.float32), distance_after_m)
+        return status, 0.0, np.zeros(0, dtype=np.float32), distance_after_m
     geom_xpos = f8_2(post, POST_GEOM_XPOS)
     geom_bodyid, body_rootid = i4_1(post, POST_GEOM_BODYID), i4_1(post, POST_BODY_ROOTID)
     c_status, in_contact, normal, tangential, mu_eff, slip, grf = foot_contacts_kernel(
@@ -422,8 +421,7 @@ def post_step_kernel(
         foot_geoms, geom_bodyid, body_rootid, cvel, subtree_com, geom_xpos,
     )
     if c_status != CONTACTS_OK:
-        return (STEP_BAD_CONDIM, no_contacts, np.zeros(0, dtype=np.bool_), empty, empty, 0.0,
-                np.zeros(0, dtype=np.float32), distance_after_m)
+        return STEP_BAD_CONDIM, 0.0, np.zeros(0, dtype=np.float32), distance_after_m
     gait = gk.gait_arrays_at(post, POST_GAIT)
     n_legs = foot_geoms.shape[0]
     # The planned contacts over the step: the gait's schedule (the one the trot follows, and
@@ -461,9 +459,10 @@ def post_step_kernel(
         stance_plan, fell, wrench, mu, f8_1(post, POST_REWARD_PARAMS), dt_s,
     )
     weights = f8_1(post, POST_WEIGHTS)
-    terms = np.empty(raw.shape[0])
+    terms = f8_1(post, POST_TERMS)
     for k in range(raw.shape[0]):
         terms[k] = weights[k] * raw[k]
+    stance_out = b1_1(post, POST_STANCE)
     phase_rad = 2.0 * math.pi * ((time_s / cycle_period_s) % 1.0)
     obs = observation_kernel(
         xmat, torso_body, f8_1(post, POST_SENSORDATA), gyro_adr, linvel_adr, qpos, qvel,
@@ -471,9 +470,21 @@ def post_step_kernel(
         f4_1(post, POST_PREV_ACTION), slope_rad, f8_1(post, POST_OBS_LOW),
         f8_1(post, POST_OBS_HIGH),
     )
+    for leg in range(n_legs):
+        stance_out[leg] = stance[leg]
+    out_in_contact, out_normal = b1_1(post, POST_IN_CONTACT), f8_1(post, POST_NORMAL_FORCE)
+    out_tangential, out_mu_eff = f8_2(post, POST_TANGENTIAL_FORCE), f8_1(post, POST_MU_EFF)
+    out_slip, out_grf = f8_1(post, POST_SLIP_SPEED), f8_2(post, POST_GRF)
+    for leg in range(n_legs):
+        out_in_contact[leg] = in_contact[leg]
+        out_normal[leg] = normal[leg]
+        out_mu_eff[leg] = mu_eff[leg]
+        out_slip[leg] = slip[leg]
+        for i in range(3):
+            out_tangential[leg, i] = tangential[leg, i]
+            out_grf[leg, i] = grf[leg, i]
     # The unweighted foot_slip term is the metres slid in the step.
-    return (status, (in_contact, normal, tangential, mu_eff, slip, grf), stance, wrench, terms,
-            raw[3], obs, distance_after_m)
+    return status, raw[3], obs, distance_after_m
 
 
 @kernel
@@ -505,9 +516,7 @@ def native_step_kernel(
     gyro_adr: int,
     linvel_adr: int,
     slope_rad: float,
-) -> tuple[int, tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                   np.ndarray], np.ndarray, np.ndarray, np.ndarray, float,
-                      np.ndarray, float]]:
+) -> tuple[int, tuple[int, float, np.ndarray, float]]:
     """A whole step in one call: :func:`pre_step_kernel`, ``nstep`` MuJoCo steps through the C
     library (:mod:`wair_gym._mjnative`; ``layout`` is its layout vector) and
     :func:`post_step_kernel` at ``time_s + dt_s``; the arguments after ``nstep`` are those of
@@ -517,12 +526,8 @@ def native_step_kernel(
         pre, action, time_s, native_contact_geoms(layout), n_thrust, edf_mode, sagittal,
         force_limit_N, moment_limit_Nm, max_thrust_per_edf_N, residual_limit_rad,
     )
-    empty = np.zeros(0)
     if status == THRUST_NOT_FINITE:
-        no_contacts = (np.zeros(0, dtype=np.bool_), empty, np.zeros((0, 3)), empty, empty,
-                       np.zeros((0, 3)))
-        return status, (STEP_OK, no_contacts, np.zeros(0, dtype=np.bool_), empty, empty, 0.0,
-                        np.zeros(0, dtype=np.float32), distance_before_m)
+        return status, (STEP_OK, 0.0, np.zeros(0, dtype=np.float32), distance_before_m)
     native_mj_step(layout, nstep)
     _, geom1, geom2, efc_address, dim, frame, pos = native_contacts(layout)
     warnings = native_warning_numbers(layout, N_WARNINGS)

@@ -322,6 +322,14 @@ class WairHuskyEnv(gym.Env):
         self._prev_action = np.zeros(self.action_space.shape, dtype=np.float32)
         self._applied_wrench = np.zeros(6)
         self._warnings_seen = np.zeros(len(PHYSICS_WARNINGS), dtype=np.int64)
+        n_legs = len(self.index.foot_geoms)
+        # What the post-step kernel writes (FootContacts' fields, stance feet, reward terms).
+        self._contacts = FootContacts(
+            np.zeros(n_legs, dtype=bool), np.zeros(n_legs), np.zeros((n_legs, 3)),
+            np.zeros(n_legs), np.zeros(n_legs), np.zeros((n_legs, 3)),
+        )
+        self._stance = np.zeros(n_legs, dtype=bool)
+        self._terms = np.zeros(len(REWARD_TERMS))
         self._reset_state()
         self._bind_views()
 
@@ -421,7 +429,7 @@ class WairHuskyEnv(gym.Env):
             sensor.geom_bodyid, sensor.body_rootid, idx.thrust_actuators, idx.edf_sites,
             self._leg_qpos, self._leg_dof, self._obs_low64, self._obs_high64,
             self._reward_params_vec, self._weights_vec, self._warnings_seen, self._prev_action,
-            self._applied_wrench,
+            self._applied_wrench, *self._contacts, self._stance, self._terms,
         )
         self._pre_table, self._post_table = self._pre_views.table, self._post_views.table
         layout = step_layout()
@@ -462,8 +470,10 @@ class WairHuskyEnv(gym.Env):
         self._push_steps_left = 0
         self._push_force = np.zeros(3)
         self._thrust_gain = 1.0
-        self._contacts: FootContacts | None = None
-        self._stance = np.zeros(4, dtype=bool)
+        for field in self._contacts:
+            field[...] = 0
+        self._stance[:] = False
+        self._terms[:] = 0.0
         self._warnings_seen[:] = 0
         self._distance_now_m = float("nan")
 
@@ -534,7 +544,8 @@ class WairHuskyEnv(gym.Env):
         mujoco.mj_forward(self.model, self.data)
         self._warnings_seen[:] = self._warning_counts()
         self._distance_now_m = self._distance_m()
-        self._contacts = self._contact_sensor.read(self.data)
+        for field, value in zip(self._contacts, self._contact_sensor.read(self.data), strict=True):
+            field[...] = value
         # The thrust MuJoCo applies in this state: the trot's next step needs it.
         self._applied_wrench[:] = applied_wrench(self.model, self.data, self.index)
         obs = self._observation()
@@ -578,7 +589,7 @@ class WairHuskyEnv(gym.Env):
             )
         self._time_s += self.dt
         saturated = thrust_status == THRUST_SATURATED
-        status, contacts, stance, wrench, terms_vec, slip_m, obs, self._distance_now_m = out
+        status, slip_m, obs, self._distance_now_m = out
         if status & STEP_PHYSICS_ERROR:
             # The state is not trustworthy; report it and keep the last finite observation.
             terms = dict.fromkeys(REWARD_TERMS, 0.0)
@@ -587,15 +598,13 @@ class WairHuskyEnv(gym.Env):
         if status & STEP_BAD_CONDIM:
             raise ValueError("foot contacts must have condim 3")
 
-        self._contacts = FootContacts._make(contacts)
-        self._stance = stance
         self._foot_slip_m += slip_m
         fell = bool(status & STEP_FELL)
         success = bool(status & STEP_SUCCESS)
-        terms = dict(zip(REWARD_TERMS, terms_vec.tolist(), strict=True))
+        terms = dict(zip(REWARD_TERMS, self._terms.tolist(), strict=True))
         reward = float(sum(terms.values()))
         self._last_obs = obs
-        info = self._info(wrench, saturated, False, success, fell, terms)
+        info = self._info(self._applied_wrench.copy(), saturated, False, success, fell, terms)
         if self.render_mode == "human":
             self.render()
         return obs, reward, bool(fell or success), False, info
