@@ -119,7 +119,10 @@ def bare_rate(env: gym.Env, episodes: list) -> tuple[float, float]:
     return steps / elapsed, worst
 
 
-def vec_rate(n_envs: int, steps: int) -> float:
+def vec_rate(n_envs: int, steps: int) -> tuple[float, float]:
+    """Summed steps per second of an ``n_envs``-worker SubprocVecEnv, and the CPU time the
+    main process spends per lock-step exchange (s): sending actions, receiving and unpickling
+    results, stacking them; the serial part no number of workers shortens."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
@@ -129,12 +132,13 @@ def vec_rate(n_envs: int, steps: int) -> float:
     zero = np.zeros((n_envs, *venv.action_space.shape), dtype=np.float32)
     for _ in range(WARM_UP_STEPS):  # the workers load their kernels (see WARM_UP_STEPS)
         venv.step(zero)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         venv.step(zero)
     rate = n_envs * steps / (time.perf_counter() - t0)
+    main_cpu_s = (time.process_time() - cpu0) / steps
     venv.close()
-    return rate
+    return rate, main_cpu_s
 
 
 def _independent_worker(steps: int, barrier: Any, queue: Any) -> None:
@@ -202,9 +206,10 @@ def main() -> None:
           f"{', '.join(f'{x:.2f}' for x in ratios)})")
     # The vector measurements swing the most on a shared machine: three rounds, each measuring
     # the three side by side, and the medians of the per-round ratios.
-    vec, free, single = [], [], []
+    vec, free, single, main_cpu = [], [], [], []
     for _ in range(3):
-        two = vec_rate(2, args.steps // 2)
+        two, cpu = vec_rate(2, args.steps // 2)
+        main_cpu.append(cpu)
         one = env_rate(args.steps // 2)
         both = independent_rate(2, args.steps // 2)
         vec.append(two / one)
@@ -213,6 +218,8 @@ def main() -> None:
     print(f"{'one env in process, steps/s':34s} {float(np.median(single)):10.0f}")
     print(f"{'speed-up 2-worker SubprocVecEnv':34s} {float(np.median(vec)):10.2f}  (target >= 1.6; "
           f"rounds {', '.join(f'{v:.2f}' for v in vec)})")
+    print(f"{'  main-process CPU per exchange, us':34s} {1e6 * float(np.median(main_cpu)):10.0f}  "
+          f"(one env step: {1e6 / float(np.median(single)):.0f} us)")
     print(f"{'speed-up 2 independent processes':34s} {float(np.median(free)):10.2f}  (no "
           f"communication: the machine's parallel ceiling; rounds "
           f"{', '.join(f'{v:.2f}' for v in free)})")

@@ -190,8 +190,11 @@ class WairHuskyEnv(gym.Env):
     ## Speed
     The per-step work (thrust allocation, the trot controller, contacts, rewards, observation)
     runs in numba-compiled kernels; the first step in a fresh installation compiles them (tens of
-    seconds, once: the machine code is cached on disk). ``benchmarks/bench_env.py`` measures the
-    step against bare MuJoCo physics.
+    seconds, once: the machine code is cached on disk). Where it can (see ``wair_gym._mjnative``)
+    one compiled call does the whole step, MuJoCo's C ``mj_step`` included; elsewhere, or with
+    the environment variable ``WAIR_GYM_NATIVE_STEP=0``, the step calls ``mujoco.mj_step``
+    between two compiled calls, with identical results. ``benchmarks/bench_env.py`` measures the
+    step against bare MuJoCo physics (about 0.8 of its rate).
 
     ## Version History
     - v0: first release. The compiled per-step path came later without a version bump: it gives
