@@ -141,6 +141,50 @@ def vec_rate(n_envs: int, steps: int) -> tuple[float, float]:
     return rate, main_cpu_s
 
 
+class StandIn(gym.Env):
+    """An env that only spends ``step_s`` per step (busy, as a real step does) and returns a
+    43-float observation and an empty info: what a lock-step SubprocVecEnv gives on this
+    machine for a step of that length, whatever the env."""
+
+    def __init__(self, step_s: float) -> None:
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (43,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.step_s = step_s
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple:
+        super().reset(seed=seed)
+        return np.zeros(43, dtype=np.float32), {}
+
+    def step(self, action: np.ndarray) -> tuple:
+        end = time.perf_counter() + self.step_s
+        while time.perf_counter() < end:
+            pass
+        return np.zeros(43, dtype=np.float32), 0.0, False, False, {}
+
+
+def stand_in_speed_up(step_s: float, steps: int) -> float:
+    """2-worker SubprocVecEnv over one :class:`StandIn` env of the same step time."""
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    one_env, zero = StandIn(step_s), np.zeros(3, dtype=np.float32)
+    one_env.reset()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        one_env.step(zero)
+    one = steps / (time.perf_counter() - t0)
+    venv = SubprocVecEnv([lambda: StandIn(step_s)] * 2)
+    venv.reset()
+    zeros = np.zeros((2, 3), dtype=np.float32)
+    for _ in range(WARM_UP_STEPS):
+        venv.step(zeros)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        venv.step(zeros)
+    two = 2 * steps / (time.perf_counter() - t0)
+    venv.close()
+    return two / one
+
+
 def _independent_worker(steps: int, barrier: Any, queue: Any) -> None:
     env = gym.make("WairHusky-v0", slope_deg=10.0)
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
@@ -220,6 +264,10 @@ def main() -> None:
           f"rounds {', '.join(f'{v:.2f}' for v in vec)})")
     print(f"{'  main-process CPU per exchange, us':34s} {1e6 * float(np.median(main_cpu)):10.0f}  "
           f"(one env step: {1e6 / float(np.median(single)):.0f} us)")
+    step_s = 1.0 / float(np.median(single))
+    stand_in = stand_in_speed_up(step_s, args.steps // 2)
+    print(f"{'  same for a stand-in env':34s} {stand_in:10.2f}  (a busy loop of the env's "
+          f"{1e6 * step_s:.0f} us per step, empty info: the machine's lock-step ceiling)")
     print(f"{'speed-up 2 independent processes':34s} {float(np.median(free)):10.2f}  (no "
           f"communication: the machine's parallel ceiling; rounds "
           f"{', '.join(f'{v:.2f}' for v in free)})")
