@@ -93,3 +93,18 @@ def test_env_rebinds_its_tables_when_the_scene_changes() -> None:
     assert env.data.qpos.ctypes.data in addresses
     env.step(np.zeros(3, dtype=np.float32))
     assert env.data.ctrl.ctypes.data in addresses
+
+
+@njit
+def _two_constants(t: np.ndarray) -> float:
+    return f8_1(t, 0)[0] + f8_1(t, 1)[0]
+
+
+def test_accessors_compile_once_not_once_per_constant_index() -> None:
+    table = ViewTable([np.ones(2), np.ones(3)])
+    assert _two_constants(table.table) == 2.0
+    # Callers pass the table's row numbers as constants; numba would compile a copy of the
+    # accessor for each value (a hundred of them in a step) if its signature were open.
+    assert len(f8_1.signatures) == 1
+    with pytest.raises(TypeError):
+        f8_1(table.table.astype(np.int32), 0)

@@ -72,14 +72,21 @@ class _PackageFunctionCache(FunctionCache):
     _impl_class = _PackageCacheImpl
 
 
-def kernel(fn: F) -> F:
+def kernel(fn: F | None = None, *, signature: str | None = None) -> Any:
     """Compile ``fn`` with numba (nopython mode, ``_OPTIONS``, cached with the package-wide
     stamp, no fast-math so that results equal the IEEE arithmetic of the NumPy code they
-    replace)."""
+    replace). Use as ``@kernel``, or as ``@kernel(signature="...")`` to compile one signature
+    only: for small helpers that callers pass constants to, which numba would otherwise compile
+    once per constant value."""
+    if fn is None:
+        return functools.partial(kernel, signature=signature)
     dispatcher = njit(**_OPTIONS)(fn)
     # What njit(cache=True) does, with the cache class that stamps entries package-wide. Where
     # neither the package folder nor a user cache folder is writable numba refuses to cache
     # (RuntimeError): then every process compiles instead of the import failing.
     with contextlib.suppress(RuntimeError):
         dispatcher._cache = _PackageFunctionCache(fn)
-    return dispatcher  # type: ignore[return-value]
+    if signature is not None:
+        dispatcher.compile(signature)  # from the cache when it is there
+        dispatcher.disable_compile()  # callers' arguments convert to it
+    return dispatcher

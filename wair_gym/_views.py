@@ -84,20 +84,20 @@ def _address_as_pointer(typingctx, address):
     return types.voidptr(address), codegen
 
 
-@kernel
+@kernel(signature="void(int64[:, ::1], int64, int64, int64)")
 def _check(t: np.ndarray, i: int, kind: int, ndim: int) -> None:
     if t[i, _KIND] != kind or t[i, _NDIM] != ndim:
         raise TypeError("a view table row holds another element type or dimension")
 
 
-@kernel
+@kernel(signature="float64[::1](int64[:, ::1], int64)")
 def f8_1(t: np.ndarray, i: int) -> np.ndarray:
     """Row ``i`` of view table ``t`` as a 1-D float64 array."""
     _check(t, i, KIND_F8, 1)
     return carray(_address_as_pointer(t[i, _ADDRESS]), (t[i, _SHAPE],), np.float64)
 
 
-@kernel
+@kernel(signature="float64[:, ::1](int64[:, ::1], int64)")
 def f8_2(t: np.ndarray, i: int) -> np.ndarray:
     """Row ``i`` of view table ``t`` as a 2-D float64 array."""
     _check(t, i, KIND_F8, 2)
@@ -106,7 +106,7 @@ def f8_2(t: np.ndarray, i: int) -> np.ndarray:
     )
 
 
-@kernel
+@kernel(signature="float64[:, :, ::1](int64[:, ::1], int64)")
 def f8_3(t: np.ndarray, i: int) -> np.ndarray:
     """Row ``i`` of view table ``t`` as a 3-D float64 array."""
     _check(t, i, KIND_F8, 3)
@@ -117,35 +117,35 @@ def f8_3(t: np.ndarray, i: int) -> np.ndarray:
     )
 
 
-@kernel
+@kernel(signature="int64[::1](int64[:, ::1], int64)")
 def i8_1(t: np.ndarray, i: int) -> np.ndarray:
     """Row ``i`` of view table ``t`` as a 1-D int64 array."""
     _check(t, i, KIND_I8, 1)
     return carray(_address_as_pointer(t[i, _ADDRESS]), (t[i, _SHAPE],), np.int64)
 
 
-@kernel
+@kernel(signature="int64[:, ::1](int64[:, ::1], int64)")
 def i8_2(t: np.ndarray, i: int) -> np.ndarray:
     """Row ``i`` of view table ``t`` as a 2-D int64 array."""
     _check(t, i, KIND_I8, 2)
     return carray(_address_as_pointer(t[i, _ADDRESS]), (t[i, _SHAPE], t[i, _SHAPE + 1]), np.int64)
 
 
-@kernel
+@kernel(signature="int32[::1](int64[:, ::1], int64)")
 def i4_1(t: np.ndarray, i: int) -> np.ndarray:
     """Row ``i`` of view table ``t`` as a 1-D int32 array."""
     _check(t, i, KIND_I4, 1)
     return carray(_address_as_pointer(t[i, _ADDRESS]), (t[i, _SHAPE],), np.int32)
 
 
-@kernel
+@kernel(signature="boolean[::1](int64[:, ::1], int64)")
 def b1_1(t: np.ndarray, i: int) -> np.ndarray:
     """Row ``i`` of view table ``t`` as a 1-D bool array."""
     _check(t, i, KIND_B1, 1)
     return carray(_address_as_pointer(t[i, _ADDRESS]), (t[i, _SHAPE],), np.bool_)
 
 
-@kernel
+@kernel(signature="float32[::1](int64[:, ::1], int64)")
 def f4_1(t: np.ndarray, i: int) -> np.ndarray:
     """Row ``i`` of view table ``t`` as a 1-D float32 array."""
     _check(t, i, KIND_F4, 1)
