@@ -6,7 +6,7 @@ controls and forces, hence the same contacts; no controller, no rewards), their
 ratio (target >= 0.8: the environment costs at most 25 % over bare physics), and the speed-up of a
 2-worker SubprocVecEnv over one environment (target >= 1.6 on 2 cores).
 
-    python benchmarks/bench_env.py [--steps 2000]
+    python benchmarks/bench_env.py [--steps 2000] [--slope-deg 10]
 """
 
 from __future__ import annotations
@@ -221,10 +221,13 @@ def main() -> None:
         os.environ.setdefault(var, "1")
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--slope-deg", type=float, default=10.0,
+                    help="slope of the env-vs-bare comparison (10: the trot walks the episodes "
+                         "out; on 30 with zero thrust it falls within a second)")
     args = ap.parse_args()
     # Interleave the two measurements episode by episode, so that machine noise hits both
     # alike; three passes over the same episodes, and the median of the passes' ratios.
-    env = gym.make("WairHusky-v0", slope_deg=10.0)
+    env = gym.make("WairHusky-v0", slope_deg=args.slope_deg)
     _warm_up(env, np.zeros(env.action_space.shape, dtype=np.float32))
     episodes = _record(env, args.steps, first_seed=100)
     env_rates, bare_rates, ratios, worst = [], [], [], 0.0

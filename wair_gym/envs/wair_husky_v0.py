@@ -198,7 +198,8 @@ class WairHuskyEnv(gym.Env):
 
     ## Version History
     - v0: first release. The compiled per-step path came later without a version bump: it gives
-      the same observations, rewards and infos (to floating-point round-off, tested).
+      the same observations, rewards and infos (to floating-point round-off, tested); so did the
+      single-call native step after it (bit for bit, tested against the bindings path).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 50}
