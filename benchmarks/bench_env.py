@@ -157,7 +157,7 @@ class StandIn(gym.Env):
 
     def step(self, action: np.ndarray) -> tuple:
         end = time.perf_counter() + self.step_s
-        while time.perf_counter() < end:
+        while time.perf_counter() < end:  # busy, as a real step keeps the core busy
             pass
         return np.zeros(43, dtype=np.float32), 0.0, False, False, {}
 

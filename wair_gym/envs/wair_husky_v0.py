@@ -345,10 +345,7 @@ class WairHuskyEnv(gym.Env):
     @weights.setter
     def weights(self, value: RewardWeights) -> None:
         self._weights = value
-        if hasattr(self, "_weights_vec"):
-            self._weights_vec[:] = value.as_array()  # in place: the step's view table has it
-        else:
-            self._weights_vec = value.as_array()
+        self._store_vector("_weights_vec", value.as_array())
 
     @property
     def reward_params(self) -> RewardParams:
@@ -358,10 +355,15 @@ class WairHuskyEnv(gym.Env):
     @reward_params.setter
     def reward_params(self, value: RewardParams) -> None:
         self._reward_params = value
-        if hasattr(self, "_reward_params_vec"):
-            self._reward_params_vec[:] = value.as_array()  # in place: the step's view table has it
+        self._store_vector("_reward_params_vec", value.as_array())
+
+    def _store_vector(self, name: str, values: np.ndarray) -> None:
+        """Set the array attribute ``name``; once it exists, in place (the step's view table
+        holds it)."""
+        if hasattr(self, name):
+            getattr(self, name)[:] = values
         else:
-            self._reward_params_vec = value.as_array()
+            setattr(self, name, values)
 
     @property
     def time_s(self) -> float:
