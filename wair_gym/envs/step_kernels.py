@@ -233,6 +233,35 @@ STEP_FELL = 4
 STEP_SUCCESS = 8
 """Status bits of :func:`post_step_kernel`."""
 
+STEP_CONSTANTS = np.dtype(
+    [
+        ("frame_skip", np.int64),  # physics steps per control step
+        ("n_thrust", np.int64),  # action entries that command thrust (the rest are residuals)
+        ("edf_mode", np.bool_),  # actions are per-EDF vectors, not a wrench
+        ("sagittal", np.bool_),  # sagittal body (3-entry wrench)
+        ("force_limit_N", np.float64),  # wrench action scale of the forces
+        ("moment_limit_Nm", np.float64),  # wrench action scale of the moments
+        ("max_thrust_per_edf_N", np.float64),
+        ("residual_limit_rad", np.float64),  # leg residual action scale
+        ("slope_x0_m", np.float64),  # the slope frame: where the incline starts,
+        ("slope_cos", np.float64),  # and the cosine and sine of its angle
+        ("slope_sin", np.float64),
+        ("slope_rad", np.float64),
+        ("cycle_period_s", np.float64),  # the gait's cycle
+        ("mu", np.float64),  # ground friction of this episode
+        ("dt_s", np.float64),  # control period
+        ("min_body_height_m", np.float64),  # fall and success thresholds
+        ("max_tilt_rad", np.float64),
+        ("success_distance_m", np.float64),
+        ("torso_body", np.int64),  # model ids the step reads
+        ("gyro_adr", np.int64),
+        ("linvel_adr", np.int64),
+    ],
+    align=True,
+)
+"""The per-episode constants of one robot's step, by name (a record of this dtype is what the
+step kernels take; the environment fills one per robot at every reset)."""
+
 
 # The pre-step view table: the gait, the trot's arrays and memory, the MjModel and MjData arrays
 # the trot reads (TrotController.mj_views, in that order), then these.
@@ -281,23 +310,17 @@ def pre_step_kernel(
     action: np.ndarray,
     time_s: float,
     contact_geoms: np.ndarray,
-    n_thrust: int,
-    edf_mode: bool,
-    sagittal: bool,
-    force_limit_N: float,
-    moment_limit_Nm: float,
-    max_thrust_per_edf_N: float,
-    residual_limit_rad: float,
+    c: np.void,
 ) -> int:
     """Everything before the physics of a step: the action clipped into the table's
     ``prev_action``, its EDF commands and the trot's servo targets (plus residuals) written into
     ``ctrl``. ``pre`` is :func:`pre_step_views`'s table, ``contact_geoms`` MjData's
-    ``contact.geom[:ncon]``. Returns the thrust status (``THRUST_*``); a non-finite action
-    writes nothing."""
+    ``contact.geom[:ncon]`` and ``c`` the robot's :data:`STEP_CONSTANTS` record. Returns the
+    thrust status (``THRUST_*``); a non-finite action writes nothing."""
     ctrl = f8_1(pre, PRE_CTRL)
     a, status = thrust_command_kernel(
-        action, n_thrust, edf_mode, sagittal, force_limit_N, moment_limit_Nm,
-        max_thrust_per_edf_N, f8_2(pre, PRE_PSEUDO_INVERSE), ctrl, i8_1(pre, PRE_THRUST_CTRL),
+        action, c.n_thrust, c.edf_mode, c.sagittal, c.force_limit_N, c.moment_limit_Nm,
+        c.max_thrust_per_edf_N, f8_2(pre, PRE_PSEUDO_INVERSE), ctrl, i8_1(pre, PRE_THRUST_CTRL),
     )
     if status == THRUST_NOT_FINITE:
         return status
@@ -311,7 +334,7 @@ def pre_step_kernel(
         f8_1(pre, PRE_APPLIED_WRENCH),
     )
     leg_command_kernel(
-        targets, a, n_thrust, i8_2(pre, PRE_RESIDUAL_JOINTS), residual_limit_rad, ctrl,
+        targets, a, c.n_thrust, i8_2(pre, PRE_RESIDUAL_JOINTS), c.residual_limit_rad, ctrl,
         i8_1(pre, PRE_LEG_CTRL),
     )
     prev = f4_1(pre, PRE_PREV_ACTION)
@@ -363,19 +386,7 @@ def post_step_kernel(
     efc_force: np.ndarray,
     time_s: float,
     distance_before_m: float,
-    slope_x0_m: float,
-    slope_cos: float,
-    slope_sin: float,
-    cycle_period_s: float,
-    mu: float,
-    dt_s: float,
-    min_body_height_m: float,
-    max_tilt_rad: float,
-    success_distance_m: float,
-    torso_body: int,
-    gyro_adr: int,
-    linvel_adr: int,
-    slope_rad: float,
+    c: np.void,
 ) -> tuple[int, float, np.ndarray, float]:
     """Everything the environment reads after the physics of a step: (status bits, stance slip
     of the step in m, observation, distance along the slope after the step); the applied thrust
@@ -384,10 +395,8 @@ def post_step_kernel(
 
     ``post`` is :func:`post_step_views`'s table; then MjData's ``warning.number`` and its
     contact fields (length ``ncon``) and ``efc_force``; the step's time, the distance along the
-    slope before it and the slope frame (start x, cos and sin of the angle: the distance is
-    RampConfig.distance_along_slope_m of the torso COM), the gait's cycle period, ground
-    friction, the control period, the fall and success thresholds, the torso body, the gyro and
-    velocimeter addresses and the slope angle.
+    slope before it (RampConfig.distance_along_slope_m of the torso COM) and the robot's
+    :data:`STEP_CONSTANTS` record.
     The table's warning counts (of PHYSICS_WARNING_IDS at the previous step) are updated in
     place. On a physics error (a new warning among those or a non-finite state) nothing else is
     computed or written and the observation is empty.
@@ -398,8 +407,9 @@ def post_step_kernel(
     xipos, xmat = f8_2(post, POST_XIPOS), f8_2(post, POST_XMAT)
     leg_of_geom, is_ground = i8_1(post, POST_LEG_OF_GEOM), b1_1(post, POST_IS_GROUND)
     foot_geoms = i8_1(post, POST_FOOT_GEOMS)
+    torso_body, dt_s, max_tilt_rad = c.torso_body, c.dt_s, c.max_tilt_rad
     p = xipos[torso_body]
-    distance_after_m = ((p[0] - slope_x0_m) * slope_cos + p[1] * 0.0) + p[2] * slope_sin
+    distance_after_m = ((p[0] - c.slope_x0_m) * c.slope_cos + p[1] * 0.0) + p[2] * c.slope_sin
     status = STEP_OK
     for k in range(PHYSICS_WARNING_IDS.shape[0]):
         count = warning_number[PHYSICS_WARNING_IDS[k]]
@@ -445,29 +455,29 @@ def post_step_kernel(
     height = xipos[torso_body, 2] - gk.height_m(gait.gp, xipos[torso_body, 0])
     torso_touch = touching_kernel(geom1, geom2, b1_1(post, POST_IS_TORSO), is_ground)
     fell = (
-        height < min_body_height_m
+        height < c.min_body_height_m
         or abs(roll) > max_tilt_rad
         or abs(pitch_err) > max_tilt_rad
         or torso_touch
     )
     if fell:
         status |= STEP_FELL
-    elif distance_after_m >= success_distance_m:
+    elif distance_after_m >= c.success_distance_m:
         status |= STEP_SUCCESS
     raw = raw_terms_kernel(
         distance_before_m, distance_after_m, pitch_err, roll, mu_eff, slip, normal, stance,
-        stance_plan, fell, wrench, mu, f8_1(post, POST_REWARD_PARAMS), dt_s,
+        stance_plan, fell, wrench, c.mu, f8_1(post, POST_REWARD_PARAMS), dt_s,
     )
     weights = f8_1(post, POST_WEIGHTS)
     terms = f8_1(post, POST_TERMS)
     for k in range(raw.shape[0]):
         terms[k] = weights[k] * raw[k]
     stance_out = b1_1(post, POST_STANCE)
-    phase_rad = 2.0 * math.pi * ((time_s / cycle_period_s) % 1.0)
+    phase_rad = 2.0 * math.pi * ((time_s / c.cycle_period_s) % 1.0)
     obs = observation_kernel(
-        xmat, torso_body, f8_1(post, POST_SENSORDATA), gyro_adr, linvel_adr, qpos, qvel,
+        xmat, torso_body, f8_1(post, POST_SENSORDATA), c.gyro_adr, c.linvel_adr, qpos, qvel,
         i4_1(post, POST_LEG_QPOS_ADR), i4_1(post, POST_LEG_DOF_ADR), phase_rad, in_contact,
-        f4_1(post, POST_PREV_ACTION), slope_rad, f8_1(post, POST_OBS_LOW),
+        f4_1(post, POST_PREV_ACTION), c.slope_rad, f8_1(post, POST_OBS_LOW),
         f8_1(post, POST_OBS_HIGH),
     )
     for leg in range(n_legs):
@@ -495,45 +505,54 @@ def native_step_kernel(
     action: np.ndarray,
     time_s: float,
     distance_before_m: float,
-    nstep: int,
-    n_thrust: int,
-    edf_mode: bool,
-    sagittal: bool,
-    force_limit_N: float,
-    moment_limit_Nm: float,
-    max_thrust_per_edf_N: float,
-    residual_limit_rad: float,
-    slope_x0_m: float,
-    slope_cos: float,
-    slope_sin: float,
-    cycle_period_s: float,
-    mu: float,
-    dt_s: float,
-    min_body_height_m: float,
-    max_tilt_rad: float,
-    success_distance_m: float,
-    torso_body: int,
-    gyro_adr: int,
-    linvel_adr: int,
-    slope_rad: float,
+    c: np.void,
 ) -> tuple[int, tuple[int, float, np.ndarray, float]]:
-    """A whole step in one call: :func:`pre_step_kernel`, ``nstep`` MuJoCo steps through the C
-    library (:mod:`wair_gym._mjnative`; ``layout`` is its layout vector) and
-    :func:`post_step_kernel` at ``time_s + dt_s``; the arguments after ``nstep`` are those of
-    the two kernels, in their order. Returns (thrust status, the post-step outputs); after a
-    non-finite action nothing is stepped and the outputs are empty."""
-    status = pre_step_kernel(
-        pre, action, time_s, native_contact_geoms(layout), n_thrust, edf_mode, sagittal,
-        force_limit_N, moment_limit_Nm, max_thrust_per_edf_N, residual_limit_rad,
-    )
+    """A whole step in one call: :func:`pre_step_kernel`, ``c.frame_skip`` MuJoCo steps through
+    the C library (:mod:`wair_gym._mjnative`; ``layout`` is its layout vector) and
+    :func:`post_step_kernel` at ``time_s + c.dt_s``. Returns (thrust status, the post-step
+    outputs); after a non-finite action nothing is stepped and the outputs are empty."""
+    status = pre_step_kernel(pre, action, time_s, native_contact_geoms(layout), c)
     if status == THRUST_NOT_FINITE:
         return status, (STEP_OK, 0.0, np.zeros(0, dtype=np.float32), distance_before_m)
-    native_mj_step(layout, nstep)
+    native_mj_step(layout, c.frame_skip)
     _, geom1, geom2, efc_address, dim, frame, pos = native_contacts(layout)
     warnings = native_warning_numbers(layout, N_WARNINGS)
     return status, post_step_kernel(
         post, warnings, geom1, geom2, efc_address, dim, frame, pos, native_efc_force(layout),
-        time_s + dt_s, distance_before_m, slope_x0_m, slope_cos, slope_sin, cycle_period_s, mu,
-        dt_s, min_body_height_m, max_tilt_rad, success_distance_m, torso_body, gyro_adr,
-        linvel_adr, slope_rad,
+        time_s + c.dt_s, distance_before_m, c,
     )
+
+
+@kernel
+def batch_step_kernel(
+    pre: np.ndarray,
+    post: np.ndarray,
+    layout: np.ndarray,
+    action: np.ndarray,
+    time_s: np.ndarray,
+    distance_m: np.ndarray,
+    constants: np.ndarray,
+    active: np.ndarray,
+    lo: int,
+    hi: int,
+    thrust_status: np.ndarray,
+    status: np.ndarray,
+    slip_m: np.ndarray,
+    obs: np.ndarray,
+    distance_after_m: np.ndarray,
+) -> None:
+    """:func:`native_step_kernel` for the active robots among rows ``lo`` to ``hi - 1`` of a
+    batch: the inputs are stacked per robot (view tables (N, rows, ROW_SIZE), layout vectors
+    (N, LAYOUT_SIZE), actions (N, n), times, distances, :data:`STEP_CONSTANTS` records), the
+    outputs are written into their rows (status codes, stance slip, observation, distance). The
+    kernel holds no lock, so threads can step disjoint row ranges of one batch at once."""
+    for i in range(lo, hi):
+        if not active[i]:
+            continue
+        ts, out = native_step_kernel(
+            pre[i], post[i], layout[i], action[i], time_s[i], distance_m[i], constants[i]
+        )
+        thrust_status[i] = ts
+        status[i], slip_m[i], o, distance_after_m[i] = out
+        if o.shape[0] == obs.shape[1]:
+            obs[i, :] = o

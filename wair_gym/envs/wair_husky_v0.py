@@ -15,23 +15,22 @@ from gymnasium import spaces
 from wair_gym._mjnative import step_layout
 from wair_gym._validation import check_choice, check_range, dataclass_from_mapping
 from wair_gym.control.trot import TrotController
+from wair_gym.envs.batch import StepBatch, layout_placeholder
 from wair_gym.envs.contacts import FootContacts, FootContactSensor
 from wair_gym.envs.rewards import REWARD_TERMS, RewardParams, RewardWeights
 from wair_gym.envs.step_kernels import (
     PHYSICS_WARNING_IDS,
     PHYSICS_WARNINGS,
     STEP_BAD_CONDIM,
+    STEP_CONSTANTS,
     STEP_FELL,
     STEP_PHYSICS_ERROR,
     STEP_SUCCESS,
     THRUST_NOT_FINITE,
     THRUST_SATURATED,
     body_rpy_kernel,
-    native_step_kernel,
     observation_kernel,
-    post_step_kernel,
     post_step_views,
-    pre_step_kernel,
     pre_step_views,
 )
 from wair_gym.gait import TrotConfig, TrotGait
@@ -40,9 +39,6 @@ from wair_gym.model.names import ModelIndex
 from wair_gym.model.thrusters import ThrustAllocator, applied_wrench
 from wair_gym.params import HuskyParams
 from wair_gym.terrain import RampConfig
-
-_N_PRE_CONSTANTS = 8
-"""Physics steps and pre_step_kernel's constants: the first entries of ``_step_constants``."""
 
 ACTION_MODES: tuple[str, ...] = ("wrench", "edf")
 LEG_MODES: tuple[str, ...] = ("trot", "trot_residual")
@@ -328,14 +324,21 @@ class WairHuskyEnv(gym.Env):
         self._warnings_seen = np.zeros(len(PHYSICS_WARNINGS), dtype=np.int64)
         n_legs = len(self.index.foot_geoms)
         # What the post-step kernel writes (FootContacts' fields, stance feet, reward terms).
-        self._contacts = FootContacts(
-            np.zeros(n_legs, dtype=bool), np.zeros(n_legs), np.zeros((n_legs, 3)),
-            np.zeros(n_legs), np.zeros(n_legs), np.zeros((n_legs, 3)),
-        )
+        self._in_contact = np.zeros(n_legs, dtype=bool)
+        self._normal_force_N = np.zeros(n_legs)
+        self._tangential_force_N = np.zeros((n_legs, 3))
+        self._mu_eff = np.zeros(n_legs)
+        self._slip_speed_mps = np.zeros(n_legs)
+        self._grf_N = np.zeros((n_legs, 3))
         self._stance = np.zeros(n_legs, dtype=bool)
         self._terms = np.zeros(len(REWARD_TERMS))
+        self._constants = np.zeros((), dtype=STEP_CONSTANTS)
+        self._native = step_layout() is not None
+        self._layout = layout_placeholder()
         self._reset_state()
         self._bind_views()
+        # The step's arrays become row 0 of a batch of one (a vector env re-attaches its robots).
+        StepBatch(1).attach(self, 0)
 
     @property
     def weights(self) -> RewardWeights:
@@ -356,6 +359,14 @@ class WairHuskyEnv(gym.Env):
     def reward_params(self, value: RewardParams) -> None:
         self._reward_params = value
         self._store_vector("_reward_params_vec", value.as_array())
+
+    @property
+    def _contacts(self) -> FootContacts:
+        """The foot contacts of the last step (views of the arrays the step writes)."""
+        return FootContacts(
+            self._in_contact, self._normal_force_N, self._tangential_force_N, self._mu_eff,
+            self._slip_speed_mps, self._grf_N,
+        )
 
     def _store_vector(self, name: str, values: np.ndarray) -> None:
         """Set the array attribute ``name``; once it exists, in place (the step's view table
@@ -437,9 +448,11 @@ class WairHuskyEnv(gym.Env):
             self._reward_params_vec, self._weights_vec, self._warnings_seen, self._prev_action,
             self._applied_wrench, *self._contacts, self._stance, self._terms,
         )
-        self._pre_table, self._post_table = self._pre_views.table, self._post_views.table
-        layout = step_layout()
-        self._native = layout.vector(m, d) if layout is not None else None
+        self._store_vector("_pre_table", self._pre_views.table)
+        self._store_vector("_post_table", self._post_views.table)
+        layout = step_layout() if self._native else None
+        if layout is not None:
+            self._layout[:] = layout.vector(m, d)
         self._torso_xfrc = d.xfrc_applied[idx.torso_body, :3]
         self._torso_xipos = d.xipos[idx.torso_body]
         tangent = self.ramp.slope_tangent
@@ -572,27 +585,13 @@ class WairHuskyEnv(gym.Env):
         # Nothing between the last step (or reset) and here recomputes the kinematics, so the
         # distance measured then is the distance now (and the progress terms add up exactly).
         # The thrust wrench applied in the current state was read then too (the trot's input).
-        if self._native is not None:
-            thrust_status, out = native_step_kernel(
-                self._pre_table, self._post_table, self._native, a, self._time_s,
-                self._distance_now_m, *self._step_constants,
-            )
-            if thrust_status == THRUST_NOT_FINITE:
-                raise ValueError(f"action must be finite, got {a.tolist()}")
-        else:
-            d, consts = self.data, self._step_constants
-            thrust_status = pre_step_kernel(
-                self._pre_table, a, self._time_s, d.contact.geom, *consts[1:_N_PRE_CONSTANTS]
-            )
-            if thrust_status == THRUST_NOT_FINITE:
-                raise ValueError(f"action must be finite, got {a.tolist()}")
-            mujoco.mj_step(self.model, d, nstep=self.frame_skip)
-            con = d.contact
-            out = post_step_kernel(
-                self._post_table, d.warning.number, con.geom1, con.geom2, con.efc_address,
-                con.dim, con.frame, con.pos, d.efc_force, self._time_s + self.dt,
-                self._distance_now_m, *consts[_N_PRE_CONSTANTS:],
-            )
+        b, i = self._batch, self._row
+        b.action[i], b.time_s[i], b.distance_m[i], b.active[i] = a, self._time_s, self._distance_now_m, True
+        b.run(i, i + 1)
+        thrust_status = int(b.thrust_status[i])
+        if thrust_status == THRUST_NOT_FINITE:
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        out = (int(b.status[i]), float(b.slip_m[i]), b.obs[i].copy(), float(b.distance_after_m[i]))
         self._time_s += self.dt
         saturated = thrust_status == THRUST_SATURATED
         status, slip_m, obs, self._distance_now_m = out
@@ -616,15 +615,25 @@ class WairHuskyEnv(gym.Env):
         return obs, reward, bool(fell or success), False, info
 
     def _bind_step_constants(self) -> None:
-        """The step kernels' arguments that stay fixed over an episode, in their order (see
-        native_step_kernel: physics steps, then pre_step_kernel's, then post_step_kernel's)."""
-        self._step_constants = (
-            self.frame_skip, self._n_thrust, self._edf_mode, self._sagittal, self.force_limit_N,
-            self.moment_limit_Nm, self._max_thrust_per_edf_N, self.residual_limit_rad,
-            *self._slope_frame, self._cycle_period_s, self._mu, self.dt, self.min_body_height_m,
-            self.max_tilt_rad, self.success_distance_m, self._torso_body, self._gyro_adr,
-            self._linvel_adr, self._slope_rad,
-        )
+        """The step's constants of this episode (``STEP_CONSTANTS``, by name)."""
+        c = self._constants
+        x0, cos_a, sin_a = self._slope_frame
+        values = {
+            "frame_skip": self.frame_skip, "n_thrust": self._n_thrust,
+            "edf_mode": self._edf_mode, "sagittal": self._sagittal,
+            "force_limit_N": self.force_limit_N, "moment_limit_Nm": self.moment_limit_Nm,
+            "max_thrust_per_edf_N": self._max_thrust_per_edf_N,
+            "residual_limit_rad": self.residual_limit_rad, "slope_x0_m": x0,
+            "slope_cos": cos_a, "slope_sin": sin_a, "slope_rad": self._slope_rad,
+            "cycle_period_s": self._cycle_period_s, "mu": self._mu, "dt_s": self.dt,
+            "min_body_height_m": self.min_body_height_m, "max_tilt_rad": self.max_tilt_rad,
+            "success_distance_m": self.success_distance_m, "torso_body": self._torso_body,
+            "gyro_adr": self._gyro_adr, "linvel_adr": self._linvel_adr,
+        }
+        if set(values) != set(STEP_CONSTANTS.names):
+            raise AssertionError(f"step constants {sorted(set(values) ^ set(STEP_CONSTANTS.names))}")
+        for name, value in values.items():
+            c[name] = value
 
     def _push(self) -> None:
         """Domain randomisation's pushes: maybe start one, and apply the current one (or none)
@@ -708,11 +717,10 @@ class WairHuskyEnv(gym.Env):
         state["_renderer"] = None
         state["_viewer"] = None
         # Views into this MjData; the unpickled env binds its own.
-        for key in ("_pre_views", "_post_views", "_pre_table", "_post_table", "_native",
-                    "_torso_xfrc", "_torso_xipos"):
+        for key in ("_pre_views", "_post_views", "_torso_xfrc", "_torso_xipos", "_batch"):
             state.pop(key, None)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._bind_views()
+        StepBatch(1).attach(self, 0)  # binds the views

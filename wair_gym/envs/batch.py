@@ -1,0 +1,150 @@
+"""The step of N robots at once: their kernel inputs and outputs stacked, one compiled call.
+
+A :class:`StepBatch` holds, for N robots (:class:`~wair_gym.envs.wair_husky_v0.WairHuskyEnv`
+instances, each with its own MuJoCo model and data), every array the step kernels read or write
+as one array with a leading robot axis. Each robot's own arrays (``ROW_ARRAYS``: its view tables,
+step constants, previous action, applied thrust, contacts, stance feet, reward terms) are rows of
+those, so the robot and the batch see the same memory. The single environment is a batch of one;
+the vector environment (:mod:`wair_gym.envs.vector`) is a batch of N whose rows are stepped by
+threads in disjoint ranges (the kernels hold no lock). There is one step, for both.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+
+from wair_gym._mjnative import LAYOUT_SIZE
+from wair_gym.envs.step_kernels import (
+    THRUST_NOT_FINITE,
+    batch_step_kernel,
+    post_step_kernel,
+    pre_step_kernel,
+)
+
+if TYPE_CHECKING:
+    from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+
+ROW_ARRAYS: tuple[str, ...] = (
+    "_pre_table",
+    "_post_table",
+    "_layout",
+    "_constants",
+    "_prev_action",
+    "_applied_wrench",
+    "_warnings_seen",
+    "_in_contact",
+    "_normal_force_N",
+    "_tangential_force_N",
+    "_mu_eff",
+    "_slip_speed_mps",
+    "_grf_N",
+    "_stance",
+    "_terms",
+)
+"""The robot attributes that are rows of the batch (declared once: the batch allocates, copies
+and re-points exactly these)."""
+
+
+class StepBatch:
+    """Kernel inputs and outputs of ``n`` robots (see the module).
+
+    Rows are filled by :meth:`attach`, each robot once; the first robot attached fixes the shapes.
+    Per step the caller writes ``action``, ``time_s``, ``distance_m`` and ``active`` for the
+    rows it steps and calls :meth:`run`; the outputs are then in ``thrust_status``, ``status``,
+    ``slip_m``, ``obs`` (for steps without a physics error) and ``distance_after_m``.
+    """
+
+    def __init__(self, n: int) -> None:
+        if not isinstance(n, int | np.integer) or n < 1:
+            raise ValueError(f"a step batch needs at least one robot, got n={n!r}")
+        self.n = int(n)
+        self.robots: list[WairHuskyEnv | None] = [None] * self.n
+        self.arrays: dict[str, np.ndarray] = {}
+        self.native = True
+
+    def attach(self, robot: WairHuskyEnv, row: int) -> None:
+        """Make ``robot``'s ``ROW_ARRAYS`` row ``row`` of this batch (their values copied) and
+        rebind its view tables to the new memory."""
+        if self.robots[row] is not None:
+            raise ValueError(f"row {row} of the step batch is taken")
+        if not self.arrays:
+            self._allocate(robot)
+        for name in ROW_ARRAYS:
+            own, stacked = getattr(robot, name), self.arrays[name]
+            if own.shape != stacked.shape[1:] or own.dtype != stacked.dtype:
+                raise ValueError(
+                    f"{name} of robot {row} has shape {own.shape} and dtype {own.dtype}; the "
+                    f"batch holds {stacked.shape[1:]} {stacked.dtype} (every robot must be the "
+                    "same kind of environment)"
+                )
+            stacked[row] = own
+            setattr(robot, name, stacked[row, ...])
+        self.robots[row] = robot
+        robot._batch, robot._row = self, row
+        robot._bind_views()
+        self.native = all(r is None or r._native for r in self.robots)
+
+    def _allocate(self, robot: WairHuskyEnv) -> None:
+        n = self.n
+        for name in ROW_ARRAYS:
+            own = getattr(robot, name)
+            self.arrays[name] = np.zeros((n, *own.shape), dtype=own.dtype)
+        n_act = robot.action_space.shape[0]
+        self.action = np.zeros((n, n_act))
+        self.time_s = np.zeros(n)
+        self.distance_m = np.zeros(n)
+        self.active = np.zeros(n, dtype=np.bool_)
+        self.thrust_status = np.zeros(n, dtype=np.int64)
+        self.status = np.zeros(n, dtype=np.int64)
+        self.slip_m = np.zeros(n)
+        self.obs = np.zeros((n, robot.observation_space.shape[0]), dtype=np.float32)
+        self.distance_after_m = np.zeros(n)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """The stacked array of one of ``ROW_ARRAYS``."""
+        return self.arrays[name]
+
+    def run(self, lo: int, hi: int) -> None:
+        """Step the active robots among rows ``lo`` to ``hi - 1``."""
+        a = self.arrays
+        if self.native:
+            batch_step_kernel(
+                a["_pre_table"], a["_post_table"], a["_layout"], self.action, self.time_s,
+                self.distance_m, a["_constants"], self.active, lo, hi, self.thrust_status,
+                self.status, self.slip_m, self.obs, self.distance_after_m,
+            )
+            return
+        for i in range(lo, hi):
+            if self.active[i]:
+                self._run_bindings(i)
+
+    def _run_bindings(self, i: int) -> None:
+        """Row ``i`` through the bindings: the pre-step kernel, ``mujoco.mj_step``, the
+        post-step kernel (where the native step is unavailable; the same results)."""
+        robot = self.robots[i]
+        assert robot is not None
+        a, d = self.arrays, robot.data
+        c = a["_constants"][i]
+        self.thrust_status[i] = status = pre_step_kernel(
+            a["_pre_table"][i], self.action[i], self.time_s[i], d.contact.geom, c
+        )
+        if status == THRUST_NOT_FINITE:  # nothing was written, nothing is stepped
+            return
+        mujoco.mj_step(robot.model, d, nstep=int(c["frame_skip"]))
+        con = d.contact
+        step_status, self.slip_m[i], obs, self.distance_after_m[i] = post_step_kernel(
+            a["_post_table"][i], d.warning.number, con.geom1, con.geom2, con.efc_address,
+            con.dim, con.frame, con.pos, d.efc_force, self.time_s[i] + c["dt_s"],
+            self.distance_m[i], c,
+        )
+        self.status[i] = step_status
+        if obs.shape[0] == self.obs.shape[1]:
+            self.obs[i] = obs
+
+
+def layout_placeholder() -> np.ndarray:
+    """The layout vector of a robot that steps through the bindings (never read)."""
+    return np.zeros(LAYOUT_SIZE, dtype=np.int64)
