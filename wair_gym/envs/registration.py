@@ -31,6 +31,7 @@ def register_envs() -> None:
         gym.register(
             id=env_id,
             entry_point="wair_gym.envs.wair_husky_v0:WairHuskyEnv",
+            vector_entry_point="wair_gym.envs.vector:WairHuskyVectorEnv",
             max_episode_steps=MAX_EPISODE_STEPS,
             kwargs=dict(kwargs),
         )

@@ -591,28 +591,36 @@ class WairHuskyEnv(gym.Env):
         thrust_status = int(b.thrust_status[i])
         if thrust_status == THRUST_NOT_FINITE:
             raise ValueError(f"action must be finite, got {a.tolist()}")
-        out = (int(b.status[i]), float(b.slip_m[i]), b.obs[i].copy(), float(b.distance_after_m[i]))
-        self._time_s += self.dt
+        out = (int(b.status[i]), float(b.slip_m[i]), b.obs[i], float(b.distance_after_m[i]))
+        status = self._advance(*out)
         saturated = thrust_status == THRUST_SATURATED
-        status, slip_m, obs, self._distance_now_m = out
         if status & STEP_PHYSICS_ERROR:
             # The state is not trustworthy; report it and keep the last finite observation.
             terms = dict.fromkeys(REWARD_TERMS, 0.0)
             info = self._info(np.zeros(6), saturated, True, False, False, terms)
             return self._last_obs.copy(), 0.0, True, False, info
-        if status & STEP_BAD_CONDIM:
-            raise ValueError("foot contacts must have condim 3")
-
-        self._foot_slip_m += slip_m
         fell = bool(status & STEP_FELL)
         success = bool(status & STEP_SUCCESS)
         terms = dict(zip(REWARD_TERMS, self._terms.tolist(), strict=True))
         reward = float(sum(terms.values()))
-        self._last_obs = obs
         info = self._info(self._applied_wrench.copy(), saturated, False, success, fell, terms)
         if self.render_mode == "human":
             self.render()
-        return obs, reward, bool(fell or success), False, info
+        return self._last_obs, reward, bool(fell or success), False, info
+
+    def _advance(self, status: int, slip_m: float, obs: np.ndarray, distance_m: float) -> int:
+        """Take in the step kernel's outputs (status bits, stance slip, observation, distance
+        after the step): the clock, the distance, the cumulative slip and the last observation
+        (kept as it was after a physics error). Returns the status."""
+        self._time_s += self.dt
+        self._distance_now_m = distance_m
+        if status & STEP_PHYSICS_ERROR:
+            return status
+        if status & STEP_BAD_CONDIM:
+            raise ValueError("foot contacts must have condim 3")
+        self._foot_slip_m += slip_m
+        self._last_obs = obs.copy()
+        return status
 
     def _bind_step_constants(self) -> None:
         """The step's constants of this episode (``STEP_CONSTANTS``, by name)."""
