@@ -66,8 +66,8 @@ def test_native_mj_step_is_mujocos_step() -> None:
 )
 def test_native_and_bindings_paths_give_identical_rollouts(kwargs: dict) -> None:
     fast, slow = WairHuskyEnv(**kwargs), WairHuskyEnv(**kwargs)
-    assert fast._native is not None
-    slow._native = None  # the path taken where the native step is unavailable
+    assert fast._batch.native
+    slow._batch.native = False  # the path taken where the native step is unavailable
     rng = np.random.default_rng(0)
     obs_f, _ = fast.reset(seed=3)
     obs_s, _ = slow.reset(seed=3)
@@ -93,7 +93,7 @@ def test_a_non_finite_action_changes_nothing_on_either_path() -> None:
     for use_native in (True, False):
         env = WairHuskyEnv(slope_deg=10.0)
         if not use_native:
-            env._native = None
+            env._batch.native = False
         env.reset(seed=0)
         before = env.data.qpos.copy(), env.data.ctrl.copy(), env.time_s
         with pytest.raises(ValueError, match="finite"):
@@ -106,7 +106,7 @@ def test_a_non_finite_action_changes_nothing_on_either_path() -> None:
 def test_the_switch_turns_the_native_step_off() -> None:
     code = (
         "import wair_gym._mjnative as n, wair_gym.envs.wair_husky_v0 as w;"
-        "print(n.step_layout() is None, w.WairHuskyEnv()._native is None)"
+        "print(n.step_layout() is None, not w.WairHuskyEnv()._batch.native)"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], env={**os.environ, native.ENV_SWITCH: "0"},

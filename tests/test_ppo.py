@@ -90,6 +90,7 @@ def tiny_config(run_dir: Path, experts: Path, total_timesteps: int = 2 * ROLLOUT
         bc=BCConfig(epochs=5, batch_size=128, learning_rate=3e-3, eval_episodes=1),
         ppo=PPOConfig(
             total_timesteps=total_timesteps,
+            n_envs=1,
             n_steps=ROLLOUT,
             batch_size=64,
             n_epochs=2,

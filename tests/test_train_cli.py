@@ -25,7 +25,7 @@ from wair_gym.training.pendulum_expert import PENDULUM_ID, record_pendulum_datas
 
 TINY = [
     "--env", PENDULUM_ID, "--seed", "3", "--bc-epochs", "3", "--bc-eval-episodes", "1",
-    "--ppo-timesteps", "128", "--ppo-n-steps", "64", "--ppo-batch-size", "32",
+    "--ppo-timesteps", "128", "--ppo-n-envs", "1", "--ppo-n-steps", "64", "--ppo-batch-size", "32",
     "--ppo-n-epochs", "1", "--ppo-net-arch", "16", "16", "--ppo-checkpoint-every-steps", "64",
     "--ppo-eval-every-steps", "0", "--ppo-eval-episodes", "1", "--ppo-progress-every-steps", "64",
 ]
@@ -71,14 +71,14 @@ def test_console_script_is_declared() -> None:
         (["--bc-val-fraction", "1.5"], "--bc-val-fraction must be in (0, 0.9], got 1.5"),
         (["--bc-learning-rate", "0"], "--bc-learning-rate must be in (0, 1]"),
         (["--bc-loss", "huber"], "--bc-loss must be one of 'nll', 'mse'; got 'huber'"),
-        (["--ppo-vec-env", "threads"], "--ppo-vec-env must be one of 'dummy', 'subproc'"),
+        (["--ppo-vec-env", "threads"], "--ppo-vec-env must be one of 'batched', 'dummy', 'subproc'"),
         (["--ppo-net-arch", "64", "0"], "--ppo-net-arch[1] must be an integer in [1, 4096], got 0"),
         (["--ppo-n-envs", "0"], "--ppo-n-envs must be an integer in [1, 512], got 0"),
         (["--ppo-gamma", "1.2"], "--ppo-gamma must be in [0, 1], got 1.2"),
         (["--seed", "-1"], "--seed must be an integer in [0, 2147483647], got -1"),
         (["--env-kwargs", "{slope"], "--env-kwargs must be a JSON object"),
         (["--env-kwargs", "[1, 2]"], "--env-kwargs must be a mapping"),
-        (["--ppo-n-steps", "64", "--ppo-batch-size", "512"],
+        (["--ppo-n-envs", "1", "--ppo-n-steps", "64", "--ppo-batch-size", "512"],
          "ppo.batch_size must be in [2, ppo.n_steps * ppo.n_envs = 64], got 512"),
         (["--bc-epochs", "many"], "argument --bc-epochs: invalid int value: 'many'"),
     ],

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, ClassVar
@@ -130,7 +131,7 @@ class WairHuskyVectorEnv(VectorEnv):
         self.num_threads = min(self.num_envs, num_threads or available_cores())
         n = self.num_envs
         bounds = np.linspace(0, n, self.num_threads + 1).round().astype(int)
-        self._ranges = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        self._ranges = [(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
         self._pool: ThreadPoolExecutor | None = None
         self._elapsed = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=np.bool_)
@@ -225,7 +226,7 @@ class WairHuskyVectorEnv(VectorEnv):
         ended = terminated | truncated
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             for i in np.flatnonzero(ended):
-                final = {"final_obs": self._obs[i].copy(), "final_info": _row(infos, int(i))}
+                final = {"final_obs": self._obs[i].copy(), "final_info": info_row(infos, int(i))}
                 infos = self._add_info(infos, final, int(i))
             for i in np.flatnonzero(ended):
                 self._reset_robot(int(i), infos)
@@ -324,16 +325,17 @@ def _write_row(infos: dict[str, Any], i: int, info: dict[str, Any]) -> None:
             infos[key][i] = value
 
 
-def _row(infos: dict[str, Any], i: int) -> dict[str, Any]:
-    """Robot ``i``'s info out of stacked infos (the single env's types)."""
+def info_row(infos: dict[str, Any], i: int) -> dict[str, Any]:
+    """Env ``i``'s entries of Gymnasium's stacked infos (those its masks mark), with the single
+    env's types (Python scalars, array copies)."""
     out: dict[str, Any] = {}
     for key, value in infos.items():
         if key.startswith("_") or key in ("final_obs", "final_info"):
             continue
+        mask = infos.get(f"_{key}")
         if isinstance(value, dict):
-            out[key] = _row(value, i)
-        elif isinstance(value[i], np.ndarray):
-            out[key] = value[i].copy()
-        else:
-            out[key] = value[i].item()
+            out[key] = info_row(value, i)
+        elif mask is None or mask[i]:
+            v = value[i]
+            out[key] = v.copy() if isinstance(v, np.ndarray) else (v.item() if hasattr(v, "item") else v)
     return out

@@ -28,7 +28,7 @@ Rule = Callable[[str, Any], Any]
 whose message starts with ``name``."""
 
 LOSSES: tuple[str, ...] = ("nll", "mse")
-VEC_ENV_KINDS: tuple[str, ...] = ("dummy", "subproc")
+VEC_ENV_KINDS: tuple[str, ...] = ("batched", "dummy", "subproc")
 ACTIVATIONS: tuple[str, ...] = ("tanh", "relu")
 DEVICES: tuple[str, ...] = ("cpu", "cuda", "auto")
 
@@ -177,13 +177,16 @@ class PPOConfig:
 
     total_timesteps: int = 200_000
     """Environment steps of PPO, summed over all envs (0 = behaviour cloning only)."""
-    n_envs: int = 1
-    """Parallel environments."""
-    n_steps: int = 1024
-    """Steps per env in every rollout."""
-    batch_size: int = 64
-    """PPO minibatch size (at most n_steps * n_envs)."""
-    n_epochs: int = 10
+    n_envs: int = 32
+    """Parallel environments (robots of the batched vector env). 32 is where the batched env's
+    throughput levels off on 2 cores (``benchmarks/bench_vec.py``)."""
+    n_steps: int = 64
+    """Steps per env in every rollout (rollouts of n_steps * n_envs = 2048 steps)."""
+    batch_size: int = 512
+    """PPO minibatch size (at most n_steps * n_envs). Small minibatches of a small MLP cost
+    their per-call overhead, not their arithmetic: 512 updates about 8x faster per sample than
+    64 (``benchmarks/bench_vec.py``)."""
+    n_epochs: int = 5
     """Optimisation passes over every rollout."""
     learning_rate: float = 3e-4
     """Adam learning rate of PPO."""
@@ -211,10 +214,11 @@ class PPOConfig:
     """Episodes per evaluation, and for the final policy's evaluation (0 = skip the final one)."""
     progress_every_steps: int = 5_000
     """Log a progress line this often, env steps (0 = silent)."""
-    vec_env: str = "dummy"
-    """'dummy' (envs in this process) or 'subproc' (one process per env). An env step is a
-    fraction of a millisecond, less than a lock-step exchange with worker processes costs on
-    small machines, so 'dummy' is usually the faster (``benchmarks/bench_env.py`` measures it)."""
+    vec_env: str = "batched"
+    """'batched' (the env's native vector env: every robot in one compiled call, threads over
+    the cores; SB3's DummyVecEnv for envs without one), 'dummy' (SB3's DummyVecEnv) or 'subproc'
+    (one process per env; a lock-step exchange with a worker costs more than a whole env step
+    on small machines). ``benchmarks/bench_vec.py`` measures them."""
     device: str = "cpu"
     """Torch device: 'cpu', 'cuda' or 'auto' (small MLPs are fastest on the CPU)."""
 

@@ -17,9 +17,16 @@ import numpy as np
 from gymnasium.wrappers import RescaleAction
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.running_mean_std import RunningMeanStd
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import (
+    DummyVecEnv,
+    SubprocVecEnv,
+    VecEnv,
+    VecMonitor,
+    VecNormalize,
+)
 
 from wair_gym._validation import check_choice
+from wair_gym.training.vec_adapter import GymVectorAdapter
 
 # VecNormalize's default clip: a feature beyond 10 std of the dataset is far off the data anyway.
 OBS_CLIP = 10.0
@@ -67,11 +74,30 @@ def _env_factory(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
     return make_env(env_id, env_kwargs)
 
 
+def has_vector_entry_point(env_id: str) -> bool:
+    """Whether ``env_id`` is registered with a native vector environment."""
+    import wair_gym  # noqa: F401  (registers the WairHusky ids)
+
+    spec = gym.registry.get(env_id)
+    return spec is not None and spec.vector_entry_point is not None
+
+
 def make_vec_env(
-    env_id: str, env_kwargs: dict[str, Any] | None, n_envs: int, kind: str = "dummy"
+    env_id: str, env_kwargs: dict[str, Any] | None, n_envs: int, kind: str = "batched"
 ) -> VecEnv:
-    """``n_envs`` copies of :func:`make_env` in a DummyVecEnv or SubprocVecEnv."""
-    check_choice("vec_env", kind, ("dummy", "subproc"))
+    """``n_envs`` environments for SB3: ``"batched"``, the id's native vector env
+    (:class:`~wair_gym.training.vec_adapter.GymVectorAdapter` under SB3's ``VecMonitor``; a
+    DummyVecEnv for ids without one), or copies of :func:`make_env` in a DummyVecEnv or
+    SubprocVecEnv."""
+    check_choice("vec_env", kind, ("batched", "dummy", "subproc"))
+    if kind == "batched" and has_vector_entry_point(env_id):
+        raw = make_raw_env(env_id, env_kwargs)  # the single env's checks and error messages
+        raw.close()
+        venv = gym.make_vec(
+            env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
+            autoreset_mode="SameStep", **dict(env_kwargs or {}),
+        )
+        return VecMonitor(GymVectorAdapter(venv))
     # A partial of a module-level function pickles, which SubprocVecEnv needs.
     fns: list[Callable[[], gym.Env]] = [
         functools.partial(_env_factory, env_id, dict(env_kwargs or {})) for _ in range(n_envs)

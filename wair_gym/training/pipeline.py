@@ -203,7 +203,8 @@ def _train(config: TrainConfig, extra_callbacks: Sequence[BaseCallback]) -> Trai
             )
             model = build_ppo(normalizer, cfg, config.seed)
         eval_venv = frozen_normalizer(
-            make_vec_env(config.env_id, config.env_kwargs, 1, "dummy"), normalizer.obs_rms, cfg.gamma
+            make_vec_env(config.env_id, config.env_kwargs, max(cfg.eval_episodes, 1), cfg.vec_env),
+            normalizer.obs_rms, cfg.gamma,
         )
         eval_venv.seed(config.seed + _EVAL_SEED_OFFSET)
         model.set_logger(logger)
