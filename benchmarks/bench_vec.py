@@ -6,7 +6,7 @@ Prints, as steps per second and as ratios to the single env measured in the same
 * bare ``mj_step`` replaying the single env's own episodes (the same physics, contacts
   included; no controller, rewards or observation): the single env's ratio to it (target >= 0.8);
 * the native vector env (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``)
-  at N = 1, 2, 8, 32, 128 robots, zero and random actions (target: N >= 8 at least 1.7x);
+  at N = 1, 2, 8, 32, 64, 128 robots, zero and random actions (target: N >= 8 at least 1.7x);
   at N = 32 also stepping through the bindings instead of MuJoCo's C step from compiled code,
   which is what the native step's private-attribute access buys;
 * PPO training throughput with ``wair-train``'s defaults (the batched env, checkpoints and the
@@ -40,7 +40,7 @@ import wair_gym  # noqa: F401  (registers the ids)
 
 SLOPE_DEG = 10.0
 """The trot walks episodes out on 10 degrees with zero thrust (on 30 it falls within a second)."""
-VECTOR_SIZES = (1, 2, 8, 32, 128)
+VECTOR_SIZES = (1, 2, 8, 32, 64, 128)
 ACTION_SCALE = 0.3
 """Random actions are uniform in [-0.3, 0.3] (about 5 N of thrust per axis), resampled per step."""
 

@@ -177,10 +177,11 @@ class PPOConfig:
 
     total_timesteps: int = 200_000
     """Environment steps of PPO, summed over all envs (0 = behaviour cloning only)."""
-    n_envs: int = 32
-    """Parallel environments (robots of the batched vector env). 32 is where the batched env's
-    throughput levels off on 2 cores (``benchmarks/bench_vec.py``)."""
-    n_steps: int = 64
+    n_envs: int = 64
+    """Parallel environments (robots of the batched vector env). The batched env's throughput
+    levels off from 32 robots on 2 cores, and PPO's per-step work (policy forward, buffers) is
+    shared by more robots at 64 (``benchmarks/bench_vec.py``)."""
+    n_steps: int = 32
     """Steps per env in every rollout (rollouts of n_steps * n_envs = 2048 steps)."""
     batch_size: int = 512
     """PPO minibatch size (at most n_steps * n_envs). Small minibatches of a small MLP cost
