@@ -287,15 +287,16 @@ def _outputs_from_the_python_api(env: WairHuskyEnv, d_before: float) -> dict:
         com[2] - env.ramp.height_m(float(com[0])) < env.min_body_height_m
         or abs(roll) > env.max_tilt_rad or abs(pitch_err) > env.max_tilt_rad or touch
     )
-    p = env.reward_params
-    raw = {
-        "progress": rw.progress_term(d_before, d_after),
-        "posture": rw.posture_term(pitch_err, roll, dt),
-        "friction_cone": rw.friction_cone_term(c.mu_eff, stance, env._mu, p.cone_margin, dt),
-        "foot_slip": rw.foot_slip_term(c.slip_speed_mps, stance, dt),
-        "normal_force": rw.normal_force_term(c.normal_force_N, plan, p.f_min_N, dt),
-        "thrust_effort": rw.thrust_effort_term(wrench[:3], wrench[3:], p, dt),
-    }
+    q = rw.StepQuantities(
+        distance_before_m=np.array([d_before]), distance_after_m=np.array([d_after]),
+        pitch_error_rad=np.array([pitch_err]), roll_rad=np.array([roll]),
+        mu_eff=c.mu_eff[None], slip_speed_mps=c.slip_speed_mps[None],
+        normal_force_N=c.normal_force_N[None], stance=stance[None], stance_plan=plan[None],
+        fell=np.array([fell]), thrust_wrench=wrench[None], mu=np.array([env._mu]),
+        dt_s=np.array([dt]),
+    )
+    params = rw.ParamColumns(env.reward_params.as_array()[None])
+    raw = {name: float(fn(q, params)[0]) for name, fn in rw.REWARD_FUNCTIONS.items()}
     xmat = d.xmat[idx.torso_body].reshape(3, 3)
     phase = 2 * np.pi * env.gait.phase(t)
     obs = np.concatenate([

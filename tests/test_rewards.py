@@ -1,76 +1,108 @@
-"""Each reward term fires when it should and stays at zero otherwise (pure functions)."""
+"""Each reward term fires when it should and stays at zero otherwise (pure functions over robots)."""
 
 from __future__ import annotations
+
+import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
 
+from wair_gym.envs import rewards as rw
 from wair_gym.envs.rewards import (
+    REWARD_FUNCTIONS,
     REWARD_TERMS,
+    ParamColumns,
     RewardParams,
     RewardWeights,
-    fall_term,
-    foot_slip_term,
-    friction_cone_term,
-    normal_force_term,
-    pairwise_sum,
-    posture_term,
-    progress_term,
-    raw_terms_kernel,
-    thrust_effort_term,
+    StepQuantities,
+    raw_terms,
+    weighted_terms,
 )
 
 DT = 0.02
 BOTH = np.array([True, False, False, True])
 
 
+def quantities(n: int = 1, **values: Any) -> StepQuantities:
+    """Quantities of ``n`` robots: zeros (no contact, no thrust, mu 0.35, dt 0.02), with
+    ``values`` broadcast to every robot."""
+    base: dict[str, Any] = {
+        "distance_before_m": 0.0, "distance_after_m": 0.0, "pitch_error_rad": 0.0, "roll_rad": 0.0,
+        "mu_eff": np.zeros(4), "slip_speed_mps": np.zeros(4), "normal_force_N": np.zeros(4),
+        "stance": np.zeros(4, dtype=bool), "stance_plan": np.zeros(4, dtype=bool), "fell": False,
+        "thrust_wrench": np.zeros(6), "mu": 0.35, "dt_s": DT,
+    }
+    base.update(values)
+    return StepQuantities(**{
+        k: np.broadcast_to(np.asarray(v), (n, *np.shape(v))).copy() for k, v in base.items()
+    })
+
+
+def params(n: int = 1, **values: float) -> ParamColumns:
+    return ParamColumns(np.tile(RewardParams(**values).as_array(), (n, 1)))
+
+
+def term(name: str, p: ParamColumns | None = None, **values: Any) -> float:
+    return float(REWARD_FUNCTIONS[name](quantities(**values), p or params())[0])
+
+
 def test_progress_sign_follows_the_motion() -> None:
-    assert progress_term(0.10, 0.13) == pytest.approx(0.03)
-    assert progress_term(0.10, 0.10) == 0.0
-    assert progress_term(0.10, 0.05) == pytest.approx(-0.05)
+    assert term("progress", distance_before_m=0.10, distance_after_m=0.13) == pytest.approx(0.03)
+    assert term("progress", distance_before_m=0.10, distance_after_m=0.10) == 0.0
+    assert term("progress", distance_before_m=0.10, distance_after_m=0.05) == pytest.approx(-0.05)
 
 
 def test_posture_fires_only_off_reference() -> None:
-    assert posture_term(0.0, 0.0, DT) == 0.0
-    assert posture_term(0.1, 0.0, DT) == pytest.approx(0.01 * DT)
-    assert posture_term(0.0, -0.2, DT) == pytest.approx(0.04 * DT)
+    assert term("posture") == 0.0
+    assert term("posture", pitch_error_rad=0.1) == pytest.approx(0.01 * DT)
+    assert term("posture", roll_rad=-0.2) == pytest.approx(0.04 * DT)
 
 
 def test_friction_cone_fires_above_the_margin_for_stance_feet_only() -> None:
-    mu = 0.35
+    mu, p = 0.35, params(cone_margin=0.8)
     inside = np.array([0.2, 0.34, 0.34, 0.2])  # utilisation 0.57 on stance feet
-    assert friction_cone_term(inside, BOTH, mu, 0.8, DT) == 0.0
+    assert term("friction_cone", p, mu_eff=inside, stance=BOTH, mu=mu) == 0.0
     at_edge = np.array([mu, 0.0, 0.0, mu])
-    assert friction_cone_term(at_edge, BOTH, mu, 0.8, DT) == pytest.approx(2.0 * DT)
+    assert term("friction_cone", p, mu_eff=at_edge, stance=BOTH, mu=mu) == pytest.approx(2.0 * DT)
     # Swing feet never count, however large their (meaningless) ratio.
     swing_only = np.array([0.0, 1.0, 1.0, 0.0])
-    assert friction_cone_term(swing_only, BOTH, mu, 0.8, DT) == 0.0
+    assert term("friction_cone", p, mu_eff=swing_only, stance=BOTH, mu=mu) == 0.0
 
 
 def test_foot_slip_counts_stance_distance() -> None:
-    assert foot_slip_term(np.zeros(4), BOTH, DT) == 0.0
+    assert term("foot_slip", stance=BOTH) == 0.0
     slip = np.array([0.5, 9.0, 9.0, 0.25])
-    assert foot_slip_term(slip, BOTH, DT) == pytest.approx(0.75 * DT)
+    assert term("foot_slip", slip_speed_mps=slip, stance=BOTH) == pytest.approx(0.75 * DT)
+    assert rw.stance_slip_m(quantities(slip_speed_mps=slip, stance=BOTH))[0] == pytest.approx(
+        0.75 * DT)
 
 
-def test_normal_force_fires_below_f_min() -> None:
-    assert normal_force_term(np.array([10.0, 0.0, 0.0, 5.0]), BOTH, 2.0, DT) == 0.0
-    assert normal_force_term(np.array([1.0, 0.0, 0.0, 0.0]), BOTH, 2.0, DT) == pytest.approx(1.5 * DT)
+def test_normal_force_fires_below_f_min_on_planned_stance_feet() -> None:
+    p = params(f_min_N=2.0)
+    loaded = np.array([10.0, 0.0, 0.0, 5.0])
+    assert term("normal_force", p, normal_force_N=loaded, stance_plan=BOTH) == 0.0
+    unloaded = np.array([1.0, 0.0, 0.0, 0.0])
+    assert term("normal_force", p, normal_force_N=unloaded, stance_plan=BOTH) == pytest.approx(
+        1.5 * DT)
+    # The planned stance, not the touching one: a planned foot in the air is the failure.
+    assert term("normal_force", p, normal_force_N=unloaded, stance=BOTH) == 0.0
+    assert term("normal_force", params(f_min_N=0.0), stance_plan=BOTH) == 0.0
 
 
 def test_thrust_effort_is_the_papers_quadratic_cost() -> None:
-    p = RewardParams(thrust_force_scale_N=10.0, thrust_moment_scale_Nm=2.0, w1=1.0, w2=3.0)
-    assert thrust_effort_term(np.zeros(3), np.zeros(3), p, DT) == 0.0
-    j = thrust_effort_term(np.array([10.0, 0.0, 0.0]), np.array([0.0, 2.0, 0.0]), p, DT)
-    assert j == pytest.approx((0.5 * 1.0 + 0.5 * 3.0) * DT)
+    p = params(thrust_force_scale_N=10.0, thrust_moment_scale_Nm=2.0, w1=1.0, w2=3.0)
+    assert term("thrust_effort", p) == 0.0
+    wrench = np.array([10.0, 0.0, 0.0, 0.0, 2.0, 0.0])
+    assert term("thrust_effort", p, thrust_wrench=wrench) == pytest.approx((0.5 + 1.5) * DT)
 
 
 def test_fall_is_one_on_fall() -> None:
-    assert fall_term(False) == 0.0 and fall_term(True) == 1.0
+    assert term("fall") == 0.0 and term("fall", fell=True) == 1.0
 
 
 def test_weights_cover_every_term_and_refuse_typos() -> None:
-    assert set(RewardWeights().as_dict()) == set(REWARD_TERMS)
+    assert list(RewardWeights().as_dict()) == list(REWARD_TERMS)
     with pytest.raises(ValueError, match="progres"):
         RewardWeights.from_mapping({"progres": 1.0})
     assert RewardWeights.from_mapping({"fall": -3.0}).fall == -3.0
@@ -78,64 +110,51 @@ def test_weights_cover_every_term_and_refuse_typos() -> None:
     assert RewardWeights.from_mapping(None) is not RewardWeights.from_mapping(None)
 
 
-def test_pairwise_sum_equals_numpys_sum() -> None:
-    rng = np.random.default_rng(0)
-    for n in [*range(0, 300), 1000, 4099]:
-        a = rng.standard_normal(n) * 10.0 ** rng.integers(-6, 6, n)
-        # Same grouping as NumPy's pairwise summation: equal to its round-off.
-        tol = 1e-15 * float(np.sum(np.abs(a)))
-        assert pairwise_sum(a, 0, n) == pytest.approx(float(np.sum(a)), rel=0.0, abs=tol)
-    a = rng.standard_normal(50)
-    assert pairwise_sum(a, 10, 20) == pytest.approx(float(np.sum(a[10:30])), rel=1e-15)
-
-
-def test_terms_equal_their_numpy_formulas_on_random_inputs() -> None:
+def test_terms_of_a_batch_equal_their_formulas_robot_by_robot() -> None:
     rng = np.random.default_rng(1)
-    p = RewardParams(thrust_force_scale_N=30.0, thrust_moment_scale_Nm=4.0, w1=0.7, w2=1.3)
-    for _ in range(200):
-        mu_eff = rng.uniform(0.0, 0.5, 4)
-        fn = rng.uniform(-1.0, 12.0, 4)
-        slip = rng.uniform(0.0, 0.3, 4)
-        stance = rng.uniform(size=4) < 0.5
-        mu, margin, f_min = rng.uniform(0.2, 0.6), rng.uniform(0.5, 0.95), rng.uniform(0.0, 8.0)
-        f, m = rng.normal(0, 20, 3), rng.normal(0, 2, 3)
-        excess = np.maximum(0.0, mu_eff / mu - margin) / (1.0 - margin)
-        want_cone = np.sum(np.where(stance, excess**2, 0.0)) * DT
-        assert friction_cone_term(mu_eff, stance, mu, margin, DT) == pytest.approx(want_cone,
-                                                                                   rel=1e-14)
-        assert foot_slip_term(slip, stance, DT) == pytest.approx(
-            np.sum(np.where(stance, slip, 0.0)) * DT, rel=1e-14)
-        short = np.maximum(0.0, f_min - fn) / f_min
-        assert normal_force_term(fn, stance, f_min, DT) == pytest.approx(
-            np.sum(np.where(stance, short, 0.0)) * DT, rel=1e-14)
-        fs, ms = f / p.thrust_force_scale_N, m / p.thrust_moment_scale_Nm
-        assert thrust_effort_term(f, m, p, DT) == pytest.approx(
-            (0.5 * p.w1 * (fs @ fs) + 0.5 * p.w2 * (ms @ ms)) * DT, rel=1e-14)
-        pe, roll = rng.normal(0, 0.3, 2)
-        assert posture_term(pe, roll, DT) == pytest.approx((pe**2 + roll**2) * DT, rel=1e-14)
-    # Arguments broadcast as the NumPy expressions did.
-    assert foot_slip_term(np.array([0.5, 0.25]), True, DT) == pytest.approx(0.75 * DT)
-    assert normal_force_term(np.array([0.0, 5.0]), True, 0.0, DT) == 0.0
+    n = 50
+    q = StepQuantities(
+        distance_before_m=rng.normal(0, 1, n), distance_after_m=rng.normal(0, 1, n),
+        pitch_error_rad=rng.normal(0, 0.3, n), roll_rad=rng.normal(0, 0.3, n),
+        mu_eff=rng.uniform(0.0, 0.5, (n, 4)), slip_speed_mps=rng.uniform(0.0, 0.3, (n, 4)),
+        normal_force_N=rng.uniform(-1.0, 12.0, (n, 4)), stance=rng.uniform(size=(n, 4)) < 0.5,
+        stance_plan=rng.uniform(size=(n, 4)) < 0.5, fell=rng.uniform(size=n) < 0.2,
+        thrust_wrench=rng.normal(0, 10, (n, 6)), mu=rng.uniform(0.2, 0.6, n),
+        dt_s=np.full(n, DT),
+    )
+    rows = np.array([
+        dataclasses.astuple(RewardParams(
+            cone_margin=rng.uniform(0.5, 0.95), f_min_N=rng.uniform(0.0, 8.0),
+            thrust_force_scale_N=rng.uniform(10, 50), thrust_moment_scale_Nm=rng.uniform(1, 5),
+            w1=rng.uniform(0, 2), w2=rng.uniform(0, 2),
+        )) for _ in range(n)
+    ])
+    raw = raw_terms(q, rows)
+    assert raw.shape == (n, len(REWARD_TERMS))
+    for i in range(n):
+        p = RewardParams(*rows[i])
+        excess = np.maximum(0.0, q.mu_eff[i] / q.mu[i] - p.cone_margin) / (1.0 - p.cone_margin)
+        short = np.maximum(0.0, p.f_min_N - q.normal_force_N[i]) / p.f_min_N
+        f = q.thrust_wrench[i, :3] / p.thrust_force_scale_N
+        m = q.thrust_wrench[i, 3:] / p.thrust_moment_scale_Nm
+        want = {
+            "progress": q.distance_after_m[i] - q.distance_before_m[i],
+            "posture": (q.pitch_error_rad[i] ** 2 + q.roll_rad[i] ** 2) * DT,
+            "friction_cone": np.sum(np.where(q.stance[i], excess**2, 0.0)) * DT,
+            "foot_slip": np.sum(np.where(q.stance[i], q.slip_speed_mps[i], 0.0)) * DT,
+            "normal_force": np.sum(np.where(q.stance_plan[i], short, 0.0)) * DT,
+            "thrust_effort": (0.5 * p.w1 * (f @ f) + 0.5 * p.w2 * (m @ m)) * DT,
+            "fall": 1.0 if q.fell[i] else 0.0,
+        }
+        for k, name in enumerate(REWARD_TERMS):
+            assert raw[i, k] == pytest.approx(want[name], rel=1e-12, abs=1e-15), (i, name)
 
 
-def test_raw_terms_kernel_reports_every_term_in_order() -> None:
-    rng = np.random.default_rng(2)
-    p = RewardParams()
-    mu_eff, slip, fn = rng.uniform(0, 0.4, 4), rng.uniform(0, 0.1, 4), rng.uniform(0, 9, 4)
-    stance, plan = np.array([True, False, True, True]), np.array([True, False, False, True])
-    wrench = rng.normal(0, 5, 6)
-    raw = raw_terms_kernel(0.2, 0.23, 0.05, -0.02, mu_eff, slip, fn, stance, plan, True, wrench,
-                           0.35, p.as_array(), DT)
-    want = {
-        "progress": progress_term(0.2, 0.23),
-        "posture": posture_term(0.05, -0.02, DT),
-        "friction_cone": friction_cone_term(mu_eff, stance, 0.35, p.cone_margin, DT),
-        "foot_slip": foot_slip_term(slip, stance, DT),
-        "normal_force": normal_force_term(fn, plan, p.f_min_N, DT),
-        "thrust_effort": thrust_effort_term(wrench[:3], wrench[3:], p, DT),
-        "fall": fall_term(True),
-    }
-    assert list(want) == list(REWARD_TERMS)
-    np.testing.assert_array_equal(raw, [want[k] for k in REWARD_TERMS])
-    w = RewardWeights(progress=3.0, fall=-7.0)
-    np.testing.assert_array_equal(w.as_array(), [w.as_dict()[k] for k in REWARD_TERMS])
+def test_weighted_terms_are_weight_times_term_in_order() -> None:
+    q = quantities(2, distance_after_m=0.03, roll_rad=0.1, fell=True)
+    w = np.array([RewardWeights(progress=3.0, fall=-7.0).as_array(), RewardWeights().as_array()])
+    p = np.tile(RewardParams().as_array(), (2, 1))
+    np.testing.assert_array_equal(weighted_terms(q, p, w), raw_terms(q, p) * w)
+    k = REWARD_TERMS.index
+    assert weighted_terms(q, p, w)[0, k("progress")] == pytest.approx(0.09)
+    assert weighted_terms(q, p, w)[0, k("fall")] == -7.0

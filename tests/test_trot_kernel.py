@@ -117,14 +117,46 @@ def test_kernel_cache_stamp_covers_every_kernel_module(tmp_path, monkeypatch) ->
         _jit.kernel_sources_stamp.cache_clear()
 
 
-def test_kernels_still_compile_where_no_cache_folder_is_writable(monkeypatch) -> None:
-    def no_locator(*args, **kwargs):
-        raise RuntimeError("cannot cache function: no locator available")
+def test_kernels_still_compile_where_no_cache_folder_is_writable(tmp_path, monkeypatch) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(blocker))  # no folder can be made below a file
+    _jit._writable_cache_dir.cache_clear()
+    try:
+        assert _jit._writable_cache_dir() is None
 
-    monkeypatch.setattr(_jit, "_PackageFunctionCache", no_locator)
+        @_jit.kernel
+        def twice(x: float) -> float:
+            return 2.0 * x
 
-    @_jit.kernel
-    def twice(x: float) -> float:
-        return 2.0 * x
+        assert twice(1.5) == 3.0
+    finally:
+        monkeypatch.undo()
+        _jit._writable_cache_dir.cache_clear()
 
-    assert twice(1.5) == 3.0
+
+def test_numba_cache_dir_is_honoured(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    _jit._writable_cache_dir.cache_clear()
+    try:
+        path = _jit.cache_dir()
+        assert path.parent == tmp_path / "wair-gym"
+        assert path.name == f"kernels-{_jit.kernel_sources_stamp()[:16]}"
+
+        @_jit.kernel
+        def thrice(x: float) -> float:
+            return 3.0 * x
+
+        assert thrice(2.0) == 6.0
+        assert any(path.rglob("*thrice*.nbi"))  # numba's index, in the package's folder
+        assert numba_cache_dir_unchanged()
+    finally:
+        monkeypatch.undo()
+        _jit._writable_cache_dir.cache_clear()
+
+
+def numba_cache_dir_unchanged() -> bool:
+    """The package sets numba's cache folder only while it decorates its own kernels."""
+    import numba
+
+    return str(_jit.cache_dir()) != numba.config.CACHE_DIR

@@ -6,11 +6,14 @@ a microsecond or more each. The hot paths are therefore written as scalar loops 
 numba. Each kernel is the only implementation of what it computes: the Python classes call it,
 so the tests of those classes test the compiled code.
 
-Compiled code is cached on disk (beside the sources, or in numba's user cache directory when
-that is read-only), so only the first import on a machine pays the compile time. Kernels call
-kernels of other modules and numba inlines them, but numba's cache checks only the caller's own
-source file; here every kernel's cache entry is stamped with the contents of all the package's
-kernel modules instead, so editing any of them recompiles all, and a stale entry never runs.
+Compiled code is cached on disk with numba's own cache (``cache=True``), so only the first use
+of an installation compiles (about a minute on 2 cores; :func:`first_use_notice` says so on the
+terminal). Kernels call kernels of other modules and numba compiles the callees into the caller,
+but numba's cache checks only the caller's own source file; so the cache lives in a folder named
+after a hash of all the package's kernel modules (:func:`cache_dir`): editing any of them starts
+a new folder and a stale entry never runs. The folder is under ``NUMBA_CACHE_DIR`` when that is
+set, else under the user's cache folder (``XDG_CACHE_HOME`` or ``~/.cache``); folders of older
+sources can be deleted. Where it cannot be written, kernels compile uncached in every process.
 """
 
 from __future__ import annotations
@@ -18,17 +21,15 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
-from collections.abc import Callable
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
+import numba
 from numba import njit
-from numba.core.caching import (
-    CompileResultCacheImpl,
-    FunctionCache,
-    InTreeCacheLocator,
-    UserWideCacheLocator,
-)
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -51,41 +52,88 @@ def kernel_sources_stamp() -> str:
     return digest.hexdigest()
 
 
-class _PackageStamp:
-    def get_source_stamp(self) -> str:
-        return kernel_sources_stamp()
+def cache_dir() -> Path:
+    """Where the kernels of these sources are cached (see the module)."""
+    base = os.environ.get("NUMBA_CACHE_DIR")
+    if base:
+        root = Path(base) / "wair-gym"
+    else:
+        root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "wair-gym"
+    return root / f"kernels-{kernel_sources_stamp()[:16]}"
 
 
-class _InTreeLocator(_PackageStamp, InTreeCacheLocator):
-    """numba's ``__pycache__`` locator, with the package-wide stamp."""
+@functools.cache
+def _writable_cache_dir() -> Path | None:
+    path = cache_dir()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError:
+        return None
+    return path
 
 
-class _UserWideLocator(_PackageStamp, UserWideCacheLocator):
-    """numba's user-cache-folder locator (read-only installs), with the package-wide stamp."""
+@contextlib.contextmanager
+def _numba_cache_dir(path: Path) -> Iterator[None]:
+    # numba's cache picks its folder from config.CACHE_DIR (NUMBA_CACHE_DIR) when a function is
+    # decorated; set it for the package's kernels only.
+    before = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = str(path)
+    try:
+        yield
+    finally:
+        numba.config.CACHE_DIR = before
 
 
-class _PackageCacheImpl(CompileResultCacheImpl):
-    _locator_classes = [_InTreeLocator, _UserWideLocator]  # noqa: RUF012 (numba's own layout)
+_COMPILED_MARK = "compiled"
+_notice_start: float | None = None
 
 
-class _PackageFunctionCache(FunctionCache):
-    _impl_class = _PackageCacheImpl
+def first_use_notice() -> None:
+    """Say on the terminal, once per process, that the kernels are about to be compiled when
+    this installation has not compiled them yet (the first step then takes about a minute)."""
+    global _notice_start
+    if _notice_start is not None:
+        return
+    _notice_start = time.perf_counter()
+    path = _writable_cache_dir()
+    if path is not None and (path / _COMPILED_MARK).is_file():
+        return
+    where = f"cached in {path}" if path is not None else "no writable cache folder: uncached"
+    print(
+        "wair-gym: compiling the environment's kernels on first use (about a minute on 2 "
+        f"cores, once per installation; {where})",
+        file=sys.stderr, flush=True,
+    )
+
+
+def mark_compiled() -> None:
+    """Record that this installation's kernels are compiled and cached (after a first step)."""
+    path = _writable_cache_dir()
+    if path is None or (path / _COMPILED_MARK).is_file():
+        return
+    with contextlib.suppress(OSError):
+        (path / _COMPILED_MARK).write_text("ok\n")
+        elapsed = time.perf_counter() - (_notice_start or time.perf_counter())
+        print(f"wair-gym: kernels compiled and cached ({elapsed:.0f} s)", file=sys.stderr, flush=True)
 
 
 def kernel(fn: F | None = None, *, signature: str | None = None) -> Any:
-    """Compile ``fn`` with numba (nopython mode, ``_OPTIONS``, cached with the package-wide
-    stamp, no fast-math so that results equal the IEEE arithmetic of the NumPy code they
+    """Compile ``fn`` with numba (nopython mode, ``_OPTIONS``, cached in :func:`cache_dir`, no
+    fast-math so that results equal the IEEE arithmetic of the NumPy code they
     replace). Use as ``@kernel``, or as ``@kernel(signature="...")`` to compile one signature
     only: for small helpers that callers pass constants to, which numba would otherwise compile
     once per constant value."""
     if fn is None:
         return functools.partial(kernel, signature=signature)
-    dispatcher = njit(**_OPTIONS)(fn)
-    # What njit(cache=True) does, with the cache class that stamps entries package-wide. Where
-    # neither the package folder nor a user cache folder is writable numba refuses to cache
-    # (RuntimeError): then every process compiles instead of the import failing.
-    with contextlib.suppress(RuntimeError):
-        dispatcher._cache = _PackageFunctionCache(fn)
+    path = _writable_cache_dir()
+    if path is None:
+        dispatcher = njit(**_OPTIONS)(fn)
+    else:
+        with _numba_cache_dir(path):
+            dispatcher = njit(cache=True, **_OPTIONS)(fn)
     if signature is not None:
         dispatcher.compile(signature)  # from the cache when it is there
         dispatcher.disable_compile()  # callers' arguments convert to it

@@ -312,8 +312,8 @@ def swing_point_xyz(
     ax, az = normal_xz(g.gp, p0x)
     bx, bz = normal_xz(g.gp, p1x)
     nx, nz = ax + bx, az + bz
-    norm = math.sqrt(nx * nx + 0.0 * 0.0 + nz * nz)
-    nx, ny, nz = nx / norm, 0.0 / norm, nz / norm
+    norm = math.sqrt(nx * nx + nz * nz)
+    nx, ny, nz = nx / norm, 0.0, nz / norm
     c = BEZIER_APEX_FACTOR * g.gp[GP_SWING_HEIGHT]
     v = 1.0 - u
     # Bernstein weights of the control points (p0, p0, p0 + lift, p1 + lift, p1, p1).

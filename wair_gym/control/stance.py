@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wair_gym._jit import kernel
-from wair_gym._validation import check_range
+from wair_gym.control.stance_config import StanceForceConfig
 
 SAGITTAL_ROWS: tuple[int, int, int] = (0, 2, 4)
 """Rows [F_x, F_z, M_y] of a 6-D wrench [F; M] that act in the sagittal plane."""
@@ -39,31 +39,6 @@ this factor, still changes the norm of its part along them in floating point, i.
 1e-11 of it (Lawson and Hanson's test against near-linear dependence). Their 0.01 (about 1e-14) admits
 columns of rank-deficient problems whose independent part is round-off, and then coefficients of
 1e14 that cancel each other; scipy's nnls shows the same."""
-
-
-@dataclass(frozen=True)
-class StanceForceConfig:
-    """Weights and limits of the stance-force fit."""
-
-    cone_margin: float = 0.05
-    """Fraction of the Coulomb cone kept in reserve: the forces stay in |f_t| <= (1 - margin) mu
-    f_n, since the servos realise them only approximately."""
-    f_min_N: float = 3.0
-    """Smallest normal force of every stance foot (the paper's f_min): a foot that stops pressing
-    loses its grip on the next disturbance."""
-    moment_weight_per_m: float = 5.0
-    """Weight of the moment rows against the force rows, 1/m: a moment error of 1 N m counts as a
-    force error of this many N (about one over the half span of the hips)."""
-    regularization: float = 1e-4
-    """Weight of the squared foot forces (beyond their minimum normal force): among forces that
-    fit equally well, the smallest, which for two feet are as parallel as the wrench allows, so
-    that they use similar fractions of their cones."""
-
-    def __post_init__(self) -> None:
-        check_range("cone_margin", self.cone_margin, 0.0, 1.0, high_inclusive=False)
-        check_range("f_min_N", self.f_min_N, 0.0, 1000.0)
-        check_range("moment_weight_per_m", self.moment_weight_per_m, 0.0, 1e3)
-        check_range("regularization", self.regularization, 0.0, 1.0)
 
 
 # --- non-negative least squares (Lawson and Hanson, "Solving Least Squares Problems", ch. 23) ---

@@ -726,7 +726,7 @@ def trot_targets(
             nx, nz = gk.normal_xz(gp, s.anchor_m[leg, 0])
             k = foot_r - REACH_INTO_GROUND_M
             rx = s.anchor_m[leg, 0] + k * nx - centre[0]
-            ry = s.anchor_m[leg, 1] + k * 0.0 - centre[1]
+            ry = s.anchor_m[leg, 1] - centre[1]
             rz = s.anchor_m[leg, 2] + k * nz - centre[2]
             _set_mat_t_vec(feet_body, leg, rot, rx, ry, rz)
             _set_mat_t_vec(
@@ -758,8 +758,8 @@ def trot_targets(
         n0x, n0z = gk.normal_xz(gp, lo_x)
         n1x, n1z = gk.normal_xz(gp, tx)
         nx, nz = (1.0 - u) * n0x + u * n1x, (1.0 - u) * n0z + u * n1z
-        nn = math.sqrt(nx * nx + 0.0 * 0.0 + nz * nz)
-        nx, ny, nz = nx / nn, 0.0 / nn, nz / nn
+        nn = math.sqrt(nx * nx + nz * nz)
+        nx, ny, nz = nx / nn, 0.0, nz / nn
         rx = px + foot_r * nx - centre[0]
         ry = py + foot_r * ny - centre[1]
         rz = pz + foot_r * nz - centre[2]

@@ -16,13 +16,21 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
+from wair_gym._jit import mark_compiled
 from wair_gym._mjnative import LAYOUT_SIZE
+from wair_gym.envs.rewards import StepQuantities, stance_slip_m, weighted_terms
 from wair_gym.envs.step_kernels import (
+    ATTITUDE_PITCH_ERROR,
+    ATTITUDE_ROLL,
+    STEP_FELL,
     THRUST_NOT_FINITE,
     batch_step_kernel,
     post_step_kernel,
     pre_step_kernel,
 )
+
+_first_run = True
+"""No step has run in this process yet (the first one compiles the kernels, or loads them)."""
 
 if TYPE_CHECKING:
     from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
@@ -40,8 +48,12 @@ ROW_ARRAYS: tuple[str, ...] = (
     "_tangential_force_N",
     "_mu_eff",
     "_slip_speed_mps",
-    "_grf_N",
+    "_grf_world_N",
     "_stance",
+    "_stance_plan",
+    "_attitude",
+    "_weights_vec",
+    "_reward_params_vec",
     "_terms",
 )
 """The robot attributes that are rows of the batch (declared once: the batch allocates, copies
@@ -53,8 +65,10 @@ class StepBatch:
 
     Rows are filled by :meth:`attach`, each robot once; the first robot attached fixes the shapes.
     Per step the caller writes ``action``, ``time_s``, ``distance_m`` and ``active`` for the
-    rows it steps and calls :meth:`run`; the outputs are then in ``thrust_status``, ``status``,
-    ``slip_m``, ``obs`` (for steps without a physics error) and ``distance_after_m``.
+    rows it steps and calls :meth:`run`, then :meth:`finish`; the outputs are then in
+    ``thrust_status``, ``status``, ``obs`` (for steps without a physics error),
+    ``distance_after_m``, ``slip_m`` and the robots' ``_terms`` (weighted reward terms; not
+    meaningful after a physics error).
     """
 
     def __init__(self, n: int) -> None:
@@ -109,17 +123,45 @@ class StepBatch:
 
     def run(self, lo: int, hi: int) -> None:
         """Step the active robots among rows ``lo`` to ``hi - 1``."""
+        global _first_run
         a = self.arrays
         if self.native:
             batch_step_kernel(
                 a["_pre_table"], a["_post_table"], a["_layout"], self.action, self.time_s,
                 self.distance_m, a["_constants"], self.active, lo, hi, self.thrust_status,
-                self.status, self.slip_m, self.obs, self.distance_after_m,
+                self.status, self.obs, self.distance_after_m,
             )
-            return
-        for i in range(lo, hi):
-            if self.active[i]:
-                self._run_bindings(i)
+        else:
+            for i in range(lo, hi):
+                if self.active[i]:
+                    self._run_bindings(i)
+        if _first_run:
+            _first_run = False
+            mark_compiled()
+
+    def finish(self, lo: int, hi: int) -> None:
+        """The reward terms and the stance slip of rows ``lo`` to ``hi - 1`` (in NumPy, all rows
+        at once) from what the step wrote."""
+        rows, a = slice(lo, hi), self.arrays
+        c = a["_constants"][rows]
+        attitude = a["_attitude"][rows]
+        q = StepQuantities(
+            distance_before_m=self.distance_m[rows],
+            distance_after_m=self.distance_after_m[rows],
+            pitch_error_rad=attitude[:, ATTITUDE_PITCH_ERROR],
+            roll_rad=attitude[:, ATTITUDE_ROLL],
+            mu_eff=a["_mu_eff"][rows],
+            slip_speed_mps=a["_slip_speed_mps"][rows],
+            normal_force_N=a["_normal_force_N"][rows],
+            stance=a["_stance"][rows],
+            stance_plan=a["_stance_plan"][rows],
+            fell=(self.status[rows] & STEP_FELL) != 0,
+            thrust_wrench=a["_applied_wrench"][rows],
+            mu=c["mu"],
+            dt_s=c["dt_s"],
+        )
+        a["_terms"][rows] = weighted_terms(q, a["_reward_params_vec"][rows], a["_weights_vec"][rows])
+        self.slip_m[rows] = stance_slip_m(q)
 
     def _run_bindings(self, i: int) -> None:
         """Row ``i`` through the bindings: the pre-step kernel, ``mujoco.mj_step``, the
@@ -135,7 +177,7 @@ class StepBatch:
             return
         mujoco.mj_step(robot.model, d, nstep=int(c["frame_skip"]))
         con = d.contact
-        step_status, self.slip_m[i], obs, self.distance_after_m[i] = post_step_kernel(
+        step_status, obs, self.distance_after_m[i] = post_step_kernel(
             a["_post_table"][i], d.warning.number, con.geom1, con.geom2, con.efc_address,
             con.dim, con.frame, con.pos, d.efc_force, self.time_s[i] + c["dt_s"],
             self.distance_m[i], c,

@@ -3,8 +3,9 @@
 A step makes two calls: before the physics, :func:`pre_step_kernel` turns the action into EDF
 commands (:func:`thrust_command_kernel`), runs the trot controller and writes its servo targets
 plus residuals (:func:`leg_command_kernel`); after it, :func:`post_step_kernel` reads MuJoCo's
-warnings, the foot contacts, the applied thrust, the attitude and fall checks, the reward terms
-and the observation. The environment class holds the arrays these kernels read and documents
+warnings, the foot contacts, the applied thrust, the attitude and fall checks, what the reward
+terms need (:mod:`wair_gym.envs.rewards` computes them, in NumPy, for the whole batch) and the
+observation. The environment class holds the arrays these kernels read and documents
 what each quantity means; it hands them over as two view tables
 (:class:`~wair_gym._views.ViewTable`, laid out by :func:`pre_step_views` and
 :func:`post_step_views`), since about a hundred separate arguments cost more to pass than the
@@ -16,6 +17,7 @@ between them in one, otherwise the environment calls ``mujoco.mj_step`` between 
 from __future__ import annotations
 
 import math
+from enum import IntEnum
 
 import mujoco
 import numpy as np
@@ -31,8 +33,12 @@ from wair_gym._mjnative import (
 )
 from wair_gym._views import ViewTable, b1_1, f4_1, f8_1, f8_2, i4_1, i8_1, i8_2
 from wair_gym.control import trot_kernel as tk
-from wair_gym.envs.contacts import CONTACTS_OK, foot_contacts_kernel, touching_kernel
-from wair_gym.envs.rewards import raw_terms_kernel
+from wair_gym.envs.contacts import (
+    CONTACTS_OK,
+    FootContacts,
+    foot_contacts_kernel,
+    touching_kernel,
+)
 from wair_gym.model.thrusters import allocate_kernel, applied_wrench_kernel
 
 # MuJoCo warnings that mean the simulation is no longer trustworthy (it auto-resets on BADQACC).
@@ -198,7 +204,7 @@ def observation_kernel(
     m = xmat[torso_body]
     for i in range(3):
         # Gravity direction (0, 0, -1) in body axes: the transpose of the rotation applied to it.
-        obs[i] = m[i] * 0.0 + m[3 + i] * 0.0 + m[6 + i] * -1.0
+        obs[i] = -m[6 + i]
         obs[3 + i] = sensordata[gyro_adr + i]
         obs[6 + i] = sensordata[linvel_adr + i]
     n_joints = leg_qpos_adr.shape[0]
@@ -343,34 +349,54 @@ def pre_step_kernel(
     return status
 
 
-# The post-step view table.
+# The post-step view table: the gait's arrays, then one row per name of POST_FIELDS.
 POST_GAIT = 0
 POST_MJ = POST_GAIT + gk.GAIT_ARRAYS_LEN
-(POST_QPOS, POST_QVEL, POST_CVEL, POST_SUBTREE_COM, POST_GEOM_XPOS, POST_ACTUATOR_FORCE,
- POST_SITE_XMAT, POST_SITE_XPOS, POST_XIPOS, POST_XMAT, POST_SENSORDATA, POST_ACTUATOR_GEAR,
- POST_LEG_OF_GEOM, POST_IS_GROUND, POST_IS_TORSO, POST_FOOT_GEOMS, POST_GEOM_BODYID,
- POST_BODY_ROOTID, POST_THRUST_ACTUATORS, POST_EDF_SITES, POST_LEG_QPOS_ADR, POST_LEG_DOF_ADR,
- POST_OBS_LOW, POST_OBS_HIGH, POST_REWARD_PARAMS, POST_WEIGHTS, POST_WARNINGS_SEEN,
- POST_PREV_ACTION, POST_APPLIED_WRENCH, POST_IN_CONTACT, POST_NORMAL_FORCE, POST_TANGENTIAL_FORCE,
- POST_MU_EFF, POST_SLIP_SPEED, POST_GRF, POST_STANCE, POST_TERMS) = range(POST_MJ, POST_MJ + 37)
-POST_LEN = POST_TERMS + 1
+POST_MJDATA_FIELDS: tuple[str, ...] = (
+    "qpos", "qvel", "cvel", "subtree_com", "geom_xpos", "actuator_force", "site_xmat",
+    "site_xpos", "xipos", "xmat", "sensordata",
+)
+"""The MjData arrays the post-step reads: :func:`post_step_views` fetches them by these names."""
+POST_MJMODEL_FIELDS: tuple[str, ...] = ("actuator_gear",)
+"""The MjModel arrays, fetched by name likewise."""
+POST_FIELDS: tuple[str, ...] = (
+    *POST_MJDATA_FIELDS,
+    *POST_MJMODEL_FIELDS,
+    # Fixed per scene: per geom the leg of a foot geom (or -1), the ground and torso flags; the
+    # foot geoms, geom_bodyid, body_rootid, the thrust actuators (n_edf, 3), the EDF sites, the
+    # leg joints' qpos and dof addresses, the observation bounds (float64).
+    "leg_of_geom", "is_ground", "is_torso", "foot_geoms", "geom_bodyid", "body_rootid",
+    "thrust_actuators", "edf_sites", "leg_qpos_adr", "leg_dof_adr", "obs_low", "obs_high",
+    # Read and updated: the physics-warning counts seen so far (int64), the previous action.
+    "warnings_seen", "prev_action",
+    # Written: the applied thrust wrench (6,), the fields of FootContacts, the stance feet
+    # (planned and touching, and planned) and the attitude (roll, pitch error).
+    "applied_wrench", *FootContacts._fields, "stance", "stance_plan", "attitude",
+)
+"""Every other row of the post-step table, by name (declared once: the rows, the kernel's
+accessors and the binding all follow it)."""
+Post = IntEnum("Post", [(name.upper(), POST_MJ + k) for k, name in enumerate(POST_FIELDS)])
+"""Row of each of POST_FIELDS in the post-step table (``Post.XIPOS``)."""
+ATTITUDE_ROLL, ATTITUDE_PITCH_ERROR = 0, 1
+"""Entries of the ``attitude`` row."""
 
 
-def post_step_views(gait: gk.GaitArrays, *arrays: np.ndarray) -> ViewTable:
-    """The view table of :func:`post_step_kernel`: the gait's arrays, then ``arrays`` in the
-    order of the ``POST_*`` indices from POST_QPOS: MjData's qpos, qvel, cvel, subtree_com,
-    geom_xpos, actuator_force, site_xmat, site_xpos, xipos, xmat, sensordata; MjModel's
-    actuator_gear; per geom the leg of a foot geom (or -1), ground and torso flags; the foot
-    geoms, geom_bodyid, body_rootid, the thrust actuators (n_edf, 3), the EDF sites, the leg
-    joints' qpos and dof addresses, the observation bounds (float64), the reward constants and
-    weights, the physics-warning counts seen so far (int64, updated), the previous action
-    (float32); then what the kernel writes: the applied thrust wrench (6,), the fields of
-    :class:`~wair_gym.envs.contacts.FootContacts` in their order, the stance feet (n_legs,)
-    bool and the weighted reward terms (as REWARD_TERMS)."""
-    n = POST_LEN - POST_MJ
-    if len(arrays) != n:
-        raise ValueError(f"post_step_views takes {n} arrays after the gait, got {len(arrays)}")
-    return ViewTable([*gait, *arrays])
+def post_step_views(
+    gait: gk.GaitArrays, model: mujoco.MjModel, data: mujoco.MjData, **arrays: np.ndarray
+) -> ViewTable:
+    """The view table of :func:`post_step_kernel`: the gait's arrays, ``model``'s and ``data``'s
+    arrays of POST_MJMODEL_FIELDS and POST_MJDATA_FIELDS (by name), and ``arrays``, which must
+    name every other field of POST_FIELDS."""
+    named = {name: getattr(data, name) for name in POST_MJDATA_FIELDS}
+    named.update({name: getattr(model, name) for name in POST_MJMODEL_FIELDS})
+    want = set(POST_FIELDS) - set(named)
+    if set(arrays) != want:
+        raise ValueError(
+            f"post_step_views needs the arrays {sorted(want - set(arrays))}; "
+            f"unknown: {sorted(set(arrays) - want)}"
+        )
+    named.update(arrays)
+    return ViewTable([*gait, *(named[name] for name in POST_FIELDS)])
 
 
 @kernel
@@ -387,11 +413,12 @@ def post_step_kernel(
     time_s: float,
     distance_before_m: float,
     c: np.void,
-) -> tuple[int, float, np.ndarray, float]:
-    """Everything the environment reads after the physics of a step: (status bits, stance slip
-    of the step in m, observation, distance along the slope after the step); the applied thrust
-    wrench, the foot contacts, the stance feet and the weighted reward terms are written into
-    the table's arrays (a fresh array per output would cost more to return than to compute).
+) -> tuple[int, np.ndarray, float]:
+    """Everything the environment reads after the physics of a step: (status bits,
+    observation, distance along the slope after the step); the applied thrust wrench, the foot
+    contacts, the stance feet, the planned stance feet and the attitude (what the reward terms
+    need) are written into the table's arrays (a fresh array per output would cost more to
+    return than to compute).
 
     ``post`` is :func:`post_step_views`'s table; then MjData's ``warning.number`` and its
     contact fields (length ``ncon``) and ``efc_force``; the step's time, the distance along the
@@ -401,15 +428,15 @@ def post_step_kernel(
     place. On a physics error (a new warning among those or a non-finite state) nothing else is
     computed or written and the observation is empty.
     """
-    warnings_seen = i8_1(post, POST_WARNINGS_SEEN)
-    qpos, qvel = f8_1(post, POST_QPOS), f8_1(post, POST_QVEL)
-    cvel, subtree_com = f8_2(post, POST_CVEL), f8_2(post, POST_SUBTREE_COM)
-    xipos, xmat = f8_2(post, POST_XIPOS), f8_2(post, POST_XMAT)
-    leg_of_geom, is_ground = i8_1(post, POST_LEG_OF_GEOM), b1_1(post, POST_IS_GROUND)
-    foot_geoms = i8_1(post, POST_FOOT_GEOMS)
+    warnings_seen = i8_1(post, Post.WARNINGS_SEEN)
+    qpos, qvel = f8_1(post, Post.QPOS), f8_1(post, Post.QVEL)
+    cvel, subtree_com = f8_2(post, Post.CVEL), f8_2(post, Post.SUBTREE_COM)
+    xipos, xmat = f8_2(post, Post.XIPOS), f8_2(post, Post.XMAT)
+    leg_of_geom, is_ground = i8_1(post, Post.LEG_OF_GEOM), b1_1(post, Post.IS_GROUND)
+    foot_geoms = i8_1(post, Post.FOOT_GEOMS)
     torso_body, dt_s, max_tilt_rad = c.torso_body, c.dt_s, c.max_tilt_rad
     p = xipos[torso_body]
-    distance_after_m = ((p[0] - c.slope_x0_m) * c.slope_cos + p[1] * 0.0) + p[2] * c.slope_sin
+    distance_after_m = (p[0] - c.slope_x0_m) * c.slope_cos + p[2] * c.slope_sin
     status = STEP_OK
     for k in range(PHYSICS_WARNING_IDS.shape[0]):
         count = warning_number[PHYSICS_WARNING_IDS[k]]
@@ -423,15 +450,15 @@ def post_step_kernel(
         if not math.isfinite(qvel[i]):
             status = STEP_PHYSICS_ERROR
     if status != STEP_OK:
-        return status, 0.0, np.zeros(0, dtype=np.float32), distance_after_m
-    geom_xpos = f8_2(post, POST_GEOM_XPOS)
-    geom_bodyid, body_rootid = i4_1(post, POST_GEOM_BODYID), i4_1(post, POST_BODY_ROOTID)
+        return status, np.zeros(0, dtype=np.float32), distance_after_m
+    geom_xpos = f8_2(post, Post.GEOM_XPOS)
+    geom_bodyid, body_rootid = i4_1(post, Post.GEOM_BODYID), i4_1(post, Post.BODY_ROOTID)
     c_status, in_contact, normal, tangential, mu_eff, slip, grf = foot_contacts_kernel(
         geom1, geom2, efc_address, dim, frame, pos, efc_force, leg_of_geom, is_ground,
         foot_geoms, geom_bodyid, body_rootid, cvel, subtree_com, geom_xpos,
     )
     if c_status != CONTACTS_OK:
-        return STEP_BAD_CONDIM, 0.0, np.zeros(0, dtype=np.float32), distance_after_m
+        return STEP_BAD_CONDIM, np.zeros(0, dtype=np.float32), distance_after_m
     gait = gk.gait_arrays_at(post, POST_GAIT)
     n_legs = foot_geoms.shape[0]
     # The planned contacts over the step: the gait's schedule (the one the trot follows, and
@@ -442,18 +469,18 @@ def post_step_kernel(
         stance_plan[leg] = gk.stance_interval(gait, leg, time_s - 0.5 * dt_s)[0]
         stance[leg] = stance_plan[leg] and in_contact[leg]
     wrench = applied_wrench_kernel(
-        f8_1(post, POST_ACTUATOR_FORCE), f8_2(post, POST_ACTUATOR_GEAR),
-        i8_2(post, POST_THRUST_ACTUATORS), f8_2(post, POST_SITE_XMAT),
-        f8_2(post, POST_SITE_XPOS), i8_1(post, POST_EDF_SITES), xipos, xmat, torso_body,
+        f8_1(post, Post.ACTUATOR_FORCE), f8_2(post, Post.ACTUATOR_GEAR),
+        i8_2(post, Post.THRUST_ACTUATORS), f8_2(post, Post.SITE_XMAT),
+        f8_2(post, Post.SITE_XPOS), i8_1(post, Post.EDF_SITES), xipos, xmat, torso_body,
     )
-    applied = f8_1(post, POST_APPLIED_WRENCH)
+    applied = f8_1(post, Post.APPLIED_WRENCH)
     for k in range(6):
         applied[k] = wrench[k]
     roll, pitch, _ = body_rpy_kernel(xmat, torso_body)
     pitch_ref = gk.centre_at(gait, gk.body_path_length_m(gait.gp, time_s))[2]
     pitch_err = pitch - pitch_ref
     height = xipos[torso_body, 2] - gk.height_m(gait.gp, xipos[torso_body, 0])
-    torso_touch = touching_kernel(geom1, geom2, b1_1(post, POST_IS_TORSO), is_ground)
+    torso_touch = touching_kernel(geom1, geom2, b1_1(post, Post.IS_TORSO), is_ground)
     fell = (
         height < c.min_body_height_m
         or abs(roll) > max_tilt_rad
@@ -464,28 +491,22 @@ def post_step_kernel(
         status |= STEP_FELL
     elif distance_after_m >= c.success_distance_m:
         status |= STEP_SUCCESS
-    raw = raw_terms_kernel(
-        distance_before_m, distance_after_m, pitch_err, roll, mu_eff, slip, normal, stance,
-        stance_plan, fell, wrench, c.mu, f8_1(post, POST_REWARD_PARAMS), dt_s,
-    )
-    weights = f8_1(post, POST_WEIGHTS)
-    terms = f8_1(post, POST_TERMS)
-    for k in range(raw.shape[0]):
-        terms[k] = weights[k] * raw[k]
-    stance_out = b1_1(post, POST_STANCE)
+    attitude = f8_1(post, Post.ATTITUDE)
+    attitude[ATTITUDE_ROLL], attitude[ATTITUDE_PITCH_ERROR] = roll, pitch_err
     phase_rad = 2.0 * math.pi * ((time_s / c.cycle_period_s) % 1.0)
     obs = observation_kernel(
-        xmat, torso_body, f8_1(post, POST_SENSORDATA), c.gyro_adr, c.linvel_adr, qpos, qvel,
-        i4_1(post, POST_LEG_QPOS_ADR), i4_1(post, POST_LEG_DOF_ADR), phase_rad, in_contact,
-        f4_1(post, POST_PREV_ACTION), c.slope_rad, f8_1(post, POST_OBS_LOW),
-        f8_1(post, POST_OBS_HIGH),
+        xmat, torso_body, f8_1(post, Post.SENSORDATA), c.gyro_adr, c.linvel_adr, qpos, qvel,
+        i4_1(post, Post.LEG_QPOS_ADR), i4_1(post, Post.LEG_DOF_ADR), phase_rad, in_contact,
+        f4_1(post, Post.PREV_ACTION), c.slope_rad, f8_1(post, Post.OBS_LOW),
+        f8_1(post, Post.OBS_HIGH),
     )
+    stance_out, plan_out = b1_1(post, Post.STANCE), b1_1(post, Post.STANCE_PLAN)
+    out_in_contact, out_normal = b1_1(post, Post.IN_CONTACT), f8_1(post, Post.NORMAL_FORCE_N)
+    out_tangential, out_mu_eff = f8_2(post, Post.TANGENTIAL_FORCE_N), f8_1(post, Post.MU_EFF)
+    out_slip, out_grf = f8_1(post, Post.SLIP_SPEED_MPS), f8_2(post, Post.GRF_WORLD_N)
     for leg in range(n_legs):
         stance_out[leg] = stance[leg]
-    out_in_contact, out_normal = b1_1(post, POST_IN_CONTACT), f8_1(post, POST_NORMAL_FORCE)
-    out_tangential, out_mu_eff = f8_2(post, POST_TANGENTIAL_FORCE), f8_1(post, POST_MU_EFF)
-    out_slip, out_grf = f8_1(post, POST_SLIP_SPEED), f8_2(post, POST_GRF)
-    for leg in range(n_legs):
+        plan_out[leg] = stance_plan[leg]
         out_in_contact[leg] = in_contact[leg]
         out_normal[leg] = normal[leg]
         out_mu_eff[leg] = mu_eff[leg]
@@ -493,8 +514,7 @@ def post_step_kernel(
         for i in range(3):
             out_tangential[leg, i] = tangential[leg, i]
             out_grf[leg, i] = grf[leg, i]
-    # The unweighted foot_slip term is the metres slid in the step.
-    return status, raw[3], obs, distance_after_m
+    return status, obs, distance_after_m
 
 
 @kernel
@@ -506,14 +526,14 @@ def native_step_kernel(
     time_s: float,
     distance_before_m: float,
     c: np.void,
-) -> tuple[int, tuple[int, float, np.ndarray, float]]:
+) -> tuple[int, tuple[int, np.ndarray, float]]:
     """A whole step in one call: :func:`pre_step_kernel`, ``c.frame_skip`` MuJoCo steps through
     the C library (:mod:`wair_gym._mjnative`; ``layout`` is its layout vector) and
     :func:`post_step_kernel` at ``time_s + c.dt_s``. Returns (thrust status, the post-step
     outputs); after a non-finite action nothing is stepped and the outputs are empty."""
     status = pre_step_kernel(pre, action, time_s, native_contact_geoms(layout), c)
     if status == THRUST_NOT_FINITE:
-        return status, (STEP_OK, 0.0, np.zeros(0, dtype=np.float32), distance_before_m)
+        return status, (STEP_OK, np.zeros(0, dtype=np.float32), distance_before_m)
     native_mj_step(layout, c.frame_skip)
     _, geom1, geom2, efc_address, dim, frame, pos = native_contacts(layout)
     warnings = native_warning_numbers(layout, N_WARNINGS)
@@ -537,14 +557,13 @@ def batch_step_kernel(
     hi: int,
     thrust_status: np.ndarray,
     status: np.ndarray,
-    slip_m: np.ndarray,
     obs: np.ndarray,
     distance_after_m: np.ndarray,
 ) -> None:
     """:func:`native_step_kernel` for the active robots among rows ``lo`` to ``hi - 1`` of a
     batch: the inputs are stacked per robot (view tables (N, rows, ROW_SIZE), layout vectors
     (N, LAYOUT_SIZE), actions (N, n), times, distances, :data:`STEP_CONSTANTS` records), the
-    outputs are written into their rows (status codes, stance slip, observation, distance). The
+    outputs are written into their rows (status codes, observation, distance). The
     kernel holds no lock, so threads can step disjoint row ranges of one batch at once."""
     for i in range(lo, hi):
         if not active[i]:
@@ -553,6 +572,6 @@ def batch_step_kernel(
             pre[i], post[i], layout[i], action[i], time_s[i], distance_m[i], constants[i]
         )
         thrust_status[i] = ts
-        status[i], slip_m[i], o, distance_after_m[i] = out
+        status[i], o, distance_after_m[i] = out
         if o.shape[0] == obs.shape[1]:
             obs[i, :] = o

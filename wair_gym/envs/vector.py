@@ -201,6 +201,7 @@ class WairHuskyVectorEnv(VectorEnv):
         b.action[:] = a
         b.active[:] = active
         self._run()
+        b.finish(0, n)
 
         status, thrust_status = b.status, b.thrust_status
         error = active & ((status & STEP_PHYSICS_ERROR) != 0)

@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from wair_gym._jit import first_use_notice
 from wair_gym._mjnative import step_layout
 from wair_gym._validation import check_choice, check_range, dataclass_from_mapping
 from wair_gym.control.trot import TrotController
@@ -227,6 +228,7 @@ class WairHuskyEnv(gym.Env):
         height: int = 360,
     ) -> None:
         # Validate everything before building anything.
+        first_use_notice()
         self._kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         check_choice("body_mode", body_mode, BODY_MODES)
         check_choice("action_mode", action_mode, ACTION_MODES)
@@ -329,8 +331,10 @@ class WairHuskyEnv(gym.Env):
         self._tangential_force_N = np.zeros((n_legs, 3))
         self._mu_eff = np.zeros(n_legs)
         self._slip_speed_mps = np.zeros(n_legs)
-        self._grf_N = np.zeros((n_legs, 3))
+        self._grf_world_N = np.zeros((n_legs, 3))
         self._stance = np.zeros(n_legs, dtype=bool)
+        self._stance_plan = np.zeros(n_legs, dtype=bool)
+        self._attitude = np.zeros(2)
         self._terms = np.zeros(len(REWARD_TERMS))
         self._constants = np.zeros((), dtype=STEP_CONSTANTS)
         self._native = step_layout() is not None
@@ -365,7 +369,7 @@ class WairHuskyEnv(gym.Env):
         """The foot contacts of the last step (views of the arrays the step writes)."""
         return FootContacts(
             self._in_contact, self._normal_force_N, self._tangential_force_N, self._mu_eff,
-            self._slip_speed_mps, self._grf_N,
+            self._slip_speed_mps, self._grf_world_N,
         )
 
     def _store_vector(self, name: str, values: np.ndarray) -> None:
@@ -440,13 +444,15 @@ class WairHuskyEnv(gym.Env):
             self._leg_ctrl, self._prev_action,
         )
         self._post_views = post_step_views(
-            gait, d.qpos, d.qvel, d.cvel, d.subtree_com, d.geom_xpos, d.actuator_force,
-            d.site_xmat, d.site_xpos, d.xipos, d.xmat, d.sensordata, m.actuator_gear,
-            sensor.leg_of_geom, sensor.is_ground, self._is_torso_geom, sensor.foot_geoms,
-            sensor.geom_bodyid, sensor.body_rootid, idx.thrust_actuators, idx.edf_sites,
-            self._leg_qpos, self._leg_dof, self._obs_low64, self._obs_high64,
-            self._reward_params_vec, self._weights_vec, self._warnings_seen, self._prev_action,
-            self._applied_wrench, *self._contacts, self._stance, self._terms,
+            gait, m, d, leg_of_geom=sensor.leg_of_geom, is_ground=sensor.is_ground,
+            is_torso=self._is_torso_geom, foot_geoms=sensor.foot_geoms,
+            geom_bodyid=sensor.geom_bodyid, body_rootid=sensor.body_rootid,
+            thrust_actuators=idx.thrust_actuators, edf_sites=idx.edf_sites,
+            leg_qpos_adr=self._leg_qpos, leg_dof_adr=self._leg_dof, obs_low=self._obs_low64,
+            obs_high=self._obs_high64, warnings_seen=self._warnings_seen,
+            prev_action=self._prev_action, applied_wrench=self._applied_wrench,
+            **self._contacts._asdict(), stance=self._stance, stance_plan=self._stance_plan,
+            attitude=self._attitude,
         )
         self._store_vector("_pre_table", self._pre_views.table)
         self._store_vector("_post_table", self._post_views.table)
@@ -492,6 +498,8 @@ class WairHuskyEnv(gym.Env):
         for field in self._contacts:
             field[...] = 0
         self._stance[:] = False
+        self._stance_plan[:] = False
+        self._attitude[:] = 0.0
         self._terms[:] = 0.0
         self._warnings_seen[:] = 0
         self._distance_now_m = float("nan")
@@ -503,7 +511,7 @@ class WairHuskyEnv(gym.Env):
         """RampConfig.distance_along_slope_m of the torso COM, on plain floats (per step)."""
         p = self._torso_xipos
         x0, cos_a, sin_a = self._slope_frame
-        return ((float(p[0]) - x0) * cos_a + float(p[1]) * 0.0) + float(p[2]) * sin_a
+        return (float(p[0]) - x0) * cos_a + float(p[2]) * sin_a
 
     def _body_rpy(self) -> tuple[float, float, float]:
         return body_rpy_kernel(self.data.xmat, self.index.torso_body)
@@ -591,6 +599,7 @@ class WairHuskyEnv(gym.Env):
         thrust_status = int(b.thrust_status[i])
         if thrust_status == THRUST_NOT_FINITE:
             raise ValueError(f"action must be finite, got {a.tolist()}")
+        b.finish(i, i + 1)
         out = (int(b.status[i]), float(b.slip_m[i]), b.obs[i], float(b.distance_after_m[i]))
         status = self._advance(*out)
         saturated = thrust_status == THRUST_SATURATED

@@ -183,6 +183,10 @@ def generate(cfg: ExpertGenConfig, progress: bool = True) -> ExpertDataset:
     """Roll out every episode of ``cfg`` (in parallel) and save the dataset."""
     specs = episode_specs(cfg)
     env = gym.make(cfg.env_id, **cfg.env_kwargs)
+    # One step here compiles the step's kernels (or loads them) before any worker starts: the
+    # workers then load them from the cache instead of each compiling them at once.
+    env.reset(seed=cfg.seed)
+    env.step(np.zeros(env.action_space.shape, dtype=env.action_space.dtype))
     jobs = [(cfg.env_id, dict(cfg.env_kwargs), s) for s in specs]
     results: list[Any] = []
     t0 = time.perf_counter()

@@ -1,0 +1,121 @@
+"""The step's state is named and declared once: every row of the view tables holds the array of
+its name, the batch's rows are the robots' arrays, and no config default lives in compiled code."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import inspect
+import pkgutil
+
+import numpy as np
+import pytest
+
+import wair_gym
+from wair_gym.envs.batch import ROW_ARRAYS
+from wair_gym.envs.step_kernels import (
+    POST_FIELDS,
+    POST_MJDATA_FIELDS,
+    POST_MJMODEL_FIELDS,
+    STEP_CONSTANTS,
+    Post,
+    post_step_views,
+)
+from wair_gym.envs.vector import WairHuskyVectorEnv
+from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+
+_ADDRESS = 0  # a view table row starts with the array's address
+
+
+def _own_post_arrays(env: WairHuskyEnv) -> dict[str, np.ndarray]:
+    """The env's arrays of every post-step field that is not MuJoCo's, by the field's name."""
+    sensor, idx = env._contact_sensor, env.index
+    return {
+        "leg_of_geom": sensor.leg_of_geom, "is_ground": sensor.is_ground,
+        "is_torso": env._is_torso_geom, "foot_geoms": sensor.foot_geoms,
+        "geom_bodyid": sensor.geom_bodyid, "body_rootid": sensor.body_rootid,
+        "thrust_actuators": idx.thrust_actuators, "edf_sites": idx.edf_sites,
+        "leg_qpos_adr": env._leg_qpos, "leg_dof_adr": env._leg_dof, "obs_low": env._obs_low64,
+        "obs_high": env._obs_high64, "warnings_seen": env._warnings_seen,
+        "prev_action": env._prev_action, "applied_wrench": env._applied_wrench,
+        **env._contacts._asdict(), "stance": env._stance, "stance_plan": env._stance_plan,
+        "attitude": env._attitude,
+    }
+
+
+def test_every_post_step_row_holds_the_array_of_its_name() -> None:
+    env = WairHuskyEnv(slope_deg=10.0)
+    table = env._post_table
+    expected = {name: getattr(env.data, name) for name in POST_MJDATA_FIELDS}
+    expected.update({name: getattr(env.model, name) for name in POST_MJMODEL_FIELDS})
+    expected.update(_own_post_arrays(env))
+    assert set(expected) == set(POST_FIELDS)
+    for name in POST_FIELDS:
+        row = Post[name.upper()]
+        assert table[row, _ADDRESS] == expected[name].ctypes.data, name
+
+
+def test_a_swap_of_two_same_shaped_arrays_is_caught() -> None:
+    # xpos-like pairs: the contact flags and the stance feet are both (4,) bool.
+    env = WairHuskyEnv(slope_deg=10.0)
+    own = _own_post_arrays(env)
+    own["stance"], own["in_contact"] = own["in_contact"], own["stance"]
+    swapped = post_step_views(env.gait.arrays, env.model, env.data, **own).table
+    rows = [Post.STANCE, Post.IN_CONTACT]
+    assert not np.array_equal(swapped[rows, _ADDRESS], env._post_table[rows, _ADDRESS])
+    with pytest.raises(ValueError, match=r"needs the arrays \['stance'\]"):
+        post_step_views(env.gait.arrays, env.model, env.data,
+                        **{k: v for k, v in own.items() if k != "stance"})
+    with pytest.raises(ValueError, match=r"unknown: \['xipos'\]"):
+        post_step_views(env.gait.arrays, env.model, env.data, **own, xipos=env.data.xmat)
+
+
+def test_the_batch_rows_are_the_robots_arrays() -> None:
+    venv = WairHuskyVectorEnv(num_envs=3, slope_deg=10.0)
+    for i, robot in enumerate(venv.robots):
+        for name in ROW_ARRAYS:
+            mine, stacked = getattr(robot, name), venv.batch[name][i]
+            assert np.shares_memory(mine, stacked) and mine.shape == stacked.shape, name
+    venv.robots[1].weights = venv.robots[1].weights.__class__(progress=1.0)
+    assert venv.batch["_weights_vec"][1][0] == 1.0 and venv.batch["_weights_vec"][0][0] == 10.0
+
+
+def test_step_constants_are_filled_by_name() -> None:
+    env = WairHuskyEnv(slope_deg=20.0, mu=0.6)
+    c = env._constants
+    assert c["mu"] == 0.6 and c["slope_rad"] == pytest.approx(np.radians(20.0))
+    assert c["frame_skip"] == env.frame_skip and c["dt_s"] == env.dt
+    assert c["torso_body"] == env.index.torso_body
+    assert len(STEP_CONSTANTS.names) == len(set(STEP_CONSTANTS.names))
+
+
+def _package_modules() -> list[str]:
+    names = ["wair_gym"]
+    for info in pkgutil.walk_packages(wair_gym.__path__, "wair_gym."):
+        names.append(info.name)
+    return names
+
+
+def test_no_config_default_lives_in_a_compiled_module() -> None:
+    """Changing a default must recompile nothing: the kernel cache is stamped with the modules
+    that define kernels, so no dataclass with defaults may live in one."""
+    offenders = []
+    for name in _package_modules():
+        if name.endswith("__main__"):
+            continue
+        module = importlib.import_module(name)
+        source = inspect.getsource(module)
+        if "@kernel" not in source:
+            continue
+        for obj in vars(module).values():
+            if (
+                inspect.isclass(obj) and dataclasses.is_dataclass(obj)
+                and obj.__module__ == name
+                and any(
+                    f.default is not dataclasses.MISSING
+                    or f.default_factory is not dataclasses.MISSING
+                    for f in dataclasses.fields(obj)
+                )
+            ):
+                offenders.append(f"{name}.{obj.__name__}")
+    assert offenders == []
