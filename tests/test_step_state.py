@@ -119,3 +119,13 @@ def test_no_config_default_lives_in_a_compiled_module() -> None:
             ):
                 offenders.append(f"{name}.{obj.__name__}")
     assert offenders == []
+
+
+def test_every_trot_row_holds_the_mujoco_array_of_its_name() -> None:
+    from wair_gym.control import trot_kernel as tk
+    from wair_gym.envs.step_kernels import PRE_MJ
+
+    env = WairHuskyEnv(slope_deg=10.0)
+    for k, name in enumerate(tk.TrotMj._fields):
+        owner = env.model if name in tk.TROT_MJMODEL_FIELDS else env.data
+        assert env._pre_table[PRE_MJ + k, _ADDRESS] == getattr(owner, name).ctypes.data, name

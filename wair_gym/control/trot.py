@@ -242,7 +242,7 @@ class TrotController:
             last_call_s=np.full(1, -math.inf),
         )
         self._views_of: tuple[mujoco.MjModel, mujoco.MjData] | None = None
-        self._views: tuple[np.ndarray, ...] = ()
+        self._views: tk.TrotMj | None = None
         self._clear()
 
     @property
@@ -334,18 +334,16 @@ class TrotController:
         updated in place)."""
         return self.gait.arrays, self._arrays, self._state
 
-    def mj_views(self, model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, ...]:
+    def mj_views(self, model: mujoco.MjModel, data: mujoco.MjData) -> tk.TrotMj:
         """The MjModel and MjData arrays :func:`~wair_gym.control.trot_kernel.trot_targets`
-        reads, in its argument order (after the time, before the contacts)."""
+        reads, each fetched by its name."""
         if self._views_of is None or self._views_of[0] is not model or self._views_of[1] is not data:
             # The fixed-size arrays of MjModel and MjData never move, so their NumPy views are
             # made once per (model, data) (the contacts, whose count changes, on every call).
-            # The body masses are the model's own: domain randomisation rescales the torso.
-            self._views = (
-                data.xpos, data.xmat, data.xipos, data.cvel, data.cdof, data.subtree_com, data.cinert,
-                model.body_mass, data.qpos, data.qvel, data.qfrc_bias, data.site_xpos,
-                data.xaxis, data.xanchor,
-            )
+            self._views = tk.TrotMj(**{
+                name: getattr(model if name in tk.TROT_MJMODEL_FIELDS else data, name)
+                for name in tk.TrotMj._fields
+            })
             self._views_of = (model, data)
         return self._views
 
@@ -363,20 +361,17 @@ class TrotController:
         frame, as :func:`~wair_gym.model.thrusters.applied_wrench` returns it); the caller may
         pass it when it has it already, otherwise it is read here.
         """
-        (xpos, xmat, xipos, cvel, cdof, subtree_com, cinert, mass, qpos, qvel, bias, site_xpos,
-         axis, anchor) = self.mj_views(model, data)
         if thrust_wrench is None:
             thrust_wrench = applied_wrench(model, data, self.index)
         geoms = data.contact.geom[: data.ncon]
         return tk.trot_targets(
-            self.gait.arrays, self._arrays, self._state, float(t_s), xpos, xmat, xipos, cvel,
-            cdof, subtree_com, cinert, mass, qpos, qvel, bias, site_xpos, axis, anchor, geoms,
-            np.asarray(thrust_wrench, dtype=float),
+            self.gait.arrays, self._arrays, self._state, float(t_s), self.mj_views(model, data),
+            geoms, np.asarray(thrust_wrench, dtype=float),
         )
 
     def __getstate__(self) -> dict[str, object]:
         # Views into MuJoCo's buffers would unpickle as detached copies; they are remade.
         state = self.__dict__.copy()
         state["_views_of"] = None
-        state["_views"] = ()
+        state["_views"] = None
         return state

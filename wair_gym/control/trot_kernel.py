@@ -143,8 +143,33 @@ class TrotState(NamedTuple):
     """(1,) time of the last call."""
 
 
+class TrotMj(NamedTuple):
+    """The MjModel and MjData arrays the control step reads, each under its MuJoCo name
+    (:meth:`TrotController.mj_views` fetches them by these names: ``body_mass`` from the model,
+    whose torso mass domain randomisation rescales, the rest from the data)."""
+
+    xpos: np.ndarray
+    xmat: np.ndarray
+    xipos: np.ndarray
+    cvel: np.ndarray
+    cdof: np.ndarray
+    subtree_com: np.ndarray
+    cinert: np.ndarray
+    body_mass: np.ndarray
+    qpos: np.ndarray
+    qvel: np.ndarray
+    qfrc_bias: np.ndarray
+    site_xpos: np.ndarray
+    xaxis: np.ndarray
+    xanchor: np.ndarray
+
+
+TROT_MJMODEL_FIELDS: tuple[str, ...] = ("body_mass",)
+"""The fields of :class:`TrotMj` that are MjModel's (the others are MjData's)."""
+
 TROT_ARRAYS_LEN = len(TrotArrays._fields)
 TROT_STATE_LEN = len(TrotState._fields)
+TROT_MJ_LEN = len(TrotMj._fields)
 
 
 @kernel
@@ -165,6 +190,16 @@ def trot_state_at(t: np.ndarray, i: int) -> TrotState:
     return TrotState(
         b1_1(t, i), f8_1(t, i + 1), f8_2(t, i + 2), f8_2(t, i + 3), f8_2(t, i + 4),
         b1_1(t, i + 5), b1_1(t, i + 6), f8_2(t, i + 7), f8_1(t, i + 8),
+    )
+
+
+@kernel
+def trot_mj_at(t: np.ndarray, i: int) -> TrotMj:
+    """The :class:`TrotMj` whose fields are rows ``i``... of view table ``t``, in order."""
+    return TrotMj(
+        f8_2(t, i), f8_2(t, i + 1), f8_2(t, i + 2), f8_2(t, i + 3), f8_2(t, i + 4),
+        f8_2(t, i + 5), f8_2(t, i + 6), f8_1(t, i + 7), f8_1(t, i + 8), f8_1(t, i + 9),
+        f8_1(t, i + 10), f8_2(t, i + 11), f8_2(t, i + 12), f8_2(t, i + 13),
     )
 
 
@@ -667,24 +702,16 @@ def trot_targets(
     a: TrotArrays,
     s: TrotState,
     t_s: float,
-    xpos: np.ndarray,
-    xmat: np.ndarray,
-    xipos: np.ndarray,
-    cvel: np.ndarray,
-    cdof: np.ndarray,
-    subtree_com: np.ndarray,
-    cinert: np.ndarray,
-    body_mass: np.ndarray,
-    qpos: np.ndarray,
-    qvel: np.ndarray,
-    qfrc_bias: np.ndarray,
-    site_xpos: np.ndarray,
-    xaxis: np.ndarray,
-    xanchor: np.ndarray,
+    mj: TrotMj,
     contact_geoms: np.ndarray,
     thrust: np.ndarray,
 ) -> np.ndarray:
     """Joint position targets (4, 3) for the servos at ``t_s`` (see ``joint_targets``)."""
+    xpos, xmat, xipos, cvel, cdof = mj.xpos, mj.xmat, mj.xipos, mj.cvel, mj.cdof
+    subtree_com, cinert, body_mass, qpos, qvel = (
+        mj.subtree_com, mj.cinert, mj.body_mass, mj.qpos, mj.qvel
+    )
+    qfrc_bias, site_xpos, xaxis, xanchor = mj.qfrc_bias, mj.site_xpos, mj.xaxis, mj.xanchor
     cp, ci, gp = a.cp, a.ci, g.gp
     foot_r = cp[CP_FOOT_R]
     torso = ci[CI_TORSO_BODY]

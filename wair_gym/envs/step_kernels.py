@@ -275,7 +275,7 @@ PRE_GAIT = 0
 PRE_TROT = PRE_GAIT + gk.GAIT_ARRAYS_LEN
 PRE_STATE = PRE_TROT + tk.TROT_ARRAYS_LEN
 PRE_MJ = PRE_STATE + tk.TROT_STATE_LEN
-PRE_MJ_LEN = 14
+PRE_MJ_LEN = tk.TROT_MJ_LEN
 PRE_PSEUDO_INVERSE = PRE_MJ + PRE_MJ_LEN
 PRE_CTRL = PRE_PSEUDO_INVERSE + 1
 PRE_THRUST_CTRL = PRE_CTRL + 1
@@ -290,7 +290,7 @@ def pre_step_views(
     gait: gk.GaitArrays,
     trot_arrays: tk.TrotArrays,
     trot_state: tk.TrotState,
-    trot_mj_views: tuple[np.ndarray, ...],
+    trot_mj_views: tk.TrotMj,
     pseudo_inverse: np.ndarray,
     ctrl: np.ndarray,
     thrust_ctrl: np.ndarray,
@@ -302,8 +302,8 @@ def pre_step_views(
     """The view table of :func:`pre_step_kernel`. ``applied_wrench`` (6,) is the thrust
     MuJoCo applies in the current state (the trot's input; :func:`post_step_kernel` updates
     it); ``prev_action`` (float32) receives the clipped action."""
-    if len(trot_mj_views) != PRE_MJ_LEN:
-        raise ValueError(f"trot_mj_views must hold {PRE_MJ_LEN} arrays, got {len(trot_mj_views)}")
+    if not isinstance(trot_mj_views, tk.TrotMj):
+        raise ValueError(f"trot_mj_views must be a TrotMj, got {type(trot_mj_views).__name__}")
     return ViewTable([
         *gait, *trot_arrays, *trot_state, *trot_mj_views, pseudo_inverse, ctrl, thrust_ctrl,
         applied_wrench, residual_joints, leg_ctrl, prev_action,
@@ -330,13 +330,9 @@ def pre_step_kernel(
     )
     if status == THRUST_NOT_FINITE:
         return status
-    m = PRE_MJ
     targets = tk.trot_targets(
         gk.gait_arrays_at(pre, PRE_GAIT), tk.trot_arrays_at(pre, PRE_TROT),
-        tk.trot_state_at(pre, PRE_STATE), time_s, f8_2(pre, m), f8_2(pre, m + 1),
-        f8_2(pre, m + 2), f8_2(pre, m + 3), f8_2(pre, m + 4), f8_2(pre, m + 5), f8_2(pre, m + 6),
-        f8_1(pre, m + 7), f8_1(pre, m + 8), f8_1(pre, m + 9), f8_1(pre, m + 10),
-        f8_2(pre, m + 11), f8_2(pre, m + 12), f8_2(pre, m + 13), contact_geoms,
+        tk.trot_state_at(pre, PRE_STATE), time_s, tk.trot_mj_at(pre, PRE_MJ), contact_geoms,
         f8_1(pre, PRE_APPLIED_WRENCH),
     )
     leg_command_kernel(
