@@ -94,12 +94,15 @@ class RewardParams:
         return np.array([getattr(self, f.name) for f in dataclasses.fields(self)], dtype=float)
 
 
+_PARAM_NAMES = tuple(f.name for f in dataclasses.fields(RewardParams))
+
+
 class ParamColumns:
     """Every robot's :class:`RewardParams` as columns: ``p.cone_margin`` is an (n,) array."""
 
     def __init__(self, rows: np.ndarray) -> None:
-        for k, f in enumerate(dataclasses.fields(RewardParams)):
-            setattr(self, f.name, rows[:, k])
+        for k, name in enumerate(_PARAM_NAMES):
+            setattr(self, name, rows[:, k])
 
 
 class StepQuantities(NamedTuple):
@@ -211,7 +214,10 @@ def raw_terms(q: StepQuantities, params: np.ndarray) -> np.ndarray:
     """(n, n_terms) every unweighted term of every robot's step, in REWARD_TERMS order;
     ``params`` is (n, n_params), each row a :meth:`RewardParams.as_array`."""
     p = ParamColumns(params)
-    return np.stack([fn(q, p) for fn in REWARD_FUNCTIONS.values()], axis=1)
+    out = np.empty((params.shape[0], len(REWARD_FUNCTIONS)))
+    for k, fn in enumerate(REWARD_FUNCTIONS.values()):
+        out[:, k] = fn(q, p)
+    return out
 
 
 def weighted_terms(q: StepQuantities, params: np.ndarray, weights: np.ndarray) -> np.ndarray:
