@@ -154,6 +154,10 @@ class WairHuskyEnv(gym.Env):
       (normalised by ``RewardParams``' scales) times dt.
     - ``fall``: 1 on the step the robot falls.
 
+    The terms are plain NumPy functions over robots in :mod:`wair_gym.envs.rewards`; adding one
+    is a function there, a weight in :class:`~wair_gym.envs.rewards.RewardWeights` and a line in
+    ``REWARD_FUNCTIONS``, and compiles nothing.
+
     ## Starting State
     Standing in the gait's initial pose on the flat run-up (body-centre path length
     ``TrotConfig.start_path_length_m`` before the foot of the incline), joints perturbed by
@@ -185,18 +189,23 @@ class WairHuskyEnv(gym.Env):
     (0.01), ``render_mode`` (None | "rgb_array" | "human"), ``width``/``height`` (480 x 360).
 
     ## Speed
-    The per-step work (thrust allocation, the trot controller, contacts, rewards, observation)
-    runs in numba-compiled kernels; the first step in a fresh installation compiles them (tens of
-    seconds, once: the machine code is cached on disk). Where it can (see ``wair_gym._mjnative``)
-    one compiled call does the whole step, MuJoCo's C ``mj_step`` included; elsewhere, or with
-    the environment variable ``WAIR_GYM_NATIVE_STEP=0``, the step calls ``mujoco.mj_step``
-    between two compiled calls, with identical results. ``benchmarks/bench_env.py`` measures the
-    step against bare MuJoCo physics (about 0.8 of its rate).
+    The per-step work (thrust allocation, the trot controller, contacts, the quantities the
+    rewards need, observation) runs in numba-compiled kernels; the first use of an installation
+    compiles them (about a minute on 2 cores, announced on the terminal, then cached on disk:
+    ``wair_gym._jit``). Where it can (see ``wair_gym._mjnative``) one compiled call does the whole
+    step, MuJoCo's C ``mj_step`` included; elsewhere, or with the environment variable
+    ``WAIR_GYM_NATIVE_STEP=0``, the step calls ``mujoco.mj_step`` between two compiled calls,
+    with identical results. The env is a batch of one robot of :mod:`wair_gym.envs.batch`, the
+    same step that :class:`~wair_gym.envs.vector.WairHuskyVectorEnv` runs for many robots
+    (``gymnasium.make_vec``; much faster per robot). ``benchmarks/bench_vec.py`` measures both
+    against bare MuJoCo physics.
 
     ## Version History
     - v0: first release. The compiled per-step path came later without a version bump: it gives
       the same observations, rewards and infos (to floating-point round-off, tested); so did the
-      single-call native step after it (bit for bit, tested against the bindings path).
+      single-call native step after it (bit for bit, tested against the bindings path), and the
+      batched step with NumPy reward terms after that (bit for bit against the previous
+      release on recorded rollouts of every env kind).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 50}
