@@ -249,10 +249,7 @@ STEP_CONSTANTS = np.dtype(
         ("moment_limit_Nm", np.float64),  # wrench action scale of the moments
         ("max_thrust_per_edf_N", np.float64),
         ("residual_limit_rad", np.float64),  # leg residual action scale
-        ("slope_x0_m", np.float64),  # the slope frame: where the incline starts,
-        ("slope_cos", np.float64),  # and the cosine and sine of its angle
-        ("slope_sin", np.float64),
-        ("slope_rad", np.float64),
+        ("slope_rad", np.float64),  # the observation's commanded slope
         ("cycle_period_s", np.float64),  # the gait's cycle
         ("mu", np.float64),  # ground friction of this episode
         ("dt_s", np.float64),  # control period
@@ -431,8 +428,9 @@ def post_step_kernel(
     leg_of_geom, is_ground = i8_1(post, Post.LEG_OF_GEOM), b1_1(post, Post.IS_GROUND)
     foot_geoms = i8_1(post, Post.FOOT_GEOMS)
     torso_body, dt_s, max_tilt_rad = c.torso_body, c.dt_s, c.max_tilt_rad
+    gait = gk.gait_arrays_at(post, POST_GAIT)
     p = xipos[torso_body]
-    distance_after_m = (p[0] - c.slope_x0_m) * c.slope_cos + p[2] * c.slope_sin
+    distance_after_m = gk.distance_along_slope_m(gait.gp, p[0], p[2])
     status = STEP_OK
     for k in range(PHYSICS_WARNING_IDS.shape[0]):
         count = warning_number[PHYSICS_WARNING_IDS[k]]
@@ -455,7 +453,6 @@ def post_step_kernel(
     )
     if c_status != CONTACTS_OK:
         return STEP_BAD_CONDIM, np.zeros(0, dtype=np.float32), distance_after_m
-    gait = gk.gait_arrays_at(post, POST_GAIT)
     n_legs = foot_geoms.shape[0]
     # The planned contacts over the step: the gait's schedule (the one the trot follows, and
     # TrotGait.stance) at the middle of the step.

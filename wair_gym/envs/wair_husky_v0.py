@@ -35,6 +35,7 @@ from wair_gym.envs.step_kernels import (
     pre_step_views,
 )
 from wair_gym.gait import TrotConfig, TrotGait
+from wair_gym.gait_kernels import distance_along_slope_m
 from wair_gym.model.builder import build_model
 from wair_gym.model.names import ModelIndex
 from wair_gym.model.thrusters import ThrustAllocator, applied_wrench
@@ -470,8 +471,6 @@ class WairHuskyEnv(gym.Env):
             self._layout[:] = layout.vector(m, d)
         self._torso_xfrc = d.xfrc_applied[idx.torso_body, :3]
         self._torso_xipos = d.xipos[idx.torso_body]
-        tangent = self.ramp.slope_tangent
-        self._slope_frame = (self.ramp.slope_start_m, float(tangent[0]), float(tangent[2]))
         self._slope_rad = float(self.ramp.slope_rad)
         self._cycle_period_s = float(self.gait.config.cycle_period_s)
         self._torso_body, self._gyro_adr = int(idx.torso_body), int(idx.gyro_adr)
@@ -517,10 +516,9 @@ class WairHuskyEnv(gym.Env):
         return self.data.warning.number[PHYSICS_WARNING_IDS].astype(np.int64)
 
     def _distance_m(self) -> float:
-        """RampConfig.distance_along_slope_m of the torso COM, on plain floats (per step)."""
+        """Distance of the torso COM along the slope (the step kernel's rule)."""
         p = self._torso_xipos
-        x0, cos_a, sin_a = self._slope_frame
-        return (float(p[0]) - x0) * cos_a + float(p[2]) * sin_a
+        return float(distance_along_slope_m(self.gait.arrays.gp, float(p[0]), float(p[2])))
 
     def _body_rpy(self) -> tuple[float, float, float]:
         return body_rpy_kernel(self.data.xmat, self.index.torso_body)
@@ -643,14 +641,12 @@ class WairHuskyEnv(gym.Env):
     def _bind_step_constants(self) -> None:
         """The step's constants of this episode (``STEP_CONSTANTS``, by name)."""
         c = self._constants
-        x0, cos_a, sin_a = self._slope_frame
         values = {
             "frame_skip": self.frame_skip, "n_thrust": self._n_thrust,
             "edf_mode": self._edf_mode, "sagittal": self._sagittal,
             "force_limit_N": self.force_limit_N, "moment_limit_Nm": self.moment_limit_Nm,
             "max_thrust_per_edf_N": self._max_thrust_per_edf_N,
-            "residual_limit_rad": self.residual_limit_rad, "slope_x0_m": x0,
-            "slope_cos": cos_a, "slope_sin": sin_a, "slope_rad": self._slope_rad,
+            "residual_limit_rad": self.residual_limit_rad, "slope_rad": self._slope_rad,
             "cycle_period_s": self._cycle_period_s, "mu": self._mu, "dt_s": self.dt,
             "min_body_height_m": self.min_body_height_m, "max_tilt_rad": self.max_tilt_rad,
             "success_distance_m": self.success_distance_m, "torso_body": self._torso_body,
