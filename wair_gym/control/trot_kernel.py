@@ -29,6 +29,7 @@ from wair_gym._jit import kernel
 from wair_gym._views import b1_1, f8_1, f8_2, i8_1, i8_2
 from wair_gym.control.kinematics import fk_leg, ik_leg_xyz
 from wair_gym.control.stance import stance_force_fit
+from wair_gym.model.contact_pairs import foot_ground_pair
 
 # cp: float parameters
 CP_FOOT_R = 0
@@ -723,11 +724,9 @@ def trot_targets(
     vel = v6[3:6].copy()
     contact = np.zeros(4, dtype=np.bool_)
     for c in range(contact_geoms.shape[0]):
-        g1, g2 = contact_geoms[c, 0], contact_geoms[c, 1]
-        if a.leg_of_geom[g1] >= 0 and a.is_ground[g2]:
-            contact[a.leg_of_geom[g1]] = True
-        if a.leg_of_geom[g2] >= 0 and a.is_ground[g1]:
-            contact[a.leg_of_geom[g2]] = True
+        leg, _ = foot_ground_pair(a.leg_of_geom, a.is_ground, contact_geoms[c, 0], contact_geoms[c, 1])
+        if leg >= 0:
+            contact[leg] = True
     since = t_s - s.last_call_s[0]
     hold_s = since if 0.0 < since < 1.0 else 0.0
     s.last_call_s[0] = t_s

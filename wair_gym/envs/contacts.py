@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from wair_gym._jit import kernel
+from wair_gym.model.contact_pairs import foot_ground_pair
 
 _EPS_N = 1e-9
 
@@ -84,15 +85,12 @@ def foot_contacts_kernel(
     f_world = np.empty(3)
     n_hat = np.empty(3)
     for i in range(geom1.shape[0]):
-        g1, g2 = geom1[i], geom2[i]
-        foot_first = leg_of_geom[g1] >= 0 and is_ground[g2]
-        foot_second = leg_of_geom[g2] >= 0 and is_ground[g1]
+        leg, foot_first = foot_ground_pair(leg_of_geom, is_ground, geom1[i], geom2[i])
         adr = efc_address[i]
-        if not (foot_first or foot_second) or adr < 0:
+        if leg < 0 or adr < 0:
             continue
         if dim[i] != 3:
             return CONTACTS_BAD_CONDIM, in_contact, normal, tangential, mu_eff, slip, grf
-        leg = leg_of_geom[g1] if foot_first else leg_of_geom[g2]
         # A positive normal force pushes geom2 along the frame normal, so frame.T @ f is the
         # force on geom2; flip it when the foot is geom1.
         sign = -1.0 if foot_first else 1.0
