@@ -295,8 +295,8 @@ def _outputs_from_the_python_api(env: WairHuskyEnv, d_before: float) -> dict:
         fell=np.array([fell]), thrust_wrench=wrench[None], mu=np.array([env._mu]),
         dt_s=np.array([dt]),
     )
-    params = rw.ParamColumns(env.reward_params.as_array()[None])
-    raw = {name: float(fn(q, params)[0]) for name, fn in rw.REWARD_FUNCTIONS.items()}
+    params = env.reward_params.as_record()[()]
+    raw = {name: float(fn(q, params, 0)) for name, fn in rw.REWARD_FUNCTIONS.items()}
     xmat = d.xmat[idx.torso_body].reshape(3, 3)
     phase = 2 * np.pi * env.gait.phase(t)
     obs = np.concatenate([

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
@@ -12,12 +11,12 @@ from wair_gym.envs import rewards as rw
 from wair_gym.envs.rewards import (
     REWARD_FUNCTIONS,
     REWARD_TERMS,
-    ParamColumns,
     RewardParams,
     RewardWeights,
     StepQuantities,
-    raw_terms,
+    params_records,
     weighted_terms,
+    weights_vector,
 )
 
 DT = 0.02
@@ -39,12 +38,17 @@ def quantities(n: int = 1, **values: Any) -> StepQuantities:
     })
 
 
-def params(n: int = 1, **values: float) -> ParamColumns:
-    return ParamColumns(np.tile(RewardParams(**values).as_array(), (n, 1)))
+def params(**values: float) -> np.void:
+    return RewardParams(**values).as_record()[()]
 
 
-def term(name: str, p: ParamColumns | None = None, **values: Any) -> float:
-    return float(REWARD_FUNCTIONS[name](quantities(**values), p or params())[0])
+def term(name: str, p: np.void | None = None, **values: Any) -> float:
+    return float(REWARD_FUNCTIONS[name](quantities(**values), params() if p is None else p, 0))
+
+
+def raw_terms(q: StepQuantities, records: np.ndarray) -> np.ndarray:
+    """Unweighted terms: the listing with every weight 1."""
+    return weighted_terms(q, records, np.ones((records.shape[0], len(REWARD_TERMS))))[0]
 
 
 def test_progress_sign_follows_the_motion() -> None:
@@ -74,7 +78,7 @@ def test_foot_slip_counts_stance_distance() -> None:
     assert term("foot_slip", stance=BOTH) == 0.0
     slip = np.array([0.5, 9.0, 9.0, 0.25])
     assert term("foot_slip", slip_speed_mps=slip, stance=BOTH) == pytest.approx(0.75 * DT)
-    assert rw.stance_slip_m(quantities(slip_speed_mps=slip, stance=BOTH))[0] == pytest.approx(
+    assert rw.stance_slip_m(quantities(slip_speed_mps=slip, stance=BOTH), 0) == pytest.approx(
         0.75 * DT)
 
 
@@ -122,17 +126,17 @@ def test_terms_of_a_batch_equal_their_formulas_robot_by_robot() -> None:
         thrust_wrench=rng.normal(0, 10, (n, 6)), mu=rng.uniform(0.2, 0.6, n),
         dt_s=np.full(n, DT),
     )
-    rows = np.array([
-        dataclasses.astuple(RewardParams(
+    all_params = [
+        RewardParams(
             cone_margin=rng.uniform(0.5, 0.95), f_min_N=rng.uniform(0.0, 8.0),
             thrust_force_scale_N=rng.uniform(10, 50), thrust_moment_scale_Nm=rng.uniform(1, 5),
             w1=rng.uniform(0, 2), w2=rng.uniform(0, 2),
-        )) for _ in range(n)
-    ])
-    raw = raw_terms(q, rows)
+        ) for _ in range(n)
+    ]
+    raw = raw_terms(q, params_records(all_params))
     assert raw.shape == (n, len(REWARD_TERMS))
     for i in range(n):
-        p = RewardParams(*rows[i])
+        p = all_params[i]
         excess = np.maximum(0.0, q.mu_eff[i] / q.mu[i] - p.cone_margin) / (1.0 - p.cone_margin)
         short = np.maximum(0.0, p.f_min_N - q.normal_force_N[i]) / p.f_min_N
         f = q.thrust_wrench[i, :3] / p.thrust_force_scale_N
@@ -152,9 +156,21 @@ def test_terms_of_a_batch_equal_their_formulas_robot_by_robot() -> None:
 
 def test_weighted_terms_are_weight_times_term_in_order() -> None:
     q = quantities(2, distance_after_m=0.03, roll_rad=0.1, fell=True)
-    w = np.array([RewardWeights(progress=3.0, fall=-7.0).as_array(), RewardWeights().as_array()])
-    p = np.tile(RewardParams().as_array(), (2, 1))
-    np.testing.assert_array_equal(weighted_terms(q, p, w), raw_terms(q, p) * w)
+    w = np.array([weights_vector(RewardWeights(progress=3.0, fall=-7.0)),
+                  weights_vector(RewardWeights())])
+    p = params_records([RewardParams(), RewardParams()])
+    terms, _ = weighted_terms(q, p, w)
+    np.testing.assert_array_equal(terms, raw_terms(q, p) * w)
     k = REWARD_TERMS.index
-    assert weighted_terms(q, p, w)[0, k("progress")] == pytest.approx(0.09)
-    assert weighted_terms(q, p, w)[0, k("fall")] == -7.0
+    assert terms[0, k("progress")] == pytest.approx(0.09)
+    assert terms[0, k("fall")] == -7.0
+    for name in REWARD_TERMS:  # every column is the term of its name
+        assert raw_terms(q, p)[1, k(name)] == REWARD_FUNCTIONS[name](q, p[1], 1), name
+
+
+def test_the_term_names_are_read_from_the_listing() -> None:
+    assert REWARD_TERMS == (
+        "progress", "posture", "friction_cone", "foot_slip", "normal_force", "thrust_effort",
+        "fall",
+    )
+    assert list(RewardWeights().as_dict()) == list(REWARD_TERMS)

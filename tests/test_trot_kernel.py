@@ -160,3 +160,32 @@ def numba_cache_dir_unchanged() -> bool:
     import numba
 
     return str(_jit.cache_dir()) != numba.config.CACHE_DIR
+
+
+def test_a_kernel_group_of_its_own_recompiles_alone(tmp_path, monkeypatch) -> None:
+    (tmp_path / "step.py").write_text("@kernel\ndef f(): pass\n")
+    (tmp_path / "terms.py").write_text('KERNEL_GROUP = "terms"\n@kernel\ndef g(): pass\n')
+    monkeypatch.setattr(_jit, "_PACKAGE_DIR", tmp_path)
+    _jit.kernel_sources_stamp.cache_clear()
+    try:
+        step, terms = _jit.kernel_sources_stamp(), _jit.kernel_sources_stamp("terms")
+        (tmp_path / "terms.py").write_text('KERNEL_GROUP = "terms"\n@kernel\ndef g(): return 1\n')
+        _jit.kernel_sources_stamp.cache_clear()
+        assert _jit.kernel_sources_stamp() == step  # the step keeps its compiled code
+        assert _jit.kernel_sources_stamp("terms") != terms
+    finally:
+        _jit.kernel_sources_stamp.cache_clear()
+
+
+def test_the_reward_terms_call_no_kernels_of_the_step() -> None:
+    """A group's kernels may call only its own group's (the step's stamp does not cover them)."""
+    import ast
+    import inspect
+
+    from wair_gym.envs import rewards
+
+    imported = {
+        node.module for node in ast.walk(ast.parse(inspect.getsource(rewards)))
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("wair_gym")
+    }
+    assert imported <= {"wair_gym._jit", "wair_gym.envs.reward_config"}

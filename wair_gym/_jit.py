@@ -11,7 +11,8 @@ of an installation compiles (about a minute on 2 cores; :func:`first_use_notice`
 terminal). Kernels call kernels of other modules and numba compiles the callees into the caller,
 but numba's cache checks only the caller's own source file; so the cache lives in a folder named
 after a hash of all the package's kernel modules (:func:`cache_dir`): editing any of them starts
-a new folder and a stale entry never runs. The folder is under ``NUMBA_CACHE_DIR`` when that is
+a new folder and a stale entry never runs. Modules whose kernels call no others' (the reward
+terms) form groups of their own (``KERNEL_GROUP``), so editing them recompiles only them. The folder is under ``NUMBA_CACHE_DIR`` when that is
 set, else under the user's cache folder (``XDG_CACHE_HOME`` or ``~/.cache``); folders of older
 sources can be deleted. Where it cannot be written, kernels compile uncached in every process.
 """
@@ -22,6 +23,7 @@ import contextlib
 import functools
 import hashlib
 import os
+import re
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -39,32 +41,44 @@ _OPTIONS: dict[str, Any] = {"nogil": True}
 """numba's compile options for every kernel (part of the cache stamp: changing them recompiles)."""
 
 
+STEP_GROUP = "step"
+_GROUP_LINE = re.compile(rb'^KERNEL_GROUP = "(\w+)"', re.MULTILINE)
+
+
+def _group_of_source(text: bytes) -> str:
+    found = _GROUP_LINE.search(text)
+    return found.group(1).decode() if found else STEP_GROUP
+
+
 @functools.cache
-def kernel_sources_stamp() -> str:
-    """SHA-256 of the package's modules that define kernels (paths and contents) and of the
-    compile options."""
+def kernel_sources_stamp(group: str = STEP_GROUP) -> str:
+    """SHA-256 of the package's modules that define kernels of ``group`` (paths and contents)
+    and of the compile options. A module joins a group other than the step's with a line
+    ``KERNEL_GROUP = "name"`` before its first kernel; its kernels may call kernels of its own
+    group only, and editing it recompiles only that group."""
     digest = hashlib.sha256(repr(sorted(_OPTIONS.items())).encode())
     for path in sorted(_PACKAGE_DIR.rglob("*.py")):
         text = path.read_bytes()
-        if _MARKER in text and path.name != "_jit.py":
+        if _MARKER in text and path.name != "_jit.py" and _group_of_source(text) == group:
             digest.update(path.relative_to(_PACKAGE_DIR).as_posix().encode())
             digest.update(text)
     return digest.hexdigest()
 
 
-def cache_dir() -> Path:
-    """Where the kernels of these sources are cached (see the module)."""
+def cache_dir(group: str = STEP_GROUP) -> Path:
+    """Where the kernels of ``group``'s sources are cached (see the module)."""
     base = os.environ.get("NUMBA_CACHE_DIR")
     if base:
         root = Path(base) / "wair-gym"
     else:
         root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "wair-gym"
-    return root / f"kernels-{kernel_sources_stamp()[:16]}"
+    prefix = "kernels" if group == STEP_GROUP else f"{group}-kernels"
+    return root / f"{prefix}-{kernel_sources_stamp(group)[:16]}"
 
 
 @functools.cache
-def _writable_cache_dir() -> Path | None:
-    path = cache_dir()
+def _writable_cache_dir(group: str = STEP_GROUP) -> Path | None:
+    path = cache_dir(group)
     try:
         path.mkdir(parents=True, exist_ok=True)
         probe = path / f".probe-{os.getpid()}"
@@ -128,7 +142,7 @@ def kernel(fn: F | None = None, *, signature: str | None = None) -> Any:
     once per constant value."""
     if fn is None:
         return functools.partial(kernel, signature=signature)
-    path = _writable_cache_dir()
+    path = _writable_cache_dir(fn.__globals__.get("KERNEL_GROUP", STEP_GROUP))
     if path is None:
         dispatcher = njit(**_OPTIONS)(fn)
     else:

@@ -18,7 +18,7 @@ import numpy as np
 
 from wair_gym._jit import mark_compiled
 from wair_gym._mjnative import LAYOUT_SIZE
-from wair_gym.envs.rewards import StepQuantities, stance_slip_m, weighted_terms
+from wair_gym.envs.rewards import StepQuantities, weighted_terms_kernel
 from wair_gym.envs.step_kernels import (
     ATTITUDE_PITCH_ERROR,
     ATTITUDE_ROLL,
@@ -53,7 +53,7 @@ ROW_ARRAYS: tuple[str, ...] = (
     "_stance_plan",
     "_attitude",
     "_weights_vec",
-    "_reward_params_vec",
+    "_reward_params_record",
     "_terms",
 )
 """The robot attributes that are rows of the batch (declared once: the batch allocates, copies
@@ -77,6 +77,7 @@ class StepBatch:
         self.n = int(n)
         self.robots: list[WairHuskyEnv | None] = [None] * self.n
         self.arrays: dict[str, np.ndarray] = {}
+        self._quantities: dict[tuple[int, int], StepQuantities] = {}
         self.native = True
 
     def attach(self, robot: WairHuskyEnv, row: int) -> None:
@@ -140,12 +141,25 @@ class StepBatch:
             mark_compiled()
 
     def finish(self, lo: int, hi: int) -> None:
-        """The reward terms and the stance slip of rows ``lo`` to ``hi - 1`` (in NumPy, all rows
-        at once) from what the step wrote."""
+        """The reward terms and the stance slip of rows ``lo`` to ``hi - 1`` (one compiled call
+        for all of them) from what the step wrote."""
+        q = self._quantities.get((lo, hi))
+        if q is None:
+            q = self._quantities[(lo, hi)] = self._step_quantities(lo, hi)
+        np.not_equal(self.status[lo:hi] & STEP_FELL, 0, out=q.fell)
+        a = self.arrays
+        weighted_terms_kernel(
+            q, a["_reward_params_record"][lo:hi], a["_weights_vec"][lo:hi], a["_terms"][lo:hi],
+            self.slip_m[lo:hi],
+        )
+
+    def _step_quantities(self, lo: int, hi: int) -> StepQuantities:
+        """Views of rows ``lo`` to ``hi - 1`` of what the reward terms read (the batch's arrays
+        never move, so they are made once per row range; ``fell`` is filled per step)."""
         rows, a = slice(lo, hi), self.arrays
         c = a["_constants"][rows]
         attitude = a["_attitude"][rows]
-        q = StepQuantities(
+        return StepQuantities(
             distance_before_m=self.distance_m[rows],
             distance_after_m=self.distance_after_m[rows],
             pitch_error_rad=attitude[:, ATTITUDE_PITCH_ERROR],
@@ -155,13 +169,11 @@ class StepBatch:
             normal_force_N=a["_normal_force_N"][rows],
             stance=a["_stance"][rows],
             stance_plan=a["_stance_plan"][rows],
-            fell=(self.status[rows] & STEP_FELL) != 0,
+            fell=np.zeros(hi - lo, dtype=np.bool_),
             thrust_wrench=a["_applied_wrench"][rows],
             mu=c["mu"],
             dt_s=c["dt_s"],
         )
-        a["_terms"][rows] = weighted_terms(q, a["_reward_params_vec"][rows], a["_weights_vec"][rows])
-        self.slip_m[rows] = stance_slip_m(q)
 
     def _run_bindings(self, i: int) -> None:
         """Row ``i`` through the bindings: the pre-step kernel, ``mujoco.mj_step``, the

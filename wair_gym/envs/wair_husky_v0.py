@@ -18,7 +18,7 @@ from wair_gym._validation import check_choice, check_range, dataclass_from_mappi
 from wair_gym.control.trot import TrotController
 from wair_gym.envs.batch import StepBatch, layout_placeholder
 from wair_gym.envs.contacts import FootContacts, FootContactSensor
-from wair_gym.envs.rewards import REWARD_TERMS, RewardParams, RewardWeights
+from wair_gym.envs.rewards import REWARD_TERMS, RewardParams, RewardWeights, weights_vector
 from wair_gym.envs.step_kernels import (
     PHYSICS_WARNING_IDS,
     PHYSICS_WARNINGS,
@@ -155,9 +155,11 @@ class WairHuskyEnv(gym.Env):
       (normalised by ``RewardParams``' scales) times dt.
     - ``fall``: 1 on the step the robot falls.
 
-    The terms are plain NumPy functions over robots in :mod:`wair_gym.envs.rewards`; adding one
-    is a function there, a weight in :class:`~wair_gym.envs.rewards.RewardWeights` and a line in
-    ``REWARD_FUNCTIONS``, and compiles nothing.
+    The terms are small compiled functions in :mod:`wair_gym.envs.rewards`, evaluated for a whole
+    batch of robots after the step; adding one is a function there, a weight in
+    :class:`~wair_gym.envs.rewards.RewardWeights` and a line in its listing
+    (``weighted_terms_kernel``). They compile apart from the step: editing them recompiles only
+    them (seconds); changing a weight or a constant compiles nothing.
 
     ## Starting State
     Standing in the gait's initial pose on the flat run-up (body-centre path length
@@ -205,8 +207,8 @@ class WairHuskyEnv(gym.Env):
     - v0: first release. The compiled per-step path came later without a version bump: it gives
       the same observations, rewards and infos (to floating-point round-off, tested); so did the
       single-call native step after it (bit for bit, tested against the bindings path), and the
-      batched step with NumPy reward terms after that (bit for bit against the previous
-      release on recorded rollouts of every env kind).
+      batched step after that (bit for bit against the previous release on recorded rollouts of
+      every env kind).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 50}
@@ -362,7 +364,7 @@ class WairHuskyEnv(gym.Env):
     @weights.setter
     def weights(self, value: RewardWeights) -> None:
         self._weights = value
-        self._store_vector("_weights_vec", value.as_array())
+        self._store_vector("_weights_vec", weights_vector(value))
 
     @property
     def reward_params(self) -> RewardParams:
@@ -372,7 +374,7 @@ class WairHuskyEnv(gym.Env):
     @reward_params.setter
     def reward_params(self, value: RewardParams) -> None:
         self._reward_params = value
-        self._store_vector("_reward_params_vec", value.as_array())
+        self._store_vector("_reward_params_record", value.as_record())
 
     @property
     def _contacts(self) -> FootContacts:
@@ -386,7 +388,7 @@ class WairHuskyEnv(gym.Env):
         """Set the array attribute ``name``; once it exists, in place (the step's view table
         holds it)."""
         if hasattr(self, name):
-            getattr(self, name)[:] = values
+            getattr(self, name)[...] = values
         else:
             setattr(self, name, values)
 
