@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from wair_gym.controllers.base import NoThrustController, wrench_to_action
-from wair_gym.controllers.collocation import CollocationController, world_wrench_to_body
+from wair_gym.controllers.collocation import CollocationController
 from wair_gym.controllers.mpc import MPCConfig, MPCController, measured_com_state
 from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.hrom.dynamics import wrench_world_to_body
 from wair_gym.rotations import rot_y
 
 
@@ -56,7 +57,7 @@ def test_measured_state_is_the_whole_robot_com() -> None:
 def test_world_to_body_wrench_rotation() -> None:
     pitch = -math.radians(30.0)
     f_world = np.array([3.0, 0.0, 4.0])
-    b = world_wrench_to_body(np.array([3.0, 4.0, 0.5]), pitch)
+    b = wrench_world_to_body(np.array([3.0, 4.0, 0.5]), pitch)
     np.testing.assert_allclose([b[0], 0.0, b[1]], rot_y(pitch).T @ f_world, atol=1e-12)
     assert b[2] == 0.5
 

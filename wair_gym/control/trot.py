@@ -123,8 +123,9 @@ class TrotControllerConfig:
 
 
 def body_pitch_rad(rot: np.ndarray) -> float:
-    """Pitch (rotation about world +y) of a body rotation matrix, from its x axis."""
-    return math.atan2(-float(rot[2, 0]), float(rot[0, 0]))
+    """Pitch (rotation about world +y) of a (3, 3) body rotation matrix, from its x axis (the
+    trot's own rule, :func:`~wair_gym.control.trot_kernel.pitch_of`)."""
+    return float(tk.pitch_of(np.ascontiguousarray(rot, dtype=float).ravel()))
 
 
 class TrotController:

@@ -206,6 +206,12 @@ def trot_mj_at(t: np.ndarray, i: int) -> TrotMj:
 
 # --- small vector helpers ---
 @kernel
+def pitch_of(rot: np.ndarray) -> float:
+    """Pitch (rotation about world +y) of a body rotation matrix (9,) row-major, from its x axis."""
+    return math.atan2(-rot[6], rot[0])
+
+
+@kernel
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out = np.empty(3)
     out[0] = a[1] * b[2] - a[2] * b[1]
@@ -509,7 +515,7 @@ def _start_swing(
     s.liftoff_m[leg] = _ground_below(gp, a.cp[CP_FOOT_R], site_xpos[a.foot_sites[leg]])
     normal = gk.normal_at(gp, centre[0])
     speed = vel[0] * normal[2] - vel[2] * normal[0]  # along the tangent (n_z, 0, -n_x)
-    pitch = math.atan2(-rot[6], rot[0])
+    pitch = pitch_of(rot)
     hip = centre + _mat_vec(rot, a.sagittal_hips_m[leg])
     hip_s = gk.ground_path_length_below_m(gp, hip[0], hip[2], pitch)
     if a.ci[CI_PLAN_SOURCE] != 0:

@@ -8,7 +8,6 @@ torso), while the legs run the same scripted trot the plan assumed.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -19,6 +18,7 @@ from wair_gym.collocation.problem import CollocationResult, solve_collocation
 from wair_gym.config_hash import config_hash
 from wair_gym.controllers.base import wrench_to_action
 from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.hrom.dynamics import wrench_world_to_body
 from wair_gym.model.thrusters import sagittal_to_wrench
 
 _PLAN_CACHE: dict[str, CollocationResult] = {}
@@ -87,14 +87,6 @@ def plan_for(env: WairHuskyEnv, config: CollocationConfig | None = None) -> Coll
     return _PLAN_CACHE[key]
 
 
-def world_wrench_to_body(wrench_xz_my: np.ndarray, pitch_rad: float) -> np.ndarray:
-    """Sagittal world-frame [f_x, f_z, m_y] to body axes for a body pitched by ``pitch_rad``
-    (rotation about +y): f_body = R_y(pitch)^T f_world; m_y is unchanged."""
-    c, s = math.cos(pitch_rad), math.sin(pitch_rad)
-    fx, fz, my = wrench_xz_my
-    return np.array([c * fx - s * fz, s * fx + c * fz, my])
-
-
 class CollocationController:
     """Open-loop optimal thrust of the collocation plan, through the environment's action.
 
@@ -133,4 +125,4 @@ class CollocationController:
     def act(self, obs: np.ndarray, env: WairHuskyEnv) -> np.ndarray:
         w_world = self.planned_world_wrench(env.time_s + self._lookahead)
         pitch = env.body_pitch_rad()
-        return wrench_to_action(env, sagittal_to_wrench(world_wrench_to_body(w_world, pitch)))
+        return wrench_to_action(env, sagittal_to_wrench(wrench_world_to_body(w_world, pitch)))

@@ -23,9 +23,9 @@ from wair_gym.controllers.collocation import (
     PLAN_FRICTION_MARGIN,
     collocation_config_for,
     plan_for,
-    world_wrench_to_body,
 )
 from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.hrom.dynamics import wrench_world_to_body
 from wair_gym.model.thrusters import sagittal_to_wrench
 
 
@@ -151,4 +151,4 @@ class MPCController:
         tq = min(max(t + self._lookahead, float(ts[0])), float(ts[-1]))
         w_world = np.array([np.interp(tq, ts, u[:, i]) for i in range(3)])
         pitch = env.body_pitch_rad()
-        return wrench_to_action(env, sagittal_to_wrench(world_wrench_to_body(w_world, pitch)))
+        return wrench_to_action(env, sagittal_to_wrench(wrench_world_to_body(w_world, pitch)))
