@@ -124,7 +124,6 @@ class StepBatch:
 
     def run(self, lo: int, hi: int) -> None:
         """Step the active robots among rows ``lo`` to ``hi - 1``."""
-        global _first_run
         a = self.arrays
         if self.native:
             batch_step_kernel(
@@ -136,13 +135,11 @@ class StepBatch:
             for i in range(lo, hi):
                 if self.active[i]:
                     self._run_bindings(i)
-        if _first_run:
-            _first_run = False
-            mark_compiled()
 
     def finish(self, lo: int, hi: int) -> None:
         """The reward terms and the stance slip of rows ``lo`` to ``hi - 1`` (one compiled call
         for all of them) from what the step wrote."""
+        global _first_run
         q = self._quantities.get((lo, hi))
         if q is None:
             q = self._quantities[(lo, hi)] = self._step_quantities(lo, hi)
@@ -152,6 +149,9 @@ class StepBatch:
             q, a["_reward_params_record"][lo:hi], a["_weights_vec"][lo:hi], a["_terms"][lo:hi],
             self.slip_m[lo:hi],
         )
+        if _first_run:  # the step's and the terms' kernels are compiled (or loaded) now
+            _first_run = False
+            mark_compiled()
 
     def _step_quantities(self, lo: int, hi: int) -> StepQuantities:
         """Views of rows ``lo`` to ``hi - 1`` of what the reward terms read (the batch's arrays
