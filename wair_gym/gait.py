@@ -217,12 +217,11 @@ class TrotGait:
     # --- contact schedule ---
     def phase(self, t_s: float) -> float:
         """Gait phase in [0, 1)."""
-        return float((t_s / self.config.cycle_period_s) % 1.0)
+        return float(gk.phase(self.arrays.gp, float(t_s)))
 
     def stance(self, t_s: float) -> np.ndarray:
-        """(4,) bool: which feet are in stance at ``t_s``."""
-        first = self.phase(t_s) < 0.5
-        return np.array([(self._pair_of_leg[leg] == 0) == first for leg in range(4)])
+        """(4,) bool: which feet are in stance at ``t_s`` (the schedule of :meth:`stance_interval`)."""
+        return np.array([self.stance_interval(leg, t_s)[0] for leg in range(4)])
 
     def stance_interval(self, leg: int, t_s: float) -> tuple[bool, float, float]:
         """(in_stance, start_s, end_s) of the stance or swing interval of ``leg`` containing t_s."""

@@ -161,6 +161,12 @@ def ground_path_length_below_m(gp: np.ndarray, px: float, pz: float, pitch_rad: 
 
 # --- contact schedule ---
 @kernel
+def phase(gp: np.ndarray, t_s: float) -> float:
+    """Gait phase in [0, 1) at ``t_s``."""
+    return (t_s / gp[GP_CYCLE]) % 1.0
+
+
+@kernel
 def stance_interval(g: GaitArrays, leg: int, t_s: float) -> tuple[bool, float, float]:
     """(in_stance, start_s, end_s) of the stance or swing interval of ``leg`` containing t_s."""
     half = g.gp[GP_HALF]

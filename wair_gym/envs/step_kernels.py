@@ -250,7 +250,6 @@ STEP_CONSTANTS = np.dtype(
         ("max_thrust_per_edf_N", np.float64),
         ("residual_limit_rad", np.float64),  # leg residual action scale
         ("slope_rad", np.float64),  # the observation's commanded slope
-        ("cycle_period_s", np.float64),  # the gait's cycle
         ("mu", np.float64),  # ground friction of this episode
         ("dt_s", np.float64),  # control period
         ("min_body_height_m", np.float64),  # fall and success thresholds
@@ -486,7 +485,7 @@ def post_step_kernel(
         status |= STEP_SUCCESS
     attitude = f8_1(post, Post.ATTITUDE)
     attitude[ATTITUDE_ROLL], attitude[ATTITUDE_PITCH_ERROR] = roll, pitch_err
-    phase_rad = 2.0 * math.pi * ((time_s / c.cycle_period_s) % 1.0)
+    phase_rad = 2.0 * math.pi * gk.phase(gait.gp, time_s)
     obs = observation_kernel(
         xmat, torso_body, f8_1(post, Post.SENSORDATA), c.gyro_adr, c.linvel_adr, qpos, qvel,
         i4_1(post, Post.LEG_QPOS_ADR), i4_1(post, Post.LEG_DOF_ADR), phase_rad, in_contact,

@@ -474,7 +474,6 @@ class WairHuskyEnv(gym.Env):
         self._torso_xfrc = d.xfrc_applied[idx.torso_body, :3]
         self._torso_xipos = d.xipos[idx.torso_body]
         self._slope_rad = float(self.ramp.slope_rad)
-        self._cycle_period_s = float(self.gait.config.cycle_period_s)
         self._torso_body, self._gyro_adr = int(idx.torso_body), int(idx.gyro_adr)
         self._linvel_adr = int(idx.linvel_adr)
         self._bind_step_constants()
@@ -649,7 +648,7 @@ class WairHuskyEnv(gym.Env):
             "force_limit_N": self.force_limit_N, "moment_limit_Nm": self.moment_limit_Nm,
             "max_thrust_per_edf_N": self._max_thrust_per_edf_N,
             "residual_limit_rad": self.residual_limit_rad, "slope_rad": self._slope_rad,
-            "cycle_period_s": self._cycle_period_s, "mu": self._mu, "dt_s": self.dt,
+            "mu": self._mu, "dt_s": self.dt,
             "min_body_height_m": self.min_body_height_m, "max_tilt_rad": self.max_tilt_rad,
             "success_distance_m": self.success_distance_m, "torso_body": self._torso_body,
             "gyro_adr": self._gyro_adr, "linvel_adr": self._linvel_adr,
