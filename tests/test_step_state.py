@@ -129,3 +129,27 @@ def test_every_trot_row_holds_the_mujoco_array_of_its_name() -> None:
     for k, name in enumerate(tk.TrotMj._fields):
         owner = env.model if name in tk.TROT_MJMODEL_FIELDS else env.data
         assert env._pre_table[PRE_MJ + k, _ADDRESS] == getattr(owner, name).ctypes.data, name
+
+
+def test_every_named_pre_step_row_holds_the_array_of_its_name() -> None:
+    from wair_gym.envs.step_kernels import PRE_FIELDS, Pre, pre_step_views
+
+    env = WairHuskyEnv(slope_deg=10.0, leg_mode="trot_residual")
+    expected = {
+        "pseudo_inverse": env._pseudo_inverse, "ctrl": env.data.ctrl,
+        "thrust_ctrl": env._thrust_ctrl, "applied_wrench": env._applied_wrench,
+        "residual_joints": env._residual_joints, "leg_ctrl": env._leg_ctrl,
+        "prev_action": env._prev_action,
+    }
+    assert set(expected) == set(PRE_FIELDS)
+    for name in PRE_FIELDS:
+        assert env._pre_table[Pre[name.upper()], _ADDRESS] == expected[name].ctypes.data, name
+    # The two actuator id lists are both int64 vectors: a swap is caught by name.
+    gait, trot_arrays, trot_state = env.trot.kernel_arrays()
+    mj = env.trot.mj_views(env.model, env.data)
+    swapped = {**expected, "thrust_ctrl": env._leg_ctrl, "leg_ctrl": env._thrust_ctrl}
+    table = pre_step_views(gait, trot_arrays, trot_state, mj, **swapped).table
+    assert table[Pre.THRUST_CTRL, _ADDRESS] != env._pre_table[Pre.THRUST_CTRL, _ADDRESS]
+    with pytest.raises(ValueError, match=r"needs the arrays \['ctrl'\]"):
+        pre_step_views(gait, trot_arrays, trot_state, mj,
+                       **{k: v for k, v in expected.items() if k != "ctrl"})

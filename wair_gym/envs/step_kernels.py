@@ -272,14 +272,15 @@ PRE_TROT = PRE_GAIT + gk.GAIT_ARRAYS_LEN
 PRE_STATE = PRE_TROT + tk.TROT_ARRAYS_LEN
 PRE_MJ = PRE_STATE + tk.TROT_STATE_LEN
 PRE_MJ_LEN = tk.TROT_MJ_LEN
-PRE_PSEUDO_INVERSE = PRE_MJ + PRE_MJ_LEN
-PRE_CTRL = PRE_PSEUDO_INVERSE + 1
-PRE_THRUST_CTRL = PRE_CTRL + 1
-PRE_APPLIED_WRENCH = PRE_THRUST_CTRL + 1
-PRE_RESIDUAL_JOINTS = PRE_APPLIED_WRENCH + 1
-PRE_LEG_CTRL = PRE_RESIDUAL_JOINTS + 1
-PRE_PREV_ACTION = PRE_LEG_CTRL + 1
-PRE_LEN = PRE_PREV_ACTION + 1
+PRE_FIELDS: tuple[str, ...] = (
+    "pseudo_inverse", "ctrl", "thrust_ctrl", "applied_wrench", "residual_joints", "leg_ctrl",
+    "prev_action",
+)
+"""The pre-step table's rows after the trot's MuJoCo arrays, by name: the thrust allocator's
+pseudo-inverse, MjData's ctrl, the thrust actuators' ids, the applied thrust wrench, the joint
+kinds the residuals act on, the leg actuators' ids and the previous action (float32)."""
+Pre = IntEnum("Pre", [(name.upper(), PRE_MJ + PRE_MJ_LEN + k) for k, name in enumerate(PRE_FIELDS)])
+"""Row of each of PRE_FIELDS in the pre-step table (``Pre.CTRL``)."""
 
 
 def pre_step_views(
@@ -287,22 +288,22 @@ def pre_step_views(
     trot_arrays: tk.TrotArrays,
     trot_state: tk.TrotState,
     trot_mj_views: tk.TrotMj,
-    pseudo_inverse: np.ndarray,
-    ctrl: np.ndarray,
-    thrust_ctrl: np.ndarray,
-    applied_wrench: np.ndarray,
-    residual_joints: np.ndarray,
-    leg_ctrl: np.ndarray,
-    prev_action: np.ndarray,
+    **arrays: np.ndarray,
 ) -> ViewTable:
-    """The view table of :func:`pre_step_kernel`. ``applied_wrench`` (6,) is the thrust
-    MuJoCo applies in the current state (the trot's input; :func:`post_step_kernel` updates
-    it); ``prev_action`` (float32) receives the clipped action."""
+    """The view table of :func:`pre_step_kernel`: the gait's, the trot's and its memory's
+    arrays, the trot's MuJoCo arrays, then ``arrays``, which must name every field of
+    PRE_FIELDS. ``applied_wrench`` (6,) is the thrust MuJoCo applies in the current state (the
+    trot's input; :func:`post_step_kernel` updates it); ``prev_action`` receives the clipped
+    action."""
     if not isinstance(trot_mj_views, tk.TrotMj):
         raise ValueError(f"trot_mj_views must be a TrotMj, got {type(trot_mj_views).__name__}")
+    if set(arrays) != set(PRE_FIELDS):
+        raise ValueError(
+            f"pre_step_views needs the arrays {sorted(set(PRE_FIELDS) - set(arrays))}; "
+            f"unknown: {sorted(set(arrays) - set(PRE_FIELDS))}"
+        )
     return ViewTable([
-        *gait, *trot_arrays, *trot_state, *trot_mj_views, pseudo_inverse, ctrl, thrust_ctrl,
-        applied_wrench, residual_joints, leg_ctrl, prev_action,
+        *gait, *trot_arrays, *trot_state, *trot_mj_views, *(arrays[n] for n in PRE_FIELDS)
     ])
 
 
@@ -319,23 +320,23 @@ def pre_step_kernel(
     ``ctrl``. ``pre`` is :func:`pre_step_views`'s table, ``contact_geoms`` MjData's
     ``contact.geom[:ncon]`` and ``c`` the robot's :data:`STEP_CONSTANTS` record. Returns the
     thrust status (``THRUST_*``); a non-finite action writes nothing."""
-    ctrl = f8_1(pre, PRE_CTRL)
+    ctrl = f8_1(pre, Pre.CTRL)
     a, status = thrust_command_kernel(
         action, c.n_thrust, c.edf_mode, c.sagittal, c.force_limit_N, c.moment_limit_Nm,
-        c.max_thrust_per_edf_N, f8_2(pre, PRE_PSEUDO_INVERSE), ctrl, i8_1(pre, PRE_THRUST_CTRL),
+        c.max_thrust_per_edf_N, f8_2(pre, Pre.PSEUDO_INVERSE), ctrl, i8_1(pre, Pre.THRUST_CTRL),
     )
     if status == THRUST_NOT_FINITE:
         return status
     targets = tk.trot_targets(
         gk.gait_arrays_at(pre, PRE_GAIT), tk.trot_arrays_at(pre, PRE_TROT),
         tk.trot_state_at(pre, PRE_STATE), time_s, tk.trot_mj_at(pre, PRE_MJ), contact_geoms,
-        f8_1(pre, PRE_APPLIED_WRENCH),
+        f8_1(pre, Pre.APPLIED_WRENCH),
     )
     leg_command_kernel(
-        targets, a, c.n_thrust, i8_2(pre, PRE_RESIDUAL_JOINTS), c.residual_limit_rad, ctrl,
-        i8_1(pre, PRE_LEG_CTRL),
+        targets, a, c.n_thrust, i8_2(pre, Pre.RESIDUAL_JOINTS), c.residual_limit_rad, ctrl,
+        i8_1(pre, Pre.LEG_CTRL),
     )
-    prev = f4_1(pre, PRE_PREV_ACTION)
+    prev = f4_1(pre, Pre.PREV_ACTION)
     for i in range(a.shape[0]):
         prev[i] = a[i]
     return status

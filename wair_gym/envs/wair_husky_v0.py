@@ -451,9 +451,10 @@ class WairHuskyEnv(gym.Env):
         d, m, idx, sensor = self.data, self.model, self.index, self._contact_sensor
         gait, trot_arrays, trot_state = self.trot.kernel_arrays()
         self._pre_views = pre_step_views(
-            gait, trot_arrays, trot_state, self.trot.mj_views(m, d), self._pseudo_inverse,
-            d.ctrl, self._thrust_ctrl, self._applied_wrench, self._residual_joints,
-            self._leg_ctrl, self._prev_action,
+            gait, trot_arrays, trot_state, self.trot.mj_views(m, d),
+            pseudo_inverse=self._pseudo_inverse, ctrl=d.ctrl, thrust_ctrl=self._thrust_ctrl,
+            applied_wrench=self._applied_wrench, residual_joints=self._residual_joints,
+            leg_ctrl=self._leg_ctrl, prev_action=self._prev_action,
         )
         self._post_views = post_step_views(
             gait, m, d, leg_of_geom=sensor.leg_of_geom, is_ground=sensor.is_ground,
