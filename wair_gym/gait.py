@@ -183,8 +183,8 @@ class TrotGait:
             for leg in range(4)
         ]
         self._build_centre_path()
-        gp = np.zeros(gk.GP_SIZE)
-        c, r = self.config, self.ramp
+        gp = self.ramp.ground_params.copy()  # the ramp's entries, from the ramp
+        c = self.config
         gp[gk.GP_START_S] = c.start_path_length_m
         gp[gk.GP_SPEED] = c.speed_mps
         gp[gk.GP_CYCLE] = c.cycle_period_s
@@ -192,14 +192,6 @@ class TrotGait:
         gp[gk.GP_SWING_HEIGHT] = c.swing_height_m
         gp[gk.GP_VELOCITY_GAIN] = c.velocity_gain_s
         gp[gk.GP_LEAN] = c.stance_lean
-        gp[gk.GP_SLOPE_X0] = r.slope_start_m
-        gp[gk.GP_SLOPE_X1] = r.slope_end_x_m
-        gp[gk.GP_SLOPE_RAD] = r.slope_rad
-        gp[gk.GP_TAN] = math.tan(r.slope_rad)
-        gp[gk.GP_SLOPE_LENGTH] = r.slope_length_m
-        # Per call these would be a few dozen sin/cos of the same angle every control step.
-        gp[gk.GP_SIN] = math.sin(r.slope_rad)
-        gp[gk.GP_COS] = math.cos(r.slope_rad)
         self.arrays = gk.GaitArrays(
             gp=gp,
             sigma=self._sigma,

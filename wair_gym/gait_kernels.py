@@ -101,9 +101,15 @@ def distance_along_slope_m(gp: np.ndarray, x: float, z: float) -> float:
 
 
 @kernel
+def on_incline(gp: np.ndarray, x: float) -> bool:
+    """Whether world x lies over the incline."""
+    return gp[GP_SLOPE_X0] <= x <= gp[GP_SLOPE_X1]
+
+
+@kernel
 def normal_xz(gp: np.ndarray, x: float) -> tuple[float, float]:
     """x and z of the unit ground normal under world x (its y is 0)."""
-    if gp[GP_SLOPE_X0] <= x <= gp[GP_SLOPE_X1]:
+    if on_incline(gp, x):
         return -gp[GP_SIN], gp[GP_COS]
     return 0.0, 1.0
 

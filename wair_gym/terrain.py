@@ -8,6 +8,7 @@ HROM and the collocation problem take the ground height and normal from it. The 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -67,24 +68,47 @@ class RampConfig:
     def flat_start_x_m(self) -> float:
         return self.slope_start_m - self.flat_length_m
 
+    @functools.cached_property
+    def ground_params(self) -> np.ndarray:
+        """The ramp's entries of the compiled gait parameters (``wair_gym.gait_kernels.GP_*``;
+        the others zero): what the compiled ground functions read, here and in the step."""
+        # Compiled code, imported when first needed so that importing the package stays light.
+        from wair_gym import gait_kernels as gk
+
+        gp = np.zeros(gk.GP_SIZE)
+        a = self.slope_rad
+        gp[gk.GP_SLOPE_X0] = self.slope_start_m
+        gp[gk.GP_SLOPE_X1] = self.slope_end_x_m
+        gp[gk.GP_SLOPE_RAD] = a
+        gp[gk.GP_TAN] = math.tan(a)
+        gp[gk.GP_SLOPE_LENGTH] = self.slope_length_m
+        gp[gk.GP_SIN] = math.sin(a)
+        gp[gk.GP_COS] = math.cos(a)
+        return gp
+
+    def _ground(self, fn_name: str, x: float | np.ndarray) -> Any:
+        """A compiled ground function of world x, for a number or elementwise for an array."""
+        from wair_gym import gait_kernels as gk
+
+        fn, gp = getattr(gk, fn_name), self.ground_params
+        if np.ndim(x) == 0:
+            return fn(gp, float(x))
+        xa = np.asarray(x, dtype=float)
+        return np.array([fn(gp, float(v)) for v in xa.ravel()]).reshape(xa.shape)
+
     def height_m(self, x: float | np.ndarray) -> float | np.ndarray:
         """Ground height under world x (the incline's top edge continues as a plateau)."""
-        if isinstance(x, float | int):  # scalar fast path: this sits in per-step loops
-            xs = min(max(float(x), self.slope_start_m), self.slope_end_x_m)
-            return (xs - self.slope_start_m) * math.tan(self.slope_rad)
-        xa = np.clip(np.asarray(x, dtype=float), self.slope_start_m, self.slope_end_x_m)
-        h = (xa - self.slope_start_m) * math.tan(self.slope_rad)
+        h = self._ground("height_m", x)
         return float(h) if np.ndim(h) == 0 else h
 
     def on_incline(self, x: float | np.ndarray) -> bool | np.ndarray:
         """True where world x lies over the incline."""
-        xa = np.asarray(x, dtype=float)
-        r = (xa >= self.slope_start_m) & (xa <= self.slope_end_x_m)
-        return bool(r) if np.ndim(r) == 0 else r
+        r = self._ground("on_incline", x)
+        return bool(r) if np.ndim(r) == 0 else r.astype(bool)
 
     def normal_at(self, x: float) -> np.ndarray:
         """Unit ground normal under world x (the incline's normal from its start on)."""
-        return self.slope_normal if self.on_incline(x) else np.array([0.0, 0.0, 1.0])
+        return self._ground("normal_at", float(x))
 
     def surface_point(self, s_m: float) -> np.ndarray:
         """World point on the ground at path length ``s_m`` from the foot of the incline (negative
@@ -99,11 +123,7 @@ class RampConfig:
 
     def path_length_m(self, x: float) -> float:
         """Inverse of :meth:`surface_point` for a point above world x."""
-        if x < self.slope_start_m:
-            return x - self.slope_start_m
-        if x <= self.slope_end_x_m:
-            return (x - self.slope_start_m) / math.cos(self.slope_rad)
-        return self.slope_length_m + (x - self.slope_end_x_m)
+        return float(self._ground("path_length_m", float(x)))
 
     def distance_along_slope_m(self, point: np.ndarray) -> float:
         """Signed distance of a world point from the foot of the incline, measured along the slope
