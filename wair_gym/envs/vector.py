@@ -219,9 +219,8 @@ class WairHuskyVectorEnv(VectorEnv):
             reward += terms[:, k]
         terminated = fell | success | error
         self._elapsed[active] += 1
-        truncated = active & (
-            self._elapsed >= self.max_episode_steps if self.max_episode_steps is not None else False
-        )
+        limit = self.max_episode_steps
+        truncated = active & (self._elapsed >= limit) if limit is not None else np.zeros(n, bool)
         infos = self._step_infos(terms, thrust_status == THRUST_SATURATED, error, success, fell)
 
         ended = terminated | truncated
