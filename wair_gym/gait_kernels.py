@@ -88,16 +88,10 @@ def height_m(gp: np.ndarray, x: float) -> float:
 
 
 @kernel
-def along_slope_m(slope_x0_m: float, cos_a: float, sin_a: float, x: float, z: float) -> float:
-    """Signed distance of a world point (x, ., z) from the foot of an incline that starts at
-    ``slope_x0_m``, along its tangent (cos a, 0, sin a); negative before the incline."""
-    return (x - slope_x0_m) * cos_a + z * sin_a
-
-
-@kernel
 def distance_along_slope_m(gp: np.ndarray, x: float, z: float) -> float:
-    """:func:`along_slope_m` on the gait's ramp."""
-    return along_slope_m(gp[GP_SLOPE_X0], gp[GP_COS], gp[GP_SIN], x, z)
+    """Signed distance of a world point (x, ., z) from the foot of the incline, along its
+    tangent (cos a, 0, sin a); negative before the incline."""
+    return (x - gp[GP_SLOPE_X0]) * gp[GP_COS] + z * gp[GP_SIN]
 
 
 @kernel

@@ -128,12 +128,10 @@ class RampConfig:
     def distance_along_slope_m(self, point: np.ndarray) -> float:
         """Signed distance of a world point from the foot of the incline, measured along the slope
         tangent (negative before the incline)."""
-        # Compiled code, imported when first needed so that importing the package stays light.
-        from wair_gym.gait_kernels import along_slope_m
+        from wair_gym.gait_kernels import distance_along_slope_m
 
         p = np.asarray(point, dtype=float)
-        a = self.slope_rad
-        return float(along_slope_m(self.slope_start_m, math.cos(a), math.sin(a), p[0], p[2]))
+        return float(distance_along_slope_m(self.ground_params, p[0], p[2]))
 
     def replace(self, **changes: Any) -> RampConfig:
         return dataclasses.replace(self, **changes)

@@ -14,7 +14,6 @@ from gymnasium.vector.utils import batch_space
 from wair_gym.envs.batch import StepBatch
 from wair_gym.envs.rewards import REWARD_TERMS
 from wair_gym.envs.step_kernels import (
-    STEP_BAD_CONDIM,
     STEP_FELL,
     STEP_PHYSICS_ERROR,
     STEP_SUCCESS,
@@ -206,8 +205,6 @@ class WairHuskyVectorEnv(VectorEnv):
         status, thrust_status = b.status, b.thrust_status
         error = active & ((status & STEP_PHYSICS_ERROR) != 0)
         ok = active & ~error
-        if np.any(ok & ((status & STEP_BAD_CONDIM) != 0)):
-            raise ValueError("foot contacts must have condim 3")
         for i in np.flatnonzero(active):
             robots[i]._advance(int(status[i]), float(b.slip_m[i]), b.obs[i], float(b.distance_after_m[i]))
             self._obs[i] = robots[i]._last_obs

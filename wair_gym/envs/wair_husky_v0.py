@@ -654,10 +654,8 @@ class WairHuskyEnv(gym.Env):
             "success_distance_m": self.success_distance_m, "torso_body": self._torso_body,
             "gyro_adr": self._gyro_adr, "linvel_adr": self._linvel_adr,
         }
-        if set(values) != set(STEP_CONSTANTS.names):
-            raise AssertionError(f"step constants {sorted(set(values) ^ set(STEP_CONSTANTS.names))}")
-        for name, value in values.items():
-            c[name] = value
+        for name in STEP_CONSTANTS.names:  # a field without a value is a KeyError here
+            c[name] = values[name]
 
     def _push(self) -> None:
         """Domain randomisation's pushes: maybe start one, and apply the current one (or none)

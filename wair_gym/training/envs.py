@@ -91,8 +91,6 @@ def make_vec_env(
     SubprocVecEnv."""
     check_choice("vec_env", kind, ("batched", "dummy", "subproc"))
     if kind == "batched" and has_vector_entry_point(env_id):
-        raw = make_raw_env(env_id, env_kwargs)  # the single env's checks and error messages
-        raw.close()
         venv = gym.make_vec(
             env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
             autoreset_mode="SameStep", **dict(env_kwargs or {}),
