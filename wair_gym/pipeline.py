@@ -6,23 +6,56 @@
 4. evaluate the policy against the baselines (no thrust, collocation) on seeded episodes;
 5. print the comparison.
 
-Every stage writes into its own folder under ``--out`` and is skipped when its result is already
-there, so an interrupted pipeline resumes where it stopped (``--force`` redoes everything).
-Budgets are small by default; raise them with the flags for real training.
+Every stage writes into its own place under ``--out`` and runs its command-line entry point with
+an argument list built once from the pipeline's settings. The stage's *settings* are exactly
+what determines its result: the values of those arguments (not the paths inside ``--out``) and
+the settings hashes of the stages whose results it reads (train reads experts, eval reads
+train). ``DIR/stages.json`` keeps one record per stage: its settings, their hash, its status and
+when it started and finished; only a stage that finished with exit code 0 and wrote its result
+is recorded ``done``.
+
+A rerun skips a stage whose record is ``done`` with the same settings hash and whose result is
+there. It redoes a stage whose settings changed (printing which), whose upstream result was
+redone since, whose last run failed or was interrupted, or whose results have no record (written
+by an older version): the old results are first moved to ``DIR/stale/`` so nothing old is mixed
+into the new ones. Since a stage's settings contain its upstream hashes, a change redoes every
+stage after it too. The training stage continues its own interrupted run (``--resume``) when
+its settings and inputs are unchanged, and starts afresh otherwise. ``--force`` redoes every
+stage. Budgets are small by default; raise them with the flags for real training.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import importlib
+import itertools
 import json
-import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass
+import uuid
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any, Literal, get_args
 
 from wair_gym._validation import check_range
 from wair_gym.atomic import atomic_write_json
+from wair_gym.config_hash import config_hash, to_jsonable
+
+STAGES_FILE = "stages.json"
+"""Per-stage records, in ``--out``."""
+STALE_DIR = "stale"
+"""Where results that no longer match their settings are moved before a stage is redone."""
+EVAL_SEED_OFFSET = 10_000
+"""The evaluation's first seed is ``seed + EVAL_SEED_OFFSET``, away from the seeds the expert
+episodes (``seed + i``) were rolled out with."""
+
+ArgValue = str | int | float | tuple[str, ...]
+"""A command-line value of a stage: one flag's argument, or a tuple for a multi-value flag."""
+StageStatus = Literal["started", "done", "failed", "interrupted"]
+STATUSES: tuple[str, ...] = get_args(StageStatus)
 
 
 @dataclass(frozen=True)
@@ -46,7 +79,7 @@ class PipelineConfig:
     seed: int = 0
     """Seed of every stage."""
     force: bool = False
-    """Redo stages whose results exist."""
+    """Redo every stage, whatever its record says."""
 
     def __post_init__(self) -> None:
         check_range("--slope-deg", self.slope_deg, 0.0, 80.0)
@@ -61,70 +94,345 @@ class PipelineConfig:
                 raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 0, got {v!r}")
 
 
-def _stage(name: str, done: bool, force: bool) -> bool:
-    """Print the stage header; return True if it must run."""
-    if done and not force:
-        print(f"== {name}: done already, skipped (use --force to redo)", flush=True)
-        return False
-    print(f"== {name}", flush=True)
-    return True
+def _flag(key: str) -> str:
+    return "--" + key.replace("_", "-")
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One step of the pipeline: which entry point it calls with which arguments."""
+
+    name: str
+    """Key in ``stages.json`` and in the printed headers."""
+    title: str
+    """What the stage does, printed when it runs for the first time."""
+    cli: str
+    """Module whose ``main(argv) -> int`` runs the stage (imported only when the stage runs)."""
+    args: Mapping[str, ArgValue]
+    """Flag values (``bc_epochs`` -> ``--bc-epochs 30``): part of the settings."""
+    paths: Mapping[str, Path]
+    """Flags naming places inside ``--out``. Not part of the settings: where a result lives does
+    not change it, and the upstream results they name are covered by ``upstream``."""
+    upstream: Mapping[str, str]
+    """Settings hash of every stage whose result this one reads."""
+    result: Path
+    """The file whose presence marks the stage's result as complete."""
+    outputs: tuple[Path, ...]
+    """Everything the stage writes, moved aside together before a redo."""
+    resumable: bool = False
+    """The entry point accepts ``--resume`` to continue its own interrupted run."""
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        """What the hash covers, in its JSON form (as stored in the record)."""
+        return to_jsonable({"args": dict(self.args), "upstream": dict(self.upstream)})
+
+    @property
+    def hash(self) -> str:
+        return config_hash(self.settings)
+
+    def argv(self, resume: bool = False) -> list[str]:
+        """The command line: every path and setting as ``--flag value``."""
+        argv: list[str] = []
+        for key, value in self.paths.items():
+            argv += [_flag(key), str(value)]
+        for key, value in self.args.items():
+            argv += [_flag(key), *(map(str, value) if isinstance(value, tuple) else [str(value)])]
+        if resume:
+            argv.append("--resume")
+        return argv
+
+
+def plan(cfg: PipelineConfig) -> list[Stage]:
+    """The four stages of ``cfg``, in order, each with its settings resolved."""
+    out = Path(cfg.out)
+    hashes: dict[str, str] = {}
+
+    def stage(name: str, needs: tuple[str, ...], **kwargs: Any) -> Stage:
+        s = Stage(name=name, upstream={n: hashes[n] for n in needs}, **kwargs)
+        hashes[name] = s.hash
+        return s
+
+    coll_dir, experts, train_dir, eval_dir = (
+        out / "collocation", out / "experts.npz", out / "train", out / "eval",
+    )
+    # float()/int(): a config built in Python with 10 instead of 10.0 must hash the same.
+    return [
+        stage(
+            "collocation", (), title="the paper's optimal thrust wrench",
+            cli="wair_gym.collocation.cli",
+            args={"slope_deg": float(cfg.slope_deg), "mu": float(cfg.mu)},
+            paths={"out": coll_dir}, result=coll_dir / "summary.json", outputs=(coll_dir,),
+        ),
+        stage(
+            "experts", (), title="expert dataset (collocation and MPC rollouts)",
+            cli="wair_gym.experts.generate",
+            args={"episodes": int(cfg.expert_episodes), "seed": int(cfg.seed)},
+            paths={"out": experts}, result=experts,
+            outputs=(experts, experts.with_suffix(".summary.json")),
+        ),
+        stage(
+            "train", ("experts",), title="behaviour cloning, then PPO fine-tuning",
+            cli="wair_gym.training.cli",
+            args={"env": "WairHusky-v0", "seed": int(cfg.seed), "bc_epochs": int(cfg.bc_epochs),
+                  "ppo_timesteps": int(cfg.ppo_timesteps)},
+            paths={"experts": experts, "out": train_dir}, result=train_dir / "train_summary.json",
+            outputs=(train_dir,), resumable=True,
+        ),
+        # The collocation baseline plans for itself from slope and mu (both in args) and does not
+        # read the collocation stage's folder, so eval reads train only.
+        stage(
+            "eval", ("train",), title="evaluation against the baselines",
+            cli="wair_gym.evaluation.cli",
+            args={"controller": ("none", "collocation", "policy"),
+                  "slope_deg": float(cfg.slope_deg), "mu": float(cfg.mu),
+                  "episodes": int(cfg.eval_episodes), "seed": int(cfg.seed) + EVAL_SEED_OFFSET},
+            paths={"policy": train_dir, "out": eval_dir}, result=eval_dir / "metrics.json",
+            outputs=(eval_dir,),
+        ),
+    ]
+
+
+STAGE_NAMES: tuple[str, ...] = tuple(s.name for s in plan(PipelineConfig()))
+
+
+@dataclass(frozen=True)
+class StageRecord:
+    """One entry of ``stages.json``."""
+
+    status: StageStatus
+    """``started`` while running (and after a hard kill), ``failed``, ``interrupted`` (Ctrl-C),
+    or ``done``: the only status that lets a rerun skip the stage."""
+    hash: str
+    """Settings hash the stage ran with."""
+    settings: dict[str, Any]
+    inputs: dict[str, str] = field(default_factory=dict)
+    """``result_id`` of every upstream result the stage read."""
+    started: str = ""
+    finished: str | None = None
+    exit_code: int | None = None
+    """Exit code of a failed stage (None when it raised)."""
+    result_id: str | None = None
+    """Names this particular result (set when done), so that a downstream stage sees that its
+    input was redone even when the upstream settings are the same."""
+
+    @classmethod
+    def from_dict(cls, where: str, data: Any) -> StageRecord:
+        """Parse one record; raise ValueError naming ``where`` and the bad entry."""
+        if not isinstance(data, dict):
+            raise ValueError(f"{where} must be a JSON object, got {type(data).__name__}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"{where} has unknown keys {unknown}; allowed: {', '.join(sorted(names))}")
+        if data.get("status") not in STATUSES:
+            raise ValueError(
+                f"{where}: status {data.get('status')!r} is not one of {', '.join(STATUSES)}"
+            )
+        for key, kind in (("hash", str), ("settings", dict), ("inputs", dict)):
+            if key in data and not isinstance(data[key], kind):
+                raise ValueError(f"{where}: {key} must be a {kind.__name__}, got {data[key]!r}")
+        if "hash" not in data or "settings" not in data:
+            raise ValueError(f"{where} needs hash and settings")
+        return cls(**data)
+
+
+def load_records(path: Path) -> dict[str, StageRecord]:
+    """The records of ``stages.json`` (none if the file does not exist); ValueError if unreadable."""
+    if not path.is_file():
+        return {}
+    hint = "fix or delete it (without it every stage is redone)"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} is not readable JSON ({exc}); {hint}") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} must hold a JSON object of stage records; {hint}")
+    try:
+        return {
+            name: StageRecord.from_dict(f"{path}: stage {name!r}", rec)
+            for name, rec in data.items() if name in STAGE_NAMES
+        }
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{exc}; {hint}") from exc
+
+
+def save_records(path: Path, records: Mapping[str, StageRecord]) -> None:
+    """Write the records atomically, in pipeline order for a reader."""
+    ordered = {name: asdict(records[name]) for name in STAGE_NAMES if name in records}
+    atomic_write_json(path, ordered, sort_keys=False)
+
+
+def _show(value: Any) -> str:
+    if value is None:
+        return "unset"
+    if isinstance(value, list | tuple):
+        return " ".join(map(str, value))
+    return str(value)
+
+
+def describe_changes(old: Mapping[str, Any], new: Mapping[str, Any]) -> str:
+    """``bc_epochs: 30 -> 40, experts stage: 1a2b3c4d -> 5e6f7a8b`` between two settings."""
+    parts: list[str] = []
+    for section in ("args", "upstream"):
+        a = old.get(section) if isinstance(old.get(section), dict) else {}
+        b = new.get(section) if isinstance(new.get(section), dict) else {}
+        for key in [*b, *(k for k in a if k not in b)]:
+            if a.get(key) == b.get(key):
+                continue
+            before, after = _show(a.get(key)), _show(b.get(key))
+            if section == "upstream":  # hashes: a prefix tells them apart for a reader
+                key, before, after = f"{key} stage", before[:8], after[:8]
+            parts.append(f"{key}: {before} -> {after}")
+    return ", ".join(parts) or "the record's hash does not match its settings"
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What a rerun does with one stage."""
+
+    run: bool
+    resume: bool
+    message: str
+    """Printed after the stage's header."""
+
+
+def decide(
+    stage: Stage, record: StageRecord | None, inputs: Mapping[str, str | None], force: bool
+) -> Decision:
+    """Skip, redo or resume ``stage``, given its record and the ids of its upstream results."""
+    if force:
+        return Decision(True, False, "--force, redoing")
+    if record is None:
+        held = [p for p in stage.outputs if p.exists()]
+        if held:
+            return Decision(True, False, f"{held[0]} holds results with no stage record (made by "
+                            "an older wair-pipeline, or outside it), redoing")
+        return Decision(True, False, stage.title)
+    if record.hash != stage.hash:
+        return Decision(True, False,
+                        f"settings changed ({describe_changes(record.settings, stage.settings)}), "
+                        "redoing")
+    redone = [n for n, rid in inputs.items() if record.inputs.get(n) != rid]
+    if redone:
+        return Decision(True, False, f"the {', '.join(redone)} stage's result was redone since, "
+                        "redoing")
+    if record.status != "done":
+        what = record.status + (f", exit {record.exit_code}" if record.exit_code is not None else "")
+        if stage.resumable and any(p.exists() for p in stage.outputs):
+            return Decision(True, True, f"its last run did not finish ({what}), resuming it")
+        return Decision(True, False, f"its last run did not finish ({what}), redoing")
+    if not stage.result.is_file():
+        return Decision(True, False, f"{stage.result} is missing, redoing")
+    return Decision(False, False, "done already, skipped (use --force to redo)")
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+def _move_aside(stage: Stage, out: Path) -> Path | None:
+    """Move the stage's existing outputs into a new folder under ``DIR/stale``; return it."""
+    held = [p for p in stage.outputs if p.exists()]
+    if not held:
+        return None
+    stale = out / STALE_DIR
+    stale.mkdir(exist_ok=True)
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
+    for n in itertools.count(1):
+        # A numbered name when the same stage is moved aside twice within a second.
+        dest = stale / (f"{stage.name}-{stamp}" + (f"-{n}" if n > 1 else ""))
+        try:
+            dest.mkdir()
+            break
+        except FileExistsError:
+            continue
+    for p in held:
+        p.rename(dest / p.name)  # same file system: a rename, nothing is copied
+    return dest
+
+
+def _exit_code(exc: SystemExit) -> int:
+    """An entry point's ``sys.exit`` (argparse errors) as the exit status the shell would see."""
+    if exc.code is None:
+        return 0
+    return exc.code if isinstance(exc.code, int) else 1
+
+
+def _run_stage(
+    stage: Stage, resume: bool, inputs: dict[str, str], records: dict[str, StageRecord], path: Path
+) -> int:
+    """Run ``stage`` and record how it ended; the ``done`` record is written last."""
+    record = StageRecord(status="started", hash=stage.hash, settings=stage.settings,
+                         inputs=inputs, started=_now())
+    records[stage.name] = record
+    # Written before the stage runs so that a rerun after a hard kill knows the settings of the
+    # half-written results (and whether training may resume them); "started" never counts as done.
+    save_records(path, records)
+
+    def finish(status: StageStatus, exit_code: int | None = None, **extra: Any) -> None:
+        records[stage.name] = dataclasses.replace(
+            record, status=status, finished=_now(), exit_code=exit_code, **extra
+        )
+        save_records(path, records)
+
+    try:
+        rc = importlib.import_module(stage.cli).main(stage.argv(resume))
+    except KeyboardInterrupt:
+        finish("interrupted")
+        raise
+    except SystemExit as exc:
+        rc = _exit_code(exc)
+    except BaseException:
+        finish("failed")
+        raise
+    if rc == 0 and not stage.result.is_file():
+        print(f"wair-pipeline: {stage.name} exited 0 but wrote no {stage.result}", file=sys.stderr)
+        rc = 1
+    if rc != 0:
+        finish("failed", rc)
+        return rc
+    finish("done", result_id=uuid.uuid4().hex[:16])
+    return 0
 
 
 def run(cfg: PipelineConfig) -> int:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
+    records_path = out / STAGES_FILE
+    try:
+        records = load_records(records_path)
+    except ValueError as exc:
+        print(f"wair-pipeline: error: {exc}", file=sys.stderr)
+        return 2
     atomic_write_json(out / "pipeline_config.json", asdict(cfg))
     t0 = time.perf_counter()
 
-    coll_dir = out / "collocation"
-    if _stage("1/4 collocation: the paper's optimal thrust wrench", (coll_dir / "summary.json").is_file(), cfg.force):
-        from wair_gym.collocation.cli import main as collocate
-
-        rc = collocate(["--slope-deg", str(cfg.slope_deg), "--mu", str(cfg.mu), "--out", str(coll_dir)])
+    stages = plan(cfg)
+    eval_ran = False
+    for i, stage in enumerate(stages, 1):
+        # Every upstream stage is done at this point (a failure returns below).
+        inputs = {n: records[n].result_id or "" for n in stage.upstream}
+        decision = decide(stage, records.get(stage.name), inputs, cfg.force)
+        print(f"== {i}/{len(stages)} {stage.name}: {decision.message}", flush=True)
+        if not decision.run:
+            continue
+        if not decision.resume:
+            moved = _move_aside(stage, out)
+            if moved is not None:
+                print(f"   old results moved to {moved}", flush=True)
+        rc = _run_stage(stage, decision.resume, inputs, records, records_path)
         if rc != 0:
-            print(f"wair-pipeline: collocation failed (exit {rc}); see {coll_dir / 'summary.json'}")
+            hint = f"; see {stage.result}" if stage.name == "collocation" else ""
+            print(f"wair-pipeline: {stage.name} failed (exit {rc}){hint}; the next run redoes it",
+                  file=sys.stderr)
             return rc
+        eval_ran = eval_ran or stage.name == "eval"
 
-    experts = out / "experts.npz"
-    if _stage("2/4 expert dataset (collocation and MPC rollouts)", experts.is_file(), cfg.force):
-        from wair_gym.experts.generate import main as make_experts
-
-        rc = make_experts(["--out", str(experts), "--episodes", str(cfg.expert_episodes),
-                           "--seed", str(cfg.seed)])
-        if rc != 0:
-            return rc
-
-    train_dir = out / "train"
-    if _stage("3/4 behaviour cloning, then PPO fine-tuning", (train_dir / "train_summary.json").is_file(), cfg.force):
-        from wair_gym.training.cli import main as train
-
-        if cfg.force and train_dir.exists():
-            shutil.rmtree(train_dir)
-        rc = train([
-            "--env", "WairHusky-v0", "--experts", str(experts), "--out", str(train_dir),
-            "--seed", str(cfg.seed), "--bc-epochs", str(cfg.bc_epochs),
-            "--ppo-timesteps", str(cfg.ppo_timesteps),
-            *(["--resume"] if train_dir.exists() else []),
-        ])
-        if rc != 0:
-            return rc
-
-    eval_dir = out / "eval"
-    if _stage("4/4 evaluation against the baselines", (eval_dir / "metrics.json").is_file(), cfg.force):
-        from wair_gym.evaluation.cli import main as evaluate
-
-        rc = evaluate([
-            "--controller", "none", "collocation", "policy", "--policy", str(train_dir),
-            "--slope-deg", str(cfg.slope_deg), "--mu", str(cfg.mu),
-            "--episodes", str(cfg.eval_episodes), "--seed", str(cfg.seed + 10_000),
-            "--out", str(eval_dir),
-        ])
-        if rc != 0:
-            return rc
-    else:
+    if not eval_ran:  # the evaluation prints its table itself when it runs
         from wair_gym.evaluation.metrics import METRIC_NAMES
 
-        metrics = json.loads((eval_dir / "metrics.json").read_text())
+        metrics = json.loads(stages[-1].result.read_text())
         for m in METRIC_NAMES:
             print(f"{m:24s}" + "".join(
                 f"{name}={v[m]['mean']:.3f}  " for name, v in metrics.items()
@@ -144,7 +452,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--ppo-timesteps", type=int, default=d.ppo_timesteps)
     ap.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
     ap.add_argument("--seed", type=int, default=d.seed)
-    ap.add_argument("--force", action="store_true", help="redo stages whose results exist")
+    ap.add_argument("--force", action="store_true",
+                    help="redo every stage (old results are moved to DIR/stale/)")
     return ap
 
 
