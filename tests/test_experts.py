@@ -27,7 +27,7 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> tuple[ExpertDataset, Pa
 
 def test_dataset_is_valid_and_tied_to_its_env(dataset: tuple[ExpertDataset, Path]) -> None:
     ds, path = dataset
-    env = gym.make("WairHusky-v0")
+    env = gym.make("WairHusky-v1")
     back = ExpertDataset.load(path, env=env)
     assert back.n_episodes == 6 and len(back) == len(ds) > 100
     meta = back.metadata
@@ -38,7 +38,7 @@ def test_dataset_is_valid_and_tied_to_its_env(dataset: tuple[ExpertDataset, Path
         diff = np.abs(back.actions[sl] - back.actions_executed[sl]).max()
         assert (diff > 0.0) == (ep["noise_std"] > 0.0)
     with pytest.raises(ValueError, match="config hash"):
-        ExpertDataset.load(path, env=gym.make("WairHusky-v0", control_period_s=0.04))
+        ExpertDataset.load(path, env=gym.make("WairHusky-v1", control_period_s=0.04))
 
 
 def test_replaying_stored_actions_reproduces_the_observations(
@@ -46,7 +46,7 @@ def test_replaying_stored_actions_reproduces_the_observations(
 ) -> None:
     ds, _ = dataset
     for sl, ep in list(zip(ds.episode_slices(), ds.metadata["episodes"], strict=True))[:2]:
-        env = gym.make("WairHusky-v0")
+        env = gym.make("WairHusky-v1")
         obs, _ = env.reset(seed=ep["seed"], options={"slope_deg": ep["slope_deg"], "mu": ep["mu"]})
         stored_obs = ds.observations[sl]
         np.testing.assert_array_equal(obs, stored_obs[0])
@@ -69,7 +69,7 @@ def test_behaviour_cloning_reproduces_expert_actions(
     _, path = dataset
     out = tmp_path / "run"
     rc = train_main([
-        "--env", "WairHusky-v0", "--experts", str(path), "--out", str(out), "--seed", "0",
+        "--env", "WairHusky-v1", "--experts", str(path), "--out", str(out), "--seed", "0",
         "--bc-epochs", "60", "--ppo-timesteps", "0", "--bc-eval-episodes", "0", "--quiet",
     ])
     assert rc == 0

@@ -23,6 +23,14 @@ ENV_IDS: dict[str, dict[str, object]] = {
 }
 
 
+# -v1: the same tasks with the reward of version v1 (``REWARD_VERSIONS`` in
+# wair_gym.envs.reward_config; the env's Version History says why).
+ENV_IDS.update({
+    env_id.replace("-v0", "-v1"): {**kwargs, "reward_version": "v1"}
+    for env_id, kwargs in list(ENV_IDS.items())
+})
+
+
 def register_envs() -> None:
     """Register every id once (importing twice is harmless)."""
     for env_id, kwargs in ENV_IDS.items():

@@ -38,11 +38,24 @@ class RewardWeights:
     def as_dict(self) -> dict[str, float]:
         return dataclasses.asdict(self)
 
-
     @classmethod
-    def from_mapping(cls, weights: dict[str, Any] | RewardWeights | None) -> RewardWeights:
-        """Build from a partial mapping; an unknown term name is a ValueError (no silent typo)."""
-        return dataclass_from_mapping(cls, weights, "reward_weights")
+    def from_mapping(
+        cls, weights: dict[str, Any] | RewardWeights | None, version: str = "v0"
+    ) -> RewardWeights:
+        """The weights of reward ``version`` (:data:`REWARD_VERSIONS`) with the entries of a
+        partial mapping replaced (an instance is taken as it is); an unknown term name is a
+        ValueError (no silent typo)."""
+        if version not in REWARD_VERSIONS:
+            raise ValueError(
+                f"reward_version {version!r} is not one of {', '.join(REWARD_VERSIONS)}"
+            )
+        if isinstance(weights, RewardWeights):
+            return weights
+        changes = dataclasses.asdict(dataclass_from_mapping(cls, weights, "reward_weights"))
+        given = set(weights or {})
+        return dataclasses.replace(
+            REWARD_VERSIONS[version], **{k: v for k, v in changes.items() if k in given}
+        )
 
 
 @dataclass(frozen=True)
@@ -85,3 +98,17 @@ class RewardParams:
 
 REWARD_PARAMS = np.dtype([(f.name, np.float64) for f in dataclasses.fields(RewardParams)])
 """One robot's :class:`RewardParams` as a record, by field name."""
+
+
+REWARD_VERSIONS: dict[str, RewardWeights] = {
+    "v0": RewardWeights(),
+    "v1": RewardWeights(thrust_effort=-20.0),
+}
+"""The weights of every env version (``WairHusky-v0`` / ``-v1`` and their variants).
+
+- v0: the first release. Its thrust-effort weight is so small (an efficient climb's effort
+  costs about 0.1 % of its progress reward) that PPO fine-tuning trades efficiency for anything.
+- v1: the paper's efficiency. The effort term (its J) weighs so that the collocation plan's
+  thrust costs about a sixth of the progress reward of the climb: PPO then keeps the thrust near
+  the optimum instead of raising it (measured in the README's Results).
+"""

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -14,10 +13,11 @@ from gymnasium import spaces
 
 from wair_gym._jit import first_use_notice
 from wair_gym._mjnative import step_layout
-from wair_gym._validation import check_choice, check_range, dataclass_from_mapping
+from wair_gym._validation import check_choice, check_range
 from wair_gym.control.trot import TrotController
 from wair_gym.envs.batch import StepBatch, layout_placeholder
 from wair_gym.envs.contacts import FootContacts, FootContactSensor
+from wair_gym.envs.randomization import DomainRandomization, sensor_noise_std
 from wair_gym.envs.rewards import REWARD_TERMS, RewardParams, RewardWeights, weights_vector
 from wair_gym.envs.step_kernels import (
     PHYSICS_WARNING_IDS,
@@ -53,45 +53,6 @@ OBS_MAX_JOINT_VELOCITY_RADPS = 100.0
 """Observation bounds of the velocity entries; larger readings are clipped (a robot moving this
 fast has already failed)."""
 
-
-
-@dataclass(frozen=True)
-class DomainRandomization:
-    """Ranges sampled at every reset (all off by default). A range (lo, hi) is uniform; None is off."""
-
-    friction_mu: tuple[float, float] | None = None
-    """Ground friction coefficient."""
-    body_mass_scale: tuple[float, float] | None = None
-    """Multiplier on the torso mass."""
-    thrust_gain_scale: tuple[float, float] | None = None
-    """Multiplier on every EDF's thrust (an unmodelled loss or gain)."""
-    edf_time_constant_s: tuple[float, float] | None = None
-    """EDF spool-up time constant."""
-    slope_deg: tuple[float, float] | None = None
-    """Incline angle, degrees (the scene is rebuilt when it changes)."""
-    push_force_N: tuple[float, float] | None = None
-    """Magnitude of random horizontal pushes on the torso."""
-    push_probability: float = 0.0
-    """Chance per control step that a push starts (it lasts push_duration_s)."""
-    push_duration_s: float = 0.1
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            bad_pair = isinstance(v, tuple) and (
-                len(v) != 2 or not (np.isfinite(v).all() and 0.0 <= v[0] <= v[1])
-            )
-            if bad_pair:
-                raise ValueError(
-                    f"domain_randomization.{f.name} must be a (low, high) pair with "
-                    f"0 <= low <= high, got {v!r}"
-                )
-        check_range("push_probability", self.push_probability, 0.0, 1.0)
-        check_range("push_duration_s", self.push_duration_s, 0.0, 10.0)
-
-    @classmethod
-    def from_mapping(cls, value: dict[str, Any] | DomainRandomization | None) -> DomainRandomization:
-        return dataclass_from_mapping(cls, value, "domain_randomization")
 
 
 class WairHuskyEnv(gym.Env):
@@ -140,9 +101,14 @@ class WairHuskyEnv(gym.Env):
     | 39-(38+n) | previous action (n = action size) | - | ±1 |
     | last | commanded slope | rad | [0, pi/2] |
 
+    With domain randomisation's ``observation_noise_scale`` the sensed entries (0-32) carry
+    zero-mean Gaussian noise (``SENSOR_NOISE_STD`` in :mod:`wair_gym.envs.randomization`); the
+    ground friction is never observed.
+
     ## Rewards
-    reward = sum of ``weight * term`` over the terms below (weights in ``reward_weights``; every
-    weighted term is in ``info["reward_terms"]`` and they sum exactly to the reward):
+    reward = sum of ``weight * term`` over the terms below (the weights of ``reward_version``,
+    see Version History, with any entries of ``reward_weights`` replaced; every weighted term is
+    in ``info["reward_terms"]`` and they sum exactly to the reward):
 
     - ``progress``: metres gained along the slope tangent by the COM in the step.
     - ``posture``: (pitch - pitch_ref)^2 + roll^2 times dt; pitch_ref is the slope-parallel pitch.
@@ -185,9 +151,12 @@ class WairHuskyEnv(gym.Env):
     ``slope_deg`` (30), ``mu`` (0.35), ``slope_start_m`` (1.0), ``slope_length_m`` (3.0),
     ``body_mode`` ("sagittal" | "3d"), ``action_mode`` ("wrench" | "edf"), ``leg_mode`` ("trot" |
     "trot_residual"), ``control_period_s`` (0.02), ``frame_skip`` (None: from the period),
-    ``reward_weights`` (mapping of term -> weight; unknown names are an error), ``reward_params``,
-    ``success_distance_m`` (1.5, the paper's planned travel), ``domain_randomization`` (mapping or
-    :class:`DomainRandomization`), ``params`` (:class:`HuskyParams`), ``trot`` (:class:`TrotConfig`),
+    ``reward_version`` ("v0"; the -v1 ids pass "v1"), ``reward_weights`` (mapping of term ->
+    weight replacing the version's; unknown names are an error), ``reward_params``,
+    ``success_distance_m`` (1.5, the paper's planned travel), ``domain_randomization`` (a task
+    name, "nominal" or "robust", a mapping or a
+    :class:`~wair_gym.envs.randomization.DomainRandomization`: ground, robot, pushes and sensor
+    noise, all drawn from the env's seeded generator), ``params`` (:class:`HuskyParams`), ``trot`` (:class:`TrotConfig`),
     ``thrust_to_weight`` (overrides params), ``residual_limit_rad`` (0.2), ``reset_noise_scale``
     (0.01), ``render_mode`` (None | "rgb_array" | "human"), ``width``/``height`` (480 x 360).
 
@@ -204,6 +173,11 @@ class WairHuskyEnv(gym.Env):
     against bare MuJoCo physics.
 
     ## Version History
+    - v1: the reward values efficiency the way the paper does. The thrust-effort term (the
+      paper's J) weighs -20 instead of -0.2 (``REWARD_VERSIONS``), so an efficient climb's
+      thrust costs about a sixth of its progress reward instead of 0.1 %: under v0, PPO
+      fine-tuning of a cloned policy raised its thrust energy with nothing to stop it. Spaces,
+      dynamics, termination and the other terms are v0's.
     - v0: first release. The compiled per-step path came later without a version bump: it gives
       the same observations, rewards and infos (to floating-point round-off, tested); so did the
       single-call native step after it (bit for bit, tested against the bindings path), and the
@@ -224,6 +198,7 @@ class WairHuskyEnv(gym.Env):
         leg_mode: str = "trot",
         control_period_s: float = 0.02,
         frame_skip: int | None = None,
+        reward_version: str = "v0",
         reward_weights: dict[str, float] | RewardWeights | None = None,
         reward_params: RewardParams | None = None,
         success_distance_m: float = 1.5,
@@ -268,7 +243,7 @@ class WairHuskyEnv(gym.Env):
             p = p.replace(thrust_to_weight=thrust_to_weight)
         self.params = p
         self._base_ramp = self.ramp
-        self.weights = RewardWeights.from_mapping(reward_weights)
+        self.weights = RewardWeights.from_mapping(reward_weights, reward_version)
         self.reward_params = reward_params if reward_params is not None else RewardParams()
         self.randomization = DomainRandomization.from_mapping(domain_randomization)
         self.body_mode = body_mode
@@ -321,6 +296,9 @@ class WairHuskyEnv(gym.Env):
         self._obs_low[35:39] = 0.0
         self._obs_low[-1] = 0.0
         self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
+        self._noise_std = sensor_noise_std(
+            self._obs_size, self.randomization.observation_noise_scale
+        )
         # The compiled observation clips in float64 against the float32 bounds, as np.clip did.
         self._obs_low64 = self._obs_low.astype(np.float64)
         self._obs_high64 = self._obs_high.astype(np.float64)
@@ -403,7 +381,10 @@ class WairHuskyEnv(gym.Env):
 
     def config_dict(self) -> dict[str, Any]:
         """Every argument of this environment, resolved (what its config hash covers)."""
-        cfg = {k: v for k, v in self._kwargs.items() if k not in ("render_mode", "width", "height")}
+        # The version only names a set of weights; the resolved weights below are what counts
+        # (so a v0 env's hash is the same as before versions existed).
+        skip = ("render_mode", "width", "height", "reward_version")
+        cfg = {k: v for k, v in self._kwargs.items() if k not in skip}
         cfg["params"] = self.params.to_dict()
         cfg["trot"] = self.gait.config.to_dict()
         cfg["reward_weights"] = self.weights.as_dict()
@@ -584,7 +565,7 @@ class WairHuskyEnv(gym.Env):
             field[...] = value
         # The thrust MuJoCo applies in this state: the trot's next step needs it.
         self._applied_wrench[:] = applied_wrench(self.model, self.data, self.index)
-        obs = self._observation()
+        obs = self._sensed(self._observation())
         self._last_obs = obs
         return obs, self._info(np.zeros(6), False, False, False, False, dict.fromkeys(REWARD_TERMS, 0.0))
 
@@ -637,8 +618,16 @@ class WairHuskyEnv(gym.Env):
         if status & STEP_BAD_CONDIM:
             raise ValueError("foot contacts must have condim 3")
         self._foot_slip_m += slip_m
-        self._last_obs = obs.copy()
+        self._last_obs = self._sensed(obs)
         return status
+
+    def _sensed(self, obs: np.ndarray) -> np.ndarray:
+        """``obs`` as the robot's sensors read it: with domain randomisation's sensor noise
+        (drawn from the env's seeded ``np_random``), kept inside the observation bounds."""
+        if not self._noise_std.any():
+            return obs.copy()
+        noisy = obs + self.np_random.normal(0.0, 1.0, obs.shape) * self._noise_std
+        return np.clip(noisy, self._obs_low, self._obs_high).astype(np.float32)
 
     def _bind_step_constants(self) -> None:
         """The step's constants of this episode (``STEP_CONSTANTS``, by name)."""

@@ -19,6 +19,7 @@ from typing import Any
 from wair_gym._validation import check_range
 from wair_gym.atomic import atomic_write_json
 from wair_gym.controllers.base import Controller, NoThrustController
+from wair_gym.envs.randomization import TASKS, DomainRandomization
 from wair_gym.envs.registration import ENV_IDS
 from wair_gym.evaluation.metrics import METRIC_NAMES
 from wair_gym.evaluation.runner import ControllerResult, run_episodes
@@ -32,8 +33,12 @@ class EvalConfig:
 
     controllers: tuple[str, ...] = ("none", "collocation")
     """Which controllers to run, from CONTROLLERS."""
-    env_id: str = "WairHusky-v0"
+    env_id: str = "WairHusky-v1"
     """Registered environment id."""
+    task: str = "nominal"
+    """Named domain randomisation (``wair_gym.envs.randomization.TASKS``): "nominal" or
+    "robust" (friction, slope, mass, thrust gain, EDF lag, pushes and sensor noise drawn per
+    episode from its seed, the same for every controller)."""
     slope_deg: float = 30.0
     """Incline angle, degrees."""
     mu: float = 0.35
@@ -64,6 +69,8 @@ class EvalConfig:
             raise ValueError("--controller needs at least one of " + ", ".join(CONTROLLERS))
         if self.env_id not in ENV_IDS:
             raise ValueError(f"--env must be one of {', '.join(ENV_IDS)}; got {self.env_id!r}")
+        if self.task not in TASKS:
+            raise ValueError(f"--task must be one of {', '.join(TASKS)}; got {self.task!r}")
         check_range("--slope-deg", self.slope_deg, 0.0, 90.0, high_inclusive=False)
         check_range("--mu", self.mu, 0.0, None, low_inclusive=False)
         if self.ground_mu is not None:
@@ -79,14 +86,18 @@ class EvalConfig:
 
     def env_kwargs_resolved(self) -> dict[str, Any]:
         kw: dict[str, Any] = {"slope_deg": self.slope_deg, "mu": self.mu, **self.env_kwargs}
-        dr: dict[str, Any] = dict(kw.pop("domain_randomization", None) or {})
+        given = kw.pop("domain_randomization", None)
+        dr: dict[str, Any] = (
+            TASKS[self.task].as_dict() if given is None
+            else DomainRandomization.from_mapping(given).as_dict()
+        )
         if self.ground_mu is not None:
             dr["friction_mu"] = (self.ground_mu, self.ground_mu)
         if self.body_mass_scale != 1.0:
             dr["body_mass_scale"] = (self.body_mass_scale, self.body_mass_scale)
         if self.push_force_N > 0.0:
             dr.update(push_force_N=(self.push_force_N, self.push_force_N), push_probability=0.02)
-        if dr:
+        if dr != DomainRandomization().as_dict():
             kw["domain_randomization"] = dr
         return kw
 
@@ -146,7 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="wair-eval", description=__doc__.splitlines()[0])
     ap.add_argument("--controller", nargs="+", default=["none", "collocation"], metavar="NAME",
                     help=f"controllers to run: {', '.join(CONTROLLERS)}")
-    ap.add_argument("--env", default="WairHusky-v0", help="environment id")
+    ap.add_argument("--env", default=EvalConfig.env_id, help="environment id")
+    ap.add_argument("--task", default=EvalConfig.task, choices=tuple(TASKS),
+                    help="named domain randomisation drawn per seeded episode")
     ap.add_argument("--slope-deg", type=float, default=30.0)
     ap.add_argument("--mu", type=float, default=0.35)
     ap.add_argument("--ground-mu", type=float, default=None,
@@ -166,7 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         cfg = EvalConfig(
-            controllers=tuple(args.controller), env_id=args.env, slope_deg=args.slope_deg,
+            controllers=tuple(args.controller), env_id=args.env, task=args.task,
+            slope_deg=args.slope_deg,
             mu=args.mu, ground_mu=args.ground_mu, body_mass_scale=args.mass_scale, push_force_N=args.push_N,
             episodes=args.episodes, seed=args.seed, policy_dir=args.policy, out=args.out,
         )

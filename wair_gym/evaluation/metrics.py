@@ -1,8 +1,13 @@
-"""Per-episode metrics from the environment's ``info``, and their mean and spread over episodes."""
+"""Per-episode metrics from the environment's ``info``, and their mean and spread over episodes.
+
+:class:`BatchEpisodeMetrics` accumulates the episodes of many robots at once from a vector
+env's stacked infos (training logs and policy evaluation use it); :class:`EpisodeMetrics` is a
+batch of one fed with a single env's info (the evaluation runner). Both apply the same rules.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -23,65 +28,121 @@ CONE_SATURATION_LEVEL = 0.95
 """A stance foot counts as saturating its cone when mu_eff exceeds this fraction of mu."""
 
 
-@dataclass
-class EpisodeMetrics:
-    """Accumulates one episode's metrics step by step."""
+class BatchEpisodeMetrics:
+    """The running episode of each of ``n`` robots, updated from stacked infos (dicts of arrays
+    with a leading robot axis, Gymnasium's vector-env form).
 
-    dt_s: float
-    success: bool = False
-    fell: bool = False
-    physics_error: bool = False
-    distance_along_slope_m: float = float("nan")
-    start_distance_m: float = float("nan")
-    foot_slip_m: float = 0.0
-    max_mu_eff: float = 0.0
-    stance_foot_steps: int = 0
-    saturated_foot_steps: int = 0
-    min_normal_force_N: float = float("inf")
-    thrust_energy: float = 0.0
-    """Integral of |f_t|^2 dt over the episode, N^2 s."""
-    steps: int = 0
-    distances_m: list[float] = field(default_factory=list)
+    - ``thrust_energy``: integral of |f_t|^2 dt over the episode, N^2 s (the paper's force cost).
+    - ``max_mu_eff``, ``min_normal_force_N``, ``cone_saturation_frac``: over the stance feet of
+      every step (saturating: mu_eff above ``CONE_SATURATION_LEVEL`` mu).
+    - ``reward_terms``: each weighted reward term summed over the episode (they sum to its return).
+    After a physics error a robot's episode takes no further steps into account.
+    """
 
-    def start(self, info: dict[str, Any]) -> None:
-        self.start_distance_m = float(info["distance_along_slope_m"])
-        self.distance_along_slope_m = self.start_distance_m
+    def __init__(self, n: int, dt_s: float) -> None:
+        self.n, self.dt_s = n, float(dt_s)
+        self.success, self.fell, self.physics_error = (np.zeros(n, bool) for _ in range(3))
+        self.distance_m, self.start_distance_m = np.full(n, np.nan), np.full(n, np.nan)
+        self.foot_slip_m, self.max_mu_eff, self.thrust_energy = (np.zeros(n) for _ in range(3))
+        self.min_normal_force_N = np.full(n, np.inf)
+        self.stance_foot_steps, self.saturated_foot_steps, self.steps = (
+            np.zeros(n, np.int64) for _ in range(3)
+        )
+        self.term_sums: dict[str, np.ndarray] = {}
 
-    def update(self, info: dict[str, Any]) -> None:
-        self.steps += 1
-        if info.get("physics_error", False):
-            self.physics_error = True
+    def reset(self, rows: np.ndarray, infos: Mapping[str, Any] | None = None) -> None:
+        """Start new episodes in ``rows`` (bool (n,)); ``infos`` (the reset infos) give their
+        starting distance."""
+        for arr in (self.success, self.fell, self.physics_error):
+            arr[rows] = False
+        for arr in (self.foot_slip_m, self.max_mu_eff, self.thrust_energy,
+                    self.stance_foot_steps, self.saturated_foot_steps, self.steps):
+            arr[rows] = 0
+        self.min_normal_force_N[rows] = np.inf
+        for sums in self.term_sums.values():
+            sums[rows] = 0.0
+        start = np.nan if infos is None else np.asarray(infos["distance_along_slope_m"], float)
+        self.start_distance_m[rows] = start if np.ndim(start) == 0 else start[rows]
+        self.distance_m[rows] = self.start_distance_m[rows]
+
+    def update(self, infos: Mapping[str, Any], rows: np.ndarray) -> None:
+        """Add one step of the robots in ``rows`` (bool (n,)) from the step's stacked infos."""
+        self.steps[rows] += 1
+        error = rows & np.asarray(infos["physics_error"], bool)
+        self.physics_error |= error
+        ok = rows & ~self.physics_error
+        if not ok.any():
             return
-        self.distance_along_slope_m = float(info["distance_along_slope_m"])
-        self.distances_m.append(self.distance_along_slope_m)
-        self.foot_slip_m = float(info["foot_slip_m"])
-        stance = np.asarray(info["stance_feet"], dtype=bool)
-        if stance.any():
-            mu_eff = np.asarray(info["mu_eff"])[stance]
-            self.max_mu_eff = max(self.max_mu_eff, float(mu_eff.max()))
-            self.stance_foot_steps += int(stance.sum())
-            self.saturated_foot_steps += int(np.sum(mu_eff > CONE_SATURATION_LEVEL * info["mu"]))
-            fn = np.asarray(info["normal_force_N"])[stance]
-            self.min_normal_force_N = min(self.min_normal_force_N, float(fn.min()))
-        f_t = np.asarray(info["thrust_wrench"])[:3]
-        self.thrust_energy += float(f_t @ f_t) * self.dt_s
-        self.success = self.success or bool(info.get("is_success", False))
-        self.fell = self.fell or bool(info.get("fell", False))
+        self.distance_m[ok] = np.asarray(infos["distance_along_slope_m"], float)[ok]
+        self.foot_slip_m[ok] = np.asarray(infos["foot_slip_m"], float)[ok]
+        stance = np.asarray(infos["stance_feet"], bool) & ok[:, None]
+        mu_eff = np.asarray(infos["mu_eff"], float)
+        normal = np.asarray(infos["normal_force_N"], float)
+        mu = np.asarray(infos["mu"], float).reshape(-1)
+        self.max_mu_eff = np.maximum(self.max_mu_eff, np.where(stance, mu_eff, 0.0).max(axis=1))
+        self.stance_foot_steps += stance.sum(axis=1)
+        self.saturated_foot_steps += (stance & (mu_eff > CONE_SATURATION_LEVEL * mu[:, None])).sum(axis=1)
+        self.min_normal_force_N = np.minimum(
+            self.min_normal_force_N, np.where(stance, normal, np.inf).min(axis=1)
+        )
+        f_t = np.asarray(infos["thrust_wrench"], float)[:, :3]
+        self.thrust_energy[ok] += np.einsum("ij,ij->i", f_t, f_t)[ok] * self.dt_s
+        self.success |= ok & np.asarray(infos["is_success"], bool)
+        self.fell |= ok & np.asarray(infos["fell"], bool)
+        for name, values in infos.get("reward_terms", {}).items():
+            if name.startswith("_"):
+                continue
+            sums = self.term_sums.setdefault(name, np.zeros(self.n))
+            sums[ok] += np.asarray(values, float)[ok]
+
+    def summary(self, i: int) -> dict[str, float]:
+        """Robot ``i``'s episode so far: every metric of :data:`METRIC_NAMES`, and ``return``
+        and ``reward/<term>`` when the infos held reward terms."""
+        stance_steps = int(self.stance_foot_steps[i])
+        frac = self.saturated_foot_steps[i] / stance_steps if stance_steps else 0.0
+        min_fn = self.min_normal_force_N[i]
+        out = {
+            "success_rate": float(self.success[i]),
+            "distance_along_slope_m": float(self.distance_m[i]),
+            "foot_slip_m": float(self.foot_slip_m[i]),
+            "max_mu_eff": float(self.max_mu_eff[i]),
+            "cone_saturation_frac": float(frac),
+            "min_normal_force_N": float(min_fn) if np.isfinite(min_fn) else 0.0,
+            "thrust_energy": float(self.thrust_energy[i]),
+            "falls": float(self.fell[i]),
+        }
+        if self.term_sums:
+            out["return"] = float(sum(s[i] for s in self.term_sums.values()))
+            out.update({f"reward/{k}": float(s[i]) for k, s in self.term_sums.items()})
+        return out
+
+
+class EpisodeMetrics:
+    """One episode of a single env (:class:`BatchEpisodeMetrics` of one robot)."""
+
+    def __init__(self, dt_s: float) -> None:
+        self.dt_s = float(dt_s)
+        self._batch = BatchEpisodeMetrics(1, dt_s)
+
+    @staticmethod
+    def _stacked(info: Mapping[str, Any]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in info.items():
+            out[key] = (
+                {k: np.asarray([v]) for k, v in value.items()} if isinstance(value, Mapping)
+                else np.asarray([value])
+            )
+        return out
+
+    def start(self, info: Mapping[str, Any]) -> None:
+        self._batch.reset(np.ones(1, bool), self._stacked(info))
+
+    def update(self, info: Mapping[str, Any]) -> None:
+        self._batch.update(self._stacked(info), np.ones(1, bool))
 
     def summary(self) -> dict[str, float]:
-        frac = self.saturated_foot_steps / self.stance_foot_steps if self.stance_foot_steps else 0.0
-        return {
-            "success_rate": float(self.success),
-            "distance_along_slope_m": self.distance_along_slope_m,
-            "foot_slip_m": self.foot_slip_m,
-            "max_mu_eff": self.max_mu_eff,
-            "cone_saturation_frac": frac,
-            "min_normal_force_N": (
-                self.min_normal_force_N if np.isfinite(self.min_normal_force_N) else 0.0
-            ),
-            "thrust_energy": self.thrust_energy,
-            "falls": float(self.fell),
-        }
+        """The metrics of :data:`METRIC_NAMES`, the return and every reward term's sum."""
+        return self._batch.summary(0)
 
 
 def aggregate(episodes: list[dict[str, float]]) -> dict[str, dict[str, float]]:
@@ -97,4 +158,3 @@ def aggregate(episodes: list[dict[str, float]]) -> dict[str, dict[str, float]]:
         }
     out["episodes"] = {"count": float(len(episodes))}
     return out
-

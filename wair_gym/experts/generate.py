@@ -25,6 +25,7 @@ import wair_gym
 from wair_gym._validation import check_range
 from wair_gym.atomic import atomic_write_json
 from wair_gym.config_hash import config_hash
+from wair_gym.envs.randomization import TASKS
 from wair_gym.envs.registration import ENV_IDS
 from wair_gym.experts.dataset import ExpertDataset, dataset_metadata
 
@@ -37,7 +38,7 @@ class ExpertGenConfig:
 
     out: str = "results/experts.npz"
     """Dataset file (.npz), written atomically."""
-    env_id: str = "WairHusky-v0"
+    env_id: str = "WairHusky-v1"
     """Environment id (the dataset is tied to its configuration hash)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Environment keyword arguments (slope and friction vary per episode on top of them)."""
@@ -242,6 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--out", default=d.out, help="dataset file (.npz)")
     ap.add_argument("--env", default=d.env_id, help="environment id")
+    ap.add_argument("--task", default="nominal", choices=tuple(TASKS),
+                    help="named domain randomisation of the environment (the experts are not "
+                    "told its draws)")
     ap.add_argument("--episodes", type=int, default=d.episodes)
     ap.add_argument("--experts", nargs="+", default=list(d.experts), help="collocation, mpc")
     ap.add_argument("--slope-range", nargs=2, type=float, default=list(d.slope_deg_range),
@@ -261,6 +265,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = ExpertGenConfig(
             out=args.out, env_id=args.env, episodes=args.episodes, experts=tuple(args.experts),
+            env_kwargs={} if args.task == "nominal" else {"domain_randomization": args.task},
             slope_deg_range=tuple(args.slope_range), mu_range=tuple(args.mu_range),
             action_noise_std=args.action_noise, noisy_fraction=args.noisy_fraction,
             seed=args.seed, workers=args.workers,

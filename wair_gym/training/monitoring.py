@@ -1,0 +1,194 @@
+"""What a training run tells its researcher: episode metrics, seeded evaluations, reference lines.
+
+- :class:`EpisodeMetricsCallback`: the training episodes' metrics (those ``wair-eval`` reports:
+  success, thrust energy, smallest normal force, cone saturation) and every weighted reward term
+  summed per episode, averaged over the episodes that ended in a rollout, written as
+  ``episodes/<metric>`` and ``reward/<term>`` at that rollout's step.
+- :class:`SeededEvalCallback`: the deterministic policy on the same seeded episodes every time
+  (:func:`~wair_gym.evaluation.policy_eval.run_policy_episodes`), written as ``eval/<metric>``.
+- :func:`reference_metrics` and :func:`log_reference_lines`: the model-based controllers on those
+  same episodes, written as ``reference/<controller>/<metric>`` at the first and last step, with a
+  TensorBoard custom-scalars layout that draws each next to the policy's ``eval/<metric>``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
+
+from wair_gym.evaluation.metrics import BatchEpisodeMetrics
+from wair_gym.evaluation.policy_eval import run_policy_episodes, summarize
+from wair_gym.training.vec_adapter import GymVectorAdapter
+
+log = logging.getLogger("wair_gym.training")
+
+LOGGED_METRICS: tuple[str, ...] = (
+    "success_rate", "thrust_energy", "min_normal_force_N", "cone_saturation_frac",
+    "distance_along_slope_m", "return",
+)
+"""The metrics written for training episodes, evaluations and references."""
+
+REFERENCE_CONTROLLERS: tuple[str, ...] = ("collocation", "mpc")
+
+
+def policy_function(model: PPO, normalizer: VecNormalize, deterministic: bool = True) -> Callable[
+    [np.ndarray], np.ndarray
+]:
+    """Raw observations -> the policy's actions, normalised with the run's statistics."""
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        action, _ = model.predict(normalizer.normalize_obs(obs), deterministic=deterministic)
+        return action
+
+    return act
+
+
+def _adapter(venv: VecEnv) -> GymVectorAdapter | None:
+    while isinstance(venv, VecEnvWrapper):
+        venv = venv.venv
+    return venv if isinstance(venv, GymVectorAdapter) else None
+
+
+def mean_metrics(episodes: Sequence[dict[str, float]]) -> dict[str, float]:
+    """Mean of every key over episodes (the keys of the first)."""
+    return {k: float(np.mean([e[k] for e in episodes])) for k in episodes[0]} if episodes else {}
+
+
+class EpisodeMetricsCallback(BaseCallback):
+    """Accumulates every training robot's episode from the batched env's stacked infos and
+    records the means over the episodes that ended in the rollout (nothing for envs without a
+    native vector env)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._metrics: BatchEpisodeMetrics | None = None
+        self._adapter: GymVectorAdapter | None = None
+        self._ended: list[dict[str, float]] = []
+        self.history: list[tuple[int, dict[str, float]]] = []
+        """(step, means) of every rollout with ended episodes."""
+
+    def _on_training_start(self) -> None:
+        self._adapter = _adapter(self.training_env)
+        if self._adapter is None:
+            return
+        n = self._adapter.num_envs
+        self._metrics = BatchEpisodeMetrics(n, float(self._adapter.get_attr("dt")[0]))
+        # Episodes under way when training (re)starts are counted from their next step on.
+        self._metrics.reset(np.ones(n, bool), self._adapter.last_infos or None)
+
+    def _on_step(self) -> bool:
+        if self._metrics is None or self._adapter is None:
+            return True
+        infos = self._adapter.last_infos
+        dones = np.asarray(self.locals["dones"], bool)
+        self._metrics.update(infos, ~dones)
+        if dones.any():
+            self._metrics.update(infos["final_info"], dones)
+            self._ended.extend(self._metrics.summary(int(i)) for i in np.flatnonzero(dones))
+            self._metrics.reset(dones, infos)
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if not self._ended:
+            return
+        means = mean_metrics(self._ended)
+        for key, value in means.items():
+            tag = key if key.startswith("reward/") else f"episodes/{key}"
+            if key.startswith("reward/") or key in LOGGED_METRICS:
+                self.logger.record(tag, value)
+        self.logger.record("episodes/count", len(self._ended))
+        self.history.append((int(self.num_timesteps), means))
+        self._ended = []
+
+
+class SeededEvalCallback(BaseCallback):
+    """Every ``every_steps`` env steps (at a rollout's start, i.e. after the last update), the
+    deterministic policy on the seeded episodes ``seed + i`` of ``env_id``."""
+
+    def __init__(
+        self,
+        normalizer: VecNormalize,
+        env_id: str,
+        env_kwargs: dict[str, Any],
+        episodes: int,
+        seed: int,
+        every_steps: int,
+    ) -> None:
+        super().__init__()
+        self.normalizer, self.env_id, self.env_kwargs = normalizer, env_id, env_kwargs
+        self.episodes, self.seed, self.every_steps = episodes, seed, every_steps
+        self._last = -1
+        self.history: list[tuple[int, dict[str, float]]] = []
+
+    def _on_training_start(self) -> None:
+        self._last = self.num_timesteps
+
+    def _on_rollout_start(self) -> None:
+        if self.num_timesteps - self._last >= self.every_steps:
+            self.evaluate()
+
+    def _on_step(self) -> bool:
+        return True
+
+    def evaluate(self) -> dict[str, float]:
+        policy = policy_function(self.model, self.normalizer)  # type: ignore[arg-type]
+        episodes = run_policy_episodes(policy, self.env_id, self.env_kwargs, self.episodes, self.seed)
+        means = mean_metrics(episodes)
+        for key in LOGGED_METRICS:
+            if key in means:
+                self.logger.record(f"eval/{key}", means[key])
+        self._last = int(self.num_timesteps)
+        self.history.append((self._last, means))
+        log.info(
+            "eval at %d steps: success %.0f%%, thrust energy %.0f N^2 s, return %.2f",
+            self._last, 100 * means["success_rate"], means["thrust_energy"], means["return"],
+        )
+        return means
+
+
+def reference_metrics(
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    episodes: int,
+    seed: int,
+    controllers: Sequence[str] = REFERENCE_CONTROLLERS,
+) -> dict[str, dict[str, float]]:
+    """Mean metrics of the model-based controllers on the seeded episodes ``seed + i``."""
+    from wair_gym.evaluation.cli import EvalConfig, make_controller
+    from wair_gym.evaluation.runner import run_episodes
+
+    out: dict[str, dict[str, float]] = {}
+    for name in controllers:
+        controller = make_controller(name, EvalConfig(controllers=(name,)))
+        result = run_episodes(controller, env_id, env_kwargs, episodes, seed, progress=False)
+        out[name] = {k: v["mean"] for k, v in summarize(result.episodes).items() if k != "episodes"}
+    return out
+
+
+def log_reference_lines(
+    logger: Logger, references: dict[str, dict[str, float]], steps: Sequence[int]
+) -> None:
+    """Write every reference value at ``steps`` (a flat line across the run's plots) and a
+    custom-scalars layout that puts each next to the policy's evaluation."""
+    for step in steps:
+        for name, metrics in references.items():
+            for key in LOGGED_METRICS:
+                if key in metrics:
+                    logger.record(f"reference/{name}/{key}", metrics[key])
+        logger.dump(step=step)
+    layout = {
+        "policy against the baselines (same seeded episodes)": {
+            key: ["Multiline", [f"eval/{key}", *(f"reference/{n}/{key}" for n in references)]]
+            for key in LOGGED_METRICS
+        }
+    }
+    for fmt in logger.output_formats:
+        if isinstance(fmt, TensorBoardOutputFormat):
+            fmt.writer.add_custom_scalars(layout)
