@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from wair_gym.experts.dataset import ExpertDataset
+from wair_gym.training.cli import build_parser, config_from_args
 from wair_gym.training.config import BCConfig, PPOConfig, TrainConfig, load_config
 from wair_gym.training.pendulum_expert import PENDULUM_ID, record_pendulum_dataset
 from wair_gym.training.pipeline import (
@@ -240,10 +242,43 @@ def test_existing_run_is_not_overwritten_and_resume_needs_the_same_config(
     with pytest.raises(ValueError, match="already holds a run"):
         train(config)
     changed = TrainConfig.from_dict(
-        {**config.to_dict(), "resume": True, "ppo": {**config.to_dict()["ppo"], "n_steps": 128}}
+        {**config.to_dict(), "resume": True, "seed": 4,
+         "ppo": {**config.to_dict()["ppo"], "n_steps": 128}}
     )
-    with pytest.raises(ValueError, match=r"ppo\.n_steps"):
+    with pytest.raises(ValueError) as exc:
         train(changed)
+    # One line naming every differing field with both values.
+    assert str(exc.value).startswith(
+        "resume: config differs from the run's config.yaml in "
+        "ppo.n_steps (run: 256, given: 128), seed (run: 0, given: 4); only resume,"
+    )
+    assert "\n" not in str(exc.value)
+
+
+def test_resume_accepts_the_run_folder_however_it_is_spelled(
+    experts_path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    run_dir = tmp_path / "runs" / "r"
+    base = tiny_config(run_dir, experts_path, total_timesteps=ROLLOUT)
+    ppo = dataclasses.replace(base.ppo, eval_every_steps=0, eval_episodes=0)
+    config = base.replace(bc=dataclasses.replace(base.bc, epochs=1, eval_episodes=0), ppo=ppo)
+    train(config)
+    saved = (run_dir / CONFIG_FILE).read_text()
+    (tmp_path / "link").symlink_to(run_dir, target_is_directory=True)
+    monkeypatch.chdir(tmp_path)
+    for spelled in (str(run_dir), "runs/r", "runs/r/", "./runs/r/../r", "link", str(tmp_path / "link")):
+        args = build_parser().parse_args(["--out", spelled, "--resume"])
+        result = train(config_from_args(args))
+        assert result.run_dir == str(run_dir.resolve()), spelled
+        assert result.num_timesteps == ROLLOUT and result.resumed_from_timesteps == ROLLOUT
+    # The run's config still names the folder once, absolutely.
+    assert load_config(run_dir / CONFIG_FILE).out_dir == str(run_dir.resolve())
+    assert saved.replace("resume: false", "resume: true") == (run_dir / CONFIG_FILE).read_text()
+    # A copied run folder resumes where it now is, and its config says so.
+    copy = shutil.copytree(run_dir, tmp_path / "copy")
+    result = train(config_from_args(build_parser().parse_args(["--out", "copy", "--resume"])))
+    assert result.run_dir == str(copy.resolve())
+    assert load_config(copy / CONFIG_FILE).out_dir == str(copy.resolve())
 
 
 def test_finished_run_resumed_with_a_larger_budget_continues(

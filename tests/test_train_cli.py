@@ -156,6 +156,27 @@ def test_config_yaml_round_trip_and_flag_precedence(tmp_path: Path) -> None:
         load_config(bad)
 
 
+def test_config_paths_are_absolute_wherever_the_config_is_read(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "work" / "data").mkdir(parents=True)
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "alias").symlink_to(tmp_path / "work", target_is_directory=True)
+    monkeypatch.chdir(tmp_path / "work")
+    config = TrainConfig(experts_path="data/e.npz", out_dir="../alias/runs/./x/")
+    work = (tmp_path / "work").resolve()
+    assert config.experts_path == str(work / "data" / "e.npz")
+    assert config.out_dir == str(work / "runs" / "x")  # the symlink followed
+    path = save_config(config, tmp_path / "elsewhere" / "c.yaml")
+    assert yaml.safe_load(path.read_text())["out_dir"] == str(work / "runs" / "x")
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    assert load_config("c.yaml") == config
+    args = build_parser().parse_args(["--out", "run", "--experts", "../work/data/e.npz"])
+    from_flags = config_from_args(args)
+    assert from_flags.out_dir == str(tmp_path.resolve() / "elsewhere" / "run")
+    assert from_flags.experts_path == config.experts_path
+
+
 def test_resume_reuses_the_runs_own_config(tmp_path: Path) -> None:
     run = tmp_path / "run"
     run.mkdir()

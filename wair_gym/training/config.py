@@ -3,7 +3,9 @@
 Three frozen dataclasses, one per stage plus the run. Every field has a one-line docstring (it is
 also the field's ``wair-train --help`` text) and a rule that checks it at construction, so a bad
 value is refused with its name and allowed range before any work starts. A run's configuration is
-saved as YAML beside its results and can be loaded back with :func:`load_config`.
+saved as YAML beside its results and can be loaded back with :func:`load_config`. Paths are made
+absolute (against the current folder, symlinks followed) when a config is built, so a saved
+config means the same wherever it is read from.
 """
 
 from __future__ import annotations
@@ -89,6 +91,14 @@ def _text(name: str, value: Any) -> str:
     if not isinstance(value, str) or not value.strip():
         raise ValueError(f"{name} must be a non-empty string, got {value!r}")
     return value
+
+
+def _path(name: str, value: Any) -> str:
+    # Absolute with symlinks followed: a saved config then names the same files wherever it is
+    # read from, and two spellings of one folder (x, ./x/, y/../x, a link to x) compare equal.
+    if isinstance(value, os.PathLike):
+        value = os.fspath(value)
+    return str(Path(_text(name, value)).expanduser().resolve())
 
 
 def _mapping(name: str, value: Any) -> dict[str, Any]:
@@ -272,9 +282,10 @@ class TrainConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of gymnasium.make (must match the dataset's environment)."""
     experts_path: str = "results/experts/dataset.npz"
-    """Expert dataset (.npz written by ExpertDataset.save)."""
+    """Expert dataset (.npz written by ExpertDataset.save); made absolute when the config is built."""
     out_dir: str = "runs/bc_ppo"
-    """Run folder for config, policies, checkpoints, TensorBoard logs and summary."""
+    """Run folder for config, policies, checkpoints, TensorBoard logs and summary; made absolute
+    when the config is built."""
     seed: int = 0
     """Seed of the networks, environments and (unless bc.seed is set) the BC split."""
     bc: BCConfig = field(default_factory=BCConfig)
@@ -292,8 +303,8 @@ class TrainConfig:
     _RULES: ClassVar[dict[str, Rule]] = {
         "env_id": _text,
         "env_kwargs": _mapping,
-        "experts_path": _text,
-        "out_dir": _text,
+        "experts_path": _path,
+        "out_dir": _path,
         "seed": _integer(0, _MAX_SEED),
         "bc": lambda name, value: value,
         "ppo": lambda name, value: value,
@@ -372,8 +383,11 @@ def load_config(path: str | os.PathLike[str]) -> TrainConfig:
     return TrainConfig.from_dict(data or {})
 
 
-def config_differences(a: TrainConfig, b: TrainConfig, ignore: tuple[str, ...] = ()) -> list[str]:
-    """Dotted names of the fields where two configs differ (e.g. ``ppo.n_steps``)."""
+def config_differences(
+    a: TrainConfig, b: TrainConfig, ignore: tuple[str, ...] = ()
+) -> list[tuple[str, Any, Any]]:
+    """The fields where two configs differ, as ``(dotted name, value in a, value in b)`` sorted by
+    name (e.g. ``("ppo.n_steps", 32, 64)``); values are in their YAML form (lists for tuples)."""
 
     def flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -391,4 +405,8 @@ def config_differences(a: TrainConfig, b: TrainConfig, ignore: tuple[str, ...] =
             return x == y or (math.isnan(x) and math.isnan(y))
         return bool(x == y)
 
-    return sorted(k for k in fa.keys() | fb.keys() if k not in ignore and not same(fa.get(k), fb.get(k)))
+    return [
+        (k, fa.get(k), fb.get(k))
+        for k in sorted(fa.keys() | fb.keys())
+        if k not in ignore and not same(fa.get(k), fb.get(k))
+    ]

@@ -70,8 +70,11 @@ FINAL_NORMALIZER = "vecnormalize.pkl"
 SUMMARY = "train_summary.json"
 TB_DIR = "tb"
 
-# Changing these between an interrupted run and its resumption keeps the run meaningful.
-_RESUMABLE_CHANGES = ("resume", "torch_threads", "ppo.total_timesteps", "ppo.progress_every_steps")
+# Changing these between an interrupted run and its resumption keeps the run meaningful. out_dir
+# is the folder being resumed: a run folder that was moved or copied continues where it now is.
+_RESUMABLE_CHANGES = (
+    "resume", "out_dir", "torch_threads", "ppo.total_timesteps", "ppo.progress_every_steps",
+)
 _EVAL_SEED_OFFSET = 1_000_003
 
 
@@ -112,10 +115,11 @@ def _check_run_dir(config: TrainConfig, run_dir: Path) -> TrainConfig | None:
             "it or choose another out_dir"
         )
     saved = load_config(saved_path)
-    diff = config_differences(config, saved, ignore=_RESUMABLE_CHANGES)
+    diff = config_differences(saved, config, ignore=_RESUMABLE_CHANGES)
     if diff:
+        fields = ", ".join(f"{name} (run: {run!r}, given: {given!r})" for name, run, given in diff)
         raise ValueError(
-            f"resume: config differs from the run's {CONFIG_FILE} in {', '.join(diff)}; only "
+            f"resume: config differs from the run's {CONFIG_FILE} in {fields}; only "
             f"{', '.join(_RESUMABLE_CHANGES)} may change"
         )
     return saved
