@@ -59,6 +59,40 @@ class ActionsAtStart(BaseCallback):
         return True
 
 
+class WeightsAtRolloutStart(BaseCallback):
+    """The policy's weights at every rollout start (i.e. after the update before it) and at the
+    end of training, by ``num_timesteps``; and the env steps this session took."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.weights: dict[int, dict[str, th.Tensor]] = {}
+        self.env_steps = 0
+
+    def _record(self) -> None:
+        self.weights[self.model.num_timesteps] = {
+            k: v.detach().clone() for k, v in self.model.policy.state_dict().items()
+        }
+
+    def _on_rollout_start(self) -> None:
+        self._record()
+
+    def _on_training_end(self) -> None:
+        if self.model.num_timesteps not in self.weights:
+            self._record()
+
+    def _on_step(self) -> bool:
+        self.env_steps += self.training_env.num_envs
+        return True
+
+
+def _same_weights(a: dict[str, th.Tensor], b: dict[str, th.Tensor]) -> bool:
+    return a.keys() == b.keys() and all(th.equal(a[k], b[k]) for k in a)
+
+
+def _checkpoint_weights(path: Path) -> dict[str, th.Tensor]:
+    return PPO.load(path, device="cpu").policy.state_dict()
+
+
 class Crash(BaseCallback):
     """Raises ``exc`` at the first step past ``after_steps`` (a run killed mid-rollout)."""
 
@@ -106,13 +140,21 @@ def tiny_config(run_dir: Path, experts: Path, total_timesteps: int = 2 * ROLLOUT
 
 
 @pytest.fixture(scope="module")
+def weights() -> WeightsAtRolloutStart:
+    return WeightsAtRolloutStart()
+
+
+@pytest.fixture(scope="module")
 def run(
-    experts_path: Path, dataset: ExpertDataset, tmp_path_factory: pytest.TempPathFactory
+    experts_path: Path,
+    dataset: ExpertDataset,
+    weights: WeightsAtRolloutStart,
+    tmp_path_factory: pytest.TempPathFactory,
 ) -> tuple[TrainResult, ActionsAtStart]:
     probe = ActionsAtStart(dataset.observations[::50])
     threads = th.get_num_threads()
     result = train(tiny_config(tmp_path_factory.mktemp("run") / "r", experts_path),
-                   extra_callbacks=[probe])
+                   extra_callbacks=[probe, weights])
     assert th.get_num_threads() == threads  # the run's torch_threads is not left behind
     return result, probe
 
@@ -161,6 +203,19 @@ def test_checkpoints_hold_weights_stats_and_config(run: tuple[TrainResult, Actio
     latest = latest_checkpoint(result.run_dir)
     assert latest is not None and latest.num_timesteps == 2 * ROLLOUT
     assert result.checkpoints == ("ppo_0000000256_steps.zip", "ppo_0000000512_steps.zip")
+
+
+def test_checkpoint_holds_the_weights_of_its_step_count(
+    run: tuple[TrainResult, ActionsAtStart], weights: WeightsAtRolloutStart
+) -> None:
+    """Checkpoint N holds the policy after the update on the rollout that ended at N steps (the
+    weights of the next rollout start), not the weights that collected that rollout."""
+    ckpt_dir = Path(run[0].run_dir) / CHECKPOINT_DIR
+    assert sorted(weights.weights) == [0, ROLLOUT, 2 * ROLLOUT]
+    for steps in (ROLLOUT, 2 * ROLLOUT):
+        saved = _checkpoint_weights(ckpt_dir / f"ppo_{steps:010d}_steps.zip")
+        assert _same_weights(saved, weights.weights[steps]), steps
+        assert not _same_weights(saved, weights.weights[steps - ROLLOUT]), steps
 
 
 def _events(run_dir: str) -> list[EventAccumulator]:
@@ -226,12 +281,40 @@ def test_interrupted_run_resumes_from_its_last_checkpoint(experts_path: Path, tm
     assert min(e.step for e in second.Scalars("charts/fps")) == 2 * ROLLOUT
 
 
-def test_keyboard_interrupt_saves_a_checkpoint(experts_path: Path, tmp_path: Path) -> None:
-    config = tiny_config(tmp_path / "run", experts_path)
+def test_interruption_mid_rollout_checkpoints_the_weights_of_the_rollout_start(
+    experts_path: Path, tmp_path: Path
+) -> None:
+    """Interrupted 40 steps into the second rollout (no checkpoint due yet): the checkpoint holds
+    the weights after the first update, under their step count; the resumed run takes the
+    missing steps once and ends at the configured total."""
+    base = tiny_config(tmp_path / "run", experts_path)
+    config = base.replace(ppo=dataclasses.replace(base.ppo, checkpoint_every_steps=4 * ROLLOUT))
+    first = WeightsAtRolloutStart()
     with pytest.raises(KeyboardInterrupt):
-        train(config, extra_callbacks=[Crash(after_steps=ROLLOUT + 40, exc=KeyboardInterrupt)])
+        train(config, extra_callbacks=[first, Crash(after_steps=ROLLOUT + 40, exc=KeyboardInterrupt)])
+    assert first.env_steps == ROLLOUT + 41
     ckpt = latest_checkpoint(config.out_dir)
-    assert ckpt is not None and ckpt.num_timesteps == ROLLOUT + 41
+    assert ckpt is not None and ckpt.num_timesteps == ROLLOUT
+    assert ckpt.model_path.name == "ppo_0000000256_steps.zip"
+    assert json.loads(ckpt.manifest_path.read_text())["num_timesteps"] == ROLLOUT
+    assert PPO.load(ckpt.model_path).num_timesteps == ROLLOUT
+    assert _same_weights(_checkpoint_weights(ckpt.model_path), first.weights[ROLLOUT])
+
+    second = WeightsAtRolloutStart()
+    result = train(config.replace(resume=True), extra_callbacks=[second])
+    assert result.resumed_from_timesteps == ROLLOUT
+    assert result.num_timesteps == config.ppo.total_timesteps == 2 * ROLLOUT
+    assert second.env_steps == ROLLOUT  # the 41 steps after the checkpoint are not counted
+    assert _same_weights(second.weights[ROLLOUT], first.weights[ROLLOUT])
+
+
+def test_resume_below_the_checkpoint_is_refused(experts_path: Path, tmp_path: Path) -> None:
+    config = tiny_config(tmp_path / "run", experts_path, total_timesteps=2 * ROLLOUT)
+    train(config)
+    fewer = config.replace(resume=True, ppo=dataclasses.replace(config.ppo, total_timesteps=ROLLOUT))
+    with pytest.raises(ValueError, match=r"ppo\.total_timesteps must be at least the 512 steps "
+                       r"of the run's last checkpoint, got 256"):
+        train(fewer)
 
 
 def test_existing_run_is_not_overwritten_and_resume_needs_the_same_config(

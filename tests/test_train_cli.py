@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from collections.abc import Callable
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -56,6 +58,62 @@ def test_cli_runs_end_to_end_in_a_subprocess(experts_path: Path, tmp_path: Path)
     assert (config.seed, config.bc.epochs, config.ppo.net_arch) == (3, 3, (16, 16))
     assert "BC val action MSE" in proc.stdout
     assert "ppo 64/128 steps" in proc.stderr  # the progress line (logging writes to stderr)
+
+
+# A run that would go on for hours: it is stopped by the signal under test. Rollouts of 8 x 32 steps.
+ROLL = 256
+LONG_RUN = [
+    "--env", PENDULUM_ID, "--seed", "5", "--bc-epochs", "1", "--bc-eval-episodes", "0",
+    "--ppo-timesteps", "100000000", "--ppo-n-envs", "8", "--ppo-n-steps", "32",
+    "--ppo-batch-size", "64", "--ppo-n-epochs", "1", "--ppo-net-arch", "16", "16",
+    "--ppo-checkpoint-every-steps", "512", "--ppo-eval-every-steps", "512",
+    "--ppo-eval-episodes", "1", "--ppo-progress-every-steps", "0",
+]
+
+
+def _start_training(experts: Path, out: Path) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "wair_gym.training.cli", "--experts", str(experts), "--out", str(out),
+         *LONG_RUN],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+
+
+def _wait_for(path: Path, proc: subprocess.Popen[str], patience_s: float = 120.0) -> None:
+    """Wait until ``path`` exists (the run got that far); fail if the process ends first."""
+    deadline = time.monotonic() + patience_s
+    while not path.exists():
+        if proc.poll() is not None:
+            pytest.fail(f"wair-train ended with {proc.returncode} first: {proc.communicate()[1]}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"{path} did not appear")
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_with_a_checkpoint_and_resume_ends_at_the_total(
+    sig: signal.Signals, experts_path: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    proc = _start_training(experts_path, out)
+    _wait_for(out / "checkpoints" / "latest.json", proc)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + sig, err
+    assert f"interrupted by {sig.name}; the last checkpoint is at" in err
+    assert not (out / "final_policy.zip").exists() and not (out / "train_summary.json").exists()
+    manifest = json.loads((out / "checkpoints" / "latest.json").read_text())
+    stopped_at = manifest["num_timesteps"]
+    # The weights' step count: a whole number of rollouts, the last one's update included.
+    assert stopped_at >= 512 and stopped_at % ROLL == 0
+    assert manifest["model"] == f"ppo_{stopped_at:010d}_steps.zip"
+
+    total = stopped_at + 2 * ROLL
+    assert main(["--out", str(out), "--resume", "--ppo-timesteps", str(total)]) == 0
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert summary["resumed_from_timesteps"] == stopped_at
+    assert summary["num_timesteps"] == total
 
 
 def test_console_script_is_declared() -> None:

@@ -16,6 +16,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import signal
 import sys
 import types
 import typing
@@ -177,13 +178,27 @@ def main(argv: list[str] | None = None) -> int:
         format="%(asctime)s %(message)s",
         datefmt="%H:%M:%S",
     )
+    from wair_gym.training.interrupt import Interrupted
     from wair_gym.training.pipeline import SUMMARY, train
+    from wair_gym.training.ppo import latest_checkpoint
 
     try:
         result = train(config)
     except (ValueError, FileNotFoundError) as exc:
         print(f"wair-train: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:
+        interrupted = exc if isinstance(exc, Interrupted) else Interrupted(signal.SIGINT)
+        try:
+            ckpt = latest_checkpoint(config.out_dir)
+        except ValueError:
+            ckpt = None
+        where = f"the last checkpoint is at {ckpt.num_timesteps} steps" if ckpt else "no checkpoint yet"
+        print(
+            f"wair-train: {interrupted}; {where}; continue with --resume --out {config.out_dir}",
+            file=sys.stderr,
+        )
+        return interrupted.exit_code
     lines = [f"run: {result.run_dir}", f"PPO steps: {result.num_timesteps}"]
     if result.bc is not None:
         lines.append(

@@ -48,6 +48,7 @@ from wair_gym.training.envs import (
     observation_stats,
     to_env_action,
 )
+from wair_gym.training.interrupt import StopSignals
 from wair_gym.training.ppo import (
     CHECKPOINT_DIR,
     build_ppo,
@@ -156,19 +157,33 @@ def train(config: TrainConfig, *, extra_callbacks: Sequence[BaseCallback] = ()) 
     for what is written. With ``config.resume`` an existing run continues from its last
     checkpoint (or, before the first one, from its cloned policy).
 
+    SIGINT and SIGTERM stop the run with a checkpoint of the last completed PPO update and raise
+    :class:`~wair_gym.training.interrupt.Interrupted` (see :mod:`wair_gym.training.interrupt`).
+
     :param extra_callbacks: SB3 callbacks added to PPO's (tests use them to interrupt a run).
     """
     threads = th.get_num_threads()
     th.set_num_threads(config.torch_threads)
+    signals = StopSignals()
     try:
-        return _train(config, extra_callbacks)
+        with signals.installed():
+            return _train(config, extra_callbacks, signals)
     finally:
         th.set_num_threads(threads)
 
 
-def _train(config: TrainConfig, extra_callbacks: Sequence[BaseCallback]) -> TrainResult:
+def _train(
+    config: TrainConfig, extra_callbacks: Sequence[BaseCallback], signals: StopSignals
+) -> TrainResult:
     run_dir = Path(config.out_dir)
     saved = _check_run_dir(config, run_dir)
+    ckpt = latest_checkpoint(run_dir) if config.resume else None
+    if ckpt is not None and ckpt.num_timesteps > config.ppo.total_timesteps:
+        # PPO cannot go back: the run would end past the total it was given.
+        raise ValueError(
+            f"ppo.total_timesteps must be at least the {ckpt.num_timesteps} steps of the run's "
+            f"last checkpoint, got {config.ppo.total_timesteps}"
+        )
     experts = Path(config.experts_path)
     if not experts.is_file():
         raise ValueError(f"experts_path {str(experts)!r} does not exist")
@@ -181,16 +196,17 @@ def _train(config: TrainConfig, extra_callbacks: Sequence[BaseCallback]) -> Trai
     if saved is None or config != saved:
         save_config(config, run_dir / CONFIG_FILE)
 
+    from_bc = ckpt is None and config.resume and (run_dir / BC_POLICY).is_file()
+
     cfg = config.ppo
     venv = make_vec_env(config.env_id, config.env_kwargs, cfg.n_envs, cfg.vec_env)
     logger = make_logger(run_dir / TB_DIR)
-    ckpt = latest_checkpoint(run_dir) if config.resume else None
     resumed_from: int | None = None
     bc_result: BCResult | None = None
     bc_eval: tuple[float | None, float | None] = (None, None)
     eval_venv: VecNormalize | None = None
     try:
-        if ckpt is not None or (config.resume and (run_dir / BC_POLICY).is_file()):
+        if ckpt is not None or from_bc:
             model_path = ckpt.model_path if ckpt else run_dir / BC_POLICY
             norm_path = ckpt.normalizer_path if ckpt else run_dir / BC_NORMALIZER
             normalizer = _load_normalizer(norm_path, venv)
@@ -240,7 +256,9 @@ def _train(config: TrainConfig, extra_callbacks: Sequence[BaseCallback]) -> Trai
             )
         log_hyperparameters(logger, config, step=int(model.num_timesteps))
         ckpts_before = set((run_dir / CHECKPOINT_DIR).glob("ppo_*_steps.zip"))
-        num_timesteps = finetune(model, normalizer, config, run_dir, eval_venv, extra_callbacks)
+        num_timesteps = finetune(
+            model, normalizer, config, run_dir, eval_venv, extra_callbacks, signals
+        )
         save_model(model, run_dir / FINAL_POLICY)
         save_normalizer(normalizer, run_dir / FINAL_NORMALIZER)
         final_eval = _evaluate(model, eval_venv, cfg.eval_episodes)

@@ -11,8 +11,10 @@ hyperparameters are logged once as a text table.
 A checkpoint is three files written atomically (temporary file in the same folder, then
 ``os.replace``): the SB3 model zip, the pickled VecNormalize statistics and a JSON manifest that
 also holds the run's config (``checkpoints/config.yaml`` holds it as YAML);
-``checkpoints/latest.json`` is replaced last, so it always names a complete checkpoint. Checkpoints are taken at the start of a rollout, i.e. after the previous
-PPO update, so the saved weights and ``num_timesteps`` describe the same moment.
+``checkpoints/latest.json`` is replaced last, so it always names a complete checkpoint. A
+checkpoint's step count (in its manifest, its file names and the saved model) is that of its
+weights: the steps of the rollouts they were updated on, never steps collected after them (see
+:class:`CheckpointCallback`).
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections import deque
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,11 +33,13 @@ import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
 from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from wair_gym.atomic import atomic_write, atomic_write_json
 from wair_gym.training.config import PPOConfig, TrainConfig, save_config
+from wair_gym.training.interrupt import Interrupted, StopOnRequest, StopSignals
 
 log = logging.getLogger("wair_gym.training")
 
@@ -142,21 +148,69 @@ class Checkpoint:
     """A complete checkpoint on disk."""
 
     num_timesteps: int
+    """Environment steps of the rollouts the weights were trained on."""
     model_path: Path
     normalizer_path: Path
     manifest_path: Path
 
 
+@dataclass(frozen=True)
+class TrainingState:
+    """What a checkpoint restores besides the weights: the step count of the weights and the
+    statistics gathered up to it (while a rollout is collected these run ahead of the weights)."""
+
+    num_timesteps: int
+    obs_rms: RunningMeanStd
+    ep_info_buffer: deque[dict[str, Any]] | None
+
+    @classmethod
+    def of(cls, model: PPO, normalizer: VecNormalize) -> TrainingState:
+        buffer = model.ep_info_buffer
+        return cls(
+            int(model.num_timesteps),
+            normalizer.obs_rms.copy(),
+            None if buffer is None else deque(buffer, maxlen=buffer.maxlen),
+        )
+
+
+@contextmanager
+def _as_of(model: PPO, normalizer: VecNormalize, state: TrainingState | None) -> Iterator[None]:
+    """Inside the block, ``model`` and ``normalizer`` show ``state`` (then they are restored)."""
+    if state is None:
+        yield
+        return
+    now = TrainingState(model.num_timesteps, normalizer.obs_rms, model.ep_info_buffer)
+    model.num_timesteps = state.num_timesteps
+    normalizer.obs_rms = state.obs_rms
+    model.ep_info_buffer = state.ep_info_buffer
+    try:
+        yield
+    finally:
+        model.num_timesteps = now.num_timesteps
+        normalizer.obs_rms = now.obs_rms
+        model.ep_info_buffer = now.ep_info_buffer
+
+
 def save_checkpoint(
-    model: PPO, normalizer: VecNormalize, run_dir: str | Path, config: TrainConfig
+    model: PPO,
+    normalizer: VecNormalize,
+    run_dir: str | Path,
+    config: TrainConfig,
+    state: TrainingState | None = None,
 ) -> Checkpoint:
-    """Write model, normalisation stats and manifest, then point ``latest.json`` at them."""
+    """Write model, normalisation stats and manifest, then point ``latest.json`` at them.
+
+    :param state: the step count and statistics that belong to the model's current weights, when
+        they are not the model's own (:class:`CheckpointCallback` passes the rollout start's).
+    """
     ckpt_dir = Path(run_dir) / CHECKPOINT_DIR
-    stem = f"ppo_{model.num_timesteps:010d}_steps"
-    model_path = save_model(model, ckpt_dir / f"{stem}.zip")
-    norm_path = save_normalizer(normalizer, ckpt_dir / f"{stem}_vecnormalize.pkl")
+    with _as_of(model, normalizer, state):
+        steps = int(model.num_timesteps)
+        stem = f"ppo_{steps:010d}_steps"
+        model_path = save_model(model, ckpt_dir / f"{stem}.zip")
+        norm_path = save_normalizer(normalizer, ckpt_dir / f"{stem}_vecnormalize.pkl")
     manifest = {
-        "num_timesteps": int(model.num_timesteps),
+        "num_timesteps": steps,
         "model": model_path.name,
         "vecnormalize": norm_path.name,
         "saved_unix_s": time.time(),
@@ -166,7 +220,7 @@ def save_checkpoint(
     # The YAML form too, so the checkpoint folder alone says how its weights were trained.
     save_config(config, ckpt_dir / "config.yaml")
     atomic_write_json(ckpt_dir / LATEST, manifest)
-    return Checkpoint(int(model.num_timesteps), model_path, norm_path, manifest_path)
+    return Checkpoint(steps, model_path, norm_path, manifest_path)
 
 
 def latest_checkpoint(run_dir: str | Path) -> Checkpoint | None:
@@ -192,8 +246,17 @@ def latest_checkpoint(run_dir: str | Path) -> Checkpoint | None:
 
 
 class CheckpointCallback(BaseCallback):
-    """Atomic checkpoint at the first rollout start at least ``every_steps`` after the last one,
-    and at the end of training."""
+    """Atomic checkpoints of the weights after a PPO update, named by the steps they were
+    trained on.
+
+    SB3 adds to ``num_timesteps`` as a rollout is collected, but the weights only change in the
+    update that follows it: during a rollout that started at N steps they are still the weights of
+    N steps. So a checkpoint is written at a rollout start (the first one at least
+    ``every_steps`` after the last checkpoint), at the end of training (after the last update), and
+    when training stops or is interrupted during a rollout; then with the step count and the
+    statistics of that rollout's start. An interruption during an update (weights half changed)
+    writes none: the run resumes from the previous checkpoint.
+    """
 
     def __init__(
         self, normalizer: VecNormalize, run_dir: str | Path, config: TrainConfig, every_steps: int
@@ -205,32 +268,46 @@ class CheckpointCallback(BaseCallback):
         self.every_steps = every_steps
         self.last_saved = -1
         self.saved: list[Checkpoint] = []
+        self._weights: TrainingState | None = None
+        """The state the current weights belong to; None while an update changes them."""
 
     def _on_training_start(self) -> None:
         # A resumed run must not re-save the checkpoint it was loaded from.
         self.last_saved = self.model.num_timesteps
+        self._weights = TrainingState.of(self.model, self.normalizer)  # type: ignore[arg-type]
 
-    def _save(self) -> None:
-        ckpt = save_checkpoint(self.model, self.normalizer, self.run_dir, self.config)  # type: ignore[arg-type]
+    def _save(self, state: TrainingState) -> None:
+        ckpt = save_checkpoint(self.model, self.normalizer, self.run_dir, self.config, state)  # type: ignore[arg-type]
         self.last_saved = ckpt.num_timesteps
         self.saved.append(ckpt)
         log.info("checkpoint at %d steps: %s", ckpt.num_timesteps, ckpt.model_path.name)
 
     def _on_rollout_start(self) -> None:
+        self._weights = TrainingState.of(self.model, self.normalizer)  # type: ignore[arg-type]
         if self.model.num_timesteps - self.last_saved >= self.every_steps:
-            self._save()
+            self._save(self._weights)
+
+    def _on_rollout_end(self) -> None:
+        self._weights = None  # the update on this rollout follows
 
     def _on_step(self) -> bool:
         return True
 
     def _on_training_end(self) -> None:
-        if self.model.num_timesteps != self.last_saved:
-            self._save()
+        if self._weights is None:
+            # learn() ran to its end: the last update is complete and matches num_timesteps.
+            self._weights = TrainingState.of(self.model, self.normalizer)  # type: ignore[arg-type]
+        self.save_now()
 
     def save_now(self) -> None:
-        """Save immediately (used when training is interrupted)."""
-        if self.model is not None and self.model.num_timesteps != self.last_saved:
-            self._save()
+        """Save the weights unless they are saved already or half updated (on interruption)."""
+        if self._weights is None:
+            log.warning(
+                "interrupted during a PPO update; the last checkpoint (%d steps) stands",
+                self.last_saved,
+            )
+        elif self._weights.num_timesteps != self.last_saved:
+            self._save(self._weights)
 
 
 class ProgressCallback(BaseCallback):
@@ -274,13 +351,18 @@ def finetune(
     run_dir: str | Path,
     eval_venv: VecNormalize | None = None,
     extra_callbacks: Sequence[BaseCallback] = (),
+    signals: StopSignals | None = None,
 ) -> int:
     """Run PPO until ``model.num_timesteps`` reaches ``config.ppo.total_timesteps``.
 
     Continues the step count of a loaded model (``reset_num_timesteps=False``), checkpoints with
     :class:`CheckpointCallback`, evaluates on ``eval_venv`` every ``eval_every_steps`` and logs
-    progress. On KeyboardInterrupt a checkpoint is written before the exception propagates, so
-    ``resume`` restarts from there. Returns the final ``num_timesteps``.
+    progress. PPO collects whole rollouts, so it stops at the first rollout boundary at or past
+    the total; a run resumed from a checkpoint (always at a boundary) stops where an uninterrupted
+    one would. With ``signals`` a stop signal ends training at the next step and raises
+    :class:`~wair_gym.training.interrupt.Interrupted` after the checkpoint; on any
+    KeyboardInterrupt a checkpoint is written (if the weights are not half updated) before the
+    exception propagates, so ``resume`` restarts from there. Returns the final ``num_timesteps``.
     """
     cfg = config.ppo
     remaining = cfg.total_timesteps - model.num_timesteps
@@ -288,6 +370,8 @@ def finetune(
         return int(model.num_timesteps)
     ckpt_cb = CheckpointCallback(normalizer, run_dir, config, cfg.checkpoint_every_steps)
     callbacks: list[BaseCallback] = [ckpt_cb]
+    if signals is not None:
+        callbacks.append(StopOnRequest(signals))
     if cfg.progress_every_steps > 0:
         callbacks.append(ProgressCallback(cfg.total_timesteps, cfg.progress_every_steps))
     if eval_venv is not None and cfg.eval_every_steps > 0 and cfg.eval_episodes > 0:
@@ -303,16 +387,19 @@ def finetune(
         )
     callbacks.extend(extra_callbacks)
     try:
-        model.learn(
-            total_timesteps=remaining,
-            callback=CallbackList(callbacks),
-            reset_num_timesteps=model.num_timesteps == 0,
-            progress_bar=False,
-        )
+        with signals.deferred() if signals is not None else nullcontext():
+            model.learn(
+                total_timesteps=remaining,
+                callback=CallbackList(callbacks),
+                reset_num_timesteps=model.num_timesteps == 0,
+                progress_bar=False,
+            )
     except KeyboardInterrupt:
-        log.warning("interrupted at %d steps; saving a checkpoint", model.num_timesteps)
+        log.warning("interrupted at %d steps", model.num_timesteps)
         ckpt_cb.save_now()
         raise
+    if signals is not None and signals.signum is not None:
+        raise Interrupted(signals.signum)
     # SB3 dumps an update's losses only at the next rollout; write the last update's too.
     model.logger.dump(step=model.num_timesteps)
     return int(model.num_timesteps)
