@@ -5,11 +5,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch as th
+from _tb import accumulator, assert_steps_increase, event_files, scalar_steps
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -85,6 +88,26 @@ class WeightsAtRolloutStart(BaseCallback):
         return True
 
 
+class LossesOfEachUpdate:
+    """The value loss SB3 records in each update, by the step count of the rollout it was
+    computed from (the update runs right after that rollout, before the next one starts)."""
+
+    def __init__(self) -> None:
+        self.value_loss: dict[int, float] = {}
+
+    @contextmanager
+    def recording(self) -> Iterator[None]:
+        update = PPO.train
+
+        def recorded_update(model: PPO) -> None:
+            update(model)
+            self.value_loss[model.num_timesteps] = model.logger.name_to_value["train/value_loss"]
+
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(PPO, "train", recorded_update)
+            yield
+
+
 def _same_weights(a: dict[str, th.Tensor], b: dict[str, th.Tensor]) -> bool:
     return a.keys() == b.keys() and all(th.equal(a[k], b[k]) for k in a)
 
@@ -145,16 +168,23 @@ def weights() -> WeightsAtRolloutStart:
 
 
 @pytest.fixture(scope="module")
+def losses() -> LossesOfEachUpdate:
+    return LossesOfEachUpdate()
+
+
+@pytest.fixture(scope="module")
 def run(
     experts_path: Path,
     dataset: ExpertDataset,
     weights: WeightsAtRolloutStart,
+    losses: LossesOfEachUpdate,
     tmp_path_factory: pytest.TempPathFactory,
 ) -> tuple[TrainResult, ActionsAtStart]:
     probe = ActionsAtStart(dataset.observations[::50])
     threads = th.get_num_threads()
-    result = train(tiny_config(tmp_path_factory.mktemp("run") / "r", experts_path),
-                   extra_callbacks=[probe, weights])
+    with losses.recording():
+        result = train(tiny_config(tmp_path_factory.mktemp("run") / "r", experts_path),
+                       extra_callbacks=[probe, weights])
     assert th.get_num_threads() == threads  # the run's torch_threads is not left behind
     return result, probe
 
@@ -219,17 +249,14 @@ def test_checkpoint_holds_the_weights_of_its_step_count(
 
 
 def _events(run_dir: str) -> list[EventAccumulator]:
-    files = sorted((Path(run_dir) / "tb").glob("events.out.tfevents.*"))
+    files = event_files(Path(run_dir) / "tb")
     assert files, "no TensorBoard event file"
-    accs = []
-    for f in files:
-        acc = EventAccumulator(str(f), size_guidance={"scalars": 0, "tensors": 0})
-        acc.Reload()
-        accs.append(acc)
-    return accs
+    return [accumulator(f) for f in files]
 
 
-def test_tensorboard_namespaces(run: tuple[TrainResult, ActionsAtStart]) -> None:
+def test_tensorboard_namespaces(
+    run: tuple[TrainResult, ActionsAtStart], losses: LossesOfEachUpdate
+) -> None:
     result, _ = run
     (acc,) = _events(result.run_dir)
     scalars = set(acc.Tags()["scalars"])
@@ -240,10 +267,48 @@ def test_tensorboard_namespaces(run: tuple[TrainResult, ActionsAtStart]) -> None
         assert tag in scalars, tag
     assert not [t for t in scalars if t.startswith(("train/", "rollout/", "time/"))]
     assert [e.step for e in acc.Scalars("bc/val_action_mse")] == [1, 2, 3, 4, 5]
-    assert max(e.step for e in acc.Scalars("losses/value_loss")) == 2 * ROLLOUT
+    # Each update's values once, at the step of the rollout they were computed from.
+    logged = {e.step: e.value for e in acc.Scalars("losses/value_loss")}
+    assert len(acc.Scalars("losses/value_loss")) == 2
+    assert logged == pytest.approx(losses.value_loss, rel=1e-6)
     text = acc.Tensors("hyperparameters/text_summary")
     table = text[0].tensor_proto.string_val[0].decode()
     assert "|ppo.n_steps|256|" in table and "|bc.loss|nll|" in table
+
+
+def test_resumed_run_writes_every_step_of_a_tag_once(experts_path: Path, tmp_path: Path) -> None:
+    """A crash 10 steps into the fourth rollout, two rollouts after the last checkpoint: the
+    first session's events past the checkpoint are set aside, and the run's log holds every
+    rollout, update and evaluation once."""
+    base = tiny_config(tmp_path / "run", experts_path, total_timesteps=4 * ROLLOUT)
+    config = base.replace(ppo=dataclasses.replace(base.ppo, checkpoint_every_steps=2 * ROLLOUT))
+    tb = tmp_path / "run" / "tb"
+    with pytest.raises(RuntimeError, match="simulated"):
+        train(config, extra_callbacks=[Crash(after_steps=3 * ROLLOUT + 10)])
+    ckpt = latest_checkpoint(config.out_dir)
+    assert ckpt is not None and ckpt.num_timesteps == 2 * ROLLOUT
+    assert scalar_steps(tb)["charts/fps"] == [ROLLOUT, 2 * ROLLOUT, 3 * ROLLOUT]
+
+    second = WeightsAtRolloutStart()
+    result = train(config.replace(resume=True), extra_callbacks=[second])
+    assert result.num_timesteps == 4 * ROLLOUT and second.env_steps == 2 * ROLLOUT
+    steps = assert_steps_increase(tb)
+    rollouts = [ROLLOUT, 2 * ROLLOUT, 3 * ROLLOUT, 4 * ROLLOUT]
+    for tag in ("charts/fps", "losses/value_loss", "losses/approx_kl", "eval/mean_reward"):
+        assert steps[tag] == rollouts, tag
+    assert steps["eval/final_return_mean"] == [4 * ROLLOUT]
+    assert steps["bc/val_loss"] == [1, 2, 3, 4, 5]
+    # What the crashed session wrote past its checkpoint is kept aside, not lost.
+    (aborted,) = tb.glob("aborted-*")
+    aside = assert_steps_increase(aborted)
+    assert {tag: s for tag, s in aside.items() if tag != "hyperparameters"} == {
+        tag: [3 * ROLLOUT] for tag in aside if tag != "hyperparameters"
+    }
+    assert {"charts/fps", "losses/value_loss", "eval/mean_reward"} <= set(aside)
+    # The hyperparameter table of each session, at the step it started from.
+    texts = [e.step for acc in _events(str(tmp_path / "run"))
+             for e in acc.Tensors("hyperparameters/text_summary")]
+    assert sorted(texts) == [0, 2 * ROLLOUT]
 
 
 def test_tensorboard_key_mapping() -> None:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from _tb import assert_steps_increase, scalar_steps
 
 from wair_gym.field_docs import field_docs
 from wair_gym.training.cli import build_parser, config_from_args, main
@@ -71,27 +72,31 @@ LONG_RUN = [
 ]
 
 
-def _start_training(experts: Path, out: Path) -> subprocess.Popen[str]:
+def _start_training(experts: Path, out: Path, *flags: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [sys.executable, "-m", "wair_gym.training.cli", "--experts", str(experts), "--out", str(out),
-         *LONG_RUN],
+         *LONG_RUN, *flags],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
 
 
-def _wait_for(path: Path, proc: subprocess.Popen[str], patience_s: float = 120.0) -> None:
-    """Wait until ``path`` exists (the run got that far); fail if the process ends first."""
-    deadline = time.monotonic() + patience_s
-    while not path.exists():
+def _wait_until(done: Callable[[], bool], proc: subprocess.Popen[str], what: str) -> None:
+    """Wait until the run got as far as ``done`` says; fail if the process ends first."""
+    deadline = time.monotonic() + 120.0  # only so that a broken run cannot hang the tests
+    while not done():
         if proc.poll() is not None:
             pytest.fail(f"wair-train ended with {proc.returncode} first: {proc.communicate()[1]}")
         if time.monotonic() > deadline:
             proc.kill()
-            pytest.fail(f"{path} did not appear")
+            pytest.fail(f"{what} did not happen")
         time.sleep(0.05)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def _wait_for(path: Path, proc: subprocess.Popen[str]) -> None:
+    _wait_until(path.exists, proc, f"{path} appearing")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_stops_with_a_checkpoint_and_resume_ends_at_the_total(
     sig: signal.Signals, experts_path: Path, tmp_path: Path
 ) -> None:
@@ -114,6 +119,36 @@ def test_signal_stops_with_a_checkpoint_and_resume_ends_at_the_total(
     summary = json.loads((out / "train_summary.json").read_text())
     assert summary["resumed_from_timesteps"] == stopped_at
     assert summary["num_timesteps"] == total
+    # Every rollout of the run is in the TensorBoard log once, whichever session collected it,
+    # and so is the update on it.
+    steps = assert_steps_increase(out / "tb")
+    rollouts = list(range(ROLL, total + 1, ROLL))
+    assert steps["charts/fps"] == steps["losses/value_loss"] == rollouts
+
+
+def test_run_killed_before_its_first_checkpoint_resumes_from_its_cloned_policy(
+    experts_path: Path, tmp_path: Path
+) -> None:
+    """SIGKILL (nothing can be saved) after some PPO rollouts but before any checkpoint: --resume
+    restarts PPO from the cloned policy, and the killed session's PPO events are set aside."""
+    out = tmp_path / "run"
+    proc = _start_training(experts_path, out, "--ppo-checkpoint-every-steps", "100000000")
+    _wait_until(lambda: len(scalar_steps(out / "tb").get("charts/fps", [])) >= 2, proc,
+                "two PPO rollouts")
+    proc.kill()
+    proc.communicate(timeout=60)
+    assert not (out / "checkpoints").exists() and (out / "bc_policy.zip").is_file()
+
+    assert main(["--out", str(out), "--resume", "--ppo-timesteps", str(2 * ROLL)]) == 0
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert (summary["resumed_from_timesteps"], summary["num_timesteps"]) == (0, 2 * ROLL)
+    steps = assert_steps_increase(out / "tb")
+    assert steps["charts/fps"] == steps["losses/value_loss"] == [ROLL, 2 * ROLL]
+    assert steps["bc/val_loss"] == [1]  # the cloning the run resumed from
+    (aborted,) = (out / "tb").glob("aborted-*")
+    aside = scalar_steps(aborted)
+    assert aside["charts/fps"][:2] == [ROLL, 2 * ROLL]
+    assert not [tag for tag in aside if tag.startswith("bc/")]
 
 
 def test_console_script_is_declared() -> None:

@@ -59,6 +59,7 @@ from wair_gym.training.ppo import (
     save_model,
     save_normalizer,
 )
+from wair_gym.training.tb_events import set_aside_events
 
 log = logging.getLogger("wair_gym.training")
 
@@ -197,6 +198,13 @@ def _train(
         save_config(config, run_dir / CONFIG_FILE)
 
     from_bc = ckpt is None and config.resume and (run_dir / BC_POLICY).is_file()
+    if saved is not None:
+        # An earlier session's TensorBoard events past the point this one starts from would
+        # collide with the ones it writes (see wair_gym.training.tb_events).
+        start = ckpt.num_timesteps if ckpt is not None else 0 if from_bc else None
+        aside = set_aside_events(run_dir / TB_DIR, start)
+        if aside is not None:
+            log.info("TensorBoard events of an earlier session past this start moved to %s", aside)
 
     cfg = config.ppo
     venv = make_vec_env(config.env_id, config.env_kwargs, cfg.n_envs, cfg.vec_env)

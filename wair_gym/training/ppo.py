@@ -6,7 +6,9 @@ output formats, ``learn(reset_num_timesteps=False)``) instead of a forked traini
 TensorBoard scalars use CleanRL's namespaces: SB3's ``rollout/`` and ``time/`` keys are written as
 ``charts/``, its ``train/`` keys as ``losses/`` (``train/learning_rate`` as
 ``charts/learning_rate``), evaluations as ``eval/`` and behaviour cloning as ``bc/``. The run's
-hyperparameters are logged once as a text table.
+hyperparameters are logged as a text table when a session starts. Every PPO update's values are
+written once, at the step count of the rollout they were computed from
+(:class:`UpdateLogCallback`).
 
 A checkpoint is three files written atomically (temporary file in the same folder, then
 ``os.replace``): the SB3 model zip, the pickled VecNormalize statistics and a JSON manifest that
@@ -310,6 +312,30 @@ class CheckpointCallback(BaseCallback):
             self._save(self._weights)
 
 
+class UpdateLogCallback(BaseCallback):
+    """Writes every PPO update's ``train/`` values (``losses/`` in TensorBoard) once, at the step
+    count of the rollout they were computed from.
+
+    SB3 records them at the end of its update and leaves them for the next dump: that of the
+    next rollout (or of an evaluation inside it), under a later step count, and the last update's
+    are never written. An update's rollout ended at the ``num_timesteps`` that holds until the
+    next rollout starts, so they are written then, and at the end of training.
+    """
+
+    def _dump(self) -> None:
+        if self.logger.name_to_value:
+            self.logger.dump(step=self.num_timesteps)
+
+    def _on_rollout_start(self) -> None:
+        self._dump()
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_training_end(self) -> None:
+        self._dump()
+
+
 class ProgressCallback(BaseCallback):
     """A progress line through ``logging`` every ``every_steps`` environment steps."""
 
@@ -369,7 +395,8 @@ def finetune(
     if remaining <= 0:
         return int(model.num_timesteps)
     ckpt_cb = CheckpointCallback(normalizer, run_dir, config, cfg.checkpoint_every_steps)
-    callbacks: list[BaseCallback] = [ckpt_cb]
+    # The update's values first: nothing else may dump them at a later step.
+    callbacks: list[BaseCallback] = [UpdateLogCallback(), ckpt_cb]
     if signals is not None:
         callbacks.append(StopOnRequest(signals))
     if cfg.progress_every_steps > 0:
@@ -400,6 +427,4 @@ def finetune(
         raise
     if signals is not None and signals.signum is not None:
         raise Interrupted(signals.signum)
-    # SB3 dumps an update's losses only at the next rollout; write the last update's too.
-    model.logger.dump(step=model.num_timesteps)
     return int(model.num_timesteps)
