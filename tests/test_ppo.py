@@ -15,6 +15,7 @@ import torch as th
 from _tb import accumulator, assert_steps_increase, event_files, scalar_steps
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from wair_gym.experts.dataset import ExpertDataset
@@ -63,18 +64,23 @@ class ActionsAtStart(BaseCallback):
 
 
 class WeightsAtRolloutStart(BaseCallback):
-    """The policy's weights at every rollout start (i.e. after the update before it) and at the
-    end of training, by ``num_timesteps``; and the env steps this session took."""
+    """The policy's weights and the observation statistics at every rollout start (i.e. after
+    the update before it) and at the end of training, by ``num_timesteps``; and the env steps
+    this session took."""
 
     def __init__(self) -> None:
         super().__init__()
         self.weights: dict[int, dict[str, th.Tensor]] = {}
+        self.obs_rms: dict[int, RunningMeanStd] = {}
         self.env_steps = 0
 
     def _record(self) -> None:
         self.weights[self.model.num_timesteps] = {
             k: v.detach().clone() for k, v in self.model.policy.state_dict().items()
         }
+        normalizer = self.model.get_vec_normalize_env()
+        assert normalizer is not None
+        self.obs_rms[self.model.num_timesteps] = normalizer.obs_rms.copy()
 
     def _on_rollout_start(self) -> None:
         self._record()
@@ -309,6 +315,83 @@ def test_resumed_run_writes_every_step_of_a_tag_once(experts_path: Path, tmp_pat
     texts = [e.step for acc in _events(str(tmp_path / "run"))
              for e in acc.Tensors("hyperparameters/text_summary")]
     assert sorted(texts) == [0, 2 * ROLLOUT]
+
+
+def _scratch_config(run_dir: Path, **ppo_changes: int) -> TrainConfig:
+    base = tiny_config(run_dir, Path("unused.npz"))
+    return base.replace(
+        experts_path=None, bc=dataclasses.replace(base.bc, epochs=0),
+        ppo=dataclasses.replace(base.ppo, **ppo_changes),
+    )
+
+
+def _pickled_obs_rms(path: Path) -> RunningMeanStd:
+    _, normalizer = load_policy(path.parent.parent, which="latest")
+    return normalizer.obs_rms
+
+
+def test_ppo_from_scratch_needs_no_dataset_and_keeps_running_statistics(tmp_path: Path) -> None:
+    config = _scratch_config(tmp_path / "run", checkpoint_every_steps=4 * ROLLOUT)
+    first = WeightsAtRolloutStart()
+    with pytest.raises(KeyboardInterrupt):
+        train(config, extra_callbacks=[first, Crash(after_steps=ROLLOUT + 40, exc=KeyboardInterrupt)])
+    ckpt = latest_checkpoint(config.out_dir)
+    assert ckpt is not None and ckpt.num_timesteps == ROLLOUT
+    # The statistics in the checkpoint are those its weights were trained with, not those of
+    # the 41 steps collected after them.
+    saved = _pickled_obs_rms(ckpt.model_path)
+    at_start = first.obs_rms[ROLLOUT]
+    assert saved.count == at_start.count and first.obs_rms[0].count < at_start.count
+    np.testing.assert_array_equal(saved.mean, at_start.mean)
+
+    second = WeightsAtRolloutStart()
+    result = train(config.replace(resume=True), extra_callbacks=[second])
+    assert result.num_timesteps == 2 * ROLLOUT and second.env_steps == ROLLOUT
+    # They continue from the checkpoint's (plus the observation of the resumed env's reset).
+    assert second.obs_rms[ROLLOUT].count == at_start.count + config.ppo.n_envs
+    # Still running after the resume, saved with the final policy and frozen for evaluation.
+    final_model, final_norm = load_policy(config.out_dir)
+    assert final_norm.training is False
+    assert final_norm.obs_rms.count == second.obs_rms[2 * ROLLOUT].count > at_start.count
+    assert _same_weights(final_model.policy.state_dict(), second.weights[2 * ROLLOUT])
+    # Nothing about cloning is written.
+    d = Path(config.out_dir)
+    for name in (BC_POLICY, "bc_vecnormalize.pkl", "bc_summary.json"):
+        assert not (d / name).exists(), name
+    summary = json.loads((d / SUMMARY).read_text())
+    assert summary["bc"] is None and summary["bc_eval_return_mean"] is None
+    assert summary["dataset_episode_return_mean"] is None
+    assert load_config(d / CONFIG_FILE).experts_path is None
+    steps = assert_steps_increase(d / "tb")
+    assert not [tag for tag in steps if tag.startswith("bc/")]
+    assert steps["charts/fps"] == [ROLLOUT, 2 * ROLLOUT]
+
+
+def test_run_killed_before_its_first_checkpoint_restarts(tmp_path: Path) -> None:
+    """Without a cloned policy to go back to, --resume starts the run again (the same seeded
+    run), and the dead session's events go aside whole; without --resume it is refused."""
+    config = _scratch_config(tmp_path / "run", checkpoint_every_steps=4 * ROLLOUT)
+    first = WeightsAtRolloutStart()
+    with pytest.raises(RuntimeError, match="simulated"):
+        train(config, extra_callbacks=[first, Crash(after_steps=ROLLOUT + 10)])
+    assert latest_checkpoint(config.out_dir) is None
+    tb = Path(config.out_dir) / "tb"
+    killed = scalar_steps(tb)
+    assert killed["charts/fps"] == [ROLLOUT]
+    with pytest.raises(ValueError, match="already holds a run"):
+        train(config)
+
+    second = WeightsAtRolloutStart()
+    result = train(config.replace(resume=True), extra_callbacks=[second])
+    assert result.resumed_from_timesteps is None and result.num_timesteps == 2 * ROLLOUT
+    assert second.env_steps == 2 * ROLLOUT
+    assert _same_weights(second.weights[ROLLOUT], first.weights[ROLLOUT])
+    assert assert_steps_increase(tb)["charts/fps"] == [ROLLOUT, 2 * ROLLOUT]
+    (aborted,) = tb.glob("aborted-*")
+    assert scalar_steps(aborted) == killed
+    texts = [e.step for acc in _events(config.out_dir)
+             for e in acc.Tensors("hyperparameters/text_summary")]
+    assert texts == [0]
 
 
 def test_tensorboard_key_mapping() -> None:

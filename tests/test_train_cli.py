@@ -11,10 +11,12 @@ from collections.abc import Callable
 from importlib.metadata import entry_points
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from _tb import assert_steps_increase, scalar_steps
 
+from wair_gym.experts.dataset import ExpertDataset
 from wair_gym.field_docs import field_docs
 from wair_gym.training.cli import build_parser, config_from_args, main
 from wair_gym.training.config import (
@@ -24,7 +26,9 @@ from wair_gym.training.config import (
     load_config,
     save_config,
 )
+from wair_gym.training.envs import observation_stats
 from wair_gym.training.pendulum_expert import PENDULUM_ID, record_pendulum_dataset
+from wair_gym.training.pipeline import load_policy
 
 TINY = [
     "--env", PENDULUM_ID, "--seed", "3", "--bc-epochs", "3", "--bc-eval-episodes", "1",
@@ -174,6 +178,8 @@ def test_console_script_is_declared() -> None:
         (["--ppo-n-envs", "1", "--ppo-n-steps", "64", "--ppo-batch-size", "512"],
          "ppo.batch_size must be in [2, ppo.n_steps * ppo.n_envs = 64], got 512"),
         (["--bc-epochs", "many"], "argument --bc-epochs: invalid int value: 'many'"),
+        (["--experts", "none"], "experts_path must name an expert dataset when bc.epochs > 0 "
+                                "(got None with bc.epochs = 50)"),
     ],
 )
 def test_bad_flags_are_refused_naming_the_flag(
@@ -221,6 +227,9 @@ def test_dataset_of_another_env_is_refused(experts_path: Path, tmp_path: Path,
         (lambda: TrainConfig(env_id=""), "env_id must be a non-empty string"),
         (lambda: TrainConfig.from_dict({"bc": {"epoch": 3}}), "unknown config field(s) bc.epoch"),
         (lambda: TrainConfig.from_dict({"lr": 3}), "unknown config field(s) lr"),
+        (lambda: TrainConfig(experts_path=None, bc=BCConfig(epochs=2)),
+         "experts_path must name an expert dataset when bc.epochs > 0 (got None with bc.epochs = 2)"),
+        (lambda: TrainConfig(experts_path=" "), "experts_path must be a non-empty string"),
     ],
 )
 def test_bad_config_values_are_refused_naming_the_field(make: Callable[[], object], message: str) -> None:
@@ -268,6 +277,46 @@ def test_config_paths_are_absolute_wherever_the_config_is_read(
     from_flags = config_from_args(args)
     assert from_flags.out_dir == str(tmp_path.resolve() / "elsewhere" / "run")
     assert from_flags.experts_path == config.experts_path
+
+
+def test_without_cloning_no_dataset_is_needed_unless_one_is_named(tmp_path: Path) -> None:
+    def parsed(*flags: str) -> TrainConfig:
+        return config_from_args(build_parser().parse_args(list(flags)))
+
+    default = str(Path(TrainConfig.experts_path).resolve())
+    assert parsed().experts_path == default  # cloning runs keep the default dataset
+    assert parsed("--bc-epochs", "0").experts_path is None
+    assert parsed("--bc-epochs", "0", "--experts", "d.npz").experts_path == str(Path("d.npz").resolve())
+    assert parsed("--bc-epochs", "0", "--experts", "none").experts_path is None
+    named = save_config(TrainConfig(experts_path="e.npz", bc=BCConfig(epochs=0)), tmp_path / "n.yaml")
+    assert parsed("--config", str(named)).experts_path == str(Path("e.npz").resolve())
+    unnamed = tmp_path / "u.yaml"
+    unnamed.write_text("bc:\n  epochs: 0\n")
+    assert parsed("--config", str(unnamed)).experts_path is None
+
+
+@pytest.mark.parametrize("with_dataset", [False, True], ids=["no dataset", "dataset"])
+def test_ppo_from_scratch_writes_nothing_about_cloning(
+    with_dataset: bool, experts_path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    flags = [*TINY, "--bc-epochs", "0", "--out", str(out)]
+    assert main([*flags, *(["--experts", str(experts_path)] if with_dataset else [])]) == 0
+    assert "BC" not in capsys.readouterr().out
+    for name in ("bc_policy.zip", "bc_vecnormalize.pkl", "bc_summary.json"):
+        assert not (out / name).exists(), name
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert summary["bc"] is None and summary["num_timesteps"] == 128
+    assert (summary["dataset_episode_return_mean"] is not None) == with_dataset
+    assert not [tag for tag in assert_steps_increase(out / "tb") if tag.startswith("bc/")]
+    _, normalizer = load_policy(out)
+    if with_dataset:  # the dataset's frozen statistics, as a cloned run would use
+        ds = ExpertDataset.load(experts_path)
+        expected = observation_stats(ds.observations, BCConfig().obs_std_min)
+        np.testing.assert_allclose(normalizer.obs_rms.mean, expected.mean)
+        assert normalizer.obs_rms.count == len(ds.observations)
+    else:  # running statistics of every observation collected: the reset's and 128 steps'
+        assert normalizer.obs_rms.count == pytest.approx(1 + 128, abs=1e-3)
 
 
 def test_resume_reuses_the_runs_own_config(tmp_path: Path) -> None:

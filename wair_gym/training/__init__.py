@@ -1,7 +1,8 @@
 """Training pipeline: behaviour cloning on stable-baselines3's own policy, then PPO fine-tuning.
 
 ``train(TrainConfig(...))`` (or ``wair-train``) runs both stages and writes a run folder;
-``load_policy(run_dir)`` and ``policy_action(model, vecnorm, obs)`` are what evaluation uses.
+``load_policy(run_dir)`` and ``policy_action(model, vecnorm, obs)`` are what evaluation uses; a
+run stopped by SIGINT or SIGTERM raises ``Interrupted`` after saving a checkpoint.
 """
 
 from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone, discounted_returns
@@ -13,12 +14,14 @@ from wair_gym.training.config import (
     save_config,
 )
 from wair_gym.training.envs import make_env, make_vec_env
+from wair_gym.training.interrupt import Interrupted
 from wair_gym.training.pipeline import TrainResult, load_policy, policy_action, train
 
 __all__ = [
     "BCConfig",
     "BCEpoch",
     "BCResult",
+    "Interrupted",
     "PPOConfig",
     "TrainConfig",
     "TrainResult",

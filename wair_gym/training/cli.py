@@ -6,8 +6,17 @@
 writes ``DIR/config.yaml``, ``DIR/bc_policy.zip``, ``DIR/final_policy.zip``,
 ``DIR/vecnormalize.pkl``, ``DIR/checkpoints/``, ``DIR/tb/`` and ``DIR/train_summary.json``.
 Every field of the BC and PPO configs is a flag (``--bc-<field>``, ``--ppo-<field>``); values come
-from the defaults, then ``--config YAML``, then the flags. ``--resume`` continues the run in
-``--out`` from its last checkpoint, re-using its ``config.yaml`` unless ``--config`` is given.
+from the defaults, then ``--config YAML``, then the flags. Paths are stored absolute.
+
+``--bc-epochs 0`` trains PPO from scratch and writes nothing about cloning; without ``--experts``
+(or with ``--experts none``) it needs no dataset and normalises observations with running
+statistics, with one it uses the dataset's frozen statistics.
+
+SIGINT (Ctrl-C) or SIGTERM stops PPO at the next step with a checkpoint of its last completed
+update; the exit status is then 128 + the signal's number (130, 143). ``--resume`` continues the
+run in ``--out`` (however the folder is spelled) from its last checkpoint, re-using its
+``config.yaml`` unless ``--config`` is given; only ``--ppo-timesteps``, ``--torch-threads`` and
+``--ppo-progress-every-steps`` may differ from it. Bad flags exit with status 2.
 """
 
 from __future__ import annotations
@@ -33,7 +42,7 @@ from wair_gym.training.config import (
     PPOConfig,
     TrainConfig,
     check_field,
-    load_config,
+    read_config_file,
 )
 
 # Shown in --help; the config's rules do the checking.
@@ -107,7 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--env-kwargs", dest="__env_kwargs", default=argparse.SUPPRESS,
                     metavar="JSON", help=f"{top_docs['env_kwargs']} As a JSON object.")
     ap.add_argument("--experts", dest="__experts_path", default=argparse.SUPPRESS,
-                    metavar="PATH", help=top_docs["experts_path"])
+                    type=_optional_parser(str), metavar="PATH|none",
+                    help=f"{top_docs['experts_path']} (default: {TrainConfig.experts_path}, "
+                    "or none with --bc-epochs 0)")
     ap.add_argument("--out", dest="__out_dir", default=argparse.SUPPRESS, metavar="DIR",
                     help=top_docs["out_dir"])
     ap.add_argument("--seed", dest="__seed", type=int, default=argparse.SUPPRESS, metavar="N",
@@ -126,7 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    """Defaults, then ``--config`` (or the run's own config on ``--resume``), then flags.
+    """Defaults, then ``--config`` (or the run's own config on ``--resume``), then flags. With
+    ``bc.epochs`` 0 and no dataset named (by ``--experts`` or the config file) there is none.
 
     Every flag value is checked with its field's rule under the flag's name, so an error says
     which flag is wrong and what it allows; raises ValueError.
@@ -149,20 +161,23 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         else:
             top_overrides[name] = value
 
+    out = top_overrides.get("out_dir")
+    saved = Path(out) / "config.yaml" if out else None
     if args.config is not None:
-        base = load_config(args.config).to_dict()
+        source = read_config_file(args.config)
+    elif args.resume and saved is not None and saved.is_file():
+        source = read_config_file(saved)
     else:
-        out = top_overrides.get("out_dir")
-        saved = Path(out) / "config.yaml" if out else None
-        base = (
-            load_config(saved).to_dict()
-            if args.resume and saved is not None and saved.is_file()
-            else TrainConfig().to_dict()
-        )
+        source = {}
+    # The file on its own must be valid (a flag must not hide a bad value in it).
+    base = TrainConfig.from_dict(source).to_dict()
     base.update(top_overrides)
     for section, overrides in section_overrides.items():
         base[section] = {**base.get(section, {}), **overrides}
     base["resume"] = bool(args.resume)
+    if base["bc"]["epochs"] == 0 and "experts_path" not in top_overrides | source:
+        # No cloning and no dataset named: PPO from scratch, not the default dataset's stats.
+        base["experts_path"] = None
     return TrainConfig.from_dict(base)
 
 
@@ -212,7 +227,8 @@ def main(argv: list[str] | None = None) -> int:
             f"final policy return: {result.final_eval_return_mean:.2f} ± "
             f"{result.final_eval_return_std:.2f}"
         )
-    lines.append(f"expert dataset episode return: {result.dataset_episode_return_mean:.2f}")
+    if result.dataset_episode_return_mean is not None:
+        lines.append(f"expert dataset episode return: {result.dataset_episode_return_mean:.2f}")
     lines.append(f"wrote {Path(result.run_dir) / SUMMARY}")
     print("\n".join(lines))
     return 0

@@ -186,7 +186,8 @@ class PPOConfig:
     """PPO fine-tuning of the cloned policy (stable-baselines3)."""
 
     total_timesteps: int = 200_000
-    """Environment steps of PPO, summed over all envs (0 = behaviour cloning only)."""
+    """Environment steps of PPO, summed over all envs (0 = behaviour cloning only). PPO runs
+    whole rollouts: it stops at the first multiple of n_steps * n_envs at or past this."""
     n_envs: int = 64
     """Parallel environments (robots of the batched vector env). The batched env's throughput
     levels off from 32 robots on 2 cores, and PPO's per-step work (policy forward, buffers) is
@@ -275,14 +276,17 @@ class PPOConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """One training run: behaviour cloning on the expert dataset, then PPO fine-tuning."""
+    """One training run: behaviour cloning on the expert dataset, then PPO fine-tuning (or, with
+    bc.epochs 0, PPO from its random init)."""
 
     env_id: str = "WairHusky-v0"
     """Gymnasium id of the environment (any continuous Box-action env works)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of gymnasium.make (must match the dataset's environment)."""
-    experts_path: str = "results/experts/dataset.npz"
-    """Expert dataset (.npz written by ExpertDataset.save); made absolute when the config is built."""
+    experts_path: str | None = "results/experts/dataset.npz"
+    """Expert dataset (.npz written by ExpertDataset.save), made absolute when the config is
+    built; None (only with bc.epochs 0) trains PPO from scratch with running observation
+    statistics."""
     out_dir: str = "runs/bc_ppo"
     """Run folder for config, policies, checkpoints, TensorBoard logs and summary; made absolute
     when the config is built."""
@@ -303,7 +307,7 @@ class TrainConfig:
     _RULES: ClassVar[dict[str, Rule]] = {
         "env_id": _text,
         "env_kwargs": _mapping,
-        "experts_path": _path,
+        "experts_path": _optional(_path),
         "out_dir": _path,
         "seed": _integer(0, _MAX_SEED),
         "bc": lambda name, value: value,
@@ -318,6 +322,11 @@ class TrainConfig:
             raise ValueError(f"bc must be a BCConfig, got {type(self.bc).__name__}")
         if not isinstance(self.ppo, PPOConfig):
             raise ValueError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
+        if self.experts_path is None and self.bc.epochs > 0:
+            raise ValueError(
+                f"experts_path must name an expert dataset when bc.epochs > 0 (got None with "
+                f"bc.epochs = {self.bc.epochs}); set bc.epochs to 0 to train PPO from scratch"
+            )
 
     @property
     def bc_seed(self) -> int:
@@ -371,8 +380,8 @@ def save_config(config: TrainConfig, path: str | os.PathLike[str]) -> Path:
     return atomic_write_text(path, text)
 
 
-def load_config(path: str | os.PathLike[str]) -> TrainConfig:
-    """Read a YAML config written by :func:`save_config` (or by hand; missing fields default)."""
+def read_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The mapping in a YAML config file, as written (fields it leaves out are absent)."""
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"config file {str(p)!r} does not exist")
@@ -380,7 +389,14 @@ def load_config(path: str | os.PathLike[str]) -> TrainConfig:
         data = yaml.safe_load(p.read_text())
     except yaml.YAMLError as exc:
         raise ValueError(f"config file {str(p)!r} is not valid YAML: {exc}") from exc
-    return TrainConfig.from_dict(data or {})
+    if data is not None and not isinstance(data, Mapping):
+        raise ValueError(f"config file {str(p)!r} must hold a mapping, got {type(data).__name__}")
+    return dict(data or {})
+
+
+def load_config(path: str | os.PathLike[str]) -> TrainConfig:
+    """Read a YAML config written by :func:`save_config` (or by hand; missing fields default)."""
+    return TrainConfig.from_dict(read_config_file(path))
 
 
 def config_differences(

@@ -1,4 +1,5 @@
-"""Environments as the policy sees them: actions in [-1, 1], observations normalised by frozen stats.
+"""Environments as the policy sees them: actions in [-1, 1], observations normalised by frozen
+statistics of an expert dataset (or, for PPO from scratch without one, running statistics).
 
 Expert datasets store actions in the environment's normalised space [-1, 1]. Environments of this
 package already act in that space; for any other Box-action environment (e.g. Pendulum-v1, torque
@@ -113,6 +114,15 @@ def frozen_normalizer(venv: VecEnv, obs_rms: RunningMeanStd, gamma: float) -> Ve
     )
     vn.obs_rms = obs_rms.copy()
     return vn
+
+
+def running_normalizer(venv: VecEnv, gamma: float) -> VecNormalize:
+    """Wrap ``venv`` in a VecNormalize whose observation statistics start empty and are updated on
+    every observation it returns (PPO from scratch, without a dataset to fit them on); rewards
+    are left alone. Evaluation copies them frozen."""
+    return VecNormalize(
+        venv, training=True, norm_obs=True, norm_reward=False, clip_obs=OBS_CLIP, gamma=gamma
+    )
 
 
 def observation_stats(observations: np.ndarray, std_min: float) -> RunningMeanStd:

@@ -2,19 +2,37 @@
 
 A run folder holds::
 
-    config.yaml              the TrainConfig (load_config reads it back)
+    config.yaml              the TrainConfig (load_config reads it back; its paths are absolute)
     bc_policy.zip            the policy after cloning (SB3 PPO zip), and beside it
     bc_vecnormalize.pkl      its observation normalisation statistics
     bc_summary.json          BC metrics per epoch and the cloned policy's evaluation
+                             (these three only when bc.epochs > 0)
     final_policy.zip         the policy after PPO, and beside it
     vecnormalize.pkl         its observation normalisation statistics
-    checkpoints/             ppo_<steps>_steps.{zip,_vecnormalize.pkl,json} and latest.json
-    tb/                      TensorBoard events (bc/, charts/, losses/, eval/, hyperparameters)
+    checkpoints/             ppo_<steps>_steps.{zip,_vecnormalize.pkl,json} and latest.json;
+                             <steps> is the step count of the weights (see training.ppo)
+    tb/                      TensorBoard events, one file per session (bc/, charts/, losses/,
+                             eval/, hyperparameters); aborted-<UTC time>/ holds the events of
+                             interrupted sessions past the point the run resumed from
+                             (see training.tb_events)
     train_summary.json       final numbers of the run
 
-The observation statistics are fitted once on the whole expert dataset and then frozen: the cloned
-weights are a function of normalised inputs, so letting PPO keep updating the statistics would
-shift every input under them. Rewards are not normalised.
+Observation normalisation. With an expert dataset its statistics are fitted once on the whole
+dataset and then frozen: the cloned weights are a function of normalised inputs, so letting PPO
+keep updating the statistics would shift every input under them. With a dataset and bc.epochs 0
+(PPO from its random init) the dataset's frozen statistics are used all the same, so such a run
+differs from a cloned one only in its initial weights. Without a dataset (experts_path None, which
+needs bc.epochs 0) nothing is known beforehand: the statistics are running ones (VecNormalize
+with training=True), updated on every observation PPO collects, saved with every checkpoint and
+with the final policy, and frozen for evaluation. Rewards are not normalised.
+
+Interruption and resumption. SIGINT and SIGTERM end PPO with a checkpoint of its last completed
+update (see training.interrupt). ``resume`` continues a run from its last checkpoint, or from its
+cloned policy if it was stopped before the first one; a run stopped before either (during
+cloning, or a run without cloning) starts again from the beginning, with the same seed. Without
+``resume`` an existing run folder is refused. A resumed run stops where an uninterrupted one would
+(see :func:`~wair_gym.training.ppo.finetune`), counts every environment step once, and its
+TensorBoard log holds every step of a tag once.
 """
 
 from __future__ import annotations
@@ -46,6 +64,7 @@ from wair_gym.training.envs import (
     make_raw_env,
     make_vec_env,
     observation_stats,
+    running_normalizer,
     to_env_action,
 )
 from wair_gym.training.interrupt import StopSignals
@@ -95,8 +114,9 @@ class TrainResult:
     bc_eval_return_std: float | None
     final_eval_return_mean: float | None
     final_eval_return_std: float | None
-    dataset_episode_return_mean: float
-    """Mean undiscounted return of the dataset's episodes (the expert as executed)."""
+    dataset_episode_return_mean: float | None
+    """Mean undiscounted return of the dataset's episodes (the expert as executed); None without
+    a dataset."""
     checkpoints: tuple[str, ...] = field(default_factory=tuple)
     """Checkpoint files written in this session."""
 
@@ -131,15 +151,30 @@ def _episode_returns(dataset: ExpertDataset) -> np.ndarray:
     return np.array([float(dataset.rewards[s].sum()) for s in dataset.episode_slices()])
 
 
-def _load_normalizer(path: Path, venv: VecEnv | None) -> VecNormalize:
+def _load_dataset(config: TrainConfig) -> ExpertDataset | None:
+    if config.experts_path is None:
+        return None
+    experts = Path(config.experts_path)
+    if not experts.is_file():
+        raise ValueError(f"experts_path {str(experts)!r} does not exist")
+    raw_env = make_raw_env(config.env_id, config.env_kwargs)
+    try:
+        return ExpertDataset.load(experts, env=raw_env)
+    finally:
+        raw_env.close()
+
+
+def _load_normalizer(path: Path, venv: VecEnv | None, training: bool = False) -> VecNormalize:
+    """Saved statistics, frozen (evaluation, fine-tuning the clone) or, with ``training``, still
+    running (PPO from scratch without a dataset); rewards are never normalised."""
     if not path.is_file():
         raise FileNotFoundError(f"normalisation statistics {str(path)!r} do not exist")
     with path.open("rb") as f:
         normalizer = pickle.load(f)
     if not isinstance(normalizer, VecNormalize):
         raise ValueError(f"{str(path)!r} does not hold a VecNormalize")
-    # Evaluation and fine-tuning both use the frozen statistics and raw rewards.
-    normalizer.training = False
+    # Set from the run's kind rather than trusted from the pickle.
+    normalizer.training = training
     normalizer.norm_reward = False
     if venv is not None:
         normalizer.set_venv(venv)
@@ -154,8 +189,8 @@ def _evaluate(model: PPO, eval_venv: VecNormalize, episodes: int) -> tuple[float
 
 
 def train(config: TrainConfig, *, extra_callbacks: Sequence[BaseCallback] = ()) -> TrainResult:
-    """Behaviour cloning on the expert dataset, then PPO fine-tuning; see the module docstring
-    for what is written. With ``config.resume`` an existing run continues from its last
+    """Behaviour cloning on the expert dataset (unless bc.epochs is 0), then PPO; see the module
+    docstring for what is written. With ``config.resume`` an existing run continues from its last
     checkpoint (or, before the first one, from its cloned policy).
 
     SIGINT and SIGTERM stop the run with a checkpoint of the last completed PPO update and raise
@@ -185,14 +220,7 @@ def _train(
             f"ppo.total_timesteps must be at least the {ckpt.num_timesteps} steps of the run's "
             f"last checkpoint, got {config.ppo.total_timesteps}"
         )
-    experts = Path(config.experts_path)
-    if not experts.is_file():
-        raise ValueError(f"experts_path {str(experts)!r} does not exist")
-    raw_env = make_raw_env(config.env_id, config.env_kwargs)
-    try:
-        dataset = ExpertDataset.load(experts, env=raw_env)
-    finally:
-        raw_env.close()
+    dataset = _load_dataset(config)
     run_dir.mkdir(parents=True, exist_ok=True)
     if saved is None or config != saved:
         save_config(config, run_dir / CONFIG_FILE)
@@ -217,7 +245,7 @@ def _train(
         if ckpt is not None or from_bc:
             model_path = ckpt.model_path if ckpt else run_dir / BC_POLICY
             norm_path = ckpt.normalizer_path if ckpt else run_dir / BC_NORMALIZER
-            normalizer = _load_normalizer(norm_path, venv)
+            normalizer = _load_normalizer(norm_path, venv, training=dataset is None)
             model = PPO.load(model_path, env=normalizer, device=cfg.device)
             resumed_from = int(model.num_timesteps)
             # A fresh random stream for the continuation (re-using the seed would replay the
@@ -225,10 +253,13 @@ def _train(
             model.set_random_seed(config.seed + resumed_from)
             log.info("resuming %s from %s at %d steps", run_dir, model_path.name, resumed_from)
             bc_result, bc_eval = _read_bc_summary(run_dir)
-        else:
+        elif dataset is not None:
             normalizer = frozen_normalizer(
                 venv, observation_stats(dataset.observations, config.bc.obs_std_min), cfg.gamma
             )
+            model = build_ppo(normalizer, cfg, config.seed)
+        else:
+            normalizer = running_normalizer(venv, cfg.gamma)
             model = build_ppo(normalizer, cfg, config.seed)
         eval_venv = frozen_normalizer(
             make_vec_env(config.env_id, config.env_kwargs, max(cfg.eval_episodes, 1), cfg.vec_env),
@@ -236,17 +267,17 @@ def _train(
         )
         eval_venv.seed(config.seed + _EVAL_SEED_OFFSET)
         model.set_logger(logger)
-        if resumed_from is None:
-            if config.bc.epochs > 0:
-                log.info("behaviour cloning: %d transitions, %d epochs", len(dataset), config.bc.epochs)
-                bc_result = behaviour_clone(
-                    model, normalizer, dataset, config.bc, gamma=cfg.gamma, seed=config.bc_seed,
-                    logger=logger,
-                )
-                log.info(
-                    "BC done: val action MSE %.4g (mean-action baseline %.4g)",
-                    bc_result.final_val_action_mse, bc_result.mean_action_val_mse,
-                )
+        if resumed_from is None and config.bc.epochs > 0:
+            assert dataset is not None  # TrainConfig refuses bc.epochs > 0 without a dataset
+            log.info("behaviour cloning: %d transitions, %d epochs", len(dataset), config.bc.epochs)
+            bc_result = behaviour_clone(
+                model, normalizer, dataset, config.bc, gamma=cfg.gamma, seed=config.bc_seed,
+                logger=logger,
+            )
+            log.info(
+                "BC done: val action MSE %.4g (mean-action baseline %.4g)",
+                bc_result.final_val_action_mse, bc_result.mean_action_val_mse,
+            )
             bc_eval = _evaluate(model, eval_venv, config.bc.eval_episodes)
             if bc_eval[0] is not None:
                 logger.record("bc/eval_return_mean", bc_eval[0])
@@ -257,7 +288,7 @@ def _train(
             atomic_write_json(
                 run_dir / BC_SUMMARY,
                 {
-                    "bc": bc_result.to_dict() if bc_result else None,
+                    "bc": bc_result.to_dict(),
                     "eval_return_mean": bc_eval[0],
                     "eval_return_std": bc_eval[1],
                 },
@@ -269,6 +300,9 @@ def _train(
         )
         save_model(model, run_dir / FINAL_POLICY)
         save_normalizer(normalizer, run_dir / FINAL_NORMALIZER)
+        # Running statistics moved on since the evaluation env was made (EvalCallback syncs them
+        # before each of its evaluations; this one is outside it).
+        eval_venv.obs_rms = normalizer.obs_rms.copy()
         final_eval = _evaluate(model, eval_venv, cfg.eval_episodes)
         if final_eval[0] is not None:
             logger.record("eval/final_return_mean", final_eval[0])
@@ -284,7 +318,9 @@ def _train(
             bc_eval_return_std=bc_eval[1],
             final_eval_return_mean=final_eval[0],
             final_eval_return_std=final_eval[1],
-            dataset_episode_return_mean=float(_episode_returns(dataset).mean()),
+            dataset_episode_return_mean=(
+                None if dataset is None else float(_episode_returns(dataset).mean())
+            ),
             checkpoints=tuple(p.name for p in new_ckpts),
         )
         atomic_write_json(run_dir / SUMMARY, result.to_dict())
