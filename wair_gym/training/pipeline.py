@@ -193,8 +193,9 @@ def train(config: TrainConfig, *, extra_callbacks: Sequence[BaseCallback] = ()) 
     docstring for what is written. With ``config.resume`` an existing run continues from its last
     checkpoint (or, before the first one, from its cloned policy).
 
-    SIGINT and SIGTERM stop the run with a checkpoint of the last completed PPO update and raise
-    :class:`~wair_gym.training.interrupt.Interrupted` (see :mod:`wair_gym.training.interrupt`).
+    SIGINT and SIGTERM stop the run (during PPO with a checkpoint of its last completed update)
+    and raise :class:`~wair_gym.training.interrupt.Interrupted` (see
+    :mod:`wair_gym.training.interrupt`).
 
     :param extra_callbacks: SB3 callbacks added to PPO's (tests use them to interrupt a run).
     """
