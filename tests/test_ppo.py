@@ -4,16 +4,22 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch as th
+from _tb import accumulator, assert_steps_increase, event_files, scalar_steps
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from wair_gym.experts.dataset import ExpertDataset
+from wair_gym.training.cli import build_parser, config_from_args
 from wair_gym.training.config import BCConfig, PPOConfig, TrainConfig, load_config
 from wair_gym.training.pendulum_expert import PENDULUM_ID, record_pendulum_dataset
 from wair_gym.training.pipeline import (
@@ -55,6 +61,65 @@ class ActionsAtStart(BaseCallback):
 
     def _on_step(self) -> bool:
         return True
+
+
+class WeightsAtRolloutStart(BaseCallback):
+    """The policy's weights and the observation statistics at every rollout start (i.e. after
+    the update before it) and at the end of training, by ``num_timesteps``; and the env steps
+    this session took."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.weights: dict[int, dict[str, th.Tensor]] = {}
+        self.obs_rms: dict[int, RunningMeanStd] = {}
+        self.env_steps = 0
+
+    def _record(self) -> None:
+        self.weights[self.model.num_timesteps] = {
+            k: v.detach().clone() for k, v in self.model.policy.state_dict().items()
+        }
+        normalizer = self.model.get_vec_normalize_env()
+        assert normalizer is not None
+        self.obs_rms[self.model.num_timesteps] = normalizer.obs_rms.copy()
+
+    def _on_rollout_start(self) -> None:
+        self._record()
+
+    def _on_training_end(self) -> None:
+        if self.model.num_timesteps not in self.weights:
+            self._record()
+
+    def _on_step(self) -> bool:
+        self.env_steps += self.training_env.num_envs
+        return True
+
+
+class LossesOfEachUpdate:
+    """The value loss SB3 records in each update, by the step count of the rollout it was
+    computed from (the update runs right after that rollout, before the next one starts)."""
+
+    def __init__(self) -> None:
+        self.value_loss: dict[int, float] = {}
+
+    @contextmanager
+    def recording(self) -> Iterator[None]:
+        update = PPO.train
+
+        def recorded_update(model: PPO) -> None:
+            update(model)
+            self.value_loss[model.num_timesteps] = model.logger.name_to_value["train/value_loss"]
+
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(PPO, "train", recorded_update)
+            yield
+
+
+def _same_weights(a: dict[str, th.Tensor], b: dict[str, th.Tensor]) -> bool:
+    return a.keys() == b.keys() and all(th.equal(a[k], b[k]) for k in a)
+
+
+def _checkpoint_weights(path: Path) -> dict[str, th.Tensor]:
+    return PPO.load(path, device="cpu").policy.state_dict()
 
 
 class Crash(BaseCallback):
@@ -104,13 +169,28 @@ def tiny_config(run_dir: Path, experts: Path, total_timesteps: int = 2 * ROLLOUT
 
 
 @pytest.fixture(scope="module")
+def weights() -> WeightsAtRolloutStart:
+    return WeightsAtRolloutStart()
+
+
+@pytest.fixture(scope="module")
+def losses() -> LossesOfEachUpdate:
+    return LossesOfEachUpdate()
+
+
+@pytest.fixture(scope="module")
 def run(
-    experts_path: Path, dataset: ExpertDataset, tmp_path_factory: pytest.TempPathFactory
+    experts_path: Path,
+    dataset: ExpertDataset,
+    weights: WeightsAtRolloutStart,
+    losses: LossesOfEachUpdate,
+    tmp_path_factory: pytest.TempPathFactory,
 ) -> tuple[TrainResult, ActionsAtStart]:
     probe = ActionsAtStart(dataset.observations[::50])
     threads = th.get_num_threads()
-    result = train(tiny_config(tmp_path_factory.mktemp("run") / "r", experts_path),
-                   extra_callbacks=[probe])
+    with losses.recording():
+        result = train(tiny_config(tmp_path_factory.mktemp("run") / "r", experts_path),
+                       extra_callbacks=[probe, weights])
     assert th.get_num_threads() == threads  # the run's torch_threads is not left behind
     return result, probe
 
@@ -161,18 +241,28 @@ def test_checkpoints_hold_weights_stats_and_config(run: tuple[TrainResult, Actio
     assert result.checkpoints == ("ppo_0000000256_steps.zip", "ppo_0000000512_steps.zip")
 
 
+def test_checkpoint_holds_the_weights_of_its_step_count(
+    run: tuple[TrainResult, ActionsAtStart], weights: WeightsAtRolloutStart
+) -> None:
+    """Checkpoint N holds the policy after the update on the rollout that ended at N steps (the
+    weights of the next rollout start), not the weights that collected that rollout."""
+    ckpt_dir = Path(run[0].run_dir) / CHECKPOINT_DIR
+    assert sorted(weights.weights) == [0, ROLLOUT, 2 * ROLLOUT]
+    for steps in (ROLLOUT, 2 * ROLLOUT):
+        saved = _checkpoint_weights(ckpt_dir / f"ppo_{steps:010d}_steps.zip")
+        assert _same_weights(saved, weights.weights[steps]), steps
+        assert not _same_weights(saved, weights.weights[steps - ROLLOUT]), steps
+
+
 def _events(run_dir: str) -> list[EventAccumulator]:
-    files = sorted((Path(run_dir) / "tb").glob("events.out.tfevents.*"))
+    files = event_files(Path(run_dir) / "tb")
     assert files, "no TensorBoard event file"
-    accs = []
-    for f in files:
-        acc = EventAccumulator(str(f), size_guidance={"scalars": 0, "tensors": 0})
-        acc.Reload()
-        accs.append(acc)
-    return accs
+    return [accumulator(f) for f in files]
 
 
-def test_tensorboard_namespaces(run: tuple[TrainResult, ActionsAtStart]) -> None:
+def test_tensorboard_namespaces(
+    run: tuple[TrainResult, ActionsAtStart], losses: LossesOfEachUpdate
+) -> None:
     result, _ = run
     (acc,) = _events(result.run_dir)
     scalars = set(acc.Tags()["scalars"])
@@ -183,10 +273,125 @@ def test_tensorboard_namespaces(run: tuple[TrainResult, ActionsAtStart]) -> None
         assert tag in scalars, tag
     assert not [t for t in scalars if t.startswith(("train/", "rollout/", "time/"))]
     assert [e.step for e in acc.Scalars("bc/val_action_mse")] == [1, 2, 3, 4, 5]
-    assert max(e.step for e in acc.Scalars("losses/value_loss")) == 2 * ROLLOUT
+    # Each update's values once, at the step of the rollout they were computed from.
+    logged = {e.step: e.value for e in acc.Scalars("losses/value_loss")}
+    assert len(acc.Scalars("losses/value_loss")) == 2
+    assert logged == pytest.approx(losses.value_loss, rel=1e-6)
     text = acc.Tensors("hyperparameters/text_summary")
     table = text[0].tensor_proto.string_val[0].decode()
     assert "|ppo.n_steps|256|" in table and "|bc.loss|nll|" in table
+
+
+def test_resumed_run_writes_every_step_of_a_tag_once(experts_path: Path, tmp_path: Path) -> None:
+    """A crash 10 steps into the fourth rollout, two rollouts after the last checkpoint: the
+    first session's events past the checkpoint are set aside, and the run's log holds every
+    rollout, update and evaluation once."""
+    base = tiny_config(tmp_path / "run", experts_path, total_timesteps=4 * ROLLOUT)
+    config = base.replace(ppo=dataclasses.replace(base.ppo, checkpoint_every_steps=2 * ROLLOUT))
+    tb = tmp_path / "run" / "tb"
+    with pytest.raises(RuntimeError, match="simulated"):
+        train(config, extra_callbacks=[Crash(after_steps=3 * ROLLOUT + 10)])
+    ckpt = latest_checkpoint(config.out_dir)
+    assert ckpt is not None and ckpt.num_timesteps == 2 * ROLLOUT
+    assert scalar_steps(tb)["charts/fps"] == [ROLLOUT, 2 * ROLLOUT, 3 * ROLLOUT]
+
+    second = WeightsAtRolloutStart()
+    result = train(config.replace(resume=True), extra_callbacks=[second])
+    assert result.num_timesteps == 4 * ROLLOUT and second.env_steps == 2 * ROLLOUT
+    steps = assert_steps_increase(tb)
+    rollouts = [ROLLOUT, 2 * ROLLOUT, 3 * ROLLOUT, 4 * ROLLOUT]
+    for tag in ("charts/fps", "losses/value_loss", "losses/approx_kl", "eval/mean_reward"):
+        assert steps[tag] == rollouts, tag
+    assert steps["eval/final_return_mean"] == [4 * ROLLOUT]
+    assert steps["bc/val_loss"] == [1, 2, 3, 4, 5]
+    # What the crashed session wrote past its checkpoint is kept aside, not lost.
+    (aborted,) = tb.glob("aborted-*")
+    aside = assert_steps_increase(aborted)
+    assert {tag: s for tag, s in aside.items() if tag != "hyperparameters"} == {
+        tag: [3 * ROLLOUT] for tag in aside if tag != "hyperparameters"
+    }
+    assert {"charts/fps", "losses/value_loss", "eval/mean_reward"} <= set(aside)
+    # The hyperparameter table of each session, at the step it started from.
+    texts = [e.step for acc in _events(str(tmp_path / "run"))
+             for e in acc.Tensors("hyperparameters/text_summary")]
+    assert sorted(texts) == [0, 2 * ROLLOUT]
+
+
+def _scratch_config(run_dir: Path, **ppo_changes: int) -> TrainConfig:
+    base = tiny_config(run_dir, Path("unused.npz"))
+    return base.replace(
+        experts_path=None, bc=dataclasses.replace(base.bc, epochs=0),
+        ppo=dataclasses.replace(base.ppo, **ppo_changes),
+    )
+
+
+def _pickled_obs_rms(path: Path) -> RunningMeanStd:
+    _, normalizer = load_policy(path.parent.parent, which="latest")
+    return normalizer.obs_rms
+
+
+def test_ppo_from_scratch_needs_no_dataset_and_keeps_running_statistics(tmp_path: Path) -> None:
+    config = _scratch_config(tmp_path / "run", checkpoint_every_steps=4 * ROLLOUT)
+    first = WeightsAtRolloutStart()
+    with pytest.raises(KeyboardInterrupt):
+        train(config, extra_callbacks=[first, Crash(after_steps=ROLLOUT + 40, exc=KeyboardInterrupt)])
+    ckpt = latest_checkpoint(config.out_dir)
+    assert ckpt is not None and ckpt.num_timesteps == ROLLOUT
+    # The statistics in the checkpoint are those its weights were trained with, not those of
+    # the 41 steps collected after them.
+    saved = _pickled_obs_rms(ckpt.model_path)
+    at_start = first.obs_rms[ROLLOUT]
+    assert saved.count == at_start.count and first.obs_rms[0].count < at_start.count
+    np.testing.assert_array_equal(saved.mean, at_start.mean)
+
+    second = WeightsAtRolloutStart()
+    result = train(config.replace(resume=True), extra_callbacks=[second])
+    assert result.num_timesteps == 2 * ROLLOUT and second.env_steps == ROLLOUT
+    # They continue from the checkpoint's (plus the observation of the resumed env's reset).
+    assert second.obs_rms[ROLLOUT].count == at_start.count + config.ppo.n_envs
+    # Still running after the resume, saved with the final policy and frozen for evaluation.
+    final_model, final_norm = load_policy(config.out_dir)
+    assert final_norm.training is False
+    assert final_norm.obs_rms.count == second.obs_rms[2 * ROLLOUT].count > at_start.count
+    assert _same_weights(final_model.policy.state_dict(), second.weights[2 * ROLLOUT])
+    # Nothing about cloning is written.
+    d = Path(config.out_dir)
+    for name in (BC_POLICY, "bc_vecnormalize.pkl", "bc_summary.json"):
+        assert not (d / name).exists(), name
+    summary = json.loads((d / SUMMARY).read_text())
+    assert summary["bc"] is None and summary["bc_eval_return_mean"] is None
+    assert summary["dataset_episode_return_mean"] is None
+    assert load_config(d / CONFIG_FILE).experts_path is None
+    steps = assert_steps_increase(d / "tb")
+    assert not [tag for tag in steps if tag.startswith("bc/")]
+    assert steps["charts/fps"] == [ROLLOUT, 2 * ROLLOUT]
+
+
+def test_run_killed_before_its_first_checkpoint_restarts(tmp_path: Path) -> None:
+    """Without a cloned policy to go back to, --resume starts the run again (the same seeded
+    run), and the dead session's events go aside whole; without --resume it is refused."""
+    config = _scratch_config(tmp_path / "run", checkpoint_every_steps=4 * ROLLOUT)
+    first = WeightsAtRolloutStart()
+    with pytest.raises(RuntimeError, match="simulated"):
+        train(config, extra_callbacks=[first, Crash(after_steps=ROLLOUT + 10)])
+    assert latest_checkpoint(config.out_dir) is None
+    tb = Path(config.out_dir) / "tb"
+    killed = scalar_steps(tb)
+    assert killed["charts/fps"] == [ROLLOUT]
+    with pytest.raises(ValueError, match="already holds a run"):
+        train(config)
+
+    second = WeightsAtRolloutStart()
+    result = train(config.replace(resume=True), extra_callbacks=[second])
+    assert result.resumed_from_timesteps is None and result.num_timesteps == 2 * ROLLOUT
+    assert second.env_steps == 2 * ROLLOUT
+    assert _same_weights(second.weights[ROLLOUT], first.weights[ROLLOUT])
+    assert assert_steps_increase(tb)["charts/fps"] == [ROLLOUT, 2 * ROLLOUT]
+    (aborted,) = tb.glob("aborted-*")
+    assert scalar_steps(aborted) == killed
+    texts = [e.step for acc in _events(config.out_dir)
+             for e in acc.Tensors("hyperparameters/text_summary")]
+    assert texts == [0]
 
 
 def test_tensorboard_key_mapping() -> None:
@@ -224,12 +429,40 @@ def test_interrupted_run_resumes_from_its_last_checkpoint(experts_path: Path, tm
     assert min(e.step for e in second.Scalars("charts/fps")) == 2 * ROLLOUT
 
 
-def test_keyboard_interrupt_saves_a_checkpoint(experts_path: Path, tmp_path: Path) -> None:
-    config = tiny_config(tmp_path / "run", experts_path)
+def test_interruption_mid_rollout_checkpoints_the_weights_of_the_rollout_start(
+    experts_path: Path, tmp_path: Path
+) -> None:
+    """Interrupted 40 steps into the second rollout (no checkpoint due yet): the checkpoint holds
+    the weights after the first update, under their step count; the resumed run takes the
+    missing steps once and ends at the configured total."""
+    base = tiny_config(tmp_path / "run", experts_path)
+    config = base.replace(ppo=dataclasses.replace(base.ppo, checkpoint_every_steps=4 * ROLLOUT))
+    first = WeightsAtRolloutStart()
     with pytest.raises(KeyboardInterrupt):
-        train(config, extra_callbacks=[Crash(after_steps=ROLLOUT + 40, exc=KeyboardInterrupt)])
+        train(config, extra_callbacks=[first, Crash(after_steps=ROLLOUT + 40, exc=KeyboardInterrupt)])
+    assert first.env_steps == ROLLOUT + 41
     ckpt = latest_checkpoint(config.out_dir)
-    assert ckpt is not None and ckpt.num_timesteps == ROLLOUT + 41
+    assert ckpt is not None and ckpt.num_timesteps == ROLLOUT
+    assert ckpt.model_path.name == "ppo_0000000256_steps.zip"
+    assert json.loads(ckpt.manifest_path.read_text())["num_timesteps"] == ROLLOUT
+    assert PPO.load(ckpt.model_path).num_timesteps == ROLLOUT
+    assert _same_weights(_checkpoint_weights(ckpt.model_path), first.weights[ROLLOUT])
+
+    second = WeightsAtRolloutStart()
+    result = train(config.replace(resume=True), extra_callbacks=[second])
+    assert result.resumed_from_timesteps == ROLLOUT
+    assert result.num_timesteps == config.ppo.total_timesteps == 2 * ROLLOUT
+    assert second.env_steps == ROLLOUT  # the 41 steps after the checkpoint are not counted
+    assert _same_weights(second.weights[ROLLOUT], first.weights[ROLLOUT])
+
+
+def test_resume_below_the_checkpoint_is_refused(experts_path: Path, tmp_path: Path) -> None:
+    config = tiny_config(tmp_path / "run", experts_path, total_timesteps=2 * ROLLOUT)
+    train(config)
+    fewer = config.replace(resume=True, ppo=dataclasses.replace(config.ppo, total_timesteps=ROLLOUT))
+    with pytest.raises(ValueError, match=r"ppo\.total_timesteps must be at least the 512 steps "
+                       r"of the run's last checkpoint, got 256"):
+        train(fewer)
 
 
 def test_existing_run_is_not_overwritten_and_resume_needs_the_same_config(
@@ -240,10 +473,43 @@ def test_existing_run_is_not_overwritten_and_resume_needs_the_same_config(
     with pytest.raises(ValueError, match="already holds a run"):
         train(config)
     changed = TrainConfig.from_dict(
-        {**config.to_dict(), "resume": True, "ppo": {**config.to_dict()["ppo"], "n_steps": 128}}
+        {**config.to_dict(), "resume": True, "seed": 4,
+         "ppo": {**config.to_dict()["ppo"], "n_steps": 128}}
     )
-    with pytest.raises(ValueError, match=r"ppo\.n_steps"):
+    with pytest.raises(ValueError) as exc:
         train(changed)
+    # One line naming every differing field with both values.
+    assert str(exc.value).startswith(
+        "resume: config differs from the run's config.yaml in "
+        "ppo.n_steps (run: 256, given: 128), seed (run: 0, given: 4); only resume,"
+    )
+    assert "\n" not in str(exc.value)
+
+
+def test_resume_accepts_the_run_folder_however_it_is_spelled(
+    experts_path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    run_dir = tmp_path / "runs" / "r"
+    base = tiny_config(run_dir, experts_path, total_timesteps=ROLLOUT)
+    ppo = dataclasses.replace(base.ppo, eval_every_steps=0, eval_episodes=0)
+    config = base.replace(bc=dataclasses.replace(base.bc, epochs=1, eval_episodes=0), ppo=ppo)
+    train(config)
+    saved = (run_dir / CONFIG_FILE).read_text()
+    (tmp_path / "link").symlink_to(run_dir, target_is_directory=True)
+    monkeypatch.chdir(tmp_path)
+    for spelled in (str(run_dir), "runs/r", "runs/r/", "./runs/r/../r", "link", str(tmp_path / "link")):
+        args = build_parser().parse_args(["--out", spelled, "--resume"])
+        result = train(config_from_args(args))
+        assert result.run_dir == str(run_dir.resolve()), spelled
+        assert result.num_timesteps == ROLLOUT and result.resumed_from_timesteps == ROLLOUT
+    # The run's config still names the folder once, absolutely.
+    assert load_config(run_dir / CONFIG_FILE).out_dir == str(run_dir.resolve())
+    assert saved.replace("resume: false", "resume: true") == (run_dir / CONFIG_FILE).read_text()
+    # A copied run folder resumes where it now is, and its config says so.
+    copy = shutil.copytree(run_dir, tmp_path / "copy")
+    result = train(config_from_args(build_parser().parse_args(["--out", "copy", "--resume"])))
+    assert result.run_dir == str(copy.resolve())
+    assert load_config(copy / CONFIG_FILE).out_dir == str(copy.resolve())
 
 
 def test_finished_run_resumed_with_a_larger_budget_continues(

@@ -3,15 +3,20 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from collections.abc import Callable
 from importlib.metadata import entry_points
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
+from _tb import assert_steps_increase, scalar_steps
 
+from wair_gym.experts.dataset import ExpertDataset
 from wair_gym.field_docs import field_docs
 from wair_gym.training.cli import build_parser, config_from_args, main
 from wair_gym.training.config import (
@@ -21,7 +26,9 @@ from wair_gym.training.config import (
     load_config,
     save_config,
 )
+from wair_gym.training.envs import observation_stats
 from wair_gym.training.pendulum_expert import PENDULUM_ID, record_pendulum_dataset
+from wair_gym.training.pipeline import load_policy
 
 TINY = [
     "--env", PENDULUM_ID, "--seed", "3", "--bc-epochs", "3", "--bc-eval-episodes", "1",
@@ -58,6 +65,96 @@ def test_cli_runs_end_to_end_in_a_subprocess(experts_path: Path, tmp_path: Path)
     assert "ppo 64/128 steps" in proc.stderr  # the progress line (logging writes to stderr)
 
 
+# A run that would go on for hours: it is stopped by the signal under test. Rollouts of 8 x 32 steps.
+ROLL = 256
+LONG_RUN = [
+    "--env", PENDULUM_ID, "--seed", "5", "--bc-epochs", "1", "--bc-eval-episodes", "0",
+    "--ppo-timesteps", "100000000", "--ppo-n-envs", "8", "--ppo-n-steps", "32",
+    "--ppo-batch-size", "64", "--ppo-n-epochs", "1", "--ppo-net-arch", "16", "16",
+    "--ppo-checkpoint-every-steps", "512", "--ppo-eval-every-steps", "512",
+    "--ppo-eval-episodes", "1", "--ppo-progress-every-steps", "0",
+]
+
+
+def _start_training(experts: Path, out: Path, *flags: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "wair_gym.training.cli", "--experts", str(experts), "--out", str(out),
+         *LONG_RUN, *flags],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+
+
+def _wait_until(done: Callable[[], bool], proc: subprocess.Popen[str], what: str) -> None:
+    """Wait until the run got as far as ``done`` says; fail if the process ends first."""
+    deadline = time.monotonic() + 120.0  # only so that a broken run cannot hang the tests
+    while not done():
+        if proc.poll() is not None:
+            pytest.fail(f"wair-train ended with {proc.returncode} first: {proc.communicate()[1]}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"{what} did not happen")
+        time.sleep(0.05)
+
+
+def _wait_for(path: Path, proc: subprocess.Popen[str]) -> None:
+    _wait_until(path.exists, proc, f"{path} appearing")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_stops_with_a_checkpoint_and_resume_ends_at_the_total(
+    sig: signal.Signals, experts_path: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    proc = _start_training(experts_path, out)
+    _wait_for(out / "checkpoints" / "latest.json", proc)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + sig, err
+    assert f"interrupted by {sig.name}; the last checkpoint is at" in err
+    assert not (out / "final_policy.zip").exists() and not (out / "train_summary.json").exists()
+    manifest = json.loads((out / "checkpoints" / "latest.json").read_text())
+    stopped_at = manifest["num_timesteps"]
+    # The weights' step count: a whole number of rollouts, the last one's update included.
+    assert stopped_at >= 512 and stopped_at % ROLL == 0
+    assert manifest["model"] == f"ppo_{stopped_at:010d}_steps.zip"
+
+    total = stopped_at + 2 * ROLL
+    assert main(["--out", str(out), "--resume", "--ppo-timesteps", str(total)]) == 0
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert summary["resumed_from_timesteps"] == stopped_at
+    assert summary["num_timesteps"] == total
+    # Every rollout of the run is in the TensorBoard log once, whichever session collected it,
+    # and so is the update on it.
+    steps = assert_steps_increase(out / "tb")
+    rollouts = list(range(ROLL, total + 1, ROLL))
+    assert steps["charts/fps"] == steps["losses/value_loss"] == rollouts
+
+
+def test_run_killed_before_its_first_checkpoint_resumes_from_its_cloned_policy(
+    experts_path: Path, tmp_path: Path
+) -> None:
+    """SIGKILL (nothing can be saved) after some PPO rollouts but before any checkpoint: --resume
+    restarts PPO from the cloned policy, and the killed session's PPO events are set aside."""
+    out = tmp_path / "run"
+    proc = _start_training(experts_path, out, "--ppo-checkpoint-every-steps", "100000000")
+    _wait_until(lambda: len(scalar_steps(out / "tb").get("charts/fps", [])) >= 2, proc,
+                "two PPO rollouts")
+    proc.kill()
+    proc.communicate(timeout=60)
+    assert not (out / "checkpoints").exists() and (out / "bc_policy.zip").is_file()
+
+    assert main(["--out", str(out), "--resume", "--ppo-timesteps", str(2 * ROLL)]) == 0
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert (summary["resumed_from_timesteps"], summary["num_timesteps"]) == (0, 2 * ROLL)
+    steps = assert_steps_increase(out / "tb")
+    assert steps["charts/fps"] == steps["losses/value_loss"] == [ROLL, 2 * ROLL]
+    assert steps["bc/val_loss"] == [1]  # the cloning the run resumed from
+    (aborted,) = (out / "tb").glob("aborted-*")
+    aside = scalar_steps(aborted)
+    assert aside["charts/fps"][:2] == [ROLL, 2 * ROLL]
+    assert not [tag for tag in aside if tag.startswith("bc/")]
+
+
 def test_console_script_is_declared() -> None:
     (ep,) = [e for e in entry_points(group="console_scripts") if e.name == "wair-train"]
     assert ep.value == "wair_gym.training.cli:main"
@@ -81,6 +178,8 @@ def test_console_script_is_declared() -> None:
         (["--ppo-n-envs", "1", "--ppo-n-steps", "64", "--ppo-batch-size", "512"],
          "ppo.batch_size must be in [2, ppo.n_steps * ppo.n_envs = 64], got 512"),
         (["--bc-epochs", "many"], "argument --bc-epochs: invalid int value: 'many'"),
+        (["--experts", "none"], "experts_path must name an expert dataset when bc.epochs > 0 "
+                                "(got None with bc.epochs = 50)"),
     ],
 )
 def test_bad_flags_are_refused_naming_the_flag(
@@ -128,6 +227,9 @@ def test_dataset_of_another_env_is_refused(experts_path: Path, tmp_path: Path,
         (lambda: TrainConfig(env_id=""), "env_id must be a non-empty string"),
         (lambda: TrainConfig.from_dict({"bc": {"epoch": 3}}), "unknown config field(s) bc.epoch"),
         (lambda: TrainConfig.from_dict({"lr": 3}), "unknown config field(s) lr"),
+        (lambda: TrainConfig(experts_path=None, bc=BCConfig(epochs=2)),
+         "experts_path must name an expert dataset when bc.epochs > 0 (got None with bc.epochs = 2)"),
+        (lambda: TrainConfig(experts_path=" "), "experts_path must be a non-empty string"),
     ],
 )
 def test_bad_config_values_are_refused_naming_the_field(make: Callable[[], object], message: str) -> None:
@@ -154,6 +256,67 @@ def test_config_yaml_round_trip_and_flag_precedence(tmp_path: Path) -> None:
     bad.write_text("bc:\n  epochs: -3\n")
     with pytest.raises(ValueError, match=r"bc\.epochs must be an integer in \[0"):
         load_config(bad)
+
+
+def test_config_paths_are_absolute_wherever_the_config_is_read(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "work" / "data").mkdir(parents=True)
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "alias").symlink_to(tmp_path / "work", target_is_directory=True)
+    monkeypatch.chdir(tmp_path / "work")
+    config = TrainConfig(experts_path="data/e.npz", out_dir="../alias/runs/./x/")
+    work = (tmp_path / "work").resolve()
+    assert config.experts_path == str(work / "data" / "e.npz")
+    assert config.out_dir == str(work / "runs" / "x")  # the symlink followed
+    path = save_config(config, tmp_path / "elsewhere" / "c.yaml")
+    assert yaml.safe_load(path.read_text())["out_dir"] == str(work / "runs" / "x")
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    assert load_config("c.yaml") == config
+    args = build_parser().parse_args(["--out", "run", "--experts", "../work/data/e.npz"])
+    from_flags = config_from_args(args)
+    assert from_flags.out_dir == str(tmp_path.resolve() / "elsewhere" / "run")
+    assert from_flags.experts_path == config.experts_path
+
+
+def test_without_cloning_no_dataset_is_needed_unless_one_is_named(tmp_path: Path) -> None:
+    def parsed(*flags: str) -> TrainConfig:
+        return config_from_args(build_parser().parse_args(list(flags)))
+
+    default = str(Path(TrainConfig.experts_path).resolve())
+    assert parsed().experts_path == default  # cloning runs keep the default dataset
+    assert parsed("--bc-epochs", "0").experts_path is None
+    assert parsed("--bc-epochs", "0", "--experts", "d.npz").experts_path == str(Path("d.npz").resolve())
+    assert parsed("--bc-epochs", "0", "--experts", "none").experts_path is None
+    named = save_config(TrainConfig(experts_path="e.npz", bc=BCConfig(epochs=0)), tmp_path / "n.yaml")
+    assert parsed("--config", str(named)).experts_path == str(Path("e.npz").resolve())
+    unnamed = tmp_path / "u.yaml"
+    unnamed.write_text("bc:\n  epochs: 0\n")
+    assert parsed("--config", str(unnamed)).experts_path is None
+
+
+@pytest.mark.parametrize("with_dataset", [False, True], ids=["no dataset", "dataset"])
+def test_ppo_from_scratch_writes_nothing_about_cloning(
+    with_dataset: bool, experts_path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    flags = [*TINY, "--bc-epochs", "0", "--out", str(out)]
+    assert main([*flags, *(["--experts", str(experts_path)] if with_dataset else [])]) == 0
+    assert "BC" not in capsys.readouterr().out
+    for name in ("bc_policy.zip", "bc_vecnormalize.pkl", "bc_summary.json"):
+        assert not (out / name).exists(), name
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert summary["bc"] is None and summary["num_timesteps"] == 128
+    assert (summary["dataset_episode_return_mean"] is not None) == with_dataset
+    assert not [tag for tag in assert_steps_increase(out / "tb") if tag.startswith("bc/")]
+    _, normalizer = load_policy(out)
+    if with_dataset:  # the dataset's frozen statistics, as a cloned run would use
+        ds = ExpertDataset.load(experts_path)
+        expected = observation_stats(ds.observations, BCConfig().obs_std_min)
+        np.testing.assert_allclose(normalizer.obs_rms.mean, expected.mean)
+        assert normalizer.obs_rms.count == len(ds.observations)
+    else:  # running statistics of every observation collected: the reset's and 128 steps'
+        assert normalizer.obs_rms.count == pytest.approx(1 + 128, abs=1e-3)
 
 
 def test_resume_reuses_the_runs_own_config(tmp_path: Path) -> None:

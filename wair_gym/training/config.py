@@ -3,7 +3,9 @@
 Three frozen dataclasses, one per stage plus the run. Every field has a one-line docstring (it is
 also the field's ``wair-train --help`` text) and a rule that checks it at construction, so a bad
 value is refused with its name and allowed range before any work starts. A run's configuration is
-saved as YAML beside its results and can be loaded back with :func:`load_config`.
+saved as YAML beside its results and can be loaded back with :func:`load_config`. Paths are made
+absolute (against the current folder, symlinks followed) when a config is built, so a saved
+config means the same wherever it is read from.
 """
 
 from __future__ import annotations
@@ -91,6 +93,14 @@ def _text(name: str, value: Any) -> str:
     return value
 
 
+def _path(name: str, value: Any) -> str:
+    # Absolute with symlinks followed: a saved config then names the same files wherever it is
+    # read from, and two spellings of one folder (x, ./x/, y/../x, a link to x) compare equal.
+    if isinstance(value, os.PathLike):
+        value = os.fspath(value)
+    return str(Path(_text(name, value)).expanduser().resolve())
+
+
 def _mapping(name: str, value: Any) -> dict[str, Any]:
     if not isinstance(value, Mapping):
         raise ValueError(f"{name} must be a mapping of keyword arguments, got {value!r}")
@@ -176,7 +186,8 @@ class PPOConfig:
     """PPO fine-tuning of the cloned policy (stable-baselines3)."""
 
     total_timesteps: int = 200_000
-    """Environment steps of PPO, summed over all envs (0 = behaviour cloning only)."""
+    """Environment steps of PPO, summed over all envs (0 = behaviour cloning only). PPO runs
+    whole rollouts: it stops at the first multiple of n_steps * n_envs at or past this."""
     n_envs: int = 64
     """Parallel environments (robots of the batched vector env). The batched env's throughput
     levels off from 32 robots on 2 cores, and PPO's per-step work (policy forward, buffers) is
@@ -265,16 +276,20 @@ class PPOConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """One training run: behaviour cloning on the expert dataset, then PPO fine-tuning."""
+    """One training run: behaviour cloning on the expert dataset, then PPO fine-tuning (or, with
+    bc.epochs 0, PPO from its random init)."""
 
     env_id: str = "WairHusky-v0"
     """Gymnasium id of the environment (any continuous Box-action env works)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of gymnasium.make (must match the dataset's environment)."""
-    experts_path: str = "results/experts/dataset.npz"
-    """Expert dataset (.npz written by ExpertDataset.save)."""
+    experts_path: str | None = "results/experts/dataset.npz"
+    """Expert dataset (.npz written by ExpertDataset.save), made absolute when the config is
+    built; None (only with bc.epochs 0) trains PPO from scratch with running observation
+    statistics."""
     out_dir: str = "runs/bc_ppo"
-    """Run folder for config, policies, checkpoints, TensorBoard logs and summary."""
+    """Run folder for config, policies, checkpoints, TensorBoard logs and summary; made absolute
+    when the config is built."""
     seed: int = 0
     """Seed of the networks, environments and (unless bc.seed is set) the BC split."""
     bc: BCConfig = field(default_factory=BCConfig)
@@ -292,8 +307,8 @@ class TrainConfig:
     _RULES: ClassVar[dict[str, Rule]] = {
         "env_id": _text,
         "env_kwargs": _mapping,
-        "experts_path": _text,
-        "out_dir": _text,
+        "experts_path": _optional(_path),
+        "out_dir": _path,
         "seed": _integer(0, _MAX_SEED),
         "bc": lambda name, value: value,
         "ppo": lambda name, value: value,
@@ -307,6 +322,11 @@ class TrainConfig:
             raise ValueError(f"bc must be a BCConfig, got {type(self.bc).__name__}")
         if not isinstance(self.ppo, PPOConfig):
             raise ValueError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
+        if self.experts_path is None and self.bc.epochs > 0:
+            raise ValueError(
+                f"experts_path must name an expert dataset when bc.epochs > 0 (got None with "
+                f"bc.epochs = {self.bc.epochs}); set bc.epochs to 0 to train PPO from scratch"
+            )
 
     @property
     def bc_seed(self) -> int:
@@ -360,8 +380,8 @@ def save_config(config: TrainConfig, path: str | os.PathLike[str]) -> Path:
     return atomic_write_text(path, text)
 
 
-def load_config(path: str | os.PathLike[str]) -> TrainConfig:
-    """Read a YAML config written by :func:`save_config` (or by hand; missing fields default)."""
+def read_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The mapping in a YAML config file, as written (fields it leaves out are absent)."""
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"config file {str(p)!r} does not exist")
@@ -369,11 +389,21 @@ def load_config(path: str | os.PathLike[str]) -> TrainConfig:
         data = yaml.safe_load(p.read_text())
     except yaml.YAMLError as exc:
         raise ValueError(f"config file {str(p)!r} is not valid YAML: {exc}") from exc
-    return TrainConfig.from_dict(data or {})
+    if data is not None and not isinstance(data, Mapping):
+        raise ValueError(f"config file {str(p)!r} must hold a mapping, got {type(data).__name__}")
+    return dict(data or {})
 
 
-def config_differences(a: TrainConfig, b: TrainConfig, ignore: tuple[str, ...] = ()) -> list[str]:
-    """Dotted names of the fields where two configs differ (e.g. ``ppo.n_steps``)."""
+def load_config(path: str | os.PathLike[str]) -> TrainConfig:
+    """Read a YAML config written by :func:`save_config` (or by hand; missing fields default)."""
+    return TrainConfig.from_dict(read_config_file(path))
+
+
+def config_differences(
+    a: TrainConfig, b: TrainConfig, ignore: tuple[str, ...] = ()
+) -> list[tuple[str, Any, Any]]:
+    """The fields where two configs differ, as ``(dotted name, value in a, value in b)`` sorted by
+    name (e.g. ``("ppo.n_steps", 32, 64)``); values are in their YAML form (lists for tuples)."""
 
     def flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -391,4 +421,8 @@ def config_differences(a: TrainConfig, b: TrainConfig, ignore: tuple[str, ...] =
             return x == y or (math.isnan(x) and math.isnan(y))
         return bool(x == y)
 
-    return sorted(k for k in fa.keys() | fb.keys() if k not in ignore and not same(fa.get(k), fb.get(k)))
+    return [
+        (k, fa.get(k), fb.get(k))
+        for k in sorted(fa.keys() | fb.keys())
+        if k not in ignore and not same(fa.get(k), fb.get(k))
+    ]
