@@ -5,17 +5,24 @@ around the paper's 0.35 and an expert (``collocation`` or ``mpc``); the environm
 initial joint noise. In a share of the episodes exploration noise is added to the executed action
 while the expert's clean action is kept as the label, so a learner also sees states slightly off
 the expert's path with the right answer there. Episodes run in parallel worker processes.
+
+The episode loop (:func:`labelled_episode`: the expert labels every visited state, an
+:class:`ActionChoice` decides what is executed) and the worker pool are shared with DAgger
+(:mod:`wair_gym.training.dagger`), whose learner drives while the expert labels.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import multiprocessing as mp
 import sys
 import time
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
+from multiprocessing.pool import Pool
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -25,10 +32,13 @@ import wair_gym
 from wair_gym._validation import check_range
 from wair_gym.atomic import atomic_write_json
 from wair_gym.config_hash import config_hash
+from wair_gym.controllers.base import Controller
 from wair_gym.envs.registration import ENV_IDS
+from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
 from wair_gym.experts.dataset import ExpertDataset, dataset_metadata
 
 EXPERTS: tuple[str, ...] = ("collocation", "mpc")
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -118,7 +128,9 @@ def episode_specs(cfg: ExpertGenConfig) -> list[EpisodeSpec]:
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
+def cached_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
+    """This process's environment of ``env_id`` and ``env_kwargs``, made once and reused: building
+    the scene costs more than a short episode."""
     key = config_hash({"id": env_id, "kw": env_kwargs})
     if _WORKER.get("key") != key:
         _WORKER["env"] = gym.make(env_id, **env_kwargs)
@@ -126,34 +138,73 @@ def _worker_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
     return _WORKER["env"]
 
 
-def _make_expert(name: str) -> Any:
+def make_expert(name: str) -> Controller:
+    """A fresh model-based expert by name (one of :data:`EXPERTS`)."""
     if name == "collocation":
         from wair_gym.controllers.collocation import CollocationController
 
         return CollocationController()
-    from wair_gym.controllers.mpc import MPCController
+    if name == "mpc":
+        from wair_gym.controllers.mpc import MPCController
 
-    return MPCController()
+        return MPCController()
+    raise ValueError(f"expert {name!r} is not one of {', '.join(EXPERTS)}")
 
 
-def rollout_episode(
-    env_id: str, env_kwargs: dict[str, Any], spec: EpisodeSpec
-) -> tuple[EpisodeSpec, dict[str, np.ndarray], dict[str, Any]]:
-    """One expert episode: observations, clean labels, executed actions, rewards."""
-    env = _worker_env(env_id, env_kwargs)
+class ActionChoice(Protocol):
+    """Decides which action a labelled episode executes, given the expert's label."""
+
+    def reset(self, env: WairHuskyEnv) -> None:
+        """Called after every ``env.reset``, before the first step."""
+        ...
+
+    def choose(self, obs: np.ndarray, label: np.ndarray, env: WairHuskyEnv) -> np.ndarray:
+        """The (normalised) action to execute in the state where the expert chose ``label``."""
+        ...
+
+
+@dataclass
+class NoisyLabel:
+    """Executes the expert's label, plus clipped Gaussian noise of ``noise_std`` when positive."""
+
+    noise_std: float
+    seed: int
+
+    def reset(self, env: WairHuskyEnv) -> None:
+        self._rng = np.random.default_rng([self.seed, 7919])
+
+    def choose(self, obs: np.ndarray, label: np.ndarray, env: WairHuskyEnv) -> np.ndarray:
+        if self.noise_std <= 0.0:
+            return label
+        noise = self._rng.normal(0.0, self.noise_std, size=label.shape)
+        return np.clip(label + noise, -1.0, 1.0).astype(np.float32)
+
+
+def labelled_episode(
+    env: gym.Env,
+    expert: Controller,
+    choice: ActionChoice,
+    seed: int,
+    options: dict[str, Any],
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """One episode in which ``expert`` labels every visited state and ``choice`` picks the
+    executed action: observations, labels, executed actions, rewards and the outcome.
+
+    The expert's ``act`` runs at every step, whatever is executed: a re-planning expert keeps its
+    clock and warm start only that way. The outcome's ``label_time_s`` is the time spent in it.
+    """
     base = env.unwrapped
-    obs, info = env.reset(seed=spec.seed, options={"slope_deg": spec.slope_deg, "mu": spec.mu})
-    expert = _make_expert(spec.expert)
+    obs, info = env.reset(seed=seed, options=options)
     expert.reset(base)
-    noise_rng = np.random.default_rng([spec.seed, 7919])
+    choice.reset(base)
     rows: dict[str, list[Any]] = {"obs": [], "label": [], "executed": [], "reward": []}
+    label_time_s = 0.0
     done = False
     while not done:
+        t0 = time.perf_counter()
         label = np.asarray(expert.act(obs, base), dtype=np.float32)
-        executed = label
-        if spec.noise_std > 0.0:
-            noise = noise_rng.normal(0.0, spec.noise_std, size=label.shape)
-            executed = np.clip(label + noise, -1.0, 1.0).astype(np.float32)
+        label_time_s += time.perf_counter() - t0
+        executed = np.asarray(choice.choose(obs, label, base), dtype=np.float32)
         rows["obs"].append(obs)
         rows["label"].append(label)
         rows["executed"].append(executed)
@@ -171,7 +222,33 @@ def rollout_episode(
         "is_success": bool(info["is_success"]),
         "fell": bool(info["fell"]),
         "steps": len(rows["reward"]),
+        "return": float(np.sum(arrays["rewards"], dtype=np.float64)),
+        "label_time_s": label_time_s,
     }
+    return arrays, outcome
+
+
+def episode_dataset(arrays: dict[str, np.ndarray]) -> ExpertDataset:
+    """The arrays of :func:`labelled_episode` as a one-episode dataset (no metadata)."""
+    starts = np.zeros(len(arrays["rewards"]), dtype=bool)
+    starts[0] = True
+    return ExpertDataset(
+        arrays["observations"], arrays["actions"], arrays["rewards"], starts, {},
+        arrays["executed_actions"],
+    )
+
+
+def rollout_episode(
+    env_id: str, env_kwargs: dict[str, Any], spec: EpisodeSpec
+) -> tuple[EpisodeSpec, dict[str, np.ndarray], dict[str, Any]]:
+    """One expert episode: observations, clean labels, executed actions, rewards."""
+    arrays, outcome = labelled_episode(
+        cached_env(env_id, env_kwargs),
+        make_expert(spec.expert),
+        NoisyLabel(spec.noise_std, spec.seed),
+        spec.seed,
+        {"slope_deg": spec.slope_deg, "mu": spec.mu},
+    )
     return spec, arrays, outcome
 
 
@@ -179,42 +256,63 @@ def _rollout_star(args: tuple[str, dict[str, Any], EpisodeSpec]) -> Any:
     return rollout_episode(*args)
 
 
+def compile_step_kernels(env: gym.Env, seed: int = 0) -> None:
+    """Reset ``env`` and step it once, which compiles the step's kernels (or loads them): worker
+    processes started afterwards load them from the cache instead of each compiling them at once."""
+    env.reset(seed=seed)
+    env.step(np.zeros(env.action_space.shape, dtype=env.action_space.dtype))
+
+
+@contextlib.contextmanager
+def worker_pool(
+    workers: int, jobs: int, initializer: Callable[[], None] | None = None
+) -> Iterator[Pool | None]:
+    """A pool of ``min(workers, jobs)`` worker processes, or None when that is one (the jobs then
+    run in this process). Workers are forked from a fresh server process, not from this one, so
+    they inherit no threads or open simulator state."""
+    n = min(workers, jobs)
+    if n <= 1:
+        yield None
+        return
+    with mp.get_context("forkserver").Pool(n, initializer=initializer) as pool:
+        yield pool
+
+
+def _indexed_call(args: tuple[Callable[[Any], Any], int, Any]) -> tuple[int, Any]:
+    fn, index, job = args
+    return index, fn(job)
+
+
+def run_jobs(
+    fn: Callable[[Any], T], jobs: Sequence[Any], pool: Pool | None, bar: tqdm | None = None
+) -> list[T]:
+    """``[fn(job) for job in jobs]``, in ``pool`` when there is one (``fn`` and the jobs must
+    pickle then); ``bar`` advances as jobs finish."""
+    results: dict[int, T] = {}
+    tasks = [(fn, i, job) for i, job in enumerate(jobs)]
+    done = pool.imap_unordered(_indexed_call, tasks) if pool is not None else map(_indexed_call, tasks)
+    for index, result in done:
+        results[index] = result
+        if bar is not None:
+            bar.update(1)
+    return [results[i] for i in range(len(jobs))]
+
+
 def generate(cfg: ExpertGenConfig, progress: bool = True) -> ExpertDataset:
     """Roll out every episode of ``cfg`` (in parallel) and save the dataset."""
     specs = episode_specs(cfg)
     env = gym.make(cfg.env_id, **cfg.env_kwargs)
-    # One step here compiles the step's kernels (or loads them) before any worker starts: the
-    # workers then load them from the cache instead of each compiling them at once.
-    env.reset(seed=cfg.seed)
-    env.step(np.zeros(env.action_space.shape, dtype=env.action_space.dtype))
+    compile_step_kernels(env, cfg.seed)
     jobs = [(cfg.env_id, dict(cfg.env_kwargs), s) for s in specs]
-    results: list[Any] = []
     t0 = time.perf_counter()
     bar = tqdm(total=len(jobs), desc="expert episodes", disable=not progress)
-    if cfg.workers > 1 and len(jobs) > 1:
-        ctx = mp.get_context("forkserver")
-        with ctx.Pool(min(cfg.workers, len(jobs))) as pool:
-            for r in pool.imap_unordered(_rollout_star, jobs):
-                results.append(r)
-                bar.update(1)
-    else:
-        for job in jobs:
-            results.append(_rollout_star(job))
-            bar.update(1)
+    with worker_pool(cfg.workers, len(jobs)) as pool:
+        results = run_jobs(_rollout_star, jobs, pool, bar)
     bar.close()
-    results.sort(key=lambda r: r[0].index)
     parts = []
     episodes_meta = []
     for spec, arrays, outcome in results:
-        n = len(arrays["rewards"])
-        starts = np.zeros(n, dtype=bool)
-        starts[0] = True
-        parts.append(
-            ExpertDataset(
-                arrays["observations"], arrays["actions"], arrays["rewards"], starts, {},
-                arrays["executed_actions"],
-            )
-        )
+        parts.append(episode_dataset(arrays))
         episodes_meta.append({**asdict(spec), **outcome})
     from wair_gym.controllers.mpc import MPCConfig
 
