@@ -1,12 +1,14 @@
-"""``wair-train``: behaviour cloning on an expert dataset, then PPO fine-tuning.
+"""``wair-train``: behaviour cloning on an expert dataset, optionally DAgger, then PPO fine-tuning.
 
     wair-train --env WairHusky-v0 --experts results/experts/dataset.npz --out runs/bc_ppo
-               --seed 0 --bc-epochs 50 --ppo-timesteps 200000
+               --seed 0 --bc-epochs 50 --dagger-rounds 3 --ppo-timesteps 200000
 
 writes ``DIR/config.yaml``, ``DIR/bc_policy.zip``, ``DIR/final_policy.zip``,
-``DIR/vecnormalize.pkl``, ``DIR/checkpoints/``, ``DIR/tb/`` and ``DIR/train_summary.json``.
-Every field of the BC and PPO configs is a flag (``--bc-<field>``, ``--ppo-<field>``); values come
-from the defaults, then ``--config YAML``, then the flags. ``--resume`` continues the run in
+``DIR/vecnormalize.pkl``, ``DIR/checkpoints/``, ``DIR/tb/`` and ``DIR/train_summary.json``; with
+``--dagger-rounds`` above 0 also ``DIR/dagger_dataset.npz``, ``DIR/dagger_summary.json`` and
+``DIR/dagger_policy.zip``. Every field of the BC, PPO and DAgger configs is a flag
+(``--bc-<field>``, ``--ppo-<field>``, ``--dagger-<field>``); values come from the defaults, then
+``--config YAML``, then the flags. ``--resume`` continues the run in
 ``--out`` from its last checkpoint, re-using its ``config.yaml`` unless ``--config`` is given.
 """
 
@@ -25,11 +27,11 @@ from typing import Any
 from wair_gym.field_docs import field_docs
 from wair_gym.training.config import (
     ACTIVATIONS,
+    DAGGER_EXPERTS,
     DEVICES,
     LOSSES,
+    SECTIONS,
     VEC_ENV_KINDS,
-    BCConfig,
-    PPOConfig,
     TrainConfig,
     check_field,
     load_config,
@@ -38,7 +40,9 @@ from wair_gym.training.config import (
 # Shown in --help; the config's rules do the checking.
 _CHOICES: dict[str, tuple[str, ...]] = {
     "loss": LOSSES, "activation": ACTIVATIONS, "vec_env": VEC_ENV_KINDS, "device": DEVICES,
+    "expert": DAGGER_EXPERTS,
 }
+_SECTION_TITLES: dict[str, str] = {"bc": "behaviour cloning", "ppo": "PPO", "dagger": "DAgger"}
 # Flags the task description spells differently from the field name.
 _FLAG_ALIASES: dict[tuple[str, str], str] = {("ppo", "total_timesteps"): "--ppo-timesteps"}
 _TOP_FLAGS: dict[str, str] = {
@@ -52,7 +56,8 @@ _TOP_FLAGS: dict[str, str] = {
 
 
 def flag_for(section: str, name: str) -> str:
-    """The command-line flag of a config field (``section`` is 'bc', 'ppo' or '' for the top)."""
+    """The command-line flag of a config field (``section`` is a key of ``SECTIONS`` or '' for
+    the top)."""
     if not section:
         return _TOP_FLAGS.get(name, "--" + name.replace("_", "-"))
     return _FLAG_ALIASES.get((section, name), f"--{section}-{name.replace('_', '-')}")
@@ -64,6 +69,25 @@ def _optional_parser(inner: type) -> Any:
 
     parse.__name__ = inner.__name__
     return parse
+
+
+class _OptionalPairAction(argparse.Action):
+    """Two numbers, or a lone 'none' for None (the field's rule checks the numbers)."""
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        if len(values) == 1 and values[0].lower() in ("none", "null"):
+            setattr(namespace, self.dest, None)
+            return
+        try:
+            setattr(namespace, self.dest, [float(v) for v in values])
+        except ValueError:
+            parser.error(f"argument {option_string}: expected two numbers or none, got {values}")
 
 
 def _add_field(group: argparse._ArgumentGroup, cls: type, section: str, f: dataclasses.Field) -> None:
@@ -82,7 +106,10 @@ def _add_field(group: argparse._ArgumentGroup, cls: type, section: str, f: datac
         kwargs.update(nargs="+", type=args[0], metavar="N")
     elif is_optional:
         inner = next(a for a in args if a is not type(None))
-        kwargs.update(type=_optional_parser(inner), metavar=f"{inner.__name__.upper()}|none")
+        if typing.get_origin(inner) is tuple:
+            kwargs.update(nargs="+", action=_OptionalPairAction, metavar="LOW HIGH|none")
+        else:
+            kwargs.update(type=_optional_parser(inner), metavar=f"{inner.__name__.upper()}|none")
     elif f.name in _CHOICES:
         kwargs.update(type=tp, metavar="{" + ",".join(_CHOICES[f.name]) + "}")
     else:
@@ -117,8 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--config", default=None, metavar="YAML",
                     help="start from this config file (flags override it)")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
-    for section, cls, title in (("bc", BCConfig, "behaviour cloning"), ("ppo", PPOConfig, "PPO")):
-        group = ap.add_argument_group(title)
+    for section, cls in SECTIONS.items():
+        group = ap.add_argument_group(_SECTION_TITLES[section])
         for f in dataclasses.fields(cls):
             _add_field(group, cls, section, f)
     return ap
@@ -132,8 +159,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     """
     given = {k: v for k, v in vars(args).items() if "__" in k}
     top_overrides: dict[str, Any] = {}
-    section_overrides: dict[str, dict[str, Any]] = {"bc": {}, "ppo": {}}
-    classes = {"": TrainConfig, "bc": BCConfig, "ppo": PPOConfig}
+    section_overrides: dict[str, dict[str, Any]] = {section: {} for section in SECTIONS}
+    classes: dict[str, type] = {"": TrainConfig, **SECTIONS}
     for key, value in given.items():
         section, name = key.split("__", 1)
         flag = flag_for(section, name)
@@ -192,12 +219,24 @@ def main(argv: list[str] | None = None) -> int:
         )
     if result.bc_eval_return_mean is not None:
         lines.append(f"BC policy return: {result.bc_eval_return_mean:.2f} ± {result.bc_eval_return_std:.2f}")
+    if result.dagger is not None and result.dagger.rounds:
+        last = result.dagger.rounds[-1]
+        lines.append(
+            f"DAgger: {len(result.dagger.rounds)} rounds, {last.labelled_states_total} labelled "
+            f"states; last round's agreement: action MSE {last.action_mse:.4g}, "
+            f"{last.within_tolerance:.0%} within {result.dagger.tolerance:g}, policy success "
+            f"{last.success_rate:.0%}"
+        )
     if result.final_eval_return_mean is not None:
         lines.append(
             f"final policy return: {result.final_eval_return_mean:.2f} ± "
             f"{result.final_eval_return_std:.2f}"
         )
     lines.append(f"expert dataset episode return: {result.dataset_episode_return_mean:.2f}")
+    lines.append(
+        f"environment steps: {result.expert_env_steps} expert + {result.dagger_env_steps} DAgger "
+        f"+ {result.num_timesteps} PPO"
+    )
     lines.append(f"wrote {Path(result.run_dir) / SUMMARY}")
     print("\n".join(lines))
     return 0

@@ -1,6 +1,6 @@
-"""Configuration of a training run: behaviour cloning, then PPO fine-tuning.
+"""Configuration of a training run: behaviour cloning, optionally DAgger, then PPO fine-tuning.
 
-Three frozen dataclasses, one per stage plus the run. Every field has a one-line docstring (it is
+Frozen dataclasses, one per stage plus the run. Every field has a one-line docstring (it is
 also the field's ``wair-train --help`` text) and a rule that checks it at construction, so a bad
 value is refused with its name and allowed range before any work starts. A run's configuration is
 saved as YAML beside its results and can be loaded back with :func:`load_config`.
@@ -22,6 +22,7 @@ import yaml
 from wair_gym._validation import check_choice, check_range
 from wair_gym.atomic import atomic_write_text
 from wair_gym.config_hash import to_jsonable
+from wair_gym.envs.registration import ENV_IDS
 
 Rule = Callable[[str, Any], Any]
 """Checks one value: ``rule(name, value)`` returns the (normalised) value or raises ValueError
@@ -31,6 +32,7 @@ LOSSES: tuple[str, ...] = ("nll", "mse")
 VEC_ENV_KINDS: tuple[str, ...] = ("batched", "dummy", "subproc")
 ACTIVATIONS: tuple[str, ...] = ("tanh", "relu")
 DEVICES: tuple[str, ...] = ("cpu", "cuda", "auto")
+DAGGER_EXPERTS: tuple[str, ...] = ("mpc", "collocation")
 
 _MAX_SEED = 2**31 - 1
 
@@ -105,6 +107,21 @@ def _layer_sizes(name: str, value: Any) -> tuple[int, ...]:
         raise ValueError(f"{name} must have between 1 and 8 layers, got {len(sizes)}")
     width = _integer(1, 4096)
     return tuple(width(f"{name}[{i}]", s) for i, s in enumerate(sizes))
+
+
+def _real_pair(low: float, high: float, *, low_inclusive: bool = True) -> Rule:
+    """A (low, high) range with both ends in [low, high] (or (low, high]) and low <= high."""
+
+    def rule(name: str, value: Any) -> tuple[float, float]:
+        if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 2:
+            raise ValueError(f"{name} must be a (low, high) pair, got {value!r}")
+        end = _real(low, high, low_inclusive=low_inclusive)
+        lo, hi = end(f"{name}[0]", value[0]), end(f"{name}[1]", value[1])
+        if hi < lo:
+            raise ValueError(f"{name} must have low <= high, got {list(value)!r}")
+        return lo, hi
+
+    return rule
 
 
 def _check_fields(obj: Any) -> None:
@@ -264,8 +281,75 @@ class PPOConfig:
 
 
 @dataclass(frozen=True)
+class DAggerConfig:
+    """DAgger after cloning: the policy drives, the model-based expert labels every state it visits."""
+
+    rounds: int = 0
+    """Rounds of roll-out, labelling and re-fitting after BC (0 = off: PPO starts from BC)."""
+    episodes_per_round: int = 4
+    """Episodes the current policy drives in every round."""
+    beta0: float = 0.0
+    """Probability that the expert's action is executed at a step of round 0."""
+    beta_decay: float = 0.5
+    """Round k executes the expert's action with probability beta0 * beta_decay**k."""
+    expert: str = "mpc"
+    """Labelling expert: 'mpc' (re-plans from the measured state) or 'collocation' (open loop)."""
+    epochs: int = 10
+    """Passes over the aggregated dataset in the re-fit after every round (bc settings otherwise)."""
+    slope_deg_range: tuple[float, float] | None = None
+    """Uniform range of incline angles of the episodes, degrees (None: the environment's own)."""
+    mu_range: tuple[float, float] | None = None
+    """Uniform range of ground friction of the episodes (None: the environment's own)."""
+    workers: int = 2
+    """Parallel roll-out processes (1 = roll out in this process)."""
+
+    _SECTION: ClassVar[str] = "dagger."
+    _NESTED: ClassVar[frozenset[str]] = frozenset()
+    _RULES: ClassVar[dict[str, Rule]] = {
+        "rounds": _integer(0, 10_000),
+        "episodes_per_round": _integer(1, 1_000_000),
+        "beta0": _real(0.0, 1.0),
+        "beta_decay": _real(0.0, 1.0),
+        "expert": _choice(DAGGER_EXPERTS),
+        "epochs": _integer(1, 1_000_000),
+        # The bounds of wair-experts' scenario ranges.
+        "slope_deg_range": _optional(_real_pair(0.0, 80.0)),
+        "mu_range": _optional(_real_pair(0.0, 2.0, low_inclusive=False)),
+        "workers": _integer(1, 256),
+    }
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+    def beta(self, round_index: int) -> float:
+        """Probability that round ``round_index`` (from 0) executes the expert's action."""
+        return self.beta0 * self.beta_decay**round_index
+
+
+SECTIONS: dict[str, type] = {"bc": BCConfig, "ppo": PPOConfig, "dagger": DAggerConfig}
+"""The nested sections of a TrainConfig by name (their fields are ``section.field``)."""
+
+
+def _check_dagger_env(env_id: str, env_kwargs: Mapping[str, Any]) -> None:
+    """DAgger's experts plan thrust wrenches for a WairHusky robot: refuse other environments
+    before any work."""
+    if env_id not in ENV_IDS:
+        raise ValueError(
+            f"dagger.rounds > 0 needs a WairHusky environment (the expert is model-based): "
+            f"env_id must be one of {', '.join(ENV_IDS)}; got {env_id!r}"
+        )
+    mode = env_kwargs.get("action_mode", ENV_IDS[env_id]["action_mode"])
+    if mode != "wrench":
+        raise ValueError(
+            f"dagger.rounds > 0 needs action_mode 'wrench' (the experts command a thrust "
+            f"wrench); {env_id} with these env_kwargs has {mode!r}"
+        )
+
+
+
+@dataclass(frozen=True)
 class TrainConfig:
-    """One training run: behaviour cloning on the expert dataset, then PPO fine-tuning."""
+    """One training run: behaviour cloning on the expert dataset, optionally DAgger, then PPO."""
 
     env_id: str = "WairHusky-v0"
     """Gymnasium id of the environment (any continuous Box-action env works)."""
@@ -281,6 +365,8 @@ class TrainConfig:
     """Behaviour cloning settings."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO fine-tuning settings."""
+    dagger: DAggerConfig = field(default_factory=DAggerConfig)
+    """DAgger settings (between BC and PPO)."""
     resume: bool = False
     """Continue the run in out_dir from its last checkpoint instead of starting a new one."""
     torch_threads: int = 1
@@ -288,7 +374,7 @@ class TrainConfig:
     threads slow down badly when the cores are shared; see benchmarks/bench_bc.py)."""
 
     _SECTION: ClassVar[str] = ""
-    _NESTED: ClassVar[frozenset[str]] = frozenset({"bc", "ppo"})
+    _NESTED: ClassVar[frozenset[str]] = frozenset({"bc", "ppo", "dagger"})
     _RULES: ClassVar[dict[str, Rule]] = {
         "env_id": _text,
         "env_kwargs": _mapping,
@@ -297,6 +383,7 @@ class TrainConfig:
         "seed": _integer(0, _MAX_SEED),
         "bc": lambda name, value: value,
         "ppo": lambda name, value: value,
+        "dagger": lambda name, value: value,
         "resume": _boolean,
         "torch_threads": _integer(1, 256),
     }
@@ -307,6 +394,10 @@ class TrainConfig:
             raise ValueError(f"bc must be a BCConfig, got {type(self.bc).__name__}")
         if not isinstance(self.ppo, PPOConfig):
             raise ValueError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
+        if not isinstance(self.dagger, DAggerConfig):
+            raise ValueError(f"dagger must be a DAggerConfig, got {type(self.dagger).__name__}")
+        if self.dagger.rounds > 0:
+            _check_dagger_env(self.env_id, self.env_kwargs)
 
     @property
     def bc_seed(self) -> int:
@@ -324,7 +415,7 @@ class TrainConfig:
             raise ValueError(f"a training config must be a mapping, got {type(data).__name__}")
         top = dict(data)
         sections: dict[str, Any] = {}
-        for key, sub_cls in (("bc", BCConfig), ("ppo", PPOConfig)):
+        for key, sub_cls in SECTIONS.items():
             sub = top.pop(key, {}) or {}
             if not isinstance(sub, Mapping):
                 raise ValueError(f"{key} must be a mapping, got {sub!r}")
@@ -378,7 +469,7 @@ def config_differences(a: TrainConfig, b: TrainConfig, ignore: tuple[str, ...] =
     def flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
         out: dict[str, Any] = {}
         for k, v in d.items():
-            if isinstance(v, Mapping) and k in ("bc", "ppo"):
+            if isinstance(v, Mapping) and k in SECTIONS:
                 out.update(flat(v, f"{k}."))
             else:
                 out[prefix + k] = v

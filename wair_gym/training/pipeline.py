@@ -1,4 +1,5 @@
-"""The training run (behaviour cloning, then PPO) and the loaders evaluation code uses.
+"""The training run (behaviour cloning, optionally DAgger, then PPO) and the loaders evaluation
+code uses.
 
 A run folder holds::
 
@@ -6,6 +7,9 @@ A run folder holds::
     bc_policy.zip            the policy after cloning (SB3 PPO zip), and beside it
     bc_vecnormalize.pkl      its observation normalisation statistics
     bc_summary.json          BC metrics per epoch and the cloned policy's evaluation
+    dagger_*, dagger/        with dagger.rounds > 0: the DAgger-refined policy that PPO starts
+                             from, the aggregated dataset and the round records
+                             (wair_gym.training.dagger)
     final_policy.zip         the policy after PPO, and beside it
     vecnormalize.pkl         its observation normalisation statistics
     checkpoints/             ppo_<steps>_steps.{zip,_vecnormalize.pkl,json} and latest.json
@@ -33,6 +37,7 @@ import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from wair_gym._validation import check_choice
@@ -41,6 +46,13 @@ from wair_gym.config_hash import to_jsonable
 from wair_gym.experts.dataset import ExpertDataset
 from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone
 from wair_gym.training.config import TrainConfig, config_differences, load_config, save_config
+from wair_gym.training.dagger import (
+    DAGGER_NORMALIZER,
+    DAGGER_POLICY,
+    DAggerResult,
+    read_dagger_result,
+    run_dagger,
+)
 from wair_gym.training.envs import (
     frozen_normalizer,
     make_raw_env,
@@ -94,6 +106,14 @@ class TrainResult:
     """Mean undiscounted return of the dataset's episodes (the expert as executed)."""
     checkpoints: tuple[str, ...] = field(default_factory=tuple)
     """Checkpoint files written in this session."""
+    dagger: DAggerResult | None = None
+    """DAgger's round records (None when dagger.rounds is 0)."""
+    expert_env_steps: int = 0
+    """Environment steps of the expert roll-outs (the expert dataset's transitions)."""
+    dagger_env_steps: int = 0
+    """Environment steps of the DAgger roll-outs (every one labelled by the expert)."""
+    total_env_steps: int = 0
+    """Expert, DAgger and PPO environment steps together."""
 
     def to_dict(self) -> dict[str, Any]:
         return to_jsonable(self)
@@ -234,6 +254,12 @@ def _train(config: TrainConfig, extra_callbacks: Sequence[BaseCallback]) -> Trai
                     "eval_return_std": bc_eval[1],
                 },
             )
+        # DAgger refines the policy PPO starts from; after a PPO checkpoint it has finished.
+        dagger = (
+            run_dagger(model, normalizer, dataset, config, run_dir, logger)
+            if ckpt is None
+            else read_dagger_result(run_dir)
+        )
         log_hyperparameters(logger, config, step=int(model.num_timesteps))
         ckpts_before = set((run_dir / CHECKPOINT_DIR).glob("ppo_*_steps.zip"))
         num_timesteps = finetune(model, normalizer, config, run_dir, eval_venv, extra_callbacks)
@@ -256,6 +282,10 @@ def _train(config: TrainConfig, extra_callbacks: Sequence[BaseCallback]) -> Trai
             final_eval_return_std=final_eval[1],
             dataset_episode_return_mean=float(_episode_returns(dataset).mean()),
             checkpoints=tuple(p.name for p in new_ckpts),
+            dagger=dagger,
+            expert_env_steps=len(dataset),
+            dagger_env_steps=dagger.env_steps if dagger else 0,
+            total_env_steps=len(dataset) + (dagger.env_steps if dagger else 0) + num_timesteps,
         )
         atomic_write_json(run_dir / SUMMARY, result.to_dict())
         return result
@@ -279,7 +309,7 @@ def _read_bc_summary(run_dir: Path) -> tuple[BCResult | None, tuple[float | None
     return result, (data.get("eval_return_mean"), data.get("eval_return_std"))
 
 
-POLICY_KINDS: tuple[str, ...] = ("final", "bc", "latest")
+POLICY_KINDS: tuple[str, ...] = ("final", "bc", "dagger", "latest")
 
 
 def load_policy(
@@ -288,7 +318,8 @@ def load_policy(
     """Load a run's policy and its observation normalisation for evaluation.
 
     :param run_dir: a run folder written by :func:`train`.
-    :param which: 'final' (after PPO), 'bc' (after cloning) or 'latest' (last checkpoint).
+    :param which: 'final' (after PPO), 'bc' (after cloning), 'dagger' (after DAgger) or
+        'latest' (last checkpoint).
     :param venv: optional vector env to attach to the returned VecNormalize (not needed by
         :func:`policy_action`).
     :return: ``(model, vecnormalize)`` with ``training=False, norm_reward=False``.
@@ -304,6 +335,8 @@ def load_policy(
         model_path, norm_path = ckpt.model_path, ckpt.normalizer_path
     elif which == "bc":
         model_path, norm_path = run / BC_POLICY, run / BC_NORMALIZER
+    elif which == "dagger":
+        model_path, norm_path = run / DAGGER_POLICY, run / DAGGER_NORMALIZER
     else:
         model_path, norm_path = run / FINAL_POLICY, run / FINAL_NORMALIZER
     if not model_path.is_file():
@@ -314,7 +347,7 @@ def load_policy(
 
 
 def policy_action(
-    model: PPO,
+    model: PPO | BasePolicy,
     normalizer: VecNormalize,
     obs: np.ndarray,
     action_space: gym.spaces.Box | None = None,

@@ -33,7 +33,7 @@ from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from wair_gym.atomic import atomic_write, atomic_write_json
-from wair_gym.training.config import PPOConfig, TrainConfig, save_config
+from wair_gym.training.config import SECTIONS, PPOConfig, TrainConfig, save_config
 
 log = logging.getLogger("wair_gym.training")
 
@@ -86,7 +86,7 @@ def hyperparameter_table(config: TrainConfig) -> str:
 
     def walk(d: Mapping[str, Any], prefix: str) -> None:
         for k, v in d.items():
-            if isinstance(v, Mapping) and k in ("bc", "ppo"):
+            if isinstance(v, Mapping) and k in SECTIONS:
                 walk(v, f"{k}.")
             else:
                 rows.append((prefix + k, v))
