@@ -95,7 +95,7 @@ _SEED_STREAM = 0xDA66E2
 """Mixed into the run seed for the episodes' draws, apart from the other uses of the seed."""
 _MIXTURE_STREAM = 104_729
 """Mixed into an episode's seed for its beta draws (the experts' noise uses 7919)."""
-_UNRESUMABLE = ("rounds", "workers")
+_MAY_CHANGE_ON_RESUME = ("rounds", "workers")
 """DAgger fields that may differ between an interrupted run and its continuation."""
 
 ExpertFactory = Callable[[], Controller]
@@ -333,7 +333,7 @@ def round_policy_path(run_dir: Path, round_index: int) -> Path:
 
 def _settings(config: TrainConfig) -> dict[str, Any]:
     """What the aggregate depends on, besides the policy: a resumed run must share it."""
-    dagger = {k: v for k, v in to_jsonable(config.dagger).items() if k not in _UNRESUMABLE}
+    dagger = {k: v for k, v in to_jsonable(config.dagger).items() if k not in _MAY_CHANGE_ON_RESUME}
     return {"dagger": dagger, "seed": config.seed, "env_id": config.env_id,
             "env_kwargs": to_jsonable(config.env_kwargs), "bc": to_jsonable(config.bc)}
 
@@ -466,6 +466,43 @@ def _log_round(logger: Logger | None, r: DAggerRound, rounds: int) -> None:
     logger.dump(step=r.round)
 
 
+def _run_round(
+    k: int,
+    model: PPO,
+    normalizer: VecNormalize,
+    dataset: ExpertDataset,
+    config: TrainConfig,
+    run: Path,
+    progress: _Progress,
+    resumed: int,
+    pool: Pool | None,
+    factory: ExpertFactory,
+) -> None:
+    """Round ``k``: roll out, label, aggregate, re-fit, and commit it to ``progress`` and disk."""
+    learner = PolicyController.from_model(model.policy, normalizer, name="dagger_learner")
+    rollouts = collect_round(config, k, learner, pool, factory)
+    agreement = action_agreement(rollouts.learner_actions, rollouts.labels)
+    # The DAgger part of the metadata is written when the round commits.
+    aggregate = ExpertDataset.concatenate(
+        [progress.aggregate, *rollouts.episodes], dict(dataset.metadata)
+    )
+    refit_config = dataclasses.replace(config.bc, epochs=config.dagger.epochs, pretrain_value=False)
+    refit = behaviour_clone(
+        model, normalizer, aggregate, refit_config, gamma=config.ppo.gamma,
+        seed=config.bc_seed + 1 + k,
+    )
+    progress.rounds.append(
+        _round_record(k, rollouts, agreement, len(aggregate) - len(dataset),
+                      refit.final_train_action_mse, refit.final_val_action_mse,
+                      config.dagger.beta(k))
+    )
+    progress.episodes.extend(
+        {**dataclasses.asdict(s), **o} for s, o in zip(rollouts.specs, rollouts.outcomes, strict=True)
+    )
+    result = _result(config, dataset, progress, resumed)
+    progress.aggregate = _commit_round(model, aggregate, progress, config, run, result)
+
+
 def run_dagger(
     model: PPO,
     normalizer: VecNormalize,
@@ -505,31 +542,11 @@ def run_dagger(
             cfg.rounds - resumed, cfg.episodes_per_round, cfg.expert, cfg.workers,
         )
         compile_step_kernels(cached_env(config.env_id, dict(config.env_kwargs)), config.seed)
-    refit_config = dataclasses.replace(config.bc, epochs=cfg.epochs, pretrain_value=False)
-    with worker_pool(cfg.workers, cfg.episodes_per_round, initializer=_one_torch_thread) as pool:
-        for k in range(resumed, cfg.rounds):
-            learner = PolicyController.from_model(model.policy, normalizer, name="dagger_learner")
-            rollouts = collect_round(config, k, learner, pool, factory)
-            agreement = action_agreement(rollouts.learner_actions, rollouts.labels)
-            # The DAgger part of the metadata is written when the round commits.
-            aggregate = ExpertDataset.concatenate(
-                [progress.aggregate, *rollouts.episodes], dict(dataset.metadata)
-            )
-            refit = behaviour_clone(
-                model, normalizer, aggregate, refit_config, gamma=config.ppo.gamma,
-                seed=config.bc_seed + 1 + k,
-            )
-            total = len(aggregate) - len(dataset)
-            progress.rounds.append(
-                _round_record(k, rollouts, agreement, total, refit.final_train_action_mse,
-                              refit.final_val_action_mse, cfg.beta(k))
-            )
-            progress.episodes.extend(
-                {**dataclasses.asdict(s), **o} for s, o in zip(rollouts.specs, rollouts.outcomes, strict=True)
-            )
-            result = _result(config, dataset, progress, resumed)
-            progress.aggregate = _commit_round(model, aggregate, progress, config, run, result)
-            _log_round(logger, progress.rounds[-1], cfg.rounds)
+        with worker_pool(cfg.workers, cfg.episodes_per_round, initializer=_one_torch_thread) as pool:
+            for k in range(resumed, cfg.rounds):
+                _run_round(k, model, normalizer, dataset, config, run, progress, resumed, pool,
+                           factory)
+                _log_round(logger, progress.rounds[-1], cfg.rounds)
     result = _result(config, dataset, progress, resumed)
     atomic_write_json(run / DAGGER_SUMMARY, result.to_dict())
     save_model(model, run / DAGGER_POLICY)
