@@ -332,7 +332,7 @@ def test_resume_refuses_an_aggregate_of_other_settings(
     dataset, path = experts
     _, out, _, _ = uninterrupted
     other = train_config(path, out, episodes_per_round=3).replace(resume=True)
-    with pytest.raises(ValueError, match="other settings"):
+    with pytest.raises(ValueError, match=r"other settings than this run's: dagger\.episodes_per_round differ"):
         run_dagger(*fresh_model(dataset), dataset, other, out, expert_factory=ExpertFactory())
     fewer = train_config(path, out, rounds=1).replace(resume=True)
     with pytest.raises(ValueError, match=r"holds 2 rounds, more than dagger\.rounds = 1"):

@@ -338,6 +338,18 @@ def _settings(config: TrainConfig) -> dict[str, Any]:
             "env_kwargs": to_jsonable(config.env_kwargs), "bc": to_jsonable(config.bc)}
 
 
+def _differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:
+    """Dotted names of the entries where two nested mappings differ."""
+    out = []
+    for key in sorted(a.keys() | b.keys()):
+        x, y = a.get(key), b.get(key)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += _differences(x, y, f"{prefix}{key}.")
+        elif x != y:
+            out.append(prefix + key)
+    return out
+
+
 @dataclass
 class _Progress:
     aggregate: ExpertDataset
@@ -354,10 +366,11 @@ def _load_progress(config: TrainConfig, dataset: ExpertDataset, run_dir: Path) -
     meta = agg.metadata.get("dagger")
     if not isinstance(meta, dict):
         raise ValueError(f"{str(path)!r} has no DAgger metadata; move it away to start DAgger anew")
-    if meta.get("settings") != to_jsonable(_settings(config)):
+    differing = _differences(meta.get("settings") or {}, to_jsonable(_settings(config)))
+    if differing:
         raise ValueError(
-            f"{str(path)!r} was aggregated with other settings ({meta.get('settings')}) than this "
-            f"run's ({_settings(config)})"
+            f"{str(path)!r} was aggregated with other settings than this run's: "
+            f"{', '.join(differing)} differ"
         )
     n = len(dataset)
     starts_with_dataset = len(agg) >= n and all(
