@@ -90,7 +90,8 @@ def dataset() -> ExpertDataset:
 @pytest.fixture(scope="module")
 def cloned(dataset: ExpertDataset) -> Cloned:
     th.manual_seed(0)
-    return clone(dataset, BCConfig(epochs=60, batch_size=128, learning_rate=3e-3, loss="nll"))
+    return clone(dataset, BCConfig(epochs=60, batch_size=128, learning_rate=3e-3, loss="nll",
+                                  final_log_std=-1.0))
 
 
 def test_discounted_returns_by_hand() -> None:

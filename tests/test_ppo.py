@@ -267,9 +267,9 @@ def test_tensorboard_namespaces(
     (acc,) = _events(result.run_dir)
     scalars = set(acc.Tags()["scalars"])
     for tag in ("bc/train_loss", "bc/val_loss", "bc/train_action_mse", "bc/val_action_mse",
-                "bc/eval_return_mean", "losses/value_loss", "losses/policy_gradient_loss",
+                "bc/eval_return", "losses/value_loss", "losses/policy_gradient_loss",
                 "losses/approx_kl", "charts/learning_rate", "charts/fps",
-                "charts/ep_rew_mean", "eval/mean_reward", "eval/final_return_mean"):
+                "charts/ep_rew_mean", "eval/return", "eval/final_return"):
         assert tag in scalars, tag
     assert not [t for t in scalars if t.startswith(("train/", "rollout/", "time/"))]
     assert [e.step for e in acc.Scalars("bc/val_action_mse")] == [1, 2, 3, 4, 5]
@@ -300,9 +300,9 @@ def test_resumed_run_writes_every_step_of_a_tag_once(experts_path: Path, tmp_pat
     assert result.num_timesteps == 4 * ROLLOUT and second.env_steps == 2 * ROLLOUT
     steps = assert_steps_increase(tb)
     rollouts = [ROLLOUT, 2 * ROLLOUT, 3 * ROLLOUT, 4 * ROLLOUT]
-    for tag in ("charts/fps", "losses/value_loss", "losses/approx_kl", "eval/mean_reward"):
+    for tag in ("charts/fps", "losses/value_loss", "losses/approx_kl", "eval/return"):
         assert steps[tag] == rollouts, tag
-    assert steps["eval/final_return_mean"] == [4 * ROLLOUT]
+    assert steps["eval/final_return"] == [4 * ROLLOUT]
     assert steps["bc/val_loss"] == [1, 2, 3, 4, 5]
     # What the crashed session wrote past its checkpoint is kept aside, not lost.
     (aborted,) = tb.glob("aborted-*")
@@ -310,7 +310,7 @@ def test_resumed_run_writes_every_step_of_a_tag_once(experts_path: Path, tmp_pat
     assert {tag: s for tag, s in aside.items() if tag != "hyperparameters"} == {
         tag: [3 * ROLLOUT] for tag in aside if tag != "hyperparameters"
     }
-    assert {"charts/fps", "losses/value_loss", "eval/mean_reward"} <= set(aside)
+    assert {"charts/fps", "losses/value_loss", "eval/return"} <= set(aside)
     # The hyperparameter table of each session, at the step it started from.
     texts = [e.step for acc in _events(str(tmp_path / "run"))
              for e in acc.Tensors("hyperparameters/text_summary")]
@@ -359,7 +359,7 @@ def test_ppo_from_scratch_needs_no_dataset_and_keeps_running_statistics(tmp_path
     for name in (BC_POLICY, "bc_vecnormalize.pkl", "bc_summary.json"):
         assert not (d / name).exists(), name
     summary = json.loads((d / SUMMARY).read_text())
-    assert summary["bc"] is None and summary["bc_eval_return_mean"] is None
+    assert summary["bc"] is None and summary["bc_eval"] is None
     assert summary["dataset_episode_return_mean"] is None
     assert load_config(d / CONFIG_FILE).experts_path is None
     steps = assert_steps_increase(d / "tb")

@@ -64,6 +64,8 @@ class PipelineConfig:
 
     out: str = "results/pipeline"
     """Output folder (one sub-folder per stage)."""
+    env_id: str = "WairHusky-v1"
+    """Environment id of the experts, the training and the evaluation."""
     slope_deg: float = 30.0
     """Evaluation incline, degrees (the paper's headline)."""
     mu: float = 0.35
@@ -82,6 +84,10 @@ class PipelineConfig:
     """Redo every stage, whatever its record says."""
 
     def __post_init__(self) -> None:
+        from wair_gym.envs.registration import ENV_IDS
+
+        if self.env_id not in ENV_IDS:
+            raise ValueError(f"--env must be one of {', '.join(ENV_IDS)}; got {self.env_id!r}")
         check_range("--slope-deg", self.slope_deg, 0.0, 80.0)
         check_range("--mu", self.mu, 0.0, 2.0, low_inclusive=False)
         for name in ("expert_episodes", "eval_episodes"):
@@ -167,15 +173,19 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
         stage(
             "experts", (), title="expert dataset (collocation and MPC rollouts)",
             cli="wair_gym.experts.generate",
-            args={"episodes": int(cfg.expert_episodes), "seed": int(cfg.seed)},
+            args={"env": cfg.env_id, "episodes": int(cfg.expert_episodes), "seed": int(cfg.seed)},
             paths={"out": experts}, result=experts,
             outputs=(experts, experts.with_suffix(".summary.json")),
         ),
         stage(
             "train", ("experts",), title="behaviour cloning, then PPO fine-tuning",
             cli="wair_gym.training.cli",
-            args={"env": "WairHusky-v0", "seed": int(cfg.seed), "bc_epochs": int(cfg.bc_epochs),
-                  "ppo_timesteps": int(cfg.ppo_timesteps)},
+            args={"env": cfg.env_id, "seed": int(cfg.seed), "bc_epochs": int(cfg.bc_epochs),
+                  "ppo_timesteps": int(cfg.ppo_timesteps),
+                  # The run's own evaluations (cloned, during PPO, final, references) meet as
+                  # many seeded episodes as the evaluation stage's.
+                  "bc_eval_episodes": int(cfg.eval_episodes),
+                  "ppo_eval_episodes": int(cfg.eval_episodes)},
             paths={"experts": experts, "out": train_dir}, result=train_dir / "train_summary.json",
             outputs=(train_dir,), resumable=True,
         ),
@@ -184,7 +194,7 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
         stage(
             "eval", ("train",), title="evaluation against the baselines",
             cli="wair_gym.evaluation.cli",
-            args={"controller": ("none", "collocation", "policy"),
+            args={"env": cfg.env_id, "controller": ("none", "collocation", "mpc", "policy"),
                   "slope_deg": float(cfg.slope_deg), "mu": float(cfg.mu),
                   "episodes": int(cfg.eval_episodes), "seed": int(cfg.seed) + EVAL_SEED_OFFSET},
             paths={"policy": train_dir, "out": eval_dir}, result=eval_dir / "metrics.json",
@@ -445,6 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     d = PipelineConfig()
     ap = argparse.ArgumentParser(prog="wair-pipeline", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=d.out)
+    ap.add_argument("--env", default=d.env_id, help="environment id")
     ap.add_argument("--slope-deg", type=float, default=d.slope_deg)
     ap.add_argument("--mu", type=float, default=d.mu)
     ap.add_argument("--expert-episodes", type=int, default=d.expert_episodes)
@@ -461,7 +472,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         cfg = PipelineConfig(
-            out=args.out, slope_deg=args.slope_deg, mu=args.mu,
+            out=args.out, env_id=args.env, slope_deg=args.slope_deg, mu=args.mu,
             expert_episodes=args.expert_episodes, bc_epochs=args.bc_epochs,
             ppo_timesteps=args.ppo_timesteps, eval_episodes=args.eval_episodes,
             seed=args.seed, force=args.force,

@@ -1,12 +1,14 @@
-"""``wair-train``: behaviour cloning on an expert dataset, then PPO fine-tuning.
+"""``wair-train``: behaviour cloning on an expert dataset, optionally DAgger, then PPO fine-tuning.
 
     wair-train --env WairHusky-v0 --experts results/experts/dataset.npz --out runs/bc_ppo
-               --seed 0 --bc-epochs 50 --ppo-timesteps 200000
+               --seed 0 --bc-epochs 50 --dagger-rounds 3 --ppo-timesteps 200000
 
 writes ``DIR/config.yaml``, ``DIR/bc_policy.zip``, ``DIR/final_policy.zip``,
-``DIR/vecnormalize.pkl``, ``DIR/checkpoints/``, ``DIR/tb/`` and ``DIR/train_summary.json``.
-Every field of the BC and PPO configs is a flag (``--bc-<field>``, ``--ppo-<field>``); values come
-from the defaults, then ``--config YAML``, then the flags. Paths are stored absolute.
+``DIR/vecnormalize.pkl``, ``DIR/checkpoints/``, ``DIR/tb/`` and ``DIR/train_summary.json``; with
+``--dagger-rounds`` above 0 also ``DIR/dagger_dataset.npz``, ``DIR/dagger_summary.json`` and
+``DIR/dagger_policy.zip``. Every field of the BC, PPO and DAgger configs is a flag
+(``--bc-<field>``, ``--ppo-<field>``, ``--dagger-<field>``); values come from the defaults, then
+``--config YAML``, then the flags. Paths are stored absolute.
 
 ``--bc-epochs 0`` trains PPO from scratch and writes nothing about cloning; without ``--experts``
 (or with ``--experts none``) it needs no dataset and normalises observations with running
@@ -30,25 +32,30 @@ import sys
 import types
 import typing
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from wair_gym.field_docs import field_docs
 from wair_gym.training.config import (
     ACTIVATIONS,
+    DAGGER_EXPERTS,
     DEVICES,
     LOSSES,
+    SECTIONS,
     VEC_ENV_KINDS,
-    BCConfig,
-    PPOConfig,
     TrainConfig,
     check_field,
     read_config_file,
 )
 
+if TYPE_CHECKING:
+    from wair_gym.training.pipeline import TrainResult
+
 # Shown in --help; the config's rules do the checking.
 _CHOICES: dict[str, tuple[str, ...]] = {
     "loss": LOSSES, "activation": ACTIVATIONS, "vec_env": VEC_ENV_KINDS, "device": DEVICES,
+    "expert": DAGGER_EXPERTS,
 }
+_SECTION_TITLES: dict[str, str] = {"bc": "behaviour cloning", "ppo": "PPO", "dagger": "DAgger"}
 # Flags the task description spells differently from the field name.
 _FLAG_ALIASES: dict[tuple[str, str], str] = {("ppo", "total_timesteps"): "--ppo-timesteps"}
 _TOP_FLAGS: dict[str, str] = {
@@ -62,7 +69,8 @@ _TOP_FLAGS: dict[str, str] = {
 
 
 def flag_for(section: str, name: str) -> str:
-    """The command-line flag of a config field (``section`` is 'bc', 'ppo' or '' for the top)."""
+    """The command-line flag of a config field (``section`` is a key of ``SECTIONS`` or '' for
+    the top)."""
     if not section:
         return _TOP_FLAGS.get(name, "--" + name.replace("_", "-"))
     return _FLAG_ALIASES.get((section, name), f"--{section}-{name.replace('_', '-')}")
@@ -74,6 +82,25 @@ def _optional_parser(inner: type) -> Any:
 
     parse.__name__ = inner.__name__
     return parse
+
+
+class _OptionalPairAction(argparse.Action):
+    """Two numbers, or a lone 'none' for None (the field's rule checks the numbers)."""
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        if len(values) == 1 and values[0].lower() in ("none", "null"):
+            setattr(namespace, self.dest, None)
+            return
+        try:
+            setattr(namespace, self.dest, [float(v) for v in values])
+        except ValueError:
+            parser.error(f"argument {option_string}: expected two numbers or none, got {values}")
 
 
 def _add_field(group: argparse._ArgumentGroup, cls: type, section: str, f: dataclasses.Field) -> None:
@@ -89,10 +116,15 @@ def _add_field(group: argparse._ArgumentGroup, cls: type, section: str, f: datac
     if tp is bool:
         kwargs["action"] = argparse.BooleanOptionalAction
     elif typing.get_origin(tp) is tuple:
-        kwargs.update(nargs="+", type=args[0], metavar="N")
+        # A list of names may be empty (no reference controllers); a list of sizes may not.
+        kwargs.update(nargs="*" if args[0] is str else "+", type=args[0],
+                      metavar="NAME" if args[0] is str else "N")
     elif is_optional:
         inner = next(a for a in args if a is not type(None))
-        kwargs.update(type=_optional_parser(inner), metavar=f"{inner.__name__.upper()}|none")
+        if typing.get_origin(inner) is tuple:
+            kwargs.update(nargs="+", action=_OptionalPairAction, metavar="LOW HIGH|none")
+        else:
+            kwargs.update(type=_optional_parser(inner), metavar=f"{inner.__name__.upper()}|none")
     elif f.name in _CHOICES:
         kwargs.update(type=tp, metavar="{" + ",".join(_CHOICES[f.name]) + "}")
     else:
@@ -129,8 +161,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--config", default=None, metavar="YAML",
                     help="start from this config file (flags override it)")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
-    for section, cls, title in (("bc", BCConfig, "behaviour cloning"), ("ppo", PPOConfig, "PPO")):
-        group = ap.add_argument_group(title)
+    for section, cls in SECTIONS.items():
+        group = ap.add_argument_group(_SECTION_TITLES[section])
         for f in dataclasses.fields(cls):
             _add_field(group, cls, section, f)
     return ap
@@ -145,8 +177,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     """
     given = {k: v for k, v in vars(args).items() if "__" in k}
     top_overrides: dict[str, Any] = {}
-    section_overrides: dict[str, dict[str, Any]] = {"bc": {}, "ppo": {}}
-    classes = {"": TrainConfig, "bc": BCConfig, "ppo": PPOConfig}
+    section_overrides: dict[str, dict[str, Any]] = {section: {} for section in SECTIONS}
+    classes: dict[str, type] = {"": TrainConfig, **SECTIONS}
     for key, value in given.items():
         section, name = key.split("__", 1)
         flag = flag_for(section, name)
@@ -220,18 +252,45 @@ def main(argv: list[str] | None = None) -> int:
             f"BC val action MSE: {result.bc.final_val_action_mse:.4g} "
             f"(mean-action baseline {result.bc.mean_action_val_mse:.4g})"
         )
-    if result.bc_eval_return_mean is not None:
-        lines.append(f"BC policy return: {result.bc_eval_return_mean:.2f} ± {result.bc_eval_return_std:.2f}")
-    if result.final_eval_return_mean is not None:
+    if result.dagger is not None and result.dagger.rounds:
+        last = result.dagger.rounds[-1]
         lines.append(
-            f"final policy return: {result.final_eval_return_mean:.2f} ± "
-            f"{result.final_eval_return_std:.2f}"
+            f"DAgger: {len(result.dagger.rounds)} rounds, {last.labelled_states_total} labelled "
+            f"states; last round's agreement: action MSE {last.action_mse:.4g}, "
+            f"{last.within_tolerance:.0%} within {result.dagger.tolerance:g}, policy success "
+            f"{last.success_rate:.0%}"
         )
-    if result.dataset_episode_return_mean is not None:
-        lines.append(f"expert dataset episode return: {result.dataset_episode_return_mean:.2f}")
+    table = comparison_table(result)
+    if table:
+        lines.append(f"on the run's seeded evaluation episodes (final policy: the weights of "
+                     f"step {result.final_policy_steps}):")
+        lines.append(table)
+    lines.append(
+        f"environment steps: {result.expert_env_steps} expert + {result.dagger_env_steps} DAgger "
+        f"+ {result.num_timesteps} PPO"
+    )
     lines.append(f"wrote {Path(result.run_dir) / SUMMARY}")
     print("\n".join(lines))
     return 0
+
+
+def comparison_table(result: TrainResult) -> str:
+    """The cloned, starting and final policies and the references, on the same episodes."""
+    rows: list[tuple[str, dict[str, float]]] = []
+    if result.bc_eval is not None:
+        rows.append(("cloned", result.bc_eval))
+    if result.dagger is not None and result.start_eval is not None:
+        rows.append(("DAgger", result.start_eval))
+    if result.final_eval is not None:
+        rows.append(("final", result.final_eval))
+    rows.extend(result.references.items())
+    if not rows:
+        return ""
+    keys = [k for k in ("success_rate", "thrust_energy", "min_normal_force_N",
+                        "cone_saturation_frac", "return") if k in rows[0][1]]
+    head = f"  {'policy':12s}" + "".join(f"{k:>22s}" for k in keys)
+    body = [f"  {name:12s}" + "".join(f"{m[k]:>22.3f}" for k in keys) for name, m in rows]
+    return "\n".join([head, *body])
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
-"""Configuration of a training run: behaviour cloning, then PPO fine-tuning.
+"""Configuration of a training run: behaviour cloning, optionally DAgger, then PPO fine-tuning.
 
-Three frozen dataclasses, one per stage plus the run. Every field has a one-line docstring (it is
+Frozen dataclasses, one per stage plus the run. Every field has a one-line docstring (it is
 also the field's ``wair-train --help`` text) and a rule that checks it at construction, so a bad
 value is refused with its name and allowed range before any work starts. A run's configuration is
 saved as YAML beside its results and can be loaded back with :func:`load_config`. Paths are made
@@ -24,6 +24,7 @@ import yaml
 from wair_gym._validation import check_choice, check_range
 from wair_gym.atomic import atomic_write_text
 from wair_gym.config_hash import to_jsonable
+from wair_gym.envs.registration import ENV_IDS
 
 Rule = Callable[[str, Any], Any]
 """Checks one value: ``rule(name, value)`` returns the (normalised) value or raises ValueError
@@ -33,6 +34,7 @@ LOSSES: tuple[str, ...] = ("nll", "mse")
 VEC_ENV_KINDS: tuple[str, ...] = ("batched", "dummy", "subproc")
 ACTIVATIONS: tuple[str, ...] = ("tanh", "relu")
 DEVICES: tuple[str, ...] = ("cpu", "cuda", "auto")
+DAGGER_EXPERTS: tuple[str, ...] = ("mpc", "collocation")
 
 _MAX_SEED = 2**31 - 1
 
@@ -117,6 +119,33 @@ def _layer_sizes(name: str, value: Any) -> tuple[int, ...]:
     return tuple(width(f"{name}[{i}]", s) for i, s in enumerate(sizes))
 
 
+def _real_pair(low: float, high: float, *, low_inclusive: bool = True) -> Rule:
+    """A (low, high) range with both ends in [low, high] (or (low, high]) and low <= high."""
+
+    def rule(name: str, value: Any) -> tuple[float, float]:
+        if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 2:
+            raise ValueError(f"{name} must be a (low, high) pair, got {value!r}")
+        end = _real(low, high, low_inclusive=low_inclusive)
+        lo, hi = end(f"{name}[0]", value[0]), end(f"{name}[1]", value[1])
+        if hi < lo:
+            raise ValueError(f"{name} must have low <= high, got {list(value)!r}")
+        return lo, hi
+
+    return rule
+
+
+def _names(allowed: tuple[str, ...]) -> Rule:
+    def rule(name: str, value: Any) -> tuple[str, ...]:
+        if isinstance(value, str) or not hasattr(value, "__iter__"):
+            raise ValueError(f"{name} must be a list of names from {', '.join(allowed)}, got {value!r}")
+        names = tuple(value)
+        for v in names:
+            check_choice(name, v, allowed)
+        return names
+
+    return rule
+
+
 def _check_fields(obj: Any) -> None:
     """Run every field's rule and store the normalised values (tuples for lists, plain ints)."""
     rules: dict[str, Rule] = type(obj)._RULES
@@ -149,14 +178,22 @@ class BCConfig:
     """'nll': negative log-likelihood under SB3's Gaussian; 'mse': squared error of its mean."""
     min_log_std: float = -5.0
     """Lower bound on log_std while fitting with 'nll' (a deterministic expert would collapse it)."""
-    final_log_std: float | None = -1.0
-    """log_std set after cloning so PPO keeps exploring; None keeps the fitted value."""
+    final_log_std: float | None = None
+    """log_std set after cloning so PPO keeps exploring; None: chosen by measurement, the noisiest
+    candidate whose stochastic episodes succeed at least as often as the deterministic ones minus
+    exploration_margin (wair_gym.training.exploration; the fitted value for envs without
+    success metrics)."""
+    exploration_episodes: int = 32
+    """Seeded stochastic episodes per exploration-noise candidate."""
+    exploration_margin: float = 0.2
+    """Success the exploration noise may cost, as a fraction of episodes."""
     pretrain_value: bool = True
     """Also fit the value head to the dataset's discounted returns (with ppo.gamma)."""
     obs_std_min: float = 1e-3
     """Floor on the observation std used for normalisation (constant features stay finite)."""
-    eval_episodes: int = 5
-    """Deterministic episodes run with the cloned policy after BC (0 = skip)."""
+    eval_episodes: int = 20
+    """Deterministic episodes run with the cloned policy after BC (0 = skip): the first of the
+    run's seeded evaluation episodes, the ones every later evaluation meets too."""
     seed: int | None = None
     """Seed of the split and minibatch order; None uses the run's seed."""
 
@@ -171,6 +208,8 @@ class BCConfig:
         "loss": _choice(LOSSES),
         "min_log_std": _real(-20.0, 0.0),
         "final_log_std": _optional(_real(-20.0, 2.0)),
+        "exploration_episodes": _integer(1, 10_000),
+        "exploration_margin": _real(0.0, 1.0),
         "pretrain_value": _boolean,
         "obs_std_min": _real(0.0, None, low_inclusive=False),
         "eval_episodes": _integer(0, 10_000),
@@ -222,8 +261,18 @@ class PPOConfig:
     """Write a checkpoint (weights, normalisation stats, config) at least this often, env steps."""
     eval_every_steps: int = 10_000
     """Deterministic evaluation this often, env steps (0 = never during training)."""
-    eval_episodes: int = 5
-    """Episodes per evaluation, and for the final policy's evaluation (0 = skip the final one)."""
+    eval_episodes: int = 20
+    """Seeded episodes of every evaluation (episode i seeded seed + 1000003 + i: the same for
+    the starting policy, every evaluation, the final policy and the reference controllers;
+    0 = none)."""
+    keep_best: bool = True
+    """Fine-tuning a cloned policy: the final policy is the best evaluation (by return) that is no
+    worse than the cloned one (more successes, or as many with no more thrust energy and no
+    smaller smallest normal force; wair_gym.training.monitoring.no_worse), the cloned policy
+    itself when PPO never matched it. False, or PPO from scratch: the last weights."""
+    reference_controllers: tuple[str, ...] = ("collocation", "mpc")
+    """Model-based controllers evaluated on the same episodes, drawn as reference lines next to
+    the policy's evaluations in TensorBoard (WairHusky ids; empty = none)."""
     progress_every_steps: int = 5_000
     """Log a progress line this often, env steps (0 = silent)."""
     vec_env: str = "batched"
@@ -254,6 +303,8 @@ class PPOConfig:
         "checkpoint_every_steps": _integer(1, 10**10),
         "eval_every_steps": _integer(0, 10**10),
         "eval_episodes": _integer(0, 10_000),
+        "keep_best": _boolean,
+        "reference_controllers": _names(("collocation", "mpc")),
         "progress_every_steps": _integer(0, 10**10),
         "vec_env": _choice(VEC_ENV_KINDS),
         "device": _choice(DEVICES),
@@ -275,11 +326,78 @@ class PPOConfig:
 
 
 @dataclass(frozen=True)
-class TrainConfig:
-    """One training run: behaviour cloning on the expert dataset, then PPO fine-tuning (or, with
-    bc.epochs 0, PPO from its random init)."""
+class DAggerConfig:
+    """DAgger after cloning: the policy drives, the model-based expert labels every state it visits."""
 
-    env_id: str = "WairHusky-v0"
+    rounds: int = 0
+    """Rounds of roll-out, labelling and re-fitting after BC (0 = off: PPO starts from BC)."""
+    episodes_per_round: int = 4
+    """Episodes the current policy drives in every round."""
+    beta0: float = 0.0
+    """Probability that the expert's action is executed at a step of round 0."""
+    beta_decay: float = 0.5
+    """Round k executes the expert's action with probability beta0 * beta_decay**k."""
+    expert: str = "mpc"
+    """Labelling expert: 'mpc' (re-plans from the measured state) or 'collocation' (open loop)."""
+    epochs: int = 10
+    """Passes over the aggregated dataset in the re-fit after every round (bc settings otherwise)."""
+    slope_deg_range: tuple[float, float] | None = None
+    """Uniform range of incline angles of the episodes, degrees (None: the environment's own)."""
+    mu_range: tuple[float, float] | None = None
+    """Uniform range of ground friction of the episodes (None: the environment's own)."""
+    workers: int = 2
+    """Parallel roll-out processes (1 = roll out in this process)."""
+
+    _SECTION: ClassVar[str] = "dagger."
+    _NESTED: ClassVar[frozenset[str]] = frozenset()
+    _RULES: ClassVar[dict[str, Rule]] = {
+        "rounds": _integer(0, 10_000),
+        "episodes_per_round": _integer(1, 1_000_000),
+        "beta0": _real(0.0, 1.0),
+        "beta_decay": _real(0.0, 1.0),
+        "expert": _choice(DAGGER_EXPERTS),
+        "epochs": _integer(1, 1_000_000),
+        # The bounds of wair-experts' scenario ranges.
+        "slope_deg_range": _optional(_real_pair(0.0, 80.0)),
+        "mu_range": _optional(_real_pair(0.0, 2.0, low_inclusive=False)),
+        "workers": _integer(1, 256),
+    }
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+    def beta(self, round_index: int) -> float:
+        """Probability that round ``round_index`` (from 0) executes the expert's action."""
+        return self.beta0 * self.beta_decay**round_index
+
+
+SECTIONS: dict[str, type] = {"bc": BCConfig, "ppo": PPOConfig, "dagger": DAggerConfig}
+"""The nested sections of a TrainConfig by name (their fields are ``section.field``)."""
+
+
+def _check_dagger_env(env_id: str, env_kwargs: Mapping[str, Any]) -> None:
+    """DAgger's experts plan thrust wrenches for a WairHusky robot: refuse other environments
+    before any work."""
+    if env_id not in ENV_IDS:
+        raise ValueError(
+            f"dagger.rounds > 0 needs a WairHusky environment (the expert is model-based): "
+            f"env_id must be one of {', '.join(ENV_IDS)}; got {env_id!r}"
+        )
+    mode = env_kwargs.get("action_mode", ENV_IDS[env_id]["action_mode"])
+    if mode != "wrench":
+        raise ValueError(
+            f"dagger.rounds > 0 needs action_mode 'wrench' (the experts command a thrust "
+            f"wrench); {env_id} with these env_kwargs has {mode!r}"
+        )
+
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run: behaviour cloning on the expert dataset, optionally DAgger, then PPO
+    fine-tuning (or, with bc.epochs 0, PPO from its random init)."""
+
+    env_id: str = "WairHusky-v1"
     """Gymnasium id of the environment (any continuous Box-action env works)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of gymnasium.make (must match the dataset's environment)."""
@@ -296,6 +414,8 @@ class TrainConfig:
     """Behaviour cloning settings."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO fine-tuning settings."""
+    dagger: DAggerConfig = field(default_factory=DAggerConfig)
+    """DAgger settings (between BC and PPO)."""
     resume: bool = False
     """Continue the run in out_dir from its last checkpoint instead of starting a new one."""
     torch_threads: int = 1
@@ -303,7 +423,7 @@ class TrainConfig:
     threads slow down badly when the cores are shared; see benchmarks/bench_bc.py)."""
 
     _SECTION: ClassVar[str] = ""
-    _NESTED: ClassVar[frozenset[str]] = frozenset({"bc", "ppo"})
+    _NESTED: ClassVar[frozenset[str]] = frozenset({"bc", "ppo", "dagger"})
     _RULES: ClassVar[dict[str, Rule]] = {
         "env_id": _text,
         "env_kwargs": _mapping,
@@ -312,6 +432,7 @@ class TrainConfig:
         "seed": _integer(0, _MAX_SEED),
         "bc": lambda name, value: value,
         "ppo": lambda name, value: value,
+        "dagger": lambda name, value: value,
         "resume": _boolean,
         "torch_threads": _integer(1, 256),
     }
@@ -327,6 +448,10 @@ class TrainConfig:
                 f"experts_path must name an expert dataset when bc.epochs > 0 (got None with "
                 f"bc.epochs = {self.bc.epochs}); set bc.epochs to 0 to train PPO from scratch"
             )
+        if not isinstance(self.dagger, DAggerConfig):
+            raise ValueError(f"dagger must be a DAggerConfig, got {type(self.dagger).__name__}")
+        if self.dagger.rounds > 0:
+            _check_dagger_env(self.env_id, self.env_kwargs)
 
     @property
     def bc_seed(self) -> int:
@@ -344,7 +469,7 @@ class TrainConfig:
             raise ValueError(f"a training config must be a mapping, got {type(data).__name__}")
         top = dict(data)
         sections: dict[str, Any] = {}
-        for key, sub_cls in (("bc", BCConfig), ("ppo", PPOConfig)):
+        for key, sub_cls in SECTIONS.items():
             sub = top.pop(key, {}) or {}
             if not isinstance(sub, Mapping):
                 raise ValueError(f"{key} must be a mapping, got {sub!r}")
@@ -408,7 +533,7 @@ def config_differences(
     def flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
         out: dict[str, Any] = {}
         for k, v in d.items():
-            if isinstance(v, Mapping) and k in ("bc", "ppo"):
+            if isinstance(v, Mapping) and k in SECTIONS:
                 out.update(flat(v, f"{k}."))
             else:
                 out[prefix + k] = v

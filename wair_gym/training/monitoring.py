@@ -13,8 +13,10 @@
 
 from __future__ import annotations
 
+import copy
 import logging
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -108,49 +110,133 @@ class EpisodeMetricsCallback(BaseCallback):
         self._ended = []
 
 
+class Evaluator:
+    """The deterministic policy on the seeded episodes ``seed + i``, the same every call.
+
+    For the WairHusky ids (native vector env) every metric of ``wair-eval`` and the return
+    (:func:`~wair_gym.evaluation.policy_eval.run_policy_episodes`); for any other env the mean
+    return and its spread (SB3's ``evaluate_policy`` on envs re-seeded every call).
+    """
+
+    def __init__(self, env_id: str, env_kwargs: dict[str, Any], episodes: int, seed: int) -> None:
+        from wair_gym.envs.registration import ENV_IDS
+
+        self.env_id, self.env_kwargs = env_id, dict(env_kwargs)
+        self.episodes, self.seed = episodes, seed
+        self.native = env_id in ENV_IDS
+
+    def __call__(
+        self, model: PPO, normalizer: VecNormalize, episodes: int | None = None
+    ) -> dict[str, float]:
+        n = self.episodes if episodes is None else episodes
+        if self.native:
+            rows = run_policy_episodes(
+                policy_function(model, normalizer), self.env_id, self.env_kwargs, n, self.seed
+            )
+            means = mean_metrics(rows)
+            means["return_std"] = float(np.std([r["return"] for r in rows]))
+            return means
+        from stable_baselines3.common.evaluation import evaluate_policy
+
+        from wair_gym.training.envs import frozen_normalizer, make_vec_env
+
+        venv = frozen_normalizer(make_vec_env(self.env_id, self.env_kwargs, n, "dummy"),
+                                 normalizer.obs_rms, 0.99)
+        try:
+            venv.seed(self.seed)
+            mean, std = evaluate_policy(model, venv, n_eval_episodes=n, deterministic=True)
+        finally:
+            venv.close()
+        return {"return": float(mean), "return_std": float(std)}
+
+
+def no_worse(candidate: dict[str, float], start: dict[str, float]) -> bool:
+    """Whether an evaluation is no worse than the starting policy's: more successes, or as many
+    with no more thrust energy and no smaller smallest normal force (no smaller return, for envs
+    without those metrics)."""
+    if "success_rate" not in start:
+        return candidate["return"] >= start["return"]
+    if candidate["success_rate"] != start["success_rate"]:
+        return candidate["success_rate"] > start["success_rate"]
+    return (
+        candidate["thrust_energy"] <= start["thrust_energy"]
+        and candidate["min_normal_force_N"] >= start["min_normal_force_N"]
+    )
+
+
+@dataclass
+class Snapshot:
+    """A policy's weights and observation statistics at an evaluation, with its result."""
+
+    step: int
+    metrics: dict[str, float]
+    policy_state: dict[str, Any]
+    obs_rms: Any
+
+
 class SeededEvalCallback(BaseCallback):
     """Every ``every_steps`` env steps (at a rollout's start, i.e. after the last update), the
-    deterministic policy on the seeded episodes ``seed + i`` of ``env_id``."""
+    :class:`Evaluator`'s episodes, written as ``eval/<metric>``, and once more at the end. With
+    ``start`` (the starting policy, evaluated) :attr:`best` is the best of it and the evaluated
+    weights that are :func:`no_worse` than it, by return."""
 
     def __init__(
         self,
+        evaluator: Evaluator,
         normalizer: VecNormalize,
-        env_id: str,
-        env_kwargs: dict[str, Any],
-        episodes: int,
-        seed: int,
         every_steps: int,
+        start: Snapshot | None = None,
     ) -> None:
         super().__init__()
-        self.normalizer, self.env_id, self.env_kwargs = normalizer, env_id, env_kwargs
-        self.episodes, self.seed, self.every_steps = episodes, seed, every_steps
+        self.evaluator, self.normalizer, self.every_steps = evaluator, normalizer, every_steps
+        self.start = start
         self._last = -1
         self.history: list[tuple[int, dict[str, float]]] = []
+        self.best: Snapshot | None = start
 
     def _on_training_start(self) -> None:
         self._last = self.num_timesteps
 
     def _on_rollout_start(self) -> None:
-        if self.num_timesteps - self._last >= self.every_steps:
+        if self.every_steps > 0 and self.num_timesteps - self._last >= self.every_steps:
+            self.evaluate()
+
+    def _on_training_end(self) -> None:
+        if self.num_timesteps != self._last:
             self.evaluate()
 
     def _on_step(self) -> bool:
         return True
 
     def evaluate(self) -> dict[str, float]:
-        policy = policy_function(self.model, self.normalizer)  # type: ignore[arg-type]
-        episodes = run_policy_episodes(policy, self.env_id, self.env_kwargs, self.episodes, self.seed)
-        means = mean_metrics(episodes)
-        for key in LOGGED_METRICS:
+        means = self.evaluator(self.model, self.normalizer)  # type: ignore[arg-type]
+        self._last = int(self.num_timesteps)
+        for key in (*LOGGED_METRICS, "return_std"):
             if key in means:
                 self.logger.record(f"eval/{key}", means[key])
-        self._last = int(self.num_timesteps)
+        self.logger.dump(step=self._last)
         self.history.append((self._last, means))
-        log.info(
-            "eval at %d steps: success %.0f%%, thrust energy %.0f N^2 s, return %.2f",
-            self._last, 100 * means["success_rate"], means["thrust_energy"], means["return"],
-        )
+        if (
+            self.start is not None and self.best is not None
+            and no_worse(means, self.start.metrics)
+            and means["return"] > self.best.metrics["return"]
+        ):
+            self.best = Snapshot(
+                self._last, means, copy.deepcopy(self.model.policy.state_dict()),
+                self.normalizer.obs_rms.copy(),
+            )
+        log.info("eval at %d steps: %s", self._last, format_metrics(means))
         return means
+
+
+def format_metrics(m: dict[str, float]) -> str:
+    """One line of an evaluation's headline numbers."""
+    if "success_rate" not in m:
+        return f"return {m['return']:.2f} +- {m.get('return_std', 0.0):.2f}"
+    return (
+        f"success {100 * m['success_rate']:.0f}%, thrust energy {m['thrust_energy']:.0f} N^2 s, "
+        f"min normal force {m['min_normal_force_N']:.2f} N, return {m['return']:.2f}"
+    )
 
 
 def reference_metrics(

@@ -1,4 +1,5 @@
-"""The training run (behaviour cloning, then PPO) and the loaders evaluation code uses.
+"""The training run (behaviour cloning, optionally DAgger, then PPO) and the loaders evaluation
+code uses.
 
 A run folder holds::
 
@@ -7,6 +8,9 @@ A run folder holds::
     bc_vecnormalize.pkl      its observation normalisation statistics
     bc_summary.json          BC metrics per epoch and the cloned policy's evaluation
                              (these three only when bc.epochs > 0)
+    dagger_*, dagger/        with dagger.rounds > 0: the DAgger-refined policy that PPO starts
+                             from, the aggregated dataset and the round records
+                             (wair_gym.training.dagger)
     final_policy.zip         the policy after PPO, and beside it
     vecnormalize.pkl         its observation normalisation statistics
     checkpoints/             ppo_<steps>_steps.{zip,_vecnormalize.pkl,json} and latest.json;
@@ -37,6 +41,8 @@ TensorBoard log holds every step of a tag once.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import json
 import logging
 import pickle
@@ -50,7 +56,8 @@ import numpy as np
 import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from wair_gym._validation import check_choice
@@ -59,6 +66,13 @@ from wair_gym.config_hash import to_jsonable
 from wair_gym.experts.dataset import ExpertDataset
 from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone
 from wair_gym.training.config import TrainConfig, config_differences, load_config, save_config
+from wair_gym.training.dagger import (
+    DAGGER_NORMALIZER,
+    DAGGER_POLICY,
+    DAggerResult,
+    read_dagger_result,
+    run_dagger,
+)
 from wair_gym.training.envs import (
     frozen_normalizer,
     make_raw_env,
@@ -67,7 +81,18 @@ from wair_gym.training.envs import (
     running_normalizer,
     to_env_action,
 )
+from wair_gym.training.exploration import choose_log_std
 from wair_gym.training.interrupt import StopSignals
+from wair_gym.training.monitoring import (
+    LOGGED_METRICS,
+    EpisodeMetricsCallback,
+    Evaluator,
+    SeededEvalCallback,
+    Snapshot,
+    format_metrics,
+    log_reference_lines,
+    reference_metrics,
+)
 from wair_gym.training.ppo import (
     CHECKPOINT_DIR,
     build_ppo,
@@ -97,6 +122,11 @@ _RESUMABLE_CHANGES = (
     "resume", "out_dir", "torch_threads", "ppo.total_timesteps", "ppo.progress_every_steps",
 )
 _EVAL_SEED_OFFSET = 1_000_003
+_EXPLORATION_SEED_OFFSET = 2_000_003
+START_FILE = "start.json"
+"""The policy PPO started from: its evaluation and the exploration noise chosen for it."""
+REFERENCES_FILE = "references.json"
+"""The reference controllers on the run's evaluation episodes."""
 
 
 @dataclass(frozen=True)
@@ -110,18 +140,45 @@ class TrainResult:
     """Step count of the checkpoint this session started from; None for a fresh run."""
     bc: BCResult | None
     """Cloning metrics (None when bc.epochs is 0); loaded from bc_summary.json on resume."""
-    bc_eval_return_mean: float | None
-    bc_eval_return_std: float | None
-    final_eval_return_mean: float | None
-    final_eval_return_std: float | None
+    bc_eval: dict[str, float] | None
+    """The cloned policy on the run's seeded evaluation episodes (success, thrust energy,
+    smallest normal force, cone saturation, return; only the return for other envs)."""
+    start_eval: dict[str, float] | None
+    """The policy PPO started from (the cloned or DAgger-refined one, or the random init) on
+    the same episodes."""
+    final_eval: dict[str, float] | None
+    """The final policy on the same episodes."""
+    final_policy_steps: int
+    """PPO step of the final policy's weights (below num_timesteps when ppo.keep_best put an
+    earlier evaluation's weights back)."""
+    references: dict[str, dict[str, float]]
+    """The reference controllers (ppo.reference_controllers) on the same episodes."""
+    exploration: dict[str, Any] | None
+    """How the exploration noise after cloning was chosen (bc.final_log_std None)."""
     dataset_episode_return_mean: float | None
     """Mean undiscounted return of the dataset's episodes (the expert as executed); None without
     a dataset."""
     checkpoints: tuple[str, ...] = field(default_factory=tuple)
     """Checkpoint files written in this session."""
+    dagger: DAggerResult | None = None
+    """DAgger's round records (None when dagger.rounds is 0)."""
+    expert_env_steps: int = 0
+    """Environment steps of the expert roll-outs (the expert dataset's transitions)."""
+    dagger_env_steps: int = 0
+    """Environment steps of the DAgger roll-outs (every one labelled by the expert)."""
+    total_env_steps: int = 0
+    """Expert, DAgger and PPO environment steps together."""
 
     def to_dict(self) -> dict[str, Any]:
         return to_jsonable(self)
+
+    @property
+    def bc_eval_return_mean(self) -> float | None:
+        return None if self.bc_eval is None else self.bc_eval["return"]
+
+    @property
+    def final_eval_return_mean(self) -> float | None:
+        return None if self.final_eval is None else self.final_eval["return"]
 
 
 def _check_run_dir(config: TrainConfig, run_dir: Path) -> TrainConfig | None:
@@ -164,7 +221,7 @@ def _load_dataset(config: TrainConfig) -> ExpertDataset | None:
         raw_env.close()
 
 
-def _load_normalizer(path: Path, venv: VecEnv | None, training: bool = False) -> VecNormalize:
+def load_normalizer(path: Path, venv: VecEnv | None, training: bool = False) -> VecNormalize:
     """Saved statistics, frozen (evaluation, fine-tuning the clone) or, with ``training``, still
     running (PPO from scratch without a dataset); rewards are never normalised."""
     if not path.is_file():
@@ -179,13 +236,6 @@ def _load_normalizer(path: Path, venv: VecEnv | None, training: bool = False) ->
     if venv is not None:
         normalizer.set_venv(venv)
     return normalizer
-
-
-def _evaluate(model: PPO, eval_venv: VecNormalize, episodes: int) -> tuple[float | None, float | None]:
-    if episodes <= 0:
-        return None, None
-    mean, std = evaluate_policy(model, eval_venv, n_eval_episodes=episodes, deterministic=True)
-    return float(mean), float(std)
 
 
 def train(config: TrainConfig, *, extra_callbacks: Sequence[BaseCallback] = ()) -> TrainResult:
@@ -238,15 +288,16 @@ def _train(
     cfg = config.ppo
     venv = make_vec_env(config.env_id, config.env_kwargs, cfg.n_envs, cfg.vec_env)
     logger = make_logger(run_dir / TB_DIR)
+    evaluator = Evaluator(config.env_id, config.env_kwargs, cfg.eval_episodes,
+                          config.seed + _EVAL_SEED_OFFSET)
     resumed_from: int | None = None
     bc_result: BCResult | None = None
-    bc_eval: tuple[float | None, float | None] = (None, None)
-    eval_venv: VecNormalize | None = None
+    bc_eval: dict[str, float] | None = None
     try:
         if ckpt is not None or from_bc:
             model_path = ckpt.model_path if ckpt else run_dir / BC_POLICY
             norm_path = ckpt.normalizer_path if ckpt else run_dir / BC_NORMALIZER
-            normalizer = _load_normalizer(norm_path, venv, training=dataset is None)
+            normalizer = load_normalizer(norm_path, venv, training=dataset is None)
             model = PPO.load(model_path, env=normalizer, device=cfg.device)
             resumed_from = int(model.num_timesteps)
             # A fresh random stream for the continuation (re-using the seed would replay the
@@ -262,11 +313,6 @@ def _train(
         else:
             normalizer = running_normalizer(venv, cfg.gamma)
             model = build_ppo(normalizer, cfg, config.seed)
-        eval_venv = frozen_normalizer(
-            make_vec_env(config.env_id, config.env_kwargs, max(cfg.eval_episodes, 1), cfg.vec_env),
-            normalizer.obs_rms, cfg.gamma,
-        )
-        eval_venv.seed(config.seed + _EVAL_SEED_OFFSET)
         model.set_logger(logger)
         if resumed_from is None and config.bc.epochs > 0:
             assert dataset is not None  # TrainConfig refuses bc.epochs > 0 without a dataset
@@ -279,74 +325,203 @@ def _train(
                 "BC done: val action MSE %.4g (mean-action baseline %.4g)",
                 bc_result.final_val_action_mse, bc_result.mean_action_val_mse,
             )
-            bc_eval = _evaluate(model, eval_venv, config.bc.eval_episodes)
-            if bc_eval[0] is not None:
-                logger.record("bc/eval_return_mean", bc_eval[0])
-                logger.record("bc/eval_return_std", bc_eval[1])
-                logger.dump(step=config.bc.epochs)
+            if config.bc.eval_episodes > 0:
+                bc_eval = evaluator(model, normalizer, config.bc.eval_episodes)
+                _record(logger, "bc/eval_", bc_eval, step=config.bc.epochs)
+                log.info("cloned policy: %s", format_metrics(bc_eval))
             save_model(model, run_dir / BC_POLICY)
             save_normalizer(normalizer, run_dir / BC_NORMALIZER)
-            atomic_write_json(
-                run_dir / BC_SUMMARY,
-                {
-                    "bc": bc_result.to_dict(),
-                    "eval_return_mean": bc_eval[0],
-                    "eval_return_std": bc_eval[1],
-                },
-            )
+            atomic_write_json(run_dir / BC_SUMMARY, {"bc": bc_result.to_dict(), "eval": bc_eval})
+        # DAgger refines the policy PPO starts from; after a PPO checkpoint it has finished.
+        dagger = (
+            run_dagger(model, normalizer, dataset, config, run_dir, logger)
+            if ckpt is None
+            else read_dagger_result(run_dir)
+        )
+        start = _start_of_ppo(config, run_dir, model, normalizer, evaluator, bc_eval, dagger,
+                              fresh=ckpt is None, logger=logger)
+        references = _references(config, run_dir, evaluator, logger)
         log_hyperparameters(logger, config, step=int(model.num_timesteps))
         ckpts_before = set((run_dir / CHECKPOINT_DIR).glob("ppo_*_steps.zip"))
-        num_timesteps = finetune(
-            model, normalizer, config, run_dir, eval_venv, extra_callbacks, signals
+        start_snapshot = (
+            Snapshot(start.steps, start.evaluation, copy.deepcopy(model.policy.state_dict()),
+                     normalizer.obs_rms.copy())
+            if cfg.keep_best and start.evaluation is not None and start.cloned else None
         )
+        evals = SeededEvalCallback(evaluator, normalizer, cfg.eval_every_steps, start=start_snapshot)
+        num_timesteps = finetune(
+            model, normalizer, config, run_dir,
+            [evals, EpisodeMetricsCallback()] if cfg.eval_episodes > 0 else [EpisodeMetricsCallback()],
+            extra_callbacks, signals,
+        )
+        final_steps, final_eval = _final_weights(model, normalizer, evals, num_timesteps)
         save_model(model, run_dir / FINAL_POLICY)
         save_normalizer(normalizer, run_dir / FINAL_NORMALIZER)
-        # Running statistics moved on since the evaluation env was made (EvalCallback syncs them
-        # before each of its evaluations; this one is outside it).
-        eval_venv.obs_rms = normalizer.obs_rms.copy()
-        final_eval = _evaluate(model, eval_venv, cfg.eval_episodes)
-        if final_eval[0] is not None:
-            logger.record("eval/final_return_mean", final_eval[0])
-            logger.record("eval/final_return_std", final_eval[1])
-            logger.dump(step=num_timesteps)
+        if final_eval is None and cfg.eval_episodes > 0:
+            final_eval = evaluator(model, normalizer)
+        if final_eval is not None:
+            _record(logger, "eval/final_", final_eval, step=num_timesteps)
+            log.info("final policy (the weights of step %d): %s", final_steps,
+                     format_metrics(final_eval))
         new_ckpts = sorted(set((run_dir / CHECKPOINT_DIR).glob("ppo_*_steps.zip")) - ckpts_before)
+        expert_steps = 0 if dataset is None else len(dataset)
+        dagger_steps = dagger.env_steps if dagger else 0
         result = TrainResult(
             run_dir=str(run_dir),
             num_timesteps=num_timesteps,
             resumed_from_timesteps=resumed_from,
             bc=bc_result,
-            bc_eval_return_mean=bc_eval[0],
-            bc_eval_return_std=bc_eval[1],
-            final_eval_return_mean=final_eval[0],
-            final_eval_return_std=final_eval[1],
+            bc_eval=bc_eval,
+            start_eval=start.evaluation,
+            final_eval=final_eval,
+            final_policy_steps=final_steps,
+            references=references,
+            exploration=start.exploration,
             dataset_episode_return_mean=(
                 None if dataset is None else float(_episode_returns(dataset).mean())
             ),
             checkpoints=tuple(p.name for p in new_ckpts),
+            dagger=dagger,
+            expert_env_steps=expert_steps,
+            dagger_env_steps=dagger_steps,
+            total_env_steps=expert_steps + dagger_steps + num_timesteps,
         )
         atomic_write_json(run_dir / SUMMARY, result.to_dict())
         return result
     finally:
         logger.close()
         venv.close()
-        if eval_venv is not None:
-            eval_venv.close()
 
 
-def _read_bc_summary(run_dir: Path) -> tuple[BCResult | None, tuple[float | None, float | None]]:
+def _record(logger: Logger, prefix: str, metrics: dict[str, float], step: int) -> None:
+    """Write an evaluation's metrics as ``<prefix><metric>`` at ``step``."""
+    for key in (*LOGGED_METRICS, "return_std"):
+        if key in metrics:
+            logger.record(f"{prefix}{key}", metrics[key])
+    logger.dump(step=step)
+
+
+def _final_weights(
+    model: PPO, normalizer: VecNormalize, evals: SeededEvalCallback, num_timesteps: int
+) -> tuple[int, dict[str, float] | None]:
+    """(step of the weights kept, their evaluation). With ``keep_best`` (a start snapshot) the
+    best evaluated weights no worse than the starting policy (the start itself when PPO never
+    matched it) are put back; otherwise the last weights are kept."""
+    last = evals.history[-1] if evals.history else None
+    best = evals.best
+    if best is None:  # no selection
+        return num_timesteps, last[1] if last is not None and last[0] == num_timesteps else None
+    if last is not None and best.step == last[0]:
+        return best.step, best.metrics
+    model.policy.load_state_dict(best.policy_state)
+    normalizer.obs_rms = best.obs_rms.copy()
+    if best is evals.start:
+        log.warning("no PPO evaluation was as good as the cloned policy PPO started from "
+                    "(monitoring.no_worse): the final policy is that one")
+    else:
+        log.info("final policy: the weights of step %d, the best evaluation no worse than the "
+                 "starting policy", best.step)
+    return best.step, best.metrics
+
+
+@dataclass(frozen=True)
+class _Start:
+    """The policy PPO starts from: its evaluation, its step and the exploration noise chosen."""
+
+    evaluation: dict[str, float] | None
+    steps: int
+    exploration: dict[str, Any] | None
+    cloned: bool
+    """Whether it was cloned (or DAgger-refined) rather than PPO's random init."""
+
+
+def _start_of_ppo(
+    config: TrainConfig,
+    run_dir: Path,
+    model: PPO,
+    normalizer: VecNormalize,
+    evaluator: Evaluator,
+    bc_eval: dict[str, float] | None,
+    dagger: DAggerResult | None,
+    *,
+    fresh: bool,
+    logger: Logger,
+) -> _Start:
+    """Evaluate the policy PPO starts from and, for a cloned one, choose its exploration noise
+    (:mod:`wair_gym.training.exploration`); a resumed run reads both back (``start.json``)."""
+    path = run_dir / START_FILE
+    if not fresh:
+        if path.is_file():
+            data = json.loads(path.read_text())
+            return _Start(data["evaluation"], int(data["steps"]), data["exploration"],
+                          bool(data["cloned"]))
+        return _Start(None, 0, None, False)
+    cloned = config.bc.epochs > 0 or dagger is not None
+    evaluation = (
+        (bc_eval if dagger is None and bc_eval is not None else evaluator(model, normalizer))
+        if config.ppo.eval_episodes > 0 else None
+    )
+    exploration: dict[str, Any] | None = None
+    if cloned and config.bc.final_log_std is None and evaluator.native and evaluation is not None:
+        choice = choose_log_std(
+            model, normalizer, config.env_id, config.env_kwargs,
+            deterministic_success=evaluation["success_rate"],
+            episodes=config.bc.exploration_episodes, seed=config.seed + _EXPLORATION_SEED_OFFSET,
+            margin=config.bc.exploration_margin,
+        )
+        exploration = dataclasses.asdict(choice)
+        logger.record("exploration/log_std", choice.log_std)
+        logger.record("exploration/stochastic_success", choice.stochastic_success[choice.log_std])
+        logger.dump(step=int(model.num_timesteps))
+        log.info("exploration noise: log_std %.1f (stochastic success %.0f%%, deterministic %.0f%%)",
+                 choice.log_std, 100 * choice.stochastic_success[choice.log_std],
+                 100 * evaluation["success_rate"])
+    start = _Start(evaluation, int(model.num_timesteps), exploration, cloned)
+    atomic_write_json(path, dataclasses.asdict(start))
+    return start
+
+
+def _references(
+    config: TrainConfig, run_dir: Path, evaluator: Evaluator, logger: Logger
+) -> dict[str, dict[str, float]]:
+    """The reference controllers on the evaluation's episodes (cached in ``references.json``),
+    drawn as lines across the run's TensorBoard plots."""
+    names = config.ppo.reference_controllers
+    if not (evaluator.native and names and config.ppo.eval_episodes > 0):
+        return {}
+    path = run_dir / REFERENCES_FILE
+    if path.is_file():
+        refs = json.loads(path.read_text())
+    else:
+        log.info("reference controllers %s on the %d evaluation episodes", ", ".join(names),
+                 evaluator.episodes)
+        try:
+            refs = reference_metrics(config.env_id, config.env_kwargs, evaluator.episodes,
+                                     evaluator.seed, names)
+        except ValueError as exc:  # a controller that cannot drive this env
+            log.warning("no reference lines: %s", exc)
+            return {}
+        atomic_write_json(path, refs)
+    for name, m in refs.items():
+        log.info("reference %s: %s", name, format_metrics(m))
+    log_reference_lines(logger, refs, (0, config.ppo.total_timesteps))
+    return refs
+
+
+def _read_bc_summary(run_dir: Path) -> tuple[BCResult | None, dict[str, float] | None]:
     path = run_dir / BC_SUMMARY
     if not path.is_file():
-        return None, (None, None)
+        return None, None
     data = json.loads(path.read_text())
     bc = data.get("bc")
     result = None
     if bc is not None:
         history = tuple(BCEpoch(**h) for h in bc.pop("history", []))
         result = BCResult(**bc, history=history)
-    return result, (data.get("eval_return_mean"), data.get("eval_return_std"))
+    return result, data.get("eval")
 
 
-POLICY_KINDS: tuple[str, ...] = ("final", "bc", "latest")
+POLICY_KINDS: tuple[str, ...] = ("final", "bc", "dagger", "latest")
 
 
 def load_policy(
@@ -355,7 +530,8 @@ def load_policy(
     """Load a run's policy and its observation normalisation for evaluation.
 
     :param run_dir: a run folder written by :func:`train`.
-    :param which: 'final' (after PPO), 'bc' (after cloning) or 'latest' (last checkpoint).
+    :param which: 'final' (after PPO), 'bc' (after cloning), 'dagger' (after DAgger) or
+        'latest' (last checkpoint).
     :param venv: optional vector env to attach to the returned VecNormalize (not needed by
         :func:`policy_action`).
     :return: ``(model, vecnormalize)`` with ``training=False, norm_reward=False``.
@@ -371,17 +547,19 @@ def load_policy(
         model_path, norm_path = ckpt.model_path, ckpt.normalizer_path
     elif which == "bc":
         model_path, norm_path = run / BC_POLICY, run / BC_NORMALIZER
+    elif which == "dagger":
+        model_path, norm_path = run / DAGGER_POLICY, run / DAGGER_NORMALIZER
     else:
         model_path, norm_path = run / FINAL_POLICY, run / FINAL_NORMALIZER
     if not model_path.is_file():
         raise FileNotFoundError(f"policy {str(model_path)!r} does not exist")
-    normalizer = _load_normalizer(norm_path, venv)
+    normalizer = load_normalizer(norm_path, venv)
     model = PPO.load(model_path, device="cpu")
     return model, normalizer
 
 
 def policy_action(
-    model: PPO,
+    model: PPO | BasePolicy,
     normalizer: VecNormalize,
     obs: np.ndarray,
     action_space: gym.spaces.Box | None = None,

@@ -33,14 +33,14 @@ from typing import Any
 
 import torch as th
 from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from wair_gym.atomic import atomic_write, atomic_write_json
-from wair_gym.training.config import PPOConfig, TrainConfig, save_config
+from wair_gym.training.config import SECTIONS, PPOConfig, TrainConfig, save_config
 from wair_gym.training.interrupt import Interrupted, StopOnRequest, StopSignals
 
 log = logging.getLogger("wair_gym.training")
@@ -94,7 +94,7 @@ def hyperparameter_table(config: TrainConfig) -> str:
 
     def walk(d: Mapping[str, Any], prefix: str) -> None:
         for k, v in d.items():
-            if isinstance(v, Mapping) and k in ("bc", "ppo"):
+            if isinstance(v, Mapping) and k in SECTIONS:
                 walk(v, f"{k}.")
             else:
                 rows.append((prefix + k, v))
@@ -375,15 +375,15 @@ def finetune(
     normalizer: VecNormalize,
     config: TrainConfig,
     run_dir: str | Path,
-    eval_venv: VecNormalize | None = None,
+    monitors: Sequence[BaseCallback] = (),
     extra_callbacks: Sequence[BaseCallback] = (),
     signals: StopSignals | None = None,
 ) -> int:
     """Run PPO until ``model.num_timesteps`` reaches ``config.ppo.total_timesteps``.
 
     Continues the step count of a loaded model (``reset_num_timesteps=False``), checkpoints with
-    :class:`CheckpointCallback`, evaluates on ``eval_venv`` every ``eval_every_steps`` and logs
-    progress. PPO collects whole rollouts, so it stops at the first rollout boundary at or past
+    :class:`CheckpointCallback`, runs the ``monitors`` (evaluations and episode metrics,
+    :mod:`wair_gym.training.monitoring`) and logs progress. PPO collects whole rollouts, so it stops at the first rollout boundary at or past
     the total; a run resumed from a checkpoint (always at a boundary) stops where an uninterrupted
     one would. With ``signals`` a stop signal ends training at the next step and raises
     :class:`~wair_gym.training.interrupt.Interrupted` after the checkpoint; on any
@@ -401,17 +401,7 @@ def finetune(
         callbacks.append(StopOnRequest(signals))
     if cfg.progress_every_steps > 0:
         callbacks.append(ProgressCallback(cfg.total_timesteps, cfg.progress_every_steps))
-    if eval_venv is not None and cfg.eval_every_steps > 0 and cfg.eval_episodes > 0:
-        callbacks.append(
-            EvalCallback(
-                eval_venv,
-                n_eval_episodes=cfg.eval_episodes,
-                eval_freq=max(cfg.eval_every_steps // cfg.n_envs, 1),
-                deterministic=True,
-                verbose=0,
-                warn=False,
-            )
-        )
+    callbacks.extend(monitors)
     callbacks.extend(extra_callbacks)
     try:
         with signals.deferred() if signals is not None else nullcontext():

@@ -1,0 +1,247 @@
+"""Sample efficiency on the robust task: BC+PPO, BC+DAgger+PPO and PPO from scratch, over seeds.
+
+    python benchmarks/bench_training.py --out DIR [--seeds 5] [--ppo-timesteps 300000]
+        [--checkpoint-every 20480] [--suite-episodes 50] [--expert-episodes 30]
+        [--dagger-rounds 2] [--methods bc_ppo bc_dagger_ppo scratch]
+
+Every method trains ``WairHusky-v1`` on the robust task (``domain_randomization="robust"``:
+unknown friction 0.25-0.45, slopes 0-35 deg, mass and thrust gain +-15 %, EDF lag, pushes and
+sensor noise) with ``wair-train``, one run per training seed. Every checkpoint of every run, and
+the collocation and MPC baselines, meet the same robust suite: ``--suite-episodes`` seeded
+episodes (``wair-eval --task robust``'s seeds 0, 1, ...). A run's environment steps at a
+checkpoint count the expert rollouts of its dataset and its DAgger rollouts with its PPO steps.
+
+Prints, per method, the steps each seed needed to reach 90 % of the MPC's suite success (or that
+it never did), their mean and spread, and the expert-guided methods' steps as a fraction of
+scratch's; draws the success curves with the baselines as reference lines
+(``DIR/learning_curves.png``) and writes everything to ``DIR/bench_training.json``. Runs and
+evaluations already in ``DIR`` are reused (a rerun with other settings refuses to mix them in).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wair_gym.atomic import atomic_write_json
+from wair_gym.config_hash import config_hash
+
+ENV_ID = "WairHusky-v1"
+TASK = {"domain_randomization": "robust"}
+METHODS: tuple[str, ...] = ("bc_ppo", "bc_dagger_ppo", "scratch")
+SUITE_SEED = 0
+"""The suite's episodes are seeds 0, 1, ... (those of ``wair-eval --task robust --seed 0``)."""
+TARGET_FRACTION = 0.9
+
+
+def baselines(args: argparse.Namespace, out: Path) -> dict[str, dict[str, float]]:
+    path = out / "baselines.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    from wair_gym.training.monitoring import reference_metrics
+
+    print(f"baselines: collocation and MPC on {args.suite_episodes} robust episodes", flush=True)
+    refs = reference_metrics(ENV_ID, TASK, args.suite_episodes, SUITE_SEED)
+    atomic_write_json(path, refs)
+    return refs
+
+
+def experts(args: argparse.Namespace, out: Path) -> Path:
+    path = out / "experts.npz"
+    if not path.is_file():
+        from wair_gym.experts.generate import main as experts_main
+
+        rc = experts_main(["--env", ENV_ID, "--task", "robust", "--episodes",
+                           str(args.expert_episodes), "--mu-range", "0.35", "0.35",
+                           "--out", str(path), "--quiet"])
+        if rc != 0:
+            raise SystemExit("wair-experts failed")
+    return path
+
+
+def train(method: str, seed: int, args: argparse.Namespace, out: Path, experts_path: Path) -> Path:
+    from wair_gym.training.cli import main as train_main
+
+    run = out / "runs" / f"{method}_seed{seed}"
+    if (run / "train_summary.json").is_file():
+        return run
+    argv = [
+        "--env", ENV_ID, "--env-kwargs", json.dumps(TASK), "--out", str(run), "--seed", str(seed),
+        "--ppo-timesteps", str(args.ppo_timesteps),
+        "--ppo-checkpoint-every-steps", str(args.checkpoint_every),
+        "--ppo-eval-every-steps", "0", "--ppo-reference-controllers", "--no-ppo-keep-best",
+        "--quiet",
+    ]
+    if method == "scratch":
+        argv += ["--bc-epochs", "0", "--experts", "none"]
+    else:
+        argv += ["--experts", str(experts_path)]
+    if method == "bc_dagger_ppo":
+        argv += ["--dagger-rounds", str(args.dagger_rounds)]
+    if run.exists():
+        argv.append("--resume")
+    print(f"training {method}, seed {seed}", flush=True)
+    if train_main(argv) != 0:
+        raise SystemExit(f"wair-train failed for {method} seed {seed}")
+    return run
+
+
+def curve(run: Path, args: argparse.Namespace) -> list[dict[str, Any]]:
+    """Suite metrics of the run's starting policy and of every checkpoint, by total env steps."""
+    cache = run / "suite_curve.json"
+    points: dict[str, Any] = json.loads(cache.read_text()) if cache.is_file() else {}
+    summary = json.loads((run / "train_summary.json").read_text())
+    offline = summary["expert_env_steps"] + summary["dagger_env_steps"]
+    ckpts = sorted((run / "checkpoints").glob("ppo_*_steps.zip"))
+    start = run / ("dagger_policy.zip" if summary["dagger"] else "bc_policy.zip")
+    candidates = ([(0, start)] if start.is_file() else []) + [
+        (int(p.stem.split("_")[1]), p) for p in ckpts
+    ]
+    for steps, path in candidates:
+        if str(steps) not in points:
+            if path.name in ("bc_policy.zip", "dagger_policy.zip"):
+                norm = run / f"{path.stem.removesuffix('_policy')}_vecnormalize.pkl"
+            else:
+                norm = path.with_name(path.stem + "_vecnormalize.pkl")
+            points[str(steps)] = _metrics_of(path, norm, args)
+            atomic_write_json(cache, points)
+    return [
+        {"ppo_steps": int(k), "env_steps": offline + int(k), **v}
+        for k, v in sorted(points.items(), key=lambda kv: int(kv[0]))
+    ]
+
+
+def _metrics_of(model_path: Path, norm_path: Path, args: argparse.Namespace) -> dict[str, float]:
+    from stable_baselines3 import PPO
+
+    from wair_gym.evaluation.policy_eval import run_policy_episodes
+    from wair_gym.training.monitoring import mean_metrics, policy_function
+    from wair_gym.training.pipeline import load_normalizer
+
+    model = PPO.load(model_path, device="cpu")
+    normalizer = load_normalizer(norm_path, None)
+    rows = run_policy_episodes(policy_function(model, normalizer), ENV_ID, TASK,
+                               args.suite_episodes, SUITE_SEED)
+    return mean_metrics(rows)
+
+
+def steps_to_target(points: list[dict[str, Any]], target: float) -> int | None:
+    """Total env steps of the first evaluation at or above ``target`` success (None: never)."""
+    for p in points:
+        if p["success_rate"] >= target:
+            return int(p["env_steps"])
+    return None
+
+
+def plot(curves: dict[str, dict[int, list[dict[str, Any]]]], refs: dict[str, dict[str, float]],
+         target: float, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    colours = {"bc_ppo": "C0", "bc_dagger_ppo": "C1", "scratch": "C2"}
+    for method, runs in curves.items():
+        for i, points in enumerate(runs.values()):
+            x = [p["env_steps"] for p in points]
+            axes[0].plot(x, [p["success_rate"] for p in points], color=colours[method], alpha=0.7,
+                         label=method if i == 0 else None)
+            axes[1].plot(x, [p["thrust_energy"] for p in points], color=colours[method],
+                         alpha=0.7, label=method if i == 0 else None)
+    for (name, m), style in zip(refs.items(), ("--", ":"), strict=False):
+        axes[0].axhline(m["success_rate"], color="k", linestyle=style, label=name)
+        axes[1].axhline(m["thrust_energy"], color="k", linestyle=style, label=name)
+    axes[0].axhline(target, color="r", linewidth=0.8, label=f"{TARGET_FRACTION:.0%} of MPC")
+    axes[0].set(xlabel="environment steps (expert + DAgger + PPO)", ylabel="robust-suite success")
+    axes[1].set(xlabel="environment steps (expert + DAgger + PPO)", ylabel="thrust energy [N^2 s]")
+    for ax in axes:
+        ax.set_xscale("symlog", linthresh=1e4)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    ap.add_argument("--ppo-timesteps", type=int, default=300_000)
+    ap.add_argument("--checkpoint-every", type=int, default=20_480)
+    ap.add_argument("--suite-episodes", type=int, default=50)
+    ap.add_argument("--expert-episodes", type=int, default=30)
+    ap.add_argument("--dagger-rounds", type=int, default=2)
+    args = ap.parse_args(argv)
+    for name in ("seeds", "ppo_timesteps", "checkpoint_every", "suite_episodes", "expert_episodes",
+                 "dagger_rounds"):
+        if getattr(args, name) < 1:
+            print(f"bench_training: error: --{name.replace('_', '-')} must be a positive integer, "
+                  f"got {getattr(args, name)}", file=sys.stderr)
+            return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    settings = {k: v for k, v in vars(args).items() if k not in ("out", "seeds", "methods")}
+    stamp = out / "settings.json"
+    if stamp.is_file() and json.loads(stamp.read_text())["hash"] != config_hash(settings):
+        print(f"bench_training: error: {out} holds runs made with other settings "
+              f"({json.loads(stamp.read_text())['settings']}); choose another --out", file=sys.stderr)
+        return 2
+    atomic_write_json(stamp, {"settings": settings, "hash": config_hash(settings)})
+
+    refs = baselines(args, out)
+    target = TARGET_FRACTION * refs["mpc"]["success_rate"]
+    experts_path = experts(args, out)
+    curves: dict[str, dict[int, list[dict[str, Any]]]] = {}
+    for method in args.methods:
+        curves[method] = {}
+        for seed in range(args.seeds):
+            run = train(method, seed, args, out, experts_path)
+            curves[method][seed] = curve(run, args)
+
+    report: dict[str, Any] = {"baselines": refs, "target_success": target, "methods": {}}
+    print(f"\nrobust suite ({args.suite_episodes} episodes): " + ", ".join(
+        f"{n} {100 * m['success_rate']:.0f}% at {m['thrust_energy']:.0f} N^2 s" for n, m in refs.items()))
+    print(f"target: {100 * target:.0f}% success ({TARGET_FRACTION:.0%} of the MPC's)")
+    print(f"{'method':16s}{'steps to target per seed':>44s}{'mean':>12s}{'std':>10s}"
+          f"{'final success':>15s}{'final energy':>14s}")
+    for method, runs in curves.items():
+        steps = [steps_to_target(points, target) for points in runs.values()]
+        reached = [s for s in steps if s is not None]
+        finals = [points[-1] for points in runs.values()]
+        entry = {
+            "steps_to_target": steps,
+            "mean": float(np.mean(reached)) if len(reached) == len(steps) else None,
+            "std": float(np.std(reached)) if len(reached) == len(steps) else None,
+            "final_success_mean": float(np.mean([f["success_rate"] for f in finals])),
+            "final_thrust_energy_mean": float(np.mean([f["thrust_energy"] for f in finals])),
+            "curves": runs,
+        }
+        report["methods"][method] = entry
+        shown = ", ".join("never" if s is None else f"{s:,}" for s in steps)
+        mean = "-" if entry["mean"] is None else f"{entry['mean']:,.0f}"
+        std = "-" if entry["std"] is None else f"{entry['std']:,.0f}"
+        print(f"{method:16s}{shown:>44s}{mean:>12s}{std:>10s}"
+              f"{100 * entry['final_success_mean']:>14.0f}%{entry['final_thrust_energy_mean']:>14.0f}")
+    scratch = report["methods"].get("scratch", {}).get("mean")
+    for method in ("bc_ppo", "bc_dagger_ppo"):
+        mean = report["methods"].get(method, {}).get("mean")
+        if mean is not None and scratch:
+            print(f"{method}: {mean / scratch:.2f} of scratch's steps (target at most 0.20)")
+        elif method in report["methods"]:
+            print(f"{method}: ratio to scratch undefined (a method did not reach the target "
+                  "in every seed)")
+    plot(curves, refs, target, out / "learning_curves.png")
+    atomic_write_json(out / "bench_training.json", report)
+    print(f"wrote {out / 'bench_training.json'} and learning_curves.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
