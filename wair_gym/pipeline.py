@@ -70,13 +70,13 @@ class PipelineConfig:
     """Evaluation incline, degrees (the paper's headline)."""
     mu: float = 0.35
     """Evaluation friction coefficient."""
-    expert_episodes: int = 6
+    expert_episodes: int = 16
     """Expert episodes in the dataset."""
-    bc_epochs: int = 30
+    bc_epochs: int = 50
     """Behaviour-cloning epochs."""
-    ppo_timesteps: int = 4096
+    ppo_timesteps: int = 20480
     """PPO fine-tuning environment steps."""
-    eval_episodes: int = 3
+    eval_episodes: int = 5
     """Evaluation episodes per controller."""
     seed: int = 0
     """Seed of every stage."""

@@ -358,8 +358,10 @@ class ProgressCallback(BaseCallback):
             self._next = n + self.every_steps
             rate = (n - self._n0) / max(time.monotonic() - self._t0, 1e-9)
             buf = self.model.ep_info_buffer
+            successes = self.model.ep_success_buffer
             episodes = (
                 f"mean return of the last {len(buf)} episodes {safe_mean([e['r'] for e in buf]):.2f}"
+                + (f", success {100 * safe_mean(list(successes)):.0f}%" if successes else "")
                 if buf
                 else "no episode finished yet"
             )
