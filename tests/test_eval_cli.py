@@ -62,3 +62,10 @@ def test_ground_mu_is_hidden_from_the_planners(tmp_path: Path) -> None:
     kw = cfg.env_kwargs_resolved()
     assert kw["mu"] == 0.35  # what the controllers plan with
     assert kw["domain_randomization"]["friction_mu"] == (0.3, 0.3)  # what the ground has
+
+
+def test_policy_kind_is_checked() -> None:
+    from wair_gym.evaluation.cli import EvalConfig
+
+    with pytest.raises(ValueError, match="--policy-kind must be one of final, bc, dagger, latest"):
+        EvalConfig(policy_kind="best")

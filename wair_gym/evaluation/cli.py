@@ -23,8 +23,10 @@ from wair_gym.envs.randomization import TASKS, DomainRandomization
 from wair_gym.envs.registration import ENV_IDS
 from wair_gym.evaluation.metrics import METRIC_NAMES
 from wair_gym.evaluation.runner import ControllerResult, run_episodes
+from wair_gym.training.config import POLICY_KINDS
 
 CONTROLLERS: tuple[str, ...] = ("none", "collocation", "mpc", "policy")
+
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,9 @@ class EvalConfig:
     """First seed."""
     policy_dir: str | None = None
     """Training run folder for the ``policy`` controller."""
+    policy_kind: str = "final"
+    """Which of the run's policies: final (after PPO), bc (cloned), dagger or latest (the last
+    checkpoint)."""
     out: str = "results/eval"
     """Output folder."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
@@ -81,6 +86,10 @@ class EvalConfig:
             raise ValueError(f"--episodes must be a positive integer, got {self.episodes!r}")
         if "policy" in self.controllers and not self.policy_dir:
             raise ValueError("--controller policy needs --policy RUN_DIR")
+        if self.policy_kind not in POLICY_KINDS:
+            raise ValueError(
+                f"--policy-kind must be one of {', '.join(POLICY_KINDS)}; got {self.policy_kind!r}"
+            )
         if self.policy_dir and not Path(self.policy_dir).is_dir():
             raise ValueError(f"--policy {self.policy_dir!r} is not a folder")
 
@@ -118,7 +127,7 @@ def make_controller(name: str, cfg: EvalConfig) -> Controller:
         from wair_gym.controllers.policy import PolicyController
 
         assert cfg.policy_dir is not None
-        return PolicyController(cfg.policy_dir)
+        return PolicyController(cfg.policy_dir, which=cfg.policy_kind)
     raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
 
 
@@ -170,6 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--episodes", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--policy", default=None, help="training run folder (for --controller policy)")
+    ap.add_argument("--policy-kind", default=EvalConfig.policy_kind,
+                    help="final, bc, dagger or latest: which of the run's policies")
     ap.add_argument("--out", default="results/eval")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
     return ap
@@ -182,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
             controllers=tuple(args.controller), env_id=args.env, task=args.task,
             slope_deg=args.slope_deg,
             mu=args.mu, ground_mu=args.ground_mu, body_mass_scale=args.mass_scale, push_force_N=args.push_N,
-            episodes=args.episodes, seed=args.seed, policy_dir=args.policy, out=args.out,
+            episodes=args.episodes, seed=args.seed, policy_dir=args.policy,
+            policy_kind=args.policy_kind, out=args.out,
         )
     except ValueError as exc:
         print(f"wair-eval: error: {exc}", file=sys.stderr)

@@ -34,6 +34,8 @@ LOSSES: tuple[str, ...] = ("nll", "mse")
 VEC_ENV_KINDS: tuple[str, ...] = ("batched", "dummy", "subproc")
 ACTIVATIONS: tuple[str, ...] = ("tanh", "relu")
 DEVICES: tuple[str, ...] = ("cpu", "cuda", "auto")
+POLICY_KINDS: tuple[str, ...] = ("final", "bc", "dagger", "latest")
+"""The policies a run folder holds: after PPO, after cloning, after DAgger, the last checkpoint."""
 DAGGER_EXPERTS: tuple[str, ...] = ("mpc", "collocation")
 
 _MAX_SEED = 2**31 - 1

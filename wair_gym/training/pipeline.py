@@ -65,7 +65,13 @@ from wair_gym.atomic import atomic_write_json
 from wair_gym.config_hash import to_jsonable
 from wair_gym.experts.dataset import ExpertDataset
 from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone
-from wair_gym.training.config import TrainConfig, config_differences, load_config, save_config
+from wair_gym.training.config import (
+    POLICY_KINDS,
+    TrainConfig,
+    config_differences,
+    load_config,
+    save_config,
+)
 from wair_gym.training.dagger import (
     DAGGER_NORMALIZER,
     DAGGER_POLICY,
@@ -521,7 +527,6 @@ def _read_bc_summary(run_dir: Path) -> tuple[BCResult | None, dict[str, float] |
     return result, data.get("eval")
 
 
-POLICY_KINDS: tuple[str, ...] = ("final", "bc", "dagger", "latest")
 
 
 def load_policy(
