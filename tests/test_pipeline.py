@@ -229,7 +229,7 @@ def test_a_change_redoes_every_stage_after_it(tmp_path: Path) -> None:
                          inputs={"experts": "e1"}, result_id="t1")
     said = decide(new["train"], record, {"experts": "e1"}, force=False)
     assert (said.run, said.resume) == (True, False)
-    assert said.message == "settings changed (bc_epochs: 30 -> 40), redoing"
+    assert said.message == f"settings changed (bc_epochs: {PipelineConfig().bc_epochs} -> 40), redoing"
     # Same settings, but the experts were redone since (another result id): redo, never resume.
     for status in ("done", "interrupted"):
         rec = dataclasses.replace(record, hash=new["train"].hash, settings=new["train"].settings,
