@@ -69,3 +69,18 @@ def test_policy_kind_is_checked() -> None:
 
     with pytest.raises(ValueError, match="--policy-kind must be one of final, bc, dagger, latest"):
         EvalConfig(policy_kind="best")
+
+
+def test_task_robust_randomises_every_controllers_episodes_alike() -> None:
+    from wair_gym.envs.randomization import ROBUST
+    from wair_gym.evaluation.cli import EvalConfig
+
+    kw = EvalConfig(task="robust").env_kwargs_resolved()
+    assert kw["domain_randomization"] == ROBUST.as_dict()
+    # A named disturbance replaces the task's range for it alone.
+    kw = EvalConfig(task="robust", ground_mu=0.3).env_kwargs_resolved()
+    assert kw["domain_randomization"]["friction_mu"] == (0.3, 0.3)
+    assert kw["domain_randomization"]["slope_deg"] == ROBUST.slope_deg
+    assert "domain_randomization" not in EvalConfig().env_kwargs_resolved()
+    with pytest.raises(ValueError, match="--task must be one of nominal, robust; got 'windy'"):
+        EvalConfig(task="windy")
