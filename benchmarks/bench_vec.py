@@ -95,6 +95,7 @@ def ppo_rate(total_steps: int, previous_defaults: bool) -> float:
 
     from wair_gym.training.config import PPOConfig, TrainConfig
     from wair_gym.training.envs import frozen_normalizer, make_vec_env, observation_stats
+    from wair_gym.training.monitoring import EpisodeMetricsCallback, Evaluator, SeededEvalCallback
     from wair_gym.training.ppo import build_ppo, finetune
 
     th.set_num_threads(TrainConfig().torch_threads)
@@ -104,7 +105,7 @@ def ppo_rate(total_steps: int, previous_defaults: bool) -> float:
             ppo, n_envs=1, n_steps=1024, batch_size=64, n_epochs=10, vec_env="dummy"
         )
     # Observation statistics from a short rollout stand in for the expert dataset's.
-    env = gym.make("WairHusky-v0")
+    env = gym.make("WairHusky-v1")
     obs = [env.reset(seed=0)[0]]
     for _ in range(200):
         obs.append(env.step(env.action_space.sample())[0])
@@ -114,15 +115,17 @@ def ppo_rate(total_steps: int, previous_defaults: bool) -> float:
     with tempfile.TemporaryDirectory() as run_dir:
         config = TrainConfig(out_dir=run_dir, ppo=ppo)
         venv = frozen_normalizer(make_vec_env(config.env_id, {}, ppo.n_envs, ppo.vec_env), stats, ppo.gamma)
-        eval_venv = frozen_normalizer(
-            make_vec_env(config.env_id, {}, max(ppo.eval_episodes, 1), ppo.vec_env), stats, ppo.gamma
-        )
         model = build_ppo(venv, ppo, seed=0)
+        # What wair-train runs during PPO: the seeded evaluations and the episode metrics (the
+        # reference controllers are evaluated once before PPO and are not part of its loop).
+        evaluator = Evaluator(config.env_id, {}, ppo.eval_episodes, 1_000_003)
+        monitors = [SeededEvalCallback(evaluator, venv, ppo.eval_every_steps),
+                    EpisodeMetricsCallback()]
         t0 = time.perf_counter()
-        finetune(model, venv, config, run_dir, eval_venv)
+        finetune(model, venv, config, run_dir, monitors)
         elapsed = time.perf_counter() - t0
         venv.close()
-        eval_venv.close()
+        evaluator.close()
     return total_steps / elapsed
 
 

@@ -69,3 +69,25 @@ def test_batch_metrics_from_first_principles() -> None:
     assert s1["success_rate"] == 1.0 and s0["success_rate"] == 0.0
     assert s0["return"] == 4.0 and s1["reward/progress"] == 1.0
     assert s1["min_normal_force_N"] == 0.0  # no stance foot seen: reported as 0
+
+
+def test_a_reused_vector_env_gives_the_same_episodes_again() -> None:
+    from wair_gym.evaluation.policy_eval import episodes_env
+
+    kwargs = {"slope_deg": 20.0, "mu": 0.4, "domain_randomization": "robust"}
+    rng = np.random.default_rng(0)
+    bias = rng.uniform(-0.1, 0.2, 3).astype(np.float32)
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return np.tile(bias, (len(obs), 1)) + 0.01 * obs[:, :3]
+
+    fresh = run_policy_episodes(policy, "WairHusky-v1", kwargs, 3, seed=7)
+    venv = episodes_env("WairHusky-v1", kwargs, 3)
+    try:
+        run_policy_episodes(policy, "WairHusky-v1", kwargs, 3, seed=99, venv=venv)  # other episodes first
+        again = run_policy_episodes(policy, "WairHusky-v1", kwargs, 3, seed=7, venv=venv)
+        with pytest.raises(ValueError, match="venv has 3 robots, 2 episodes"):
+            run_policy_episodes(policy, "WairHusky-v1", kwargs, 2, seed=7, venv=venv)
+    finally:
+        venv.close()
+    assert again == fresh

@@ -21,23 +21,35 @@ Policy = Callable[[np.ndarray], np.ndarray]
 """(n, obs) raw observations -> (n, act) normalised actions."""
 
 
+def episodes_env(env_id: str, env_kwargs: dict[str, Any] | None, episodes: int) -> gym.vector.VectorEnv:
+    """The vector env :func:`run_policy_episodes` runs ``episodes`` episodes in (one robot each);
+    building it costs a model per robot, so callers that evaluate often keep one."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    import wair_gym  # noqa: F401  (registers the ids)
+
+    return gym.make_vec(
+        env_id, num_envs=episodes, vectorization_mode="vector_entry_point",
+        autoreset_mode="SameStep", **dict(env_kwargs or {}),
+    )
+
+
 def run_policy_episodes(
     policy: Policy,
     env_id: str,
     env_kwargs: dict[str, Any] | None,
     episodes: int,
     seed: int,
+    venv: gym.vector.VectorEnv | None = None,
 ) -> list[dict[str, float]]:
     """One episode per robot, robot ``i`` seeded ``seed + i``; per-episode metrics (those of
-    :data:`~wair_gym.evaluation.metrics.METRIC_NAMES`, ``return`` and ``reward/<term>``)."""
-    if episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-    import wair_gym  # noqa: F401  (registers the ids)
-
-    venv = gym.make_vec(
-        env_id, num_envs=episodes, vectorization_mode="vector_entry_point",
-        autoreset_mode="SameStep", **dict(env_kwargs or {}),
-    )
+    :data:`~wair_gym.evaluation.metrics.METRIC_NAMES`, ``return`` and ``reward/<term>``).
+    ``venv``: an :func:`episodes_env` of the same id, kwargs and count to reuse (left open)."""
+    own = venv is None
+    if venv is None:
+        venv = episodes_env(env_id, env_kwargs, episodes)
+    elif venv.num_envs != episodes:
+        raise ValueError(f"venv has {venv.num_envs} robots, {episodes} episodes were asked for")
     try:
         obs, infos = venv.reset(seed=[seed + i for i in range(episodes)])
         dt_s = float(venv.get_attr("dt")[0])
@@ -56,7 +68,8 @@ def run_policy_episodes(
                     rows[i] = metrics.summary(int(i))
             running &= ~ended
     finally:
-        venv.close()
+        if own:
+            venv.close()
     return [r for r in rows if r is not None]
 
 

@@ -26,7 +26,7 @@ from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 
 from wair_gym.evaluation.metrics import BatchEpisodeMetrics
-from wair_gym.evaluation.policy_eval import run_policy_episodes, summarize
+from wair_gym.evaluation.policy_eval import episodes_env, run_policy_episodes, summarize
 from wair_gym.training.vec_adapter import GymVectorAdapter
 
 log = logging.getLogger("wair_gym.training")
@@ -124,14 +124,19 @@ class Evaluator:
         self.env_id, self.env_kwargs = env_id, dict(env_kwargs)
         self.episodes, self.seed = episodes, seed
         self.native = env_id in ENV_IDS
+        self._venvs: dict[int, Any] = {}
+        """One vector env per episode count, kept for every evaluation of the run."""
 
     def __call__(
         self, model: PPO, normalizer: VecNormalize, episodes: int | None = None
     ) -> dict[str, float]:
         n = self.episodes if episodes is None else episodes
         if self.native:
+            if n not in self._venvs:
+                self._venvs[n] = episodes_env(self.env_id, self.env_kwargs, n)
             rows = run_policy_episodes(
-                policy_function(model, normalizer), self.env_id, self.env_kwargs, n, self.seed
+                policy_function(model, normalizer), self.env_id, self.env_kwargs, n, self.seed,
+                venv=self._venvs[n],
             )
             means = mean_metrics(rows)
             means["return_std"] = float(np.std([r["return"] for r in rows]))
@@ -148,6 +153,11 @@ class Evaluator:
         finally:
             venv.close()
         return {"return": float(mean), "return_std": float(std)}
+
+    def close(self) -> None:
+        for venv in self._venvs.values():
+            venv.close()
+        self._venvs.clear()
 
 
 def no_worse(candidate: dict[str, float], start: dict[str, float]) -> bool:

@@ -397,6 +397,7 @@ def _train(
     finally:
         logger.close()
         venv.close()
+        evaluator.close()
 
 
 def _record(logger: Logger, prefix: str, metrics: dict[str, float], step: int) -> None:
