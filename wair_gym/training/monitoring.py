@@ -221,10 +221,7 @@ class SeededEvalCallback(BaseCallback):
     def evaluate(self) -> dict[str, float]:
         means = self.evaluator(self.model, self.normalizer)  # type: ignore[arg-type]
         self._last = int(self.num_timesteps)
-        for key in (*LOGGED_METRICS, "return_std"):
-            if key in means:
-                self.logger.record(f"eval/{key}", means[key])
-        self.logger.dump(step=self._last)
+        record_metrics(self.logger, "eval/", means, step=self._last)
         self.history.append((self._last, means))
         if (
             self.start is not None and self.best is not None
@@ -237,6 +234,14 @@ class SeededEvalCallback(BaseCallback):
             )
         log.info("eval at %d steps: %s", self._last, format_metrics(means))
         return means
+
+
+def record_metrics(logger: Logger, prefix: str, metrics: dict[str, float], step: int) -> None:
+    """Write an evaluation's metrics as ``<prefix><metric>`` at ``step``."""
+    for key in (*LOGGED_METRICS, "return_std"):
+        if key in metrics:
+            logger.record(f"{prefix}{key}", metrics[key])
+    logger.dump(step=step)
 
 
 def format_metrics(m: dict[str, float]) -> str:

@@ -90,13 +90,13 @@ from wair_gym.training.envs import (
 from wair_gym.training.exploration import choose_log_std
 from wair_gym.training.interrupt import StopSignals
 from wair_gym.training.monitoring import (
-    LOGGED_METRICS,
     EpisodeMetricsCallback,
     Evaluator,
     SeededEvalCallback,
     Snapshot,
     format_metrics,
     log_reference_lines,
+    record_metrics,
     reference_metrics,
 )
 from wair_gym.training.ppo import (
@@ -333,7 +333,7 @@ def _train(
             )
             if config.bc.eval_episodes > 0:
                 bc_eval = evaluator(model, normalizer, config.bc.eval_episodes)
-                _record(logger, "bc/eval_", bc_eval, step=config.bc.epochs)
+                record_metrics(logger, "bc/eval_", bc_eval, step=config.bc.epochs)
                 log.info("cloned policy: %s", format_metrics(bc_eval))
             save_model(model, run_dir / BC_POLICY)
             save_normalizer(normalizer, run_dir / BC_NORMALIZER)
@@ -366,7 +366,7 @@ def _train(
         if final_eval is None and cfg.eval_episodes > 0:
             final_eval = evaluator(model, normalizer)
         if final_eval is not None:
-            _record(logger, "eval/final_", final_eval, step=num_timesteps)
+            record_metrics(logger, "eval/final_", final_eval, step=num_timesteps)
             log.info("final policy (the weights of step %d): %s", final_steps,
                      format_metrics(final_eval))
         new_ckpts = sorted(set((run_dir / CHECKPOINT_DIR).glob("ppo_*_steps.zip")) - ckpts_before)
@@ -398,14 +398,6 @@ def _train(
         logger.close()
         venv.close()
         evaluator.close()
-
-
-def _record(logger: Logger, prefix: str, metrics: dict[str, float], step: int) -> None:
-    """Write an evaluation's metrics as ``<prefix><metric>`` at ``step``."""
-    for key in (*LOGGED_METRICS, "return_std"):
-        if key in metrics:
-            logger.record(f"{prefix}{key}", metrics[key])
-    logger.dump(step=step)
 
 
 def _final_weights(
@@ -464,8 +456,10 @@ def _start_of_ppo(
                           bool(data["cloned"]))
         return _Start(None, 0, None, False)
     cloned = config.bc.epochs > 0 or dagger is not None
+    # keep_best compares PPO's evaluations with this one: it must be of the same episodes.
+    same_episodes = bc_eval is not None and config.bc.eval_episodes == config.ppo.eval_episodes
     evaluation = (
-        (bc_eval if dagger is None and bc_eval is not None else evaluator(model, normalizer))
+        (bc_eval if dagger is None and same_episodes else evaluator(model, normalizer))
         if config.ppo.eval_episodes > 0 else None
     )
     exploration: dict[str, Any] | None = None
