@@ -3,6 +3,7 @@
     python benchmarks/bench_training.py --out DIR [--seeds 5] [--ppo-timesteps 300000]
         [--checkpoint-every 20480] [--suite-episodes 50] [--expert-episodes 30]
         [--dagger-rounds 2] [--methods bc_ppo bc_dagger_ppo scratch]
+        [--reward-weights '{"thrust_effort": -60}']
 
 Every method trains ``WairHusky-v1`` on the robust task (``domain_randomization="robust"``:
 unknown friction 0.25-0.45, slopes 0-35 deg, mass and thrust gain +-15 %, EDF lag, pushes and
@@ -10,6 +11,8 @@ sensor noise) with ``wair-train``, one run per training seed. Every checkpoint o
 the collocation and MPC baselines, meet the same robust suite: ``--suite-episodes`` seeded
 episodes (``wair-eval --task robust``'s seeds 0, 1, ...). A run's environment steps at a
 checkpoint count the expert rollouts of its dataset and its DAgger rollouts with its PPO steps.
+``--reward-weights`` replaces terms of the v1 reward for training, the experts' dataset and the
+baselines alike (the task metrics do not depend on it; the return does).
 
 Prints, per method, the steps each seed needed to reach 90 % of the MPC's suite success (or that
 it never did), their mean and spread, and the expert-guided methods' steps as a fraction of
@@ -39,6 +42,12 @@ SUITE_SEED = 0
 TARGET_FRACTION = 0.9
 
 
+def task_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The environment kwargs of every run, expert rollout and evaluation of the benchmark."""
+    weights = json.loads(args.reward_weights)
+    return {**TASK, "reward_weights": weights} if weights else dict(TASK)
+
+
 def baselines(args: argparse.Namespace, out: Path) -> dict[str, dict[str, float]]:
     path = out / "baselines.json"
     if path.is_file():
@@ -46,7 +55,7 @@ def baselines(args: argparse.Namespace, out: Path) -> dict[str, dict[str, float]
     from wair_gym.training.monitoring import reference_metrics
 
     print(f"baselines: collocation and MPC on {args.suite_episodes} robust episodes", flush=True)
-    refs = reference_metrics(ENV_ID, TASK, args.suite_episodes, SUITE_SEED)
+    refs = reference_metrics(ENV_ID, task_kwargs(args), args.suite_episodes, SUITE_SEED)
     atomic_write_json(path, refs)
     return refs
 
@@ -56,7 +65,8 @@ def experts(args: argparse.Namespace, out: Path) -> Path:
     if not path.is_file():
         from wair_gym.experts.generate import main as experts_main
 
-        rc = experts_main(["--env", ENV_ID, "--task", "robust", "--episodes",
+        rc = experts_main(["--env", ENV_ID, "--env-kwargs", json.dumps(task_kwargs(args)),
+                           "--episodes",
                            str(args.expert_episodes), "--mu-range", "0.35", "0.35",
                            "--out", str(path), "--quiet"])
         if rc != 0:
@@ -71,7 +81,7 @@ def train(method: str, seed: int, args: argparse.Namespace, out: Path, experts_p
     if (run / "train_summary.json").is_file():
         return run
     argv = [
-        "--env", ENV_ID, "--env-kwargs", json.dumps(TASK), "--out", str(run), "--seed", str(seed),
+        "--env", ENV_ID, "--env-kwargs", json.dumps(task_kwargs(args)), "--out", str(run), "--seed", str(seed),
         "--ppo-timesteps", str(args.ppo_timesteps),
         "--ppo-checkpoint-every-steps", str(args.checkpoint_every),
         "--ppo-eval-every-steps", "0", "--ppo-reference-controllers", "--no-ppo-keep-best",
@@ -125,7 +135,7 @@ def _metrics_of(model_path: Path, norm_path: Path, args: argparse.Namespace) -> 
 
     model = PPO.load(model_path, device="cpu")
     normalizer = load_normalizer(norm_path, None)
-    rows = run_policy_episodes(policy_function(model, normalizer), ENV_ID, TASK,
+    rows = run_policy_episodes(policy_function(model, normalizer), ENV_ID, task_kwargs(args),
                                args.suite_episodes, SUITE_SEED)
     return mean_metrics(rows)
 
@@ -178,7 +188,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--suite-episodes", type=int, default=50)
     ap.add_argument("--expert-episodes", type=int, default=30)
     ap.add_argument("--dagger-rounds", type=int, default=2)
+    ap.add_argument("--reward-weights", default="{}", metavar="JSON",
+                    help="reward terms replaced in training, experts and baselines (JSON object)")
     args = ap.parse_args(argv)
+    try:
+        weights = json.loads(args.reward_weights)
+        if not isinstance(weights, dict):
+            raise ValueError
+        from wair_gym.envs.reward_config import RewardWeights
+
+        RewardWeights.from_mapping(weights, "v1")
+    except ValueError as exc:
+        detail = f" ({exc})" if str(exc) else ""
+        print(f"bench_training: error: --reward-weights {args.reward_weights!r} must be a JSON "
+              f"object of reward terms{detail}", file=sys.stderr)
+        return 2
     for name in ("seeds", "ppo_timesteps", "checkpoint_every", "suite_episodes", "expert_episodes",
                  "dagger_rounds"):
         if getattr(args, name) < 1:
@@ -187,7 +211,10 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    settings = {k: v for k, v in vars(args).items() if k not in ("out", "seeds", "methods")}
+    settings = {k: v for k, v in vars(args).items()
+                if k not in ("out", "seeds", "methods", "reward_weights")}
+    if weights:  # absent when unchanged, so benchmarks of the plain v1 reward keep their cache
+        settings["reward_weights"] = weights
     stamp = out / "settings.json"
     if stamp.is_file() and json.loads(stamp.read_text())["hash"] != config_hash(settings):
         print(f"bench_training: error: {out} holds runs made with other settings "

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import multiprocessing as mp
 import sys
 import time
@@ -344,6 +345,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--task", default="nominal", choices=tuple(TASKS),
                     help="named domain randomisation of the environment (the experts are not "
                     "told its draws)")
+    ap.add_argument("--env-kwargs", default="{}", metavar="JSON",
+                    help="extra environment keyword arguments, as a JSON object (e.g. "
+                    '\'{"reward_weights": {"thrust_effort": -40}}\'); merged over --task')
     ap.add_argument("--episodes", type=int, default=d.episodes)
     ap.add_argument("--experts", nargs="+", default=list(d.experts), help="collocation, mpc")
     ap.add_argument("--slope-range", nargs=2, type=float, default=list(d.slope_deg_range),
@@ -361,9 +365,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        try:
+            extra = json.loads(args.env_kwargs)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--env-kwargs {args.env_kwargs!r} is not JSON ({exc})") from None
+        if not isinstance(extra, dict):
+            raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+        task = {} if args.task == "nominal" else {"domain_randomization": args.task}
         cfg = ExpertGenConfig(
             out=args.out, env_id=args.env, episodes=args.episodes, experts=tuple(args.experts),
-            env_kwargs={} if args.task == "nominal" else {"domain_randomization": args.task},
+            env_kwargs={**task, **extra},
             slope_deg_range=tuple(args.slope_range), mu_range=tuple(args.mu_range),
             action_noise_std=args.action_noise, noisy_fraction=args.noisy_fraction,
             seed=args.seed, workers=args.workers,

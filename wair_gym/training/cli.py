@@ -144,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     top_docs = field_docs(TrainConfig)
     ap.add_argument("--env", dest="__env_id", default=argparse.SUPPRESS, metavar="ID",
-                    help=f"{top_docs['env_id']} (default: WairHusky-v0)")
+                    help=f"{top_docs['env_id']} (default: {TrainConfig.env_id})")
     ap.add_argument("--env-kwargs", dest="__env_kwargs", default=argparse.SUPPRESS,
                     metavar="JSON", help=f"{top_docs['env_kwargs']} As a JSON object.")
     ap.add_argument("--experts", dest="__experts_path", default=argparse.SUPPRESS,
