@@ -6,6 +6,12 @@
 writes ``DIR/metrics.json`` (per controller: every metric's mean, std, min and max over episodes),
 ``DIR/episodes.json`` (per episode), ``DIR/config.json`` and ``DIR/comparison.png``, and prints a
 comparison table.
+
+``--controller policy --policy RUN`` loads the run's safe policy artefact (``final_policy.json``
+and its ``.safetensors``; nothing is unpickled) and refuses a policy trained on another ``--env``.
+A run folder with only the SB3 zip and pickles is refused unless ``--trust-pickle`` (which loads
+them: unpickling can run code, so only for folders one trusts); ``wair-export RUN --format safe
+--trust-pickle`` converts such a run once.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from wair_gym.envs.randomization import TASKS, DomainRandomization
 from wair_gym.envs.registration import ENV_IDS
 from wair_gym.evaluation.metrics import METRIC_NAMES
 from wair_gym.evaluation.runner import ControllerResult, run_episodes
+from wair_gym.field_docs import field_docs
 from wair_gym.training.config import POLICY_KINDS
 
 CONTROLLERS: tuple[str, ...] = ("none", "collocation", "mpc", "policy")
@@ -61,6 +68,9 @@ class EvalConfig:
     policy_kind: str = "final"
     """Which of the run's policies: final (after PPO), bc (cloned), dagger or latest (the last
     checkpoint)."""
+    trust_pickle: bool = False
+    """Load the policy's SB3 zip and pickled normalisation (they can run code when unpickled)
+    instead of its safe artefact; only for run folders one trusts."""
     out: str = "results/eval"
     """Output folder."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
@@ -127,7 +137,8 @@ def make_controller(name: str, cfg: EvalConfig) -> Controller:
         from wair_gym.controllers.policy import PolicyController
 
         assert cfg.policy_dir is not None
-        return PolicyController(cfg.policy_dir, which=cfg.policy_kind)
+        return PolicyController(cfg.policy_dir, which=cfg.policy_kind,
+                                trust_pickle=cfg.trust_pickle, env_id=cfg.env_id)
     raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
 
 
@@ -143,17 +154,25 @@ def format_table(results: list[ControllerResult]) -> str:
     return "\n".join(lines)
 
 
-def evaluate(cfg: EvalConfig, progress: bool = True) -> list[ControllerResult]:
-    """Run every controller of ``cfg`` and write the results into ``cfg.out``."""
+def evaluate(
+    cfg: EvalConfig, progress: bool = True, controllers: list[Controller] | None = None
+) -> list[ControllerResult]:
+    """Run every controller of ``cfg`` (``controllers``: already built ones) and write the
+    results into ``cfg.out``.
+
+    Every controller is built before any episode runs, so a policy that cannot be loaded (or is
+    refused) stops the evaluation before any work.
+    """
     from wair_gym.evaluation.plots import plot_comparison
 
+    if controllers is None:
+        controllers = [make_controller(name, cfg) for name in cfg.controllers]
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "config.json", asdict(cfg))
     kwargs = cfg.env_kwargs_resolved()
     results = []
-    for name in cfg.controllers:
-        controller = make_controller(name, cfg)
+    for controller in controllers:
         results.append(run_episodes(controller, cfg.env_id, kwargs, cfg.episodes, cfg.seed,
                                     progress=progress))
     atomic_write_json(out / "metrics.json", {r.name: r.summary for r in results})
@@ -181,6 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--policy", default=None, help="training run folder (for --controller policy)")
     ap.add_argument("--policy-kind", default=EvalConfig.policy_kind,
                     help="final, bc, dagger or latest: which of the run's policies")
+    ap.add_argument("--trust-pickle", action="store_true",
+                    help=field_docs(EvalConfig)["trust_pickle"])
     ap.add_argument("--out", default="results/eval")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
     return ap
@@ -194,12 +215,13 @@ def main(argv: list[str] | None = None) -> int:
             slope_deg=args.slope_deg,
             mu=args.mu, ground_mu=args.ground_mu, body_mass_scale=args.mass_scale, push_force_N=args.push_N,
             episodes=args.episodes, seed=args.seed, policy_dir=args.policy,
-            policy_kind=args.policy_kind, out=args.out,
+            policy_kind=args.policy_kind, trust_pickle=args.trust_pickle, out=args.out,
         )
-    except ValueError as exc:
+        controllers = [make_controller(name, cfg) for name in cfg.controllers]
+    except (ValueError, FileNotFoundError) as exc:
         print(f"wair-eval: error: {exc}", file=sys.stderr)
         return 2
-    results = evaluate(cfg, progress=not args.quiet)
+    results = evaluate(cfg, progress=not args.quiet, controllers=controllers)
     print(format_table(results))
     print(f"\nwrote {Path(cfg.out) / 'metrics.json'} and comparison.png")
     return 0

@@ -34,6 +34,7 @@ Files in the run folder, written only when a round has completed::
     dagger_summary.json           the round records and step counts (DAggerResult)
     dagger_policy.zip             the policy after the last round, and beside it
     dagger_vecnormalize.pkl       its (unchanged) observation normalisation
+    dagger_policy.{json,safetensors}  the same policy as a safe artefact (wair_gym.policy_artefact)
 
 The dataset is the commit point: it is written after the round's policy, so a run interrupted at
 any moment resumes from the last round the dataset holds, with that round's policy, and relabels
@@ -78,7 +79,7 @@ from wair_gym.experts.generate import (
 )
 from wair_gym.training.bc import behaviour_clone
 from wair_gym.training.config import DAggerConfig, TrainConfig
-from wair_gym.training.ppo import save_model, save_normalizer
+from wair_gym.training.ppo import save_model, save_policy
 
 log = logging.getLogger("wair_gym.training")
 
@@ -562,8 +563,7 @@ def run_dagger(
                 _log_round(logger, progress.rounds[-1], cfg.rounds)
     result = _result(config, dataset, progress, resumed)
     atomic_write_json(run / DAGGER_SUMMARY, result.to_dict())
-    save_model(model, run / DAGGER_POLICY)
-    save_normalizer(normalizer, run / DAGGER_NORMALIZER)
+    save_policy(model, normalizer, run / DAGGER_POLICY, run / DAGGER_NORMALIZER, config)
     return result
 
 

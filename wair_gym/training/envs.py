@@ -10,6 +10,7 @@ dataset labels and the PPO updates all use the same action scale.
 from __future__ import annotations
 
 import functools
+import json
 from collections.abc import Callable
 from typing import Any
 
@@ -50,6 +51,20 @@ def make_raw_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> gym.E
             f"env_id {env_id!r} must have a Box observation space, has {env.observation_space}"
         )
     return env
+
+
+_ACTION_SPACES: dict[tuple[str, str], gym.spaces.Box] = {}
+
+
+def env_action_space(env_id: str, env_kwargs: dict[str, Any] | None = None) -> gym.spaces.Box:
+    """The environment's own action Box (before :func:`make_env`'s rescaling), made once per
+    id and kwargs (every saved policy records it)."""
+    key = (env_id, json.dumps(env_kwargs or {}, sort_keys=True, default=repr))
+    if key not in _ACTION_SPACES:
+        env = make_raw_env(env_id, env_kwargs)
+        _ACTION_SPACES[key] = env.action_space  # type: ignore[assignment]
+        env.close()
+    return _ACTION_SPACES[key]
 
 
 def is_unit_box(space: gym.spaces.Box) -> bool:

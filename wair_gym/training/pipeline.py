@@ -13,7 +13,12 @@ A run folder holds::
                              (wair_gym.training.dagger)
     final_policy.zip         the policy after PPO, and beside it
     vecnormalize.pkl         its observation normalisation statistics
-    checkpoints/             ppo_<steps>_steps.{zip,_vecnormalize.pkl,json} and latest.json;
+    *_policy.{json,safetensors}  each of these policies (bc_, dagger_, final_) again as a safe
+                             artefact that loads without unpickling (wair_gym.policy_artefact):
+                             what evaluation and export read; the zips and pickles are what a
+                             resumed run reads
+    checkpoints/             ppo_<steps>_steps.{zip,_vecnormalize.pkl,json}, the artefact
+                             ppo_<steps>_steps_policy.{json,safetensors} and latest.json;
                              <steps> is the step count of the weights (see training.ppo)
     tb/                      TensorBoard events, one file per session (bc/, charts/, losses/,
                              eval/, hyperparameters); aborted-<UTC time>/ holds the events of
@@ -101,13 +106,13 @@ from wair_gym.training.monitoring import (
 )
 from wair_gym.training.ppo import (
     CHECKPOINT_DIR,
+    artefact_path,
     build_ppo,
     finetune,
     latest_checkpoint,
     log_hyperparameters,
     make_logger,
-    save_model,
-    save_normalizer,
+    save_policy,
 )
 from wair_gym.training.tb_events import set_aside_events
 
@@ -335,8 +340,7 @@ def _train(
                 bc_eval = evaluator(model, normalizer, config.bc.eval_episodes)
                 record_metrics(logger, "bc/eval_", bc_eval, step=config.bc.epochs)
                 log.info("cloned policy: %s", format_metrics(bc_eval))
-            save_model(model, run_dir / BC_POLICY)
-            save_normalizer(normalizer, run_dir / BC_NORMALIZER)
+            save_policy(model, normalizer, run_dir / BC_POLICY, run_dir / BC_NORMALIZER, config)
             atomic_write_json(run_dir / BC_SUMMARY, {"bc": bc_result.to_dict(), "eval": bc_eval})
         # DAgger refines the policy PPO starts from; after a PPO checkpoint it has finished.
         dagger = (
@@ -361,8 +365,8 @@ def _train(
             extra_callbacks, signals,
         )
         final_steps, final_eval = _final_weights(model, normalizer, evals, num_timesteps)
-        save_model(model, run_dir / FINAL_POLICY)
-        save_normalizer(normalizer, run_dir / FINAL_NORMALIZER)
+        save_policy(model, normalizer, run_dir / FINAL_POLICY, run_dir / FINAL_NORMALIZER, config,
+                    num_timesteps=final_steps)
         if final_eval is None and cfg.eval_episodes > 0:
             final_eval = evaluator(model, normalizer)
         if final_eval is not None:
@@ -524,18 +528,23 @@ def _read_bc_summary(run_dir: Path) -> tuple[BCResult | None, dict[str, float] |
 
 
 
-def load_policy(
-    run_dir: str | Path, which: str = "final", venv: VecEnv | None = None
-) -> tuple[PPO, VecNormalize]:
-    """Load a run's policy and its observation normalisation for evaluation.
+@dataclass(frozen=True)
+class PolicyFiles:
+    """The files of one of a run's policies."""
 
-    :param run_dir: a run folder written by :func:`train`.
-    :param which: 'final' (after PPO), 'bc' (after cloning), 'dagger' (after DAgger) or
-        'latest' (last checkpoint).
-    :param venv: optional vector env to attach to the returned VecNormalize (not needed by
-        :func:`policy_action`).
-    :return: ``(model, vecnormalize)`` with ``training=False, norm_reward=False``.
-    """
+    run: Path
+    """The run folder."""
+    model: Path
+    """SB3 model zip (unpickled when loaded)."""
+    normalizer: Path
+    """Pickled VecNormalize statistics."""
+    artefact: Path
+    """The safe artefact's JSON (its weights beside it)."""
+
+
+def policy_files(run_dir: str | Path, which: str = "final") -> PolicyFiles:
+    """Where a run keeps its ``which`` policy: 'final' (after PPO), 'bc' (after cloning),
+    'dagger' (after DAgger) or 'latest' (last checkpoint); nothing is loaded."""
     check_choice("which", which, POLICY_KINDS)
     run = Path(run_dir)
     if not run.is_dir():
@@ -551,10 +560,42 @@ def load_policy(
         model_path, norm_path = run / DAGGER_POLICY, run / DAGGER_NORMALIZER
     else:
         model_path, norm_path = run / FINAL_POLICY, run / FINAL_NORMALIZER
-    if not model_path.is_file():
-        raise FileNotFoundError(f"policy {str(model_path)!r} does not exist")
-    normalizer = load_normalizer(norm_path, venv)
-    model = PPO.load(model_path, device="cpu")
+    return PolicyFiles(run, model_path, norm_path, artefact_path(model_path))
+
+
+def untrusted_pickles(files: PolicyFiles) -> ValueError | FileNotFoundError:
+    """The refusal for a policy whose safe artefact is missing: it names the artefact and what
+    to do (trust the pickles, or convert them once with ``wair-export``)."""
+    if not files.model.is_file():
+        return FileNotFoundError(f"policy artefact {str(files.artefact)!r} does not exist (nor "
+                                 f"{files.model.name})")
+    return ValueError(
+        f"policy artefact {str(files.artefact)!r} does not exist, only the pickles "
+        f"{files.model.name} and {files.normalizer.name}, which can run code when loaded: pass "
+        f"--trust-pickle if you trust the folder, or convert them once with "
+        f"wair-export {files.run!s} --format safe --trust-pickle"
+    )
+
+
+def load_policy(
+    run_dir: str | Path, which: str = "final", venv: VecEnv | None = None
+) -> tuple[PPO, VecNormalize]:
+    """Load a run's SB3 policy and its observation normalisation. Both are unpickled, which can
+    run code: for folders one did not write, load the safe artefact instead
+    (:func:`policy_files`, :func:`~wair_gym.policy_artefact.load_artefact`).
+
+    :param run_dir: a run folder written by :func:`train`.
+    :param which: 'final' (after PPO), 'bc' (after cloning), 'dagger' (after DAgger) or
+        'latest' (last checkpoint).
+    :param venv: optional vector env to attach to the returned VecNormalize (not needed by
+        :func:`policy_action`).
+    :return: ``(model, vecnormalize)`` with ``training=False, norm_reward=False``.
+    """
+    files = policy_files(run_dir, which)
+    if not files.model.is_file():
+        raise FileNotFoundError(f"policy {str(files.model)!r} does not exist")
+    normalizer = load_normalizer(files.normalizer, venv)
+    model = PPO.load(files.model, device="cpu")
     return model, normalizer
 
 

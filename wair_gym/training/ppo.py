@@ -10,9 +10,10 @@ hyperparameters are logged as a text table when a session starts. Every PPO upda
 written once, at the step count of the rollout they were computed from
 (:class:`UpdateLogCallback`).
 
-A checkpoint is three files written atomically (temporary file in the same folder, then
-``os.replace``): the SB3 model zip, the pickled VecNormalize statistics and a JSON manifest that
-also holds the run's config (``checkpoints/config.yaml`` holds it as YAML);
+A checkpoint is five files written atomically (temporary file in the same folder, then
+``os.replace``): the SB3 model zip, the pickled VecNormalize statistics, the safe policy artefact
+(``_policy.safetensors`` and ``_policy.json``, see :func:`artefact_path`) and a JSON manifest
+that also holds the run's config (``checkpoints/config.yaml`` holds it as YAML);
 ``checkpoints/latest.json`` is replaced last, so it always names a complete checkpoint. A
 checkpoint's step count (in its manifest, its file names and the saved model) is that of its
 weights: the steps of the rollouts they were updated on, never steps collected after them (see
@@ -31,7 +32,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
@@ -40,7 +40,10 @@ from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from wair_gym.atomic import atomic_write, atomic_write_json
+from wair_gym.config_hash import config_hash
+from wair_gym.policy_artefact import ACTIVATION_MODULES, from_sb3, save_artefact
 from wair_gym.training.config import SECTIONS, PPOConfig, TrainConfig, save_config
+from wair_gym.training.envs import env_action_space
 from wair_gym.training.interrupt import Interrupted, StopOnRequest, StopSignals
 
 log = logging.getLogger("wair_gym.training")
@@ -54,7 +57,6 @@ _KEY_RENAMES: tuple[tuple[str, str], ...] = (
 
 CHECKPOINT_DIR = "checkpoints"
 LATEST = "latest.json"
-_ACTIVATIONS: dict[str, type[th.nn.Module]] = {"tanh": th.nn.Tanh, "relu": th.nn.ReLU}
 
 
 def tensorboard_key(key: str) -> str:
@@ -127,7 +129,7 @@ def build_ppo(venv: VecEnv, config: PPOConfig, seed: int) -> PPO:
         max_grad_norm=config.max_grad_norm,
         policy_kwargs={
             "net_arch": {"pi": arch, "vf": arch},
-            "activation_fn": _ACTIVATIONS[config.activation],
+            "activation_fn": ACTIVATION_MODULES[config.activation],
         },
         seed=seed,
         device=config.device,
@@ -143,6 +145,41 @@ def save_model(model: PPO, path: str | Path) -> Path:
 def save_normalizer(normalizer: VecNormalize, path: str | Path) -> Path:
     """Write the VecNormalize statistics (pickle, without the wrapped envs) atomically."""
     return atomic_write(path, lambda tmp: normalizer.save(str(tmp)))
+
+
+def artefact_path(model_path: str | Path) -> Path:
+    """The safe artefact's JSON beside an SB3 model zip: ``final_policy.zip`` ->
+    ``final_policy.json``, ``ppo_<steps>_steps.zip`` -> ``ppo_<steps>_steps_policy.json`` (that
+    checkpoint's ``.json`` is its manifest); the weights are beside it as ``.safetensors``."""
+    p = Path(model_path)
+    stem = p.stem if p.stem.endswith("_policy") else f"{p.stem}_policy"
+    return p.with_name(f"{stem}.json")
+
+
+def save_policy(
+    model: PPO,
+    normalizer: VecNormalize,
+    model_path: str | Path,
+    normalizer_path: str | Path,
+    config: TrainConfig,
+    num_timesteps: int | None = None,
+) -> Path:
+    """Write the SB3 model zip and the pickled normalisation (what resuming loads), and beside
+    them the safe artefact (what evaluation and export load; :mod:`wair_gym.policy_artefact`).
+    Returns the artefact's JSON path.
+
+    :param num_timesteps: PPO steps of the weights, when not the model's own (the final policy
+        can be an earlier evaluation's weights).
+    """
+    save_model(model, model_path)
+    save_normalizer(normalizer, normalizer_path)
+    artefact = from_sb3(
+        model.policy, normalizer, env_id=config.env_id, env_kwargs=config.env_kwargs,
+        config_hash=config_hash(config),
+        num_timesteps=int(model.num_timesteps if num_timesteps is None else num_timesteps),
+        env_action_space=env_action_space(config.env_id, config.env_kwargs),
+    )
+    return save_artefact(artefact, artefact_path(model_path))
 
 
 @dataclass(frozen=True)
@@ -209,8 +246,8 @@ def save_checkpoint(
     with _as_of(model, normalizer, state):
         steps = int(model.num_timesteps)
         stem = f"ppo_{steps:010d}_steps"
-        model_path = save_model(model, ckpt_dir / f"{stem}.zip")
-        norm_path = save_normalizer(normalizer, ckpt_dir / f"{stem}_vecnormalize.pkl")
+        model_path, norm_path = ckpt_dir / f"{stem}.zip", ckpt_dir / f"{stem}_vecnormalize.pkl"
+        save_policy(model, normalizer, model_path, norm_path, config)
     manifest = {
         "num_timesteps": steps,
         "model": model_path.name,
