@@ -53,9 +53,11 @@ def test_cli_runs_end_to_end_in_a_subprocess(experts_path: Path, tmp_path: Path)
     )
     assert proc.returncode == 0, proc.stderr
     for name in ("config.yaml", "bc_policy.zip", "final_policy.zip", "vecnormalize.pkl",
-                 "train_summary.json"):
+                 "train_summary.json", "bc_policy.json", "bc_policy.safetensors",
+                 "final_policy.json", "final_policy.safetensors"):
         assert (out / name).is_file(), name
-    assert list((out / "checkpoints").glob("ppo_*_steps.zip"))
+    ckpts = list((out / "checkpoints").glob("ppo_*_steps.zip"))
+    assert ckpts and all(p.with_name(p.stem + "_policy.safetensors").is_file() for p in ckpts)
     assert list((out / "tb").glob("events.out.tfevents.*"))
     summary = json.loads((out / "train_summary.json").read_text())
     assert summary["num_timesteps"] == 128

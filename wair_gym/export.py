@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import warnings
 from dataclasses import dataclass
@@ -137,12 +138,19 @@ def export_onnx(artefact: PolicyArtefact, path: str | Path) -> Path:
                          f"'wair-gym[export]'): {exc}") from exc
     module = artefact.module(env_actions=True)
     example = th.as_tensor(probe_observations(artefact, 2))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FutureWarning)  # torch's own exporter internals
-        program = th.onnx.export(
-            module, (example,), input_names=["obs"], output_names=["action"],
-            dynamic_shapes=({0: th.export.Dim("batch")},), dynamo=True, verbose=False,
-        )
+    # The exporter logs every torchvision operator it skips; this model has none.
+    registry_log = logging.getLogger("torch.onnx._internal.exporter._registration")
+    level = registry_log.level
+    registry_log.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)  # torch's own exporter internals
+            program = th.onnx.export(
+                module, (example,), input_names=["obs"], output_names=["action"],
+                dynamic_shapes=({0: th.export.Dim("batch")},), dynamo=True, verbose=False,
+            )
+    finally:
+        registry_log.setLevel(level)
     model = program.model_proto
     for key, value in (("env_id", artefact.env_id), ("config_hash", artefact.config_hash),
                        ("num_timesteps", str(artefact.num_timesteps))):
@@ -174,8 +182,11 @@ def run_exported(path: str | Path, format: str, obs: np.ndarray) -> np.ndarray:
         return session.run(["action"], {"obs": obs})[0]
     import torch as th
 
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # see export_torchscript
+        scripted = th.jit.load(str(path))
     with th.no_grad():
-        return th.jit.load(str(path))(th.as_tensor(obs)).numpy()
+        return scripted(th.as_tensor(obs)).numpy()
 
 
 def export(cfg: ExportConfig, progress: bool = True) -> tuple[Path, float | None]:

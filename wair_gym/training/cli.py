@@ -6,7 +6,9 @@
 writes ``DIR/config.yaml``, ``DIR/bc_policy.zip``, ``DIR/final_policy.zip``,
 ``DIR/vecnormalize.pkl``, ``DIR/checkpoints/``, ``DIR/tb/`` and ``DIR/train_summary.json``; with
 ``--dagger-rounds`` above 0 also ``DIR/dagger_dataset.npz``, ``DIR/dagger_summary.json`` and
-``DIR/dagger_policy.zip``. Every field of the BC, PPO and DAgger configs is a flag
+``DIR/dagger_policy.zip``. Beside every policy zip (checkpoints included) the same policy is
+written as a safe artefact, ``*_policy.json`` and ``*_policy.safetensors``, which wair-eval and
+wair-export load without unpickling anything (``wair_gym.policy_artefact``). Every field of the BC, PPO and DAgger configs is a flag
 (``--bc-<field>``, ``--ppo-<field>``, ``--dagger-<field>``); values come from the defaults, then
 ``--config YAML``, then the flags. Paths are stored absolute.
 
