@@ -126,3 +126,10 @@ def test_bad_flags_exit_2(argv: list[str], message: str, policy_run: PolicyRun,
                           capsys: pytest.CaptureFixture[str]) -> None:
     assert export_main([str(policy_run.run_dir), *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_console_script_is_declared() -> None:
+    from importlib.metadata import entry_points
+
+    (ep,) = [e for e in entry_points(group="console_scripts") if e.name == "wair-export"]
+    assert ep.value == "wair_gym.export:main"

@@ -253,7 +253,7 @@ def from_sb3(
     if not normalizer.norm_obs:
         raise ValueError("the artefact needs a VecNormalize that normalises observations")
     layers = list(policy.mlp_extractor.policy_net)
-    linears = [m for m in layers[0::2]]
+    linears = list(layers[0::2])
     acts = {type(m) for m in layers[1::2]}
     names = [n for n, cls in ACTIVATION_MODULES.items() if {cls} == acts]
     if (len(layers) % 2 or not all(isinstance(m, th.nn.Linear) for m in linears)

@@ -1,8 +1,10 @@
 """Training pipeline: behaviour cloning on stable-baselines3's own policy, then PPO fine-tuning.
 
 ``train(TrainConfig(...))`` (or ``wair-train``) runs both stages and writes a run folder;
-``load_policy(run_dir)`` and ``policy_action(model, vecnorm, obs)`` are what evaluation uses; a
-run stopped by SIGINT or SIGTERM raises ``Interrupted`` after saving a checkpoint.
+evaluation reads its policies' safe artefacts (``wair_gym.policy_artefact``), while
+``load_policy(run_dir)`` and ``policy_action(model, vecnorm, obs)`` unpickle and run the SB3
+files of a trusted run; a run stopped by SIGINT or SIGTERM raises ``Interrupted`` after saving a
+checkpoint.
 """
 
 from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone, discounted_returns
