@@ -33,13 +33,14 @@ from scipy.optimize import brentq
 from wair_gym._validation import check_choice, check_range
 from wair_gym.atomic import atomic_write_json, atomic_write_text
 from wair_gym.config_hash import config_hash
+from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
 from wair_gym.params import HuskyParams
 from wair_gym.statics import friction_shortfall_N, holds_without_thrust, minimum_static_thrust
 
 if TYPE_CHECKING:
     from wair_gym.controllers.base import Controller
 
-MAP_CONTROLLERS: tuple[str, ...] = ("none", "collocation", "mpc", "policy")
+MAP_CONTROLLERS = CONTROLLER_NAMES
 """Controllers a map can run in MuJoCo (``policy`` needs ``policy_dir``)."""
 
 CELL_FORMAT = 1
@@ -298,56 +299,17 @@ def cell_plan(settings: CellSettings) -> dict[str, Any]:
     }
 
 
-def make_map_controller(name: str, policy: Controller | None) -> Controller:
-    """The controller ``name`` as wair-eval builds it (planners for the cell's nominal ramp)."""
-    if name == "none":
-        from wair_gym.controllers.base import NoThrustController
-
-        return NoThrustController()
-    if name == "collocation":
-        from wair_gym.controllers.collocation import CollocationController
-
-        return CollocationController()
-    if name == "mpc":
-        from wair_gym.controllers.mpc import MPCController
-
-        return MPCController()
-    if name == "policy" and policy is not None:
-        return policy
-    raise ValueError(f"controller {name!r} cannot be built here; allowed: {MAP_CONTROLLERS}")
-
-
 def cell_episodes(settings: CellSettings, policy: Controller | None) -> dict[str, Any]:
-    """Per controller: successes over the cell's seeded episodes and the mean metrics. A planner
-    that cannot plan the cell fails all its episodes (``error`` says why)."""
-    from wair_gym.collocation import InfeasibleScenarioError
-    from wair_gym.evaluation.runner import run_episodes
+    """Per controller: successes over the cell's seeded episodes and the mean metrics."""
+    from wair_gym.evaluation.controller_episodes import build_controller, controller_episodes
 
     kwargs = {"slope_deg": settings.slope_deg, "mu": settings.mu,
               "thrust_to_weight": settings.husky_params["thrust_to_weight"]}
-    out: dict[str, Any] = {}
-    for name in settings.controllers:
-        controller = make_map_controller(name, policy)
-        t0 = time.perf_counter()
-        try:
-            res = run_episodes(controller, settings.env_id, kwargs, settings.episodes,
-                               settings.seed, progress=False)
-        except (InfeasibleScenarioError, RuntimeError) as exc:
-            # The planners raise these when the cell's plan is refused or does not converge.
-            out[name] = {"successes": 0, "episodes": settings.episodes, "success_rate": 0.0,
-                         "distance_along_slope_m": None, "thrust_energy": None,
-                         "error": f"{type(exc).__name__}: {exc}",
-                         "time_s": time.perf_counter() - t0}
-            continue
-        s = res.summary
-        successes = round(sum(e["success_rate"] for e in res.episodes))
-        out[name] = {"successes": successes, "episodes": settings.episodes,
-                     "success_rate": successes / settings.episodes,
-                     "distance_along_slope_m": s["distance_along_slope_m"]["mean"],
-                     "thrust_energy": s["thrust_energy"]["mean"],
-                     "falls": s["falls"]["mean"], "error": None,
-                     "time_s": time.perf_counter() - t0}
-    return out
+    return {
+        name: controller_episodes(build_controller(name, policy), settings.env_id, kwargs,
+                                  settings.episodes, settings.seed)
+        for name in settings.controllers
+    }
 
 
 def compute_cell(settings: CellSettings, policy: Controller | None = None) -> dict[str, Any]:
@@ -532,7 +494,8 @@ PLAN_COLUMNS: tuple[str, ...] = (
     "thrust_mean_slope_norm_N", "momentum_term_N", "max_mu_eff",
 )
 EPISODE_COLUMNS: tuple[str, ...] = (
-    "successes", "episodes", "success_rate", "distance_along_slope_m", "thrust_energy", "error",
+    "successes", "episodes", "success_rate", "distance_along_slope_m", "thrust_energy", "falls",
+    "error",
 )
 
 

@@ -60,8 +60,9 @@ def _background(ax: Axes, res: MapResult, levels: np.ndarray) -> Any:
     if any(v is not None for v in limit):
         ax.plot(mus, [np.nan if v is None else v for v in limit], color="tab:red", lw=1.5,
                 ls="--")
-    ax.set_xlim(mus[0], mus[-1])
-    ax.set_ylim(slopes[0], slopes[-1])
+    # The axes span the padded grid; the statics below 0 deg (or 0 friction) are not drawn.
+    ax.set_xlim(mu_lo, mu_hi)
+    ax.set_ylim(s_lo, s_hi)
     ax.set_xlabel("friction coefficient mu")
     ax.set_ylabel("slope [deg]")
     return filled
