@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from _tiny_training import train_tiny
 
 from wair_gym.evaluation.feasibility import (
     CELLS_DIR,
@@ -233,6 +234,26 @@ def test_mujoco_cells_the_trot_alone_cannot_climb_above_the_friction_angle(
     # 10 deg at mu 0.8 is far inside the friction cone: the scripted trot walks it.
     assert res.cells[0]["result"]["episodes"]["none"]["successes"] == 1
     assert res.counts()["none_all_episodes_succeed"] == 1
+
+
+def test_a_policy_cell_is_keyed_by_the_policys_weights(tmp_path: Path) -> None:
+    from wair_gym.training.pipeline import FINAL_NORMALIZER, FINAL_POLICY
+
+    run_a = train_tiny(tmp_path / "a", seed=0)
+    run_b = train_tiny(tmp_path / "b", seed=1)
+    cfg = FeasibilityConfig(slope_min_deg=10.0, slope_max_deg=10.0, slope_steps=1, mu_min=0.5,
+                            mu_max=0.5, mu_steps=1, controllers=(), policy_dir=str(run_a),
+                            out=str(tmp_path / "map"))
+    first = run_map(cfg, progress=False)
+    episodes = first.cells[0]["result"]["episodes"]
+    assert list(episodes) == ["policy"] and episodes["policy"]["error"] is None
+    assert run_map(cfg, progress=False).reused == 1
+    # The same folder holding another run's weights is another policy: the cell is redone.
+    for name in (FINAL_POLICY, FINAL_NORMALIZER):
+        shutil.copyfile(run_b / name, run_a / name)
+    again = run_map(cfg, progress=False)
+    assert (again.computed, again.reused) == (1, 0)
+    assert again.cells[0]["key"] != first.cells[0]["key"]
 
 
 @pytest.mark.parametrize(

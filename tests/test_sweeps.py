@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from _tiny_training import TINY_TRAINING
 
 from wair_gym import sweeps
 from wair_gym.sweep_cli import main
@@ -102,14 +103,16 @@ def test_local_cli_writes_the_tables(tmp_path: Path) -> None:
     assert len(lines) == 3 and lines[0].startswith("scenario,controller,seed,successes")
 
 
-TINY_TRAINING: dict[str, Any] = {
-    "experts_path": None, "env_kwargs": {"slope_deg": 10.0}, "bc": {"epochs": 0},
-    "ppo": {"total_timesteps": 256, "n_envs": 4, "n_steps": 64, "batch_size": 64,
-            "n_epochs": 1, "net_arch": [16, 16], "eval_episodes": 2, "eval_every_steps": 256,
-            "checkpoint_every_steps": 256, "reference_controllers": [],
-            "progress_every_steps": 0},
-}
-"""PPO from scratch for one update of four robots: a training sweep's smallest real run."""
+def test_a_training_sweep_never_overwrites_a_run(tmp_path: Path) -> None:
+    from wair_gym.training.config import TrainConfig, save_config
+
+    (job,) = train_jobs({"tiny": TINY_TRAINING}, [3], tmp_path)
+    assert job.config["seed"] == 3 and job.config["out_dir"].endswith("runs/tiny__seed3")
+    save_config(TrainConfig.from_dict(job.config), Path(job.config["out_dir"]) / "config.yaml")
+    with pytest.raises(ValueError, match="already holds a run: set resume=true"):
+        train_jobs({"tiny": TINY_TRAINING}, [3], tmp_path)
+    resumed = train_jobs({"tiny": {**TINY_TRAINING, "resume": True}}, [3], tmp_path)
+    assert resumed[0].config["resume"] is True
 
 
 @pytest.mark.slow
@@ -134,5 +137,8 @@ def test_ray_training_sweep_equals_the_one_by_one_runs(tmp_path: Path) -> None:
     assert [r["seed"] for r in ray.rows] == [0, 1]
     assert all(r["num_timesteps"] == 256 for r in ray.rows)
     assert _numbers(ray.rows) == _numbers(local.rows)
+    # A second sweep into the same folder is refused before it starts.
+    with pytest.raises(ValueError, match="already holds a run: set resume=true"):
+        train_jobs(variants, [0, 1], tmp_path / "local")
     # Two seeds are two different runs.
     assert local.rows[0]["final_eval/return"] != local.rows[1]["final_eval/return"]

@@ -121,14 +121,21 @@ def train_jobs(
     variants: Mapping[str, Mapping[str, Any]], seeds: Sequence[int], out: str | os.PathLike[str]
 ) -> list[TrainJob]:
     """Every variant x seed; run folders ``out/runs/<variant>__seed<s>``. The configs are built
-    (and so checked) here, before any run starts."""
+    (and so checked) here, before any run starts, and a folder that already holds a run is
+    refused unless the variant resumes it."""
     from wair_gym.training.config import TrainConfig
+    from wair_gym.training.pipeline import CONFIG_FILE
 
     jobs = []
     for name, base in variants.items():
         for s in seeds:
             run_dir = Path(out) / "runs" / f"{name}__seed{int(s)}"
             config = TrainConfig.from_dict({**base, "seed": int(s), "out_dir": str(run_dir)})
+            if (run_dir / CONFIG_FILE).is_file() and not config.resume:
+                raise ValueError(
+                    f"{run_dir} already holds a run: set resume=true to continue it, or choose "
+                    "another output folder"
+                )
             jobs.append(TrainJob(variant=name, config=config.to_dict()))
     return jobs
 
