@@ -172,7 +172,8 @@ def friction_angle_boundary_deg(mu: float) -> float:
 
 def thrust_limit_boundary_deg(mu: float, thrust_to_weight: float) -> float | None:
     """The slope above which the minimum static thrust exceeds ``thrust_to_weight`` times the
-    weight (what the fans can give), or None if that never happens below 90 deg."""
+    weight (what the fans can give), or None if that never happens below 90 deg. Both sides
+    scale with the mass, so the robot's own mass stands for any."""
     p = HuskyParams().replace(thrust_to_weight=thrust_to_weight)
 
     def excess(alpha_rad: float) -> float:
@@ -188,7 +189,8 @@ def thrust_limit_boundary_deg(mu: float, thrust_to_weight: float) -> float | Non
 
 
 def minimum_thrust_fraction(slopes_deg: np.ndarray, mus: np.ndarray) -> np.ndarray:
-    """Minimum static thrust over weight on a (len(slopes), len(mus)) grid."""
+    """Minimum static thrust over weight on a (len(slopes), len(mus)) grid (a ratio that does
+    not depend on the mass)."""
     p = HuskyParams()
     out = np.empty((len(slopes_deg), len(mus)))
     for i, s in enumerate(slopes_deg):
