@@ -138,3 +138,97 @@ class RampConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class YawedRamp:
+    """The ramp of ``ramp`` turned about the vertical through its foot point (slope_start_m, 0, 0)
+    by ``yaw_deg``: its fall line (uphill) points ``yaw_deg`` from the walking direction +x,
+    towards +y for a positive yaw, so a walk along +x climbs with a cross-slope component.
+
+    With u = (x - slope_start_m) cos(yaw) + y sin(yaw), the horizontal distance along the fall
+    line from the foot line, the ground is three planes: flat (z = 0) for u < 0, the incline
+    z = u tan(a) up to u = slope_length_m cos(a), and a plateau above it. Along the walking line
+    y = 0 the incline rises at the path slope atan(tan(a) cos(yaw)); across it at the cross
+    slope atan(tan(a) sin(yaw)). ``yaw_deg`` 0 is ``ramp`` itself, and every method then gives
+    exactly what the RampConfig gives.
+
+    Only the 3-D collocation plans on a yawed ramp; the MuJoCo scene builds ``ramp`` unturned.
+    """
+
+    ramp: RampConfig
+    """The ramp: slope_deg is the inclination of its fall line."""
+    yaw_deg: float = 0.0
+    """Angle of the fall line from the walking direction, degrees, in [-45, 45]."""
+
+    def __post_init__(self) -> None:
+        check_range("ramp_yaw_deg", self.yaw_deg, -45.0, 45.0)
+
+    @property
+    def yaw_rad(self) -> float:
+        return math.radians(self.yaw_deg)
+
+    @property
+    def fall_tangent(self) -> np.ndarray:
+        """Unit vector up the incline along its fall line, world frame."""
+        a, y = self.ramp.slope_rad, self.yaw_rad
+        return np.array([math.cos(a) * math.cos(y), math.cos(a) * math.sin(y), math.sin(a)])
+
+    @property
+    def slope_normal(self) -> np.ndarray:
+        """Unit outward normal of the incline surface, world frame."""
+        a, y = self.ramp.slope_rad, self.yaw_rad
+        return np.array([-math.sin(a) * math.cos(y), -math.sin(a) * math.sin(y), math.cos(a)])
+
+    @property
+    def path_slope_deg(self) -> float:
+        """Inclination of the incline along the walking direction +x."""
+        return math.degrees(math.atan(math.tan(self.ramp.slope_rad) * math.cos(self.yaw_rad)))
+
+    @property
+    def cross_slope_deg(self) -> float:
+        """Inclination of the incline along +y (positive: rising to the left)."""
+        return math.degrees(math.atan(math.tan(self.ramp.slope_rad) * math.sin(self.yaw_rad)))
+
+    @property
+    def body_roll_rad(self) -> float:
+        """Roll of a body heading along +x whose z axis is the incline normal (Z-Y-X angles:
+        R_y(pitch) R_x(roll) e_z = n gives sin(roll) = sin(a) sin(yaw))."""
+        return math.asin(math.sin(self.ramp.slope_rad) * math.sin(self.yaw_rad))
+
+    def path_ramp(self) -> RampConfig:
+        """The unturned ramp with the profile of this one along y = 0 (the walking line): the
+        gait plans its body path and footholds on it."""
+        if self.yaw_deg == 0.0:
+            return self.ramp
+        run_m = self.ramp.slope_length_m * math.cos(self.ramp.slope_rad) / math.cos(self.yaw_rad)
+        a_path = math.radians(self.path_slope_deg)
+        return self.ramp.replace(slope_deg=self.path_slope_deg, slope_length_m=run_m / math.cos(a_path))
+
+    def _fall_distance_m(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return (x - self.ramp.slope_start_m) * math.cos(self.yaw_rad) + y * math.sin(self.yaw_rad)
+
+    def height_m(self, x: float | np.ndarray, y: float | np.ndarray) -> float | np.ndarray:
+        """Ground height under the world point (x, y)."""
+        if self.yaw_deg == 0.0:
+            return self.ramp.height_m(np.asarray(x, float) + 0.0 * np.asarray(y, float))
+        top = self.ramp.slope_length_m * math.cos(self.ramp.slope_rad)
+        u = np.clip(self._fall_distance_m(np.asarray(x, float), np.asarray(y, float)), 0.0, top)
+        h = u * math.tan(self.ramp.slope_rad)
+        return float(h) if np.ndim(h) == 0 else h
+
+    def on_incline(self, x: float, y: float) -> bool:
+        """True where the world point (x, y) lies over the incline."""
+        if self.yaw_deg == 0.0:
+            return bool(self.ramp.on_incline(float(x)))
+        u = float(self._fall_distance_m(np.asarray(x, float), np.asarray(y, float)))
+        return 0.0 <= u <= self.ramp.slope_length_m * math.cos(self.ramp.slope_rad)
+
+    def normal_at(self, x: float, y: float) -> np.ndarray:
+        """Unit ground normal under the world point (x, y)."""
+        if self.yaw_deg == 0.0:
+            return self.ramp.normal_at(float(x))
+        return self.slope_normal if self.on_incline(x, y) else np.array([0.0, 0.0, 1.0])
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"ramp": self.ramp.to_dict(), "yaw_deg": self.yaw_deg}

@@ -1,9 +1,15 @@
 """Post-processing of a collocation result: friction usage, statics check, the GRFs the same motion
 would need without thrust, and the numbers of ``summary.json``.
 
-GRFs and thrust are linear between knots, so along an interval a foot's effective friction
-coefficient |t . f| / (n . f) (a ratio of two linear functions) is monotonic and its normal force is
-linear: their extremes are at the knots, which is where they are evaluated here.
+GRFs and thrust are linear between knots, so along an interval a foot's normal force is linear and
+its friction use stays inside the (convex) cone when both ends do. In the sagittal plane the
+effective friction coefficient |t . f| / (n . f) (a ratio of two linear functions) is monotonic, so
+its extremes are at the knots, which is where they are evaluated here; in 3-D |f_tan| / (n . f) can
+peak inside an interval, and :func:`max_mu_eff_between_knots` samples it there.
+
+Everything works for both body forms (``result.body``); the no-thrust GRFs of the paper's Fig. 5
+are solved per foot in the sagittal plane only (in 3-D the summary gives the net contact force the
+motion would need without thrust).
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ from scipy.optimize import linprog
 
 from wair_gym.collocation.hermite_simpson import collocation_defects
 from wair_gym.collocation.problem import NG, CollocationResult, moment_bound_Nm
-from wair_gym.hrom.dynamics import N_LEGS, wrench_world_to_body
+from wair_gym.hrom.dynamics import N_LEGS
 from wair_gym.hrom.kinematics import leg_state_from_foot, sagittal_hip_from_com_m
 from wair_gym.params import GRAVITY_MPS2, LEG_NAMES
 from wair_gym.statics import friction_shortfall_N, minimum_static_thrust
@@ -41,16 +47,21 @@ class FrictionUsage:
 
     normal_N: np.ndarray
     tangential_N: np.ndarray
+    """Sagittal: signed, along the tangent (n_z, -n_x); 3-D: the magnitude |f - (n . f) n|."""
     mu_eff: np.ndarray
     """|tangential| / normal; inf where the normal force is not positive."""
 
 
-def friction_usage(grf_xz: np.ndarray, normal_xz: np.ndarray) -> FrictionUsage:
-    """Split GRFs [f_x, f_z] (..., 2) along ground normals [n_x, n_z] (..., 2)."""
-    f = np.asarray(grf_xz, float)
-    n = np.asarray(normal_xz, float)
+def friction_usage(grf: np.ndarray, normal: np.ndarray) -> FrictionUsage:
+    """Split GRFs along unit ground normals: sagittal [f_x, f_z] and [n_x, n_z] (..., 2), or 3-D
+    world vectors (..., 3)."""
+    f = np.asarray(grf, float)
+    n = np.asarray(normal, float)
     f_n = np.sum(f * n, axis=-1)
-    f_t = np.sum(f * _tangent(n), axis=-1)
+    if f.shape[-1] == 3:
+        f_t = np.linalg.norm(f - f_n[..., None] * n, axis=-1)
+    else:
+        f_t = np.sum(f * _tangent(n), axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         mu_eff = np.where(f_n > 0.0, np.abs(f_t) / np.where(f_n > 0.0, f_n, 1.0), np.inf)
     return FrictionUsage(f_n, f_t, mu_eff)
@@ -64,9 +75,9 @@ class StanceSamples:
     interval: np.ndarray
     leg: np.ndarray
     grf_N: np.ndarray
-    """(S, 2) world [f_x, f_z]."""
+    """(S, ng) world GRF (sagittal [f_x, f_z])."""
     normal: np.ndarray
-    """(S, 2) ground normal [n_x, n_z] under the foot."""
+    """(S, ng) ground normal under the foot (sagittal [n_x, n_z])."""
     on_incline: np.ndarray
     """(S,) the foot stands on the incline."""
 
@@ -75,6 +86,7 @@ def stance_samples(result: CollocationResult) -> StanceSamples:
     """GRFs of each stance foot at both ends of each interval."""
     times, interval, legs, grfs, normals, incline = [], [], [], [], [], []
     data = result.data
+    axes, ground = list(result.body.axes), result.ground
     for k in range(result.n_intervals):
         left, right = result.interval_grf(k)
         for leg in np.flatnonzero(result.interval_stance[k]):
@@ -83,29 +95,48 @@ def stance_samples(result: CollocationResult) -> StanceSamples:
                 interval.append(k)
                 legs.append(leg)
                 grfs.append(f)
-                normals.append(data.normal[k, leg, [0, 2]])
-                incline.append(bool(result.ramp.on_incline(float(data.contact_m[k, leg, 0]))))
+                normals.append(data.normal[k, leg, axes])
+                c = data.contact_m[k, leg]
+                incline.append(ground.on_incline(float(c[0]), float(c[1])))
+    ng = result.body.ng
     return StanceSamples(
         np.array(times),
         np.array(interval, dtype=int),
         np.array(legs, dtype=int),
-        np.array(grfs).reshape(-1, NG),
-        np.array(normals).reshape(-1, NG),
+        np.array(grfs).reshape(-1, ng),
+        np.array(normals).reshape(-1, ng),
         np.array(incline, dtype=bool),
     )
 
 
-def recomputed_max_defect(result: CollocationResult) -> float:
-    """Largest Hermite-Simpson defect, evaluated again in NumPy from the returned trajectory."""
-    model = result.model
+def max_mu_eff_between_knots(result: CollocationResult, samples_per_interval: int = 9) -> float:
+    """Largest effective friction coefficient of the acting (piecewise-linear) GRFs at
+    ``samples_per_interval`` points of every stance interval, ends included."""
+    axes = list(result.body.axes)
     worst = 0.0
     for k in range(result.n_intervals):
-        contacts = result.data.contact_m[k][:, [0, 2]]
+        left, right = result.interval_grf(k)
+        for leg in np.flatnonzero(result.interval_stance[k]):
+            tau = np.linspace(0.0, 1.0, samples_per_interval)[:, None]
+            f = (1.0 - tau) * left[leg] + tau * right[leg]
+            n = np.broadcast_to(result.data.normal[k, leg, axes], f.shape)
+            worst = max(worst, float(np.max(friction_usage(f, n).mu_eff)))
+    return worst
+
+
+def recomputed_max_defect(result: CollocationResult) -> float:
+    """Largest Hermite-Simpson defect, evaluated again in NumPy from the returned trajectory."""
+    model, body = result.model, result.body
+    nq, nu = body.nq, body.nu
+    worst = 0.0
+    for k in range(result.n_intervals):
+        contacts = result.data.contact_m[k][:, list(body.axes)]
         left, right = result.interval_grf(k)
 
         def f(x: np.ndarray, w: np.ndarray, contacts: np.ndarray = contacts) -> np.ndarray:
-            grf = w[3:].reshape(N_LEGS, NG)
-            return np.concatenate([x[3:], model.accelerations(x[:3], x[3:], w[:3], contacts, grf)])
+            grf = w[nu:].reshape(N_LEGS, body.ng)
+            acc = model.accelerations(x[:nq], x[nq:], w[:nu], contacts, grf)
+            return np.concatenate([x[nq:], acc])
 
         w0 = np.concatenate([result.thrust_wrench[k], left.ravel()])
         w1 = np.concatenate([result.thrust_wrench[k + 1], right.ravel()])
@@ -118,10 +149,10 @@ def recomputed_max_defect(result: CollocationResult) -> float:
 def _window_intervals(result: CollocationResult, incline: bool) -> np.ndarray:
     """Intervals where every stance foot stands on the incline (``incline``) or on the flat."""
     out = []
+    ground = result.ground
     for k in range(result.n_intervals):
         legs = np.flatnonzero(result.interval_stance[k])
-        xs = result.data.contact_m[k, legs, 0]
-        on = [bool(result.ramp.on_incline(float(x))) for x in xs]
+        on = [ground.on_incline(float(c[0]), float(c[1])) for c in result.data.contact_m[k, legs]]
         if len(on) and (all(on) if incline else not any(on)):
             out.append(k)
     return np.array(out, dtype=int)
@@ -132,27 +163,31 @@ def _window_means(
 ) -> tuple[np.ndarray, float, float]:
     """(time-mean thrust wrench, time-mean thrust-force norm, duration) over intervals ``ks``."""
     if ks.size == 0:
-        return np.zeros(3), 0.0, 0.0
+        return np.zeros(result.body.nu), 0.0, 0.0
     h = np.diff(result.times_s)[ks]
     u0, u1 = result.thrust_wrench[ks], result.thrust_wrench[ks + 1]
     mean = np.sum(h[:, None] * 0.5 * (u0 + u1), axis=0) / h.sum()
     # |f| along a linear segment is convex: sample it finely rather than trust three points.
     tau = np.linspace(0.0, 1.0, 11)
+    fi = list(result.body.force_idx)
+    f0, f1 = u0[:, fi], u1[:, fi]
     norms = np.linalg.norm(
-        ((1 - tau)[None, :, None] * u0[:, None, :2] + tau[None, :, None] * u1[:, None, :2]), axis=2
+        ((1 - tau)[None, :, None] * f0[:, None, :] + tau[None, :, None] * f1[:, None, :]), axis=2
     )
     mean_norm = float(np.sum(h * np.trapezoid(norms, tau, axis=1)) / h.sum())
     return mean, mean_norm, float(h.sum())
 
 
 def _momentum_change(result: CollocationResult, ks: np.ndarray) -> np.ndarray:
-    """Sum of COM velocity changes over the contiguous runs of intervals ``ks``, (2,)."""
-    dv = np.zeros(2)
+    """Sum of COM velocity changes over the contiguous runs of intervals ``ks``, world (3,)."""
+    body = result.body
+    vel = [body.nq + i for i in body.position_idx]
+    dv = np.zeros(3)
     if ks.size == 0:
         return dv
     runs = np.split(ks, np.flatnonzero(np.diff(ks) > 1) + 1)
     for run in runs:
-        dv += result.states[run[-1] + 1, 3:5] - result.states[run[0], 3:5]
+        dv += body.vector_3d(result.states[run[-1] + 1, vel] - result.states[run[0], vel])
     return dv
 
 
@@ -176,8 +211,13 @@ def no_thrust_grfs(result: CollocationResult, samples_per_interval: int = 3) -> 
 
     The motion fixes the net contact force F = f_t + sum_i lambda_i and its pitch moment about the
     COM; with two feet that leaves one internal force free. Samples are the interval ends and
-    midpoints (``samples_per_interval`` = 3) using the interval's own contacts.
+    midpoints (``samples_per_interval`` = 3) using the interval's own contacts. Sagittal results
+    only (:func:`no_thrust_net_mu_eff` holds for both forms).
     """
+    if result.body.name != "sagittal":
+        raise ValueError(
+            f"no_thrust_grfs solves sagittal GRFs; this result's body is {result.body.name!r}"
+        )
     mu = result.config.mu
     times, intervals, legs_out, grfs, normals, incline, viol = [], [], [], [], [], [], []
     for k in range(result.n_intervals):
@@ -286,6 +326,33 @@ def _minimax_1d(rows: np.ndarray, rhs: np.ndarray) -> float:
     return float(candidates[int(np.argmin(values))])
 
 
+def no_thrust_net_mu_eff(result: CollocationResult, ks: np.ndarray) -> np.ndarray:
+    """Effective friction coefficient of the net contact force the planned motion needs with the
+    thrust switched off, at the left knot of each interval ``ks`` (all stance feet on one plane
+    with normal ``data.normal``): sum of the GRFs plus the thrust force, split along the normal.
+    Whatever the split among the feet, some foot then uses at least this much friction (the
+    feet's cones are one cone)."""
+    body = result.body
+    out = np.zeros(len(ks))
+    for a, k in enumerate(ks):
+        left, _ = result.interval_grf(int(k))
+        legs = np.flatnonzero(result.interval_stance[k])
+        force, _ = body.wrench_world_3d(result.thrust_wrench[k])
+        net = force + body.vector_3d(left.sum(axis=0))
+        n = result.data.normal[k, legs[0]]
+        f_n = float(net @ n)
+        out[a] = float(np.linalg.norm(net - f_n * n)) / f_n if f_n > 0.0 else math.inf
+    return out
+
+
+def body_frame_wrench(result: CollocationResult, u: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """A world wrench ``u`` as (force (3,), moment (3,)) in the body axes of state ``x``, (6,)."""
+    body = result.body
+    rot = body.rotation(x)
+    f, m = body.wrench_world_3d(u)
+    return np.concatenate([rot.T @ f, rot.T @ m])
+
+
 def edf_min_norm_load(result: CollocationResult) -> float:
     """Largest per-EDF thrust over its maximum when every knot's wrench is split among the four
     EDFs by the minimum-norm allocation (<= 1 means the wrench is realisable)."""
@@ -297,10 +364,9 @@ def edf_min_norm_load(result: CollocationResult) -> float:
         rx, ry, rz = r[i]
         a_mat[3:6, 3 * i : 3 * i + 3] = np.array([[0, -rz, ry], [rz, 0, -rx], [-ry, rx, 0]])
     pinv = np.linalg.pinv(a_mat)
-    body = wrench_world_to_body(result.thrust_wrench, result.states[:, 2])
     worst = 0.0
-    for fx, fz, my in body:
-        f = (pinv @ np.array([fx, 0.0, fz, 0.0, my, 0.0])).reshape(4, 3)
+    for u, x in zip(result.thrust_wrench, result.states, strict=True):
+        f = (pinv @ body_frame_wrench(result, u, x)).reshape(4, 3)
         worst = max(worst, float(np.max(np.linalg.norm(f, axis=1))) / p.max_thrust_per_edf_N)
     return worst
 
@@ -341,7 +407,7 @@ def grf_max_alternation_run(result: CollocationResult, threshold_N: float) -> in
     worst = 0
     for leg in range(N_LEGS):
         for knots in _stance_runs(result, leg):
-            for c in range(NG):
+            for c in range(result.body.ng):
                 worst = max(worst, alternation_run(result.grf_N[knots, leg, c], threshold_N))
     return worst
 
@@ -350,11 +416,10 @@ def thrust_max_alternation_run(
     result: CollocationResult, threshold_N: float, threshold_Nm: float
 ) -> int:
     """Longest zigzag of any thrust-wrench component over the horizon."""
-    u = result.thrust_wrench
+    u, body = result.thrust_wrench, result.body
     return max(
-        alternation_run(u[:, 0], threshold_N),
-        alternation_run(u[:, 1], threshold_N),
-        alternation_run(u[:, 2], threshold_Nm),
+        [alternation_run(u[:, i], threshold_N) for i in body.force_idx]
+        + [alternation_run(u[:, i], threshold_Nm) for i in body.moment_idx]
     )
 
 
@@ -378,17 +443,12 @@ ZIGZAG_THRESHOLD_NM = 0.05
 def leg_lengths_m(result: CollocationResult) -> np.ndarray:
     """(N + 1, 4) hip-sagittal-joint to foot-centre distances at the knots (planned feet)."""
     hips = sagittal_hip_from_com_m(result.params)
+    body = result.body
     out = np.zeros((result.n_intervals + 1, N_LEGS))
     feet = result.data.foot_centre_knots_m
     for j, x in enumerate(result.states):
-        c, s = math.cos(x[2]), math.sin(x[2])
-        for leg in range(N_LEGS):
-            hx = x[0] + c * hips[leg, 0] + s * hips[leg, 2]
-            hz = x[1] - s * hips[leg, 0] + c * hips[leg, 2]
-            out[j, leg] = math.sqrt(
-                (hx - feet[j, leg, 0]) ** 2 + (hips[leg, 1] - feet[j, leg, 1]) ** 2
-                + (hz - feet[j, leg, 2]) ** 2
-            )
+        hip_world = body.com(x) + hips @ body.rotation(x).T
+        out[j] = np.linalg.norm(hip_world - feet[j], axis=1)
     return out
 
 
@@ -396,10 +456,10 @@ def leg_states(result: CollocationResult) -> np.ndarray:
     """(N + 1, 4, 3) the paper's leg states (phi, gamma, l) at the knots: the massless legs follow
     from the body pose and the planned foot centres (hip frontal joint to foot centre)."""
     hips = result.params.hip_positions_from_com_m()
+    body = result.body
     out = np.zeros((result.n_intervals + 1, N_LEGS, 3))
     for j, x in enumerate(result.states):
-        com = np.array([x[0], 0.0, x[1]])
-        euler = np.array([0.0, x[2], 0.0])
+        com, euler = body.com(x), body.euler(x)
         for leg in range(N_LEGS):
             s = leg_state_from_foot(com, euler, hips[leg], result.data.foot_centre_knots_m[j, leg])
             out[j, leg] = (s.phi_rad, s.gamma_rad, s.length_m)
@@ -410,15 +470,89 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
+def _no_thrust_summary(result: CollocationResult, slope_ks: np.ndarray) -> dict[str, Any]:
+    """The paper's Fig. 5 numbers: what the same motion would need without thrust."""
+    cfg = result.config
+    net = no_thrust_net_mu_eff(result, slope_ks) if slope_ks.size else np.zeros(0)
+    out: dict[str, Any] = {
+        "no_thrust_net_slope_mean_mu_eff": float(np.mean(net)) if net.size else None,
+        "no_thrust_net_slope_max_mu_eff": _finite(float(np.max(net))) if net.size else None,
+    }
+    if result.body.name != "sagittal":
+        out["no_thrust_grf_choice"] = (
+            "not solved per foot in 3-D: the net contact force the motion needs without thrust "
+            "(no_thrust_net_*) bounds what the feet would need together"
+        )
+        return out
+    nt = no_thrust_grfs(result)
+    nt_pos = nt.usage.normal_N > 0.0
+    out.update(
+        {
+            "no_thrust_grf_choice": NO_THRUST_CHOICE,
+            "no_thrust_max_mu_eff": _finite(float(np.max(nt.usage.mu_eff[nt_pos])))
+            if nt_pos.any()
+            else None,
+            "no_thrust_min_normal_force_N": float(np.min(nt.usage.normal_N)),
+            "no_thrust_max_cone_violation_N": float(np.max(nt.cone_violation_N)),
+            "no_thrust_fraction_outside_cone": float(np.mean(nt.cone_violation_N > 1e-9)),
+            "no_thrust_fraction_below_f_min": float(np.mean(nt.usage.normal_N < cfg.f_min_N)),
+            "no_thrust_slope_median_mu_eff": float(
+                np.median(nt.usage.mu_eff[nt.on_incline & nt_pos])
+            )
+            if np.any(nt.on_incline & nt_pos)
+            else None,
+        }
+    )
+    return out
+
+
+def _frontal_summary(
+    result: CollocationResult, samples: StanceSamples, lateral: np.ndarray
+) -> dict[str, Any]:
+    """3-D only: the lateral ground forces, the roll and yaw moments, the hip frontal angles."""
+    if result.body.name == "sagittal":
+        return {}
+    u, x = result.thrust_wrench, result.states
+    body_w = np.array([body_frame_wrench(result, ui, xi) for ui, xi in zip(u, x, strict=True)])
+    grf_lateral = samples.grf_N @ lateral
+    q_l = leg_states(result)
+    # gamma > 0 moves a foot towards +y: outward on the left legs, inward on the right ones.
+    left = np.array([name.endswith("L") for name in LEG_NAMES])
+    abduction = np.where(left[None, :], q_l[:, :, 1], -q_l[:, :, 1])
+    ref = result.data.ref_knots
+    ground = result.ground
+    return {
+        "ramp_yaw_deg": result.config.ramp_yaw_deg,
+        "path_slope_deg": ground.path_slope_deg,
+        "cross_slope_deg": ground.cross_slope_deg,
+        "grf_lateral_range_N": [float(grf_lateral.min()), float(grf_lateral.max())],
+        "grf_lateral_axis": "cross-slope, n x t (t the fall line up the incline)",
+        "thrust_lateral_range_N": [float(u[:, 1].min()), float(u[:, 1].max())],
+        "thrust_roll_moment_range_Nm": [float(body_w[:, 3].min()), float(body_w[:, 3].max())],
+        "thrust_yaw_moment_range_Nm": [float(body_w[:, 5].min()), float(body_w[:, 5].max())],
+        "thrust_max_abs_roll_moment_Nm": float(np.max(np.abs(body_w[:, 3]))),
+        "thrust_max_abs_yaw_moment_Nm": float(np.max(np.abs(body_w[:, 5]))),
+        "max_lateral_com_error_m": float(np.max(np.abs(x[:, 1] - ref[:, 1]))),
+        "max_roll_tracking_error_deg": float(np.degrees(np.max(np.abs(x[:, 3] - ref[:, 3])))),
+        "max_yaw_tracking_error_deg": float(np.degrees(np.max(np.abs(x[:, 5] - ref[:, 5])))),
+        "hip_frontal_abduction_range_deg": [
+            float(np.degrees(abduction.min())), float(np.degrees(abduction.max()))
+        ],
+        "hip_frontal_abduction_note": "the HROM leg angle gamma from the hip frontal joint to the "
+        "foot centre, outward positive (the leg states follow from body pose and footholds)",
+    }
+
+
 def summarize(result: CollocationResult) -> dict[str, Any]:
     """The numbers of ``summary.json`` (plain JSON types)."""
-    cfg, p = result.config, result.params
+    cfg, p, body = result.config, result.params, result.body
     m = p.hrom_mass_kg
     weight = m * GRAVITY_MPS2
-    a = math.radians(cfg.slope_deg)
     mu = cfg.mu
-    tangent = np.array([math.cos(a), math.sin(a)])
-    normal = np.array([-math.sin(a), math.cos(a)])
+    ground = result.ground
+    # Slope axes of the incline: up its fall line, its outward normal, and across it.
+    tangent, normal = ground.fall_tangent, ground.slope_normal
+    lateral = np.cross(normal, tangent)
 
     samples = stance_samples(result)
     usage = friction_usage(samples.grf_N, samples.normal)
@@ -426,8 +560,9 @@ def summarize(result: CollocationResult) -> dict[str, Any]:
     slope_ks = _window_intervals(result, incline=True)
     _, flat_mean_norm, _ = _window_means(result, flat_ks)
     slope_mean, slope_mean_norm, slope_dur = _window_means(result, slope_ks)
-    par = float(slope_mean[:2] @ tangent)
-    into = float(-(slope_mean[:2] @ normal))
+    mean_force, _ = body.wrench_world_3d(slope_mean)
+    par = float(mean_force @ tangent)
+    into = float(-(mean_force @ normal))
     dv = _momentum_change(result, slope_ks)
     shortfall = friction_shortfall_N(m, cfg.slope_deg, mu)
     momentum_term = (
@@ -436,13 +571,14 @@ def summarize(result: CollocationResult) -> dict[str, Any]:
     lhs = par + mu * into
     rhs = shortfall + momentum_term
     analytic = minimum_static_thrust(m, cfg.slope_deg, mu)
-    slope_pitch = float(np.mean(result.states[slope_ks, 2])) if slope_ks.size else 0.0
-    body_mean = wrench_world_to_body(slope_mean, slope_pitch)
+    slope_state = (
+        np.mean(result.states[slope_ks], axis=0) if slope_ks.size else result.states[0] * 0.0
+    )
+    body_mean = body_frame_wrench(result, slope_mean, slope_state)
 
-    nt = no_thrust_grfs(result)
-    nt_pos = nt.usage.normal_N > 0.0
     lengths = leg_lengths_m(result)
     ref = result.data.ref_knots
+    pos, pitch = list(body.position_idx), body.pitch_idx
     tol = 10.0 * cfg.ipopt_tol * max(1.0, weight)
 
     def window(ks: np.ndarray) -> list[float] | None:
@@ -450,7 +586,25 @@ def summarize(result: CollocationResult) -> dict[str, Any]:
             return None
         return [float(result.times_s[ks[0]]), float(result.times_s[ks[-1] + 1])]
 
+    body_frame: dict[str, float] = {
+        "forward": float(body_mean[0]),
+        "up": float(body_mean[2]),
+        "moment_Nm": float(body_mean[4]),
+    }
+    if body.name != "sagittal":
+        body_frame.update(
+            {
+                "lateral": float(body_mean[1]),
+                "roll_moment_Nm": float(body_mean[3]),
+                "yaw_moment_Nm": float(body_mean[5]),
+            }
+        )
+    slope_frame = {"parallel": par, "into_slope": into}
+    if body.name != "sagittal":
+        slope_frame["lateral"] = float(mean_force @ lateral)
+
     return {
+        "body": body.name,
         "converged": bool(result.converged),
         "return_status": result.return_status,
         "message": result.message,
@@ -471,6 +625,7 @@ def summarize(result: CollocationResult) -> dict[str, Any]:
         "f_min_N": cfg.f_min_N,
         "max_total_thrust_N": p.max_total_thrust_N,
         "max_mu_eff": float(np.max(usage.mu_eff)),
+        "max_mu_eff_between_knots": max_mu_eff_between_knots(result),
         "min_normal_force_N": float(np.min(usage.normal_N)),
         "min_cone_margin_N": float(np.min(mu * usage.normal_N - np.abs(usage.tangential_N))),
         "grf_within_cone": bool(
@@ -481,23 +636,17 @@ def summarize(result: CollocationResult) -> dict[str, Any]:
         "slope_window_s": window(slope_ks),
         "thrust_mean_flat_N": flat_mean_norm,
         "thrust_mean_flat_fraction_of_weight": flat_mean_norm / weight,
-        "thrust_mean_slope_frame_N": {"parallel": par, "into_slope": into},
-        "thrust_mean_slope_norm_N": float(np.linalg.norm(slope_mean[:2])),
+        "thrust_mean_slope_frame_N": slope_frame,
+        "thrust_mean_slope_norm_N": float(np.linalg.norm(mean_force)),
         "thrust_slope_mean_of_norm_N": slope_mean_norm,
-        "thrust_mean_slope_body_frame_N": {
-            "forward": float(body_mean[0]),
-            "up": float(body_mean[1]),
-            "moment_Nm": float(body_mean[2]),
-        },
+        "thrust_mean_slope_body_frame_N": body_frame,
         "analytic_min_thrust_N": {
             "norm": analytic.norm_N,
             "parallel": analytic.parallel_N,
             "into_slope": analytic.into_slope_N,
         },
         "thrust_slope_ratio_to_analytic_min": (
-            float(np.linalg.norm(slope_mean[:2])) / analytic.norm_N
-            if analytic.norm_N > 0
-            else None
+            float(np.linalg.norm(mean_force)) / analytic.norm_N if analytic.norm_N > 0 else None
         ),
         "statics_check": {
             "lhs_parallel_plus_mu_into_N": lhs,
@@ -506,23 +655,12 @@ def summarize(result: CollocationResult) -> dict[str, Any]:
             "rhs_N": rhs,
             "satisfied": bool(lhs >= rhs - 1e-6 * weight),
         },
-        "no_thrust_grf_choice": NO_THRUST_CHOICE,
-        "no_thrust_max_mu_eff": _finite(float(np.max(nt.usage.mu_eff[nt_pos])))
-        if nt_pos.any()
-        else None,
-        "no_thrust_min_normal_force_N": float(np.min(nt.usage.normal_N)),
-        "no_thrust_max_cone_violation_N": float(np.max(nt.cone_violation_N)),
-        "no_thrust_fraction_outside_cone": float(np.mean(nt.cone_violation_N > 1e-9)),
-        "no_thrust_fraction_below_f_min": float(np.mean(nt.usage.normal_N < cfg.f_min_N)),
-        "no_thrust_slope_median_mu_eff": float(
-            np.median(nt.usage.mu_eff[nt.on_incline & nt_pos])
-        )
-        if np.any(nt.on_incline & nt_pos)
-        else None,
-        "max_abs_moment_Nm": float(np.max(np.abs(result.thrust_wrench[:, 2]))),
+        **_no_thrust_summary(result, slope_ks),
+        "max_abs_moment_Nm": float(np.max(np.abs(result.thrust_wrench[:, list(body.moment_idx)]))),
         "moment_bound_Nm": moment_bound_Nm(p),
-        "moment_bound_note": "|m_y| <= sum_i |r_i| F_i (necessary); realisability checked by the "
-        "minimum-norm allocation to the four EDFs (edf_min_norm_max_load_fraction <= 1)",
+        "moment_bound_note": "each moment component |m_i| <= sum_i |r_i| F_i (necessary); "
+        "realisability checked by the minimum-norm allocation to the four EDFs "
+        "(edf_min_norm_max_load_fraction <= 1)",
         "edf_min_norm_max_load_fraction": edf_min_norm_load(result),
         "grf_max_second_difference_N": grf_second_difference_N(result),
         "grf_max_alternation_run": grf_max_alternation_run(result, ZIGZAG_THRESHOLD_N),
@@ -532,10 +670,11 @@ def summarize(result: CollocationResult) -> dict[str, Any]:
         "leg_length_range_m": [float(lengths.min()), float(lengths.max())],
         "leg_length_limits_m": [p.min_leg_length_m, p.max_leg_length_m],
         "max_com_tracking_error_m": float(
-            np.max(np.linalg.norm(result.states[:, :2] - ref[:, :2], axis=1))
+            np.max(np.linalg.norm(result.states[:, pos] - ref[:, pos], axis=1))
         ),
         "max_pitch_tracking_error_deg": float(
-            np.degrees(np.max(np.abs(result.states[:, 2] - ref[:, 2])))
+            np.degrees(np.max(np.abs(result.states[:, pitch] - ref[:, pitch])))
         ),
+        **_frontal_summary(result, samples, lateral),
         "legs": list(LEG_NAMES),
     }

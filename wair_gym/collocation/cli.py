@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from wair_gym.atomic import atomic_write_report_json
+from wair_gym.collocation.body import BODIES
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.output import config_document, save_result
 from wair_gym.collocation.problem import InfeasibleScenarioError, solve_collocation
@@ -39,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="wair-collocate",
         description=(
             "Hermite-Simpson collocation of thruster-assisted incline walking on the sagittal "
-            "HROM (defaults: the paper's 30 deg, mu 0.35, 6 s scenario)."
+            "or the 3-D HROM (defaults: the paper's sagittal 30 deg, mu 0.35, 6 s scenario)."
         ),
     )
     parser.add_argument("--out", required=True, type=Path, help="output folder (created)")
@@ -58,6 +59,11 @@ def build_parser() -> argparse.ArgumentParser:
             parser.add_argument(
                 _flag(f.name), action=argparse.BooleanOptionalAction, default=default,
                 help=help_text,
+            )
+        elif f.name == "body":
+            parser.add_argument(
+                _flag(f.name), choices=BODIES, default=default,
+                help=f"{help_text} (default: {default})",
             )
         elif kind.startswith("tuple"):
             parser.add_argument(
@@ -98,7 +104,13 @@ def _failure_summary(config: CollocationConfig | None, reason: str, **extra: Any
     out: dict[str, Any] = {"converged": False, "reason": reason}
     if config is not None:
         out.update(
-            {"slope_deg": config.slope_deg, "mu": config.mu, "f_min_N": config.f_min_N}
+            {
+                "body": config.body,
+                "slope_deg": config.slope_deg,
+                "mu": config.mu,
+                "ramp_yaw_deg": config.ramp_yaw_deg,
+                "f_min_N": config.f_min_N,
+            }
         )
     out.update(extra)
     return out
@@ -120,8 +132,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     params = config.husky_params()
     try:
         atomic_write_report_json(out / "config.json", config_document(config, params))
+        yawed = (
+            f" (fall line {config.ramp_yaw_deg:g} deg from the walk)" if config.ramp_yaw_deg else ""
+        )
         print(
-            f"wair-collocate: slope {config.slope_deg:g} deg, mu {config.mu:g}, "
+            f"wair-collocate: {config.body} HROM, slope {config.slope_deg:g} deg{yawed}, "
+            f"mu {config.mu:g}, "
             f"{config.duration_s:g} s, ~{config.n_intervals} intervals; building and solving",
             flush=True,
         )
@@ -160,10 +176,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"wair-collocate: solver failed: {result.message}", file=sys.stderr)
         return EXIT_SOLVER_FAILED
     ts = summary["thrust_mean_slope_frame_N"]
+    lateral = f" lateral {ts['lateral']:.3f} N" if "lateral" in ts else ""
     print(
         f"wair-collocate: max mu_eff {summary['max_mu_eff']:.4f} (mu {config.mu:g}), min normal "
         f"{summary['min_normal_force_N']:.3f} N; thrust flat {summary['thrust_mean_flat_N']:.3f} N,"
-        f" slope parallel {ts['parallel']:.3f} N into {ts['into_slope']:.3f} N "
+        f" slope parallel {ts['parallel']:.3f} N into {ts['into_slope']:.3f} N{lateral} "
         f"({summary['thrust_slope_ratio_to_analytic_min'] or 0:.3f} x analytic minimum); "
         f"results in {out}",
         flush=True,

@@ -6,10 +6,11 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from wair_gym._validation import check_range
+from wair_gym._validation import check_choice, check_range
+from wair_gym.collocation.body import BODIES
 from wair_gym.gait import TrotConfig
 from wair_gym.params import HuskyParams
-from wair_gym.terrain import RampConfig
+from wair_gym.terrain import RampConfig, YawedRamp
 
 # Extra incline and flat ground beyond what the body travels, so the leading feet always land on
 # the ramp's own surfaces (the hips reach about 0.25 m ahead of the body centre).
@@ -33,10 +34,16 @@ class CollocationConfig:
     """
 
     # --- scenario ---
+    body: str = "sagittal"
+    """HROM form: "sagittal" (the paper's results: x, z, pitch and the wrench f_x, f_z, m_y) or
+    "3d" (x, y, z, roll, pitch, yaw, the 6-D wrench and 3-D GRFs in their cones)."""
     slope_deg: float = 30.0
     """Incline angle, degrees, in [0, 80]."""
     mu: float = 0.35
     """Ground friction coefficient (flat and incline), in (0, 2]."""
+    ramp_yaw_deg: float = 0.0
+    """Angle of the ramp's fall line from the walking direction, degrees, in [-45, 45] (positive:
+    uphill to the left); not 0 only with body "3d", the form that has a cross-slope to plan for."""
     flat_duration_s: float = 2.0
     """Trotting time on the flat before the body centre reaches the foot of the incline, s."""
     slope_duration_s: float = 4.0
@@ -63,7 +70,8 @@ class CollocationConfig:
     """Soft tracking of the COM reference path, 1/(m^2 s): keeps the body near the gait's
     reference so the pinned feet stay within leg reach (1 cm costs as much as 1 N of thrust)."""
     w_track_pitch: float = 1.0e3
-    """Soft tracking of the pitch reference (body parallel to the ground), 1/(rad^2 s)."""
+    """Soft tracking of the pitch reference (body parallel to the ground), 1/(rad^2 s); in 3-D of
+    roll, pitch and yaw alike."""
     w_track_vel: float = 1.0e4
     """Soft tracking of the COM-velocity and pitch-rate reference, 1/((m/s)^2 s). Without it the
     optimum lunges at the foot of the incline (it gains speed while a foot still has flat-ground
@@ -103,7 +111,14 @@ class CollocationConfig:
     """IPOPT print level, 0 (silent) to 12; 5 prints one line per iteration."""
 
     def __post_init__(self) -> None:
+        check_choice("body", self.body, BODIES)
         check_range("slope_deg", self.slope_deg, 0.0, 80.0)
+        check_range("ramp_yaw_deg", self.ramp_yaw_deg, -45.0, 45.0)
+        if self.ramp_yaw_deg != 0.0 and self.body != "3d":
+            raise ValueError(
+                f"ramp_yaw_deg must be 0 with body {self.body!r} (got {self.ramp_yaw_deg:g}); "
+                "a yawed ramp needs body '3d'"
+            )
         check_range("mu", self.mu, 0.0, 2.0, low_inclusive=False)
         check_range("flat_duration_s", self.flat_duration_s, 0.0, 60.0)
         check_range("slope_duration_s", self.slope_duration_s, 0.0, 60.0, low_inclusive=False)
@@ -162,6 +177,10 @@ class CollocationConfig:
             slope_length_m=max(3.0, self.slope_distance_m + _RAMP_MARGIN_M),
             flat_length_m=max(3.0, self.speed_mps * self.flat_duration_s + _RAMP_MARGIN_M),
         )
+
+    def ground(self) -> YawedRamp:
+        """The ground the body walks on: :meth:`ramp_config` turned by ``ramp_yaw_deg``."""
+        return YawedRamp(self.ramp_config(), self.ramp_yaw_deg)
 
     def trot_config(self) -> TrotConfig:
         """The gait: the body centre reaches the foot of the incline after ``flat_duration_s``."""

@@ -8,9 +8,14 @@ from typing import Any
 import numpy as np
 
 from wair_gym.atomic import atomic_savez, atomic_write_report_json
-from wair_gym.collocation.analysis import leg_states, no_thrust_grfs, summarize
+from wair_gym.collocation.analysis import (
+    body_frame_wrench,
+    leg_states,
+    no_thrust_grfs,
+    summarize,
+)
 from wair_gym.collocation.config import CollocationConfig
-from wair_gym.collocation.problem import STATE_NAMES, CollocationResult
+from wair_gym.collocation.problem import CollocationResult
 from wair_gym.gait import TrotGait
 from wair_gym.hrom.dynamics import N_LEGS, wrench_world_to_body
 from wair_gym.params import LEG_NAMES, HuskyParams
@@ -18,15 +23,24 @@ from wair_gym.params import LEG_NAMES, HuskyParams
 
 def solution_arrays(result: CollocationResult) -> dict[str, np.ndarray]:
     """Everything of the solution as named arrays (units in the names)."""
-    gait = TrotGait(result.params, result.ramp, result.config.trot_config())
-    nt = no_thrust_grfs(result)
+    body = result.body
+    gait = TrotGait(result.params, result.ground.path_ramp(), result.config.trot_config())
+    if body.name == "sagittal":
+        wrench_body = wrench_world_to_body(result.thrust_wrench, result.states[:, 2])
+    else:
+        wrench_body = np.array(
+            [body_frame_wrench(result, u, x) for u, x in zip(result.thrust_wrench, result.states,
+                                                             strict=True)]
+        )
     arrays: dict[str, np.ndarray] = {
+        "body": np.array(body.name),
         "times_s": result.times_s,
-        "state_names": np.array(STATE_NAMES),
+        "state_names": np.array(body.state_names),
+        "wrench_names": np.array(body.wrench_names),
         "states": result.states,
         "x_mid": result.x_mid,
         "thrust_wrench_world": result.thrust_wrench,
-        "thrust_wrench_body": wrench_world_to_body(result.thrust_wrench, result.states[:, 2]),
+        "thrust_wrench_body": wrench_body,
         "grf_N": result.grf_N,
         "grf_defined": result.grf_defined,
         "interval_stance": result.interval_stance,
@@ -36,11 +50,17 @@ def solution_arrays(result: CollocationResult) -> dict[str, np.ndarray]:
         "reference_states": result.data.ref_knots,
         "leg_states_phi_gamma_l": leg_states(result),
         "leg_names": np.array(LEG_NAMES),
-        "no_thrust_times_s": nt.times_s,
-        "no_thrust_leg": nt.leg,
-        "no_thrust_grf_N": nt.grf_N,
-        "no_thrust_normal": nt.normal,
     }
+    if body.name == "sagittal":
+        nt = no_thrust_grfs(result)
+        arrays.update(
+            {
+                "no_thrust_times_s": nt.times_s,
+                "no_thrust_leg": nt.leg,
+                "no_thrust_grf_N": nt.grf_N,
+                "no_thrust_normal": nt.normal,
+            }
+        )
     for leg in range(N_LEGS):
         arrays[f"footholds_{LEG_NAMES[leg]}_m"] = gait.footholds(leg)
     arrays.update(result.data.plan_knots.to_npz_dict(prefix="gait_"))
@@ -53,6 +73,7 @@ def config_document(config: CollocationConfig, params: HuskyParams) -> dict[str,
         "collocation": config.to_dict(),
         "husky_params": params.to_dict(),
         "ramp": config.ramp_config().to_dict(),
+        "ramp_yaw_deg": config.ramp_yaw_deg,
         "trot": config.trot_config().to_dict(),
     }
 
@@ -67,7 +88,10 @@ def save_result(
     summary = summarize(result)
     atomic_savez(out / "solution.npz", solution_arrays(result))
     if figures:
-        from wair_gym.collocation.plots import plot_all
+        if result.body.name == "sagittal":
+            from wair_gym.collocation.plots import plot_all
+        else:
+            from wair_gym.collocation.plots3d import plot_all
 
         summary["figures"] = [p.name for p in plot_all(result, out)]
     atomic_write_report_json(out / "summary.json", summary)

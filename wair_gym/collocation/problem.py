@@ -64,6 +64,7 @@ import casadi as ca
 import numpy as np
 
 from wair_gym._validation import check_finite
+from wair_gym.collocation.body import SAGITTAL, BodyForm, Hrom, body_form
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.hermite_simpson import (
     collocation_defects,
@@ -71,20 +72,21 @@ from wair_gym.collocation.hermite_simpson import (
     simpson_quadrature,
 )
 from wair_gym.gait import GaitPlan, TrotConfig, TrotGait
-from wair_gym.hrom.dynamics import N_LEGS, HromSagittal
-from wair_gym.hrom.kinematics import sagittal_hip_from_com_m
+from wair_gym.hrom.dynamics import N_LEGS
+from wair_gym.hrom.kinematics import rotation_matrix, sagittal_hip_from_com_m
 from wair_gym.params import GRAVITY_MPS2, HuskyParams
 from wair_gym.statics import friction_shortfall_N, minimum_static_thrust
-from wair_gym.terrain import RampConfig
+from wair_gym.terrain import RampConfig, YawedRamp
 
-NX = 6
-"""State [x, z, pitch, vx, vz, pitch_rate] of the COM (m, m, rad, m/s, m/s, rad/s)."""
-NU = 3
-"""Thrust wrench [f_x, f_z, m_y] at the COM in world axes (N, N, N m)."""
-NG = 2
-"""GRF [f_x, f_z] per foot, world axes, N."""
+NX = SAGITTAL.nx
+"""Sagittal state [x, z, pitch, vx, vz, pitch_rate] of the COM (m, m, rad, m/s, m/s, rad/s); the
+3-D form's sizes are in :data:`wair_gym.collocation.body.BODY_3D`."""
+NU = SAGITTAL.nu
+"""Sagittal thrust wrench [f_x, f_z, m_y] at the COM in world axes (N, N, N m)."""
+NG = SAGITTAL.ng
+"""Sagittal GRF [f_x, f_z] per foot, world axes, N."""
 
-STATE_NAMES = ("x_m", "z_m", "pitch_rad", "vx_mps", "vz_mps", "pitch_rate_radps")
+STATE_NAMES = SAGITTAL.state_names
 _SWITCH_EPS_S = 1e-9
 N_WEIGHTS = 7
 """w_force, w_moment, w_track_pos, w_track_pitch, w_track_vel, w_grf_rate, w_thrust_rate."""
@@ -169,9 +171,9 @@ class ScenarioData:
     plan_mids: GaitPlan
     """Gait plan at the interval midpoints."""
     ref_knots: np.ndarray
-    """(N + 1, 6) body reference as COM state."""
+    """(N + 1, nx) body reference as COM state of the body form."""
     ref_mids: np.ndarray
-    """(N, 6)."""
+    """(N, nx)."""
     contact_m: np.ndarray
     """(N, 4, 3) contact point of each foot over each interval (stance: its foothold)."""
     normal: np.ndarray
@@ -182,31 +184,68 @@ class ScenarioData:
     """(N, 4, 3)."""
 
 
-def _ref_state(plan: GaitPlan) -> np.ndarray:
-    return np.column_stack(
-        [
-            plan.com_m[:, 0],
-            plan.com_m[:, 2],
-            plan.pitch_rad,
-            plan.com_vel_mps[:, 0],
-            plan.com_vel_mps[:, 2],
-            plan.pitch_rate_radps,
-        ]
+def _on_ground(
+    plan: GaitPlan, ground: YawedRamp, params: HuskyParams
+) -> tuple[GaitPlan, np.ndarray, np.ndarray]:
+    """A plan made on ``ground.path_ramp()`` carried over to the yawed ground, with the roll
+    reference (and its rate) that keeps the body parallel to it.
+
+    The feet keep their planned x and y and are lifted by the cross-slope height there (stance
+    feet then stand on the yawed surface); normals are the yawed ground's. The body centre path
+    on y = 0 has the same profile on both grounds; roll follows the pitch reference's blend
+    between flat and incline, and the COM reference is the centre plus the rolled COM offset.
+    """
+    n = plan.times_s.size
+    if ground.yaw_deg == 0.0:
+        return plan, np.zeros(n), np.zeros(n)
+    path = ground.path_ramp()
+    feet = plan.foot_pos_m.copy()
+    normals = np.zeros_like(feet)
+    for i in range(n):
+        for leg in range(N_LEGS):
+            x, y = float(feet[i, leg, 0]), float(feet[i, leg, 1])
+            feet[i, leg, 2] += float(ground.height_m(x, y)) - float(path.height_m(x))
+            normals[i, leg] = ground.normal_at(x, y)
+    pitch_full = -math.radians(ground.path_slope_deg)
+    blend = plan.pitch_rad / pitch_full if pitch_full != 0.0 else np.zeros(n)
+    blend_rate = plan.pitch_rate_radps / pitch_full if pitch_full != 0.0 else np.zeros(n)
+    roll = ground.body_roll_rad * blend
+    roll_rate = ground.body_roll_rad * blend_rate
+    off = np.asarray(params.com_offset_m, float)
+    com = np.zeros((n, 3))
+    com_vel = np.zeros((n, 3))
+    eps = 1e-6
+    for i in range(n):
+        com[i] = plan.centre_m[i] + rotation_matrix([roll[i], plan.pitch_rad[i], 0.0]) @ off
+        ahead = rotation_matrix([roll[i] + eps * roll_rate[i],
+                                 plan.pitch_rad[i] + eps * plan.pitch_rate_radps[i], 0.0])
+        behind = rotation_matrix([roll[i] - eps * roll_rate[i],
+                                  plan.pitch_rad[i] - eps * plan.pitch_rate_radps[i], 0.0])
+        com_vel[i] = plan.vel_mps[i] + (ahead - behind) @ off / (2.0 * eps)
+    moved = dataclasses.replace(
+        plan, foot_pos_m=feet, foot_normal=normals, com_m=com, com_vel_mps=com_vel
     )
+    return moved, roll, roll_rate
 
 
-def scenario_data(gait: TrotGait, grid: TimeGrid) -> ScenarioData:
-    """Sample the gait plan on the grid."""
+def scenario_data(
+    gait: TrotGait,
+    grid: TimeGrid,
+    body: BodyForm = SAGITTAL,
+    ground: YawedRamp | None = None,
+) -> ScenarioData:
+    """Sample the gait plan on the grid (made on ``ground.path_ramp()`` for a yawed ground)."""
     r = gait.params.foot_radius_m
-    pk = gait.plan(grid.times_s)
-    pm = gait.plan(grid.mid_times_s)
+    g = ground if ground is not None else YawedRamp(gait.ramp)
+    pk, roll_k, roll_rate_k = _on_ground(gait.plan(grid.times_s), g, gait.params)
+    pm, roll_m, roll_rate_m = _on_ground(gait.plan(grid.mid_times_s), g, gait.params)
     # Stance feet stay on their foothold over the whole interval, so the midpoint sample holds it.
     return ScenarioData(
         grid=grid,
         plan_knots=pk,
         plan_mids=pm,
-        ref_knots=_ref_state(pk),
-        ref_mids=_ref_state(pm),
+        ref_knots=body.ref_state(pk, roll_k, roll_rate_k),
+        ref_mids=body.ref_state(pm, roll_m, roll_rate_m),
         contact_m=pm.foot_pos_m.copy(),
         normal=pm.foot_normal.copy(),
         foot_centre_knots_m=pk.foot_pos_m + r * pk.foot_normal,
@@ -348,6 +387,7 @@ def _structure_key(
     """What fixes the NLP's symbolic form; everything else is a parameter or a bound."""
     pattern = tuple(tuple(bool(b) for b in row) for row in grid.interval_stance)
     return (
+        config.body,
         pattern,
         bool(config.free_final_time),
         bool(config.terminal_constraint),
@@ -419,120 +459,112 @@ def _scatter(
 
 
 def _interval_block_function(
-    model: HromSagittal, hips: np.ndarray, nc: int, free_time: bool
+    body: BodyForm, model: Hrom, hips: np.ndarray, nc: int, free_time: bool
 ) -> ca.Function:
     """Defects, midpoint reach and cost of one interval with ``nc`` stance feet.
 
     v = [x_k, x_k1, u_k, u_k1, grf_k, grf_k1, (time scale)],
-    p = [h_nominal, ref_k, ref_mid, ref_k1, stance contacts (x, z), foot centres at the midpoint
-    (4 x 3), weights (N_WEIGHTS)].
+    p = [h_nominal, ref_k, ref_mid, ref_k1, stance contacts (ng each), foot centres at the
+    midpoint (4 x 3), weights (N_WEIGHTS)].
     """
-    xk, xk1 = ca.SX.sym("xk", NX), ca.SX.sym("xk1", NX)
-    uk, uk1 = ca.SX.sym("uk", NU), ca.SX.sym("uk1", NU)
-    lk, lk1 = ca.SX.sym("lk", NG * nc), ca.SX.sym("lk1", NG * nc)
+    nx, nu, ng, nq = body.nx, body.nu, body.ng, body.nq
+    xk, xk1 = ca.SX.sym("xk", nx), ca.SX.sym("xk1", nx)
+    uk, uk1 = ca.SX.sym("uk", nu), ca.SX.sym("uk1", nu)
+    lk, lk1 = ca.SX.sym("lk", ng * nc), ca.SX.sym("lk1", ng * nc)
     scale = ca.SX.sym("scale") if free_time else ca.SX(1.0)
     h_nom = ca.SX.sym("h_nom")
-    ref_k, ref_m, ref_k1 = ca.SX.sym("ref_k", NX), ca.SX.sym("ref_m", NX), ca.SX.sym("ref_k1", NX)
-    cab = ca.SX.sym("contacts", NG * nc)
+    ref_k, ref_m, ref_k1 = ca.SX.sym("ref_k", nx), ca.SX.sym("ref_m", nx), ca.SX.sym("ref_k1", nx)
+    cab = ca.SX.sym("contacts", ng * nc)
     foot_mid = ca.SX.sym("foot_mid", 3 * N_LEGS)
     weights = ca.SX.sym("weights", N_WEIGHTS)
     w_force, w_moment, w_pos, w_pitch, w_vel, w_rate, w_urate = (
         weights[i] for i in range(N_WEIGHTS)
     )
     h = h_nom * scale
+    pos, ang = list(body.position_idx), list(body.angle_idx)
 
     # The HROM's contact columns are just points: the first nc carry this interval's feet.
-    cmat = ca.SX.zeros(NG, N_LEGS)
+    cmat = ca.SX.zeros(ng, N_LEGS)
     for a in range(nc):
-        cmat[:, a] = cab[NG * a : NG * a + NG]
+        cmat[:, a] = cab[ng * a : ng * a + ng]
 
     def dyn(x: ca.SX, w: ca.SX) -> ca.SX:
-        grf = ca.SX.zeros(NG, N_LEGS)
+        grf = ca.SX.zeros(ng, N_LEGS)
         for a in range(nc):
-            grf[:, a] = w[NU + NG * a : NU + NG * a + NG]
-        return model.functions.ode(x, w[:NU], cmat, grf)
+            grf[:, a] = w[nu + ng * a : nu + ng * a + ng]
+        return model.functions.ode(x, w[:nu], cmat, grf)
 
     def running_cost(x: ca.SX, u: ca.SX, ref: ca.SX) -> ca.SX:
-        e_pos = x[0:2] - ref[0:2]
+        e_pos = x[pos] - ref[pos]
+        e_ang = x[ang] - ref[ang]
         # A re-timed (free final time) reference moves 1/scale times as fast.
-        e_vel = x[3:6] - ref[3:6] / scale
+        e_vel = x[nq:] - ref[nq:] / scale
         return (
-            0.5 * w_force * (u[0] ** 2 + u[1] ** 2)
-            + 0.5 * w_moment * u[2] ** 2
+            0.5 * w_force * body.thrust_force_sq(u)
+            + 0.5 * w_moment * body.thrust_moment_sq(u)
             + 0.5 * w_pos * ca.dot(e_pos, e_pos)
-            + 0.5 * w_pitch * (x[2] - ref[2]) ** 2
+            + 0.5 * w_pitch * ca.dot(e_ang, e_ang)
             + 0.5 * w_vel * ca.dot(e_vel, e_vel)
         )
 
     iv = collocation_defects(dyn, xk, xk1, ca.vertcat(uk, lk), ca.vertcat(uk1, lk1), h)
     cost = simpson_quadrature(
         running_cost(xk, uk, ref_k),
-        running_cost(iv.x_mid, iv.u_mid[:NU], ref_m),
+        running_cost(iv.x_mid, iv.u_mid[:nu], ref_m),
         running_cost(xk1, uk1, ref_k1),
         h,
     )
     du = uk1 - uk
     cost += 0.5 * w_urate * ca.dot(du, du) / h
     if nc == 2:
-        # Only the internal force between the two feet is left free by the dynamics; penalising
-        # its rate picks a smooth one without pulling on the motion.
-        e = cab[0:2] - cab[2:4]
+        # Only the internal force between the two feet (along the line joining them) is left
+        # free by the dynamics; penalising its rate picks a smooth one without pulling on the
+        # motion.
+        e = cab[0:ng] - cab[ng : 2 * ng]
         e = e / ca.norm_2(e)
-        s_k = 0.5 * ca.dot(lk[0:2] - lk[2:4], e)
-        s_k1 = 0.5 * ca.dot(lk1[0:2] - lk1[2:4], e)
+        s_k = 0.5 * ca.dot(lk[0:ng] - lk[ng : 2 * ng], e)
+        s_k1 = 0.5 * ca.dot(lk1[0:ng] - lk1[ng : 2 * ng], e)
         cost += 0.5 * w_rate * (s_k1 - s_k) ** 2 / h
     elif nc > 2:
         d = lk1 - lk
         cost += 0.5 * w_rate * ca.dot(d, d) / h
-    reach = _reach_sq(iv.x_mid, hips, foot_mid)
+    reach = body.reach_sq(iv.x_mid, hips, foot_mid)
     v = [xk, xk1, uk, uk1, lk, lk1] + ([scale] if free_time else [])
     p = [h_nom, ref_k, ref_m, ref_k1, cab, foot_mid, weights]
     return ca.Function(
-        f"interval_{nc}", [ca.vertcat(*v), ca.vertcat(*p)], [ca.vertcat(iv.defect, reach), cost]
+        f"interval_{body.name}_{nc}", [ca.vertcat(*v), ca.vertcat(*p)],
+        [ca.vertcat(iv.defect, reach), cost],
     )
 
 
-def _reach_sq(x: ca.SX, hips: np.ndarray, feet: ca.SX) -> ca.SX:
-    """Squared distances from the four hip sagittal joints to the foot centres ``feet`` (12,)."""
-    c, s = ca.cos(x[2]), ca.sin(x[2])
-    out = []
-    for leg in range(N_LEGS):
-        hx = x[0] + c * hips[leg, 0] + s * hips[leg, 2]
-        hz = x[1] - s * hips[leg, 0] + c * hips[leg, 2]
-        f = feet[3 * leg : 3 * leg + 3]
-        out.append((hx - f[0]) ** 2 + (float(hips[leg, 1]) - f[1]) ** 2 + (hz - f[2]) ** 2)
-    return ca.vertcat(*out)
-
-
-def _knot_block_function(hips: np.ndarray) -> ca.Function:
+def _knot_block_function(body: BodyForm, hips: np.ndarray) -> ca.Function:
     """Reach of the four legs and the squared thrust norm at a knot: v = [x, u], p = feet (12)."""
-    x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+    x, u = ca.SX.sym("x", body.nx), ca.SX.sym("u", body.nu)
     feet = ca.SX.sym("feet", 3 * N_LEGS)
-    g = ca.vertcat(_reach_sq(x, hips, feet), u[0] ** 2 + u[1] ** 2)
+    g = ca.vertcat(body.reach_sq(x, hips, feet), body.thrust_force_sq(u))
     return ca.Function("knot", [ca.vertcat(x, u), feet], [g, ca.SX(0.0)])
 
 
-def _cone_block_function() -> ca.Function:
-    """Friction cone rows mu n.f - t.f >= 0, mu n.f + t.f >= 0 and the normal force n.f of one
-    GRF: v = f (2), p = [n (2), mu]. The tangent t = (n_z, -n_x) points forward / up the slope."""
-    f, p = ca.SX.sym("f", NG), ca.SX.sym("p", 3)
-    nx_, nz_, mu = p[0], p[1], p[2]
-    f_n = nx_ * f[0] + nz_ * f[1]
-    f_t = nz_ * f[0] - nx_ * f[1]
-    return ca.Function("cone", [f, p], [ca.vertcat(mu * f_n - f_t, mu * f_n + f_t, f_n),
-                                        ca.SX(0.0)])
+def _cone_block_function(body: BodyForm) -> ca.Function:
+    """Friction-cone rows and the normal force n.f of one GRF (see
+    :meth:`BodyForm.cone`): v = f (ng), p = [n (ng), mu]."""
+    f, p = ca.SX.sym("f", body.ng), ca.SX.sym("p", body.ng + 1)
+    return ca.Function("cone", [f, p], [body.cone(f, p[: body.ng], p[body.ng]), ca.SX(0.0)])
 
 
-def _terminal_block_function() -> ca.Function:
-    """Final velocities of a re-timed horizon: v = [vel_N (3), scale], p = nominal ref vel (3)."""
-    v, p = ca.SX.sym("v", 4), ca.SX.sym("p", 3)
-    return ca.Function("terminal", [v, p], [v[0:3] * v[3] - p, ca.SX(0.0)])
+def _terminal_block_function(body: BodyForm) -> ca.Function:
+    """Final velocities of a re-timed horizon: v = [vel_N (nq), scale], p = nominal ref vel."""
+    nq = body.nq
+    v, p = ca.SX.sym("v", nq + 1), ca.SX.sym("p", nq)
+    return ca.Function("terminal", [v, p], [v[0:nq] * v[nq] - p, ca.SX(0.0)])
 
 
 def _build_nlp(
-    grid: TimeGrid, config: CollocationConfig, params: HuskyParams, model: HromSagittal
+    grid: TimeGrid, config: CollocationConfig, params: HuskyParams, model: Hrom
 ) -> _Nlp:
     t_start = time.perf_counter()
+    body = body_form(config.body)
+    nx, nu, ng = body.nx, body.nu, body.ng
     n = grid.n_intervals
     stance = grid.interval_stance
     hips = sagittal_hip_from_com_m(params)
@@ -547,15 +579,15 @@ def _build_nlp(
         counter += k
         return idx
 
-    x_idx = np.stack([take(NX) for _ in range(n + 1)])
-    u_idx = np.stack([take(NU) for _ in range(n + 1)])
+    x_idx = np.stack([take(nx) for _ in range(n + 1)])
+    u_idx = np.stack([take(nu) for _ in range(n + 1)])
     lam_idx: dict[tuple[int, int], np.ndarray] = {}
     lam_interval: dict[tuple[int, int], int] = {}
     for k in range(n):
         for leg in np.flatnonzero(stance[k]):
             for j in (k, k + 1):
                 if (j, int(leg)) not in lam_idx:
-                    lam_idx[(j, int(leg))] = take(NG)
+                    lam_idx[(j, int(leg))] = take(ng)
                     lam_interval[(j, int(leg))] = k
     # The time scale (horizon / nominal horizon) of the paper's optional free t_f.
     t_idx = int(take(1)[0]) if free_time else None
@@ -567,14 +599,14 @@ def _build_nlp(
 
     z_labels: list[tuple[Any, ...]] = [()] * n_z
     for j in range(n + 1):
-        for c in range(NX):
+        for c in range(nx):
             z_labels[x_idx[j, c]] = ("x", tk(j), c)
-        for c in range(NU):
+        for c in range(nu):
             z_labels[u_idx[j, c]] = ("u", tk(j), c)
     for (j, leg), idx in lam_idx.items():
         # A GRF at a switch knot belongs to the stance before or after it: say which.
         side = "start" if lam_interval[(j, leg)] == j else "end"
-        for c in range(NG):
+        for c in range(ng):
             z_labels[idx[c]] = ("grf", tk(j), leg, side, c)
     if t_idx is not None:
         z_labels[t_idx] = ("time_scale",)
@@ -584,10 +616,10 @@ def _build_nlp(
             "h_nom": (n,),
             "mu": (1,),
             "weights": (N_WEIGHTS,),
-            "ref_knots": (n + 1, NX),
-            "ref_mids": (n, NX),
-            "contact": (n, N_LEGS, NG),
-            "lam_normal": (len(lam_order), NG),
+            "ref_knots": (n + 1, nx),
+            "ref_mids": (n, nx),
+            "contact": (n, N_LEGS, ng),
+            "lam_normal": (len(lam_order), ng),
             "foot_knots": (n + 1, N_LEGS, 3),
             "foot_mids": (n, N_LEGS, 3),
         }
@@ -609,8 +641,8 @@ def _build_nlp(
             x_idx[ks + 1],
             u_idx[ks],
             u_idx[ks + 1],
-            lk.reshape(len(ks), NG * nc),
-            lk1.reshape(len(ks), NG * nc),
+            lk.reshape(len(ks), ng * nc),
+            lk1.reshape(len(ks), ng * nc),
         ]
         if t_idx is not None:
             v_parts.append(np.full((len(ks), 1), t_idx))
@@ -619,23 +651,23 @@ def _build_nlp(
             ref_k_idx[ks],
             ref_m_idx[ks],
             ref_k_idx[ks + 1],
-            pp.index("contact")[ks][:, :nc, :].reshape(len(ks), NG * nc),
+            pp.index("contact")[ks][:, :nc, :].reshape(len(ks), ng * nc),
             pp.index("foot_mids")[ks].reshape(len(ks), 3 * N_LEGS),
             np.tile(weights_idx, (len(ks), 1)),
         ]
         interval_kinds: list[str] = []
         interval_labels: list[tuple[Any, ...]] = []
         for k in ks:
-            interval_kinds += ["defect"] * NX
+            interval_kinds += ["defect"] * nx
             interval_kinds += [
                 "reach" if (config.reach_swing_legs or stance[k, leg]) else "free"
                 for leg in range(N_LEGS)
             ]
-            interval_labels += [("defect", tk(k), c) for c in range(NX)]
+            interval_labels += [("defect", tk(k), c) for c in range(nx)]
             interval_labels += [("reach_mid", tk(k), leg) for leg in range(N_LEGS)]
         blocks.append(
             _Block(
-                _interval_block_function(model, hips, nc, free_time),
+                _interval_block_function(body, model, hips, nc, free_time),
                 np.hstack(v_parts),
                 np.hstack(p_parts),
                 tuple(interval_kinds),
@@ -657,7 +689,7 @@ def _build_nlp(
         knot_labels += [("reach", tk(j), leg) for leg in range(N_LEGS)] + [("thrust", tk(j))]
     blocks.append(
         _Block(
-            _knot_block_function(hips),
+            _knot_block_function(body, hips),
             np.hstack([x_idx, u_idx]),
             pp.index("foot_knots").reshape(n + 1, 3 * N_LEGS),
             tuple(knot_kinds),
@@ -667,14 +699,16 @@ def _build_nlp(
     if lam_order:
         blocks.append(
             _Block(
-                _cone_block_function(),
+                _cone_block_function(body),
                 np.array([lam_idx[key] for key in lam_order]),
                 np.hstack(
                     [pp.index("lam_normal"), np.tile(mu_idx, (len(lam_order), 1))]
                 ),
-                ("cone", "cone", "normal") * len(lam_order),
+                body.cone_rows * len(lam_order),
                 tuple(
-                    ("cone", tk(j), leg, r) for (j, leg) in lam_order for r in range(3)
+                    ("cone", tk(j), leg, r)
+                    for (j, leg) in lam_order
+                    for r in range(len(body.cone_rows))
                 ),
             )
         )
@@ -682,11 +716,11 @@ def _build_nlp(
         # Position and pitch are pinned through bounds; velocities re-time with the horizon.
         blocks.append(
             _Block(
-                _terminal_block_function(),
-                np.concatenate([x_idx[n, 3:], [t_idx]])[None, :],
-                ref_k_idx[n, 3:][None, :],
-                ("terminal",) * 3,
-                tuple(("terminal", c) for c in range(3)),
+                _terminal_block_function(body),
+                np.concatenate([x_idx[n, body.nq :], [t_idx]])[None, :],
+                ref_k_idx[n, body.nq :][None, :],
+                ("terminal",) * body.nq,
+                tuple(("terminal", c) for c in range(body.nq)),
             )
         )
 
@@ -778,7 +812,7 @@ are used (otherwise only its primal trajectory is)."""
 def _get_solver(nlp: _Nlp, config: CollocationConfig, warm: str) -> ca.Function:
     """IPOPT on ``nlp``; ``warm`` is "cold", "primal" (a good trajectory, no multipliers: start
     with a small barrier so IPOPT does not push it back into the interior) or "dual"."""
-    key = (config.ipopt_max_iter, config.ipopt_tol, config.print_level, warm)
+    key = (config.ipopt_max_iter, config.ipopt_tol, config.print_level, warm, config.body)
     if key not in nlp.solvers:
         opts: dict[str, Any] = {
             "print_time": False,
@@ -789,6 +823,10 @@ def _get_solver(nlp: _Nlp, config: CollocationConfig, warm: str) -> ca.Function:
             "ipopt.constr_viol_tol": float(config.ipopt_tol),
             **nlp.derivatives,
         }
+        if warm == "cold" and config.body == "3d":
+            # Measured on the 3-D headline: 40 iterations instead of 77 (the monotone barrier
+            # wanders with the frontal-plane moments); the sagittal problem keeps its settings.
+            opts["ipopt.mu_strategy"] = "adaptive"
         if warm == "primal":
             opts.update({"ipopt.mu_init": 1e-4, "ipopt.bound_push": 1e-6, "ipopt.bound_frac": 1e-6})
         elif warm == "dual":
@@ -819,15 +857,18 @@ class CollocationResult:
     times_s: np.ndarray
     """(N + 1,) knot times (re-timed if the final time was free)."""
     states: np.ndarray
-    """(N + 1, 6) [x, z, pitch, vx, vz, pitch_rate] of the COM at the knots."""
+    """(N + 1, nx) COM states at the knots (``body.state_names``; sagittal
+    [x, z, pitch, vx, vz, pitch_rate])."""
     thrust_wrench: np.ndarray
-    """(N + 1, 3) [f_x, f_z, m_y] at the COM, world axes (N, N, N m)."""
+    """(N + 1, nu) thrust wrench at the COM, world axes (sagittal [f_x, f_z, m_y]; 3-D
+    [f_x, f_y, f_z, m_x, m_y, m_z]; N and N m)."""
     grf_N: np.ndarray
-    """(N + 1, 4, 2) knot GRF [f_x, f_z] of each foot (world axes); zero where not in stance."""
+    """(N + 1, 4, ng) knot GRF of each foot (world axes; sagittal [f_x, f_z], 3-D [f_x, f_y, f_z]);
+    zero where not in stance."""
     grf_defined: np.ndarray
     """(N + 1, 4) bool: the foot has a GRF at that knot (it is in stance next to it)."""
     x_mid: np.ndarray
-    """(N, 6) Hermite midpoint states."""
+    """(N, nx) Hermite midpoint states."""
     converged: bool
     return_status: str
     iterations: int
@@ -843,13 +884,23 @@ class CollocationResult:
     z_labels: list[tuple[Any, ...]]
     g_labels: list[tuple[Any, ...]]
     message: str = ""
-    _model: HromSagittal | None = field(default=None, init=False, repr=False, compare=False)
+    _model: Hrom | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
-    def model(self) -> HromSagittal:
-        """The sagittal HROM of these parameters (built once)."""
+    def body(self) -> BodyForm:
+        """The HROM form the problem was transcribed on."""
+        return body_form(self.config.body)
+
+    @property
+    def ground(self) -> YawedRamp:
+        """The ground walked on (the ramp, turned by ``config.ramp_yaw_deg``)."""
+        return YawedRamp(self.ramp, self.config.ramp_yaw_deg)
+
+    @property
+    def model(self) -> Hrom:
+        """The HROM of this form and these parameters (built once)."""
         if self._model is None:
-            self._model = _hrom(self.params)
+            self._model = self.body.model(self.params)
         return self._model
 
     @property
@@ -865,9 +916,10 @@ class CollocationResult:
         return self.params.hrom_mass_kg
 
     def interval_grf(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """(4, 2) GRFs at the left and right ends of interval ``k`` (zero for swing feet)."""
-        left = np.zeros((N_LEGS, NG))
-        right = np.zeros((N_LEGS, NG))
+        """(4, ng) GRFs at the left and right ends of interval ``k`` (zero for swing feet)."""
+        ng = self.body.ng
+        left = np.zeros((N_LEGS, ng))
+        right = np.zeros((N_LEGS, ng))
         for leg in np.flatnonzero(self.interval_stance[k]):
             left[leg] = self.grf_N[k, leg]
             right[leg] = self.grf_N[k + 1, leg]
@@ -880,26 +932,29 @@ class CollocationResult:
         return min(max(k, 0), self.n_intervals - 1)
 
     def thrust_at(self, t_s: float) -> np.ndarray:
-        """Thrust wrench (linear between knots), (3,)."""
-        return np.array([np.interp(t_s, self.times_s, self.thrust_wrench[:, i]) for i in range(3)])
+        """Thrust wrench (linear between knots), (nu,)."""
+        return np.array(
+            [np.interp(t_s, self.times_s, u) for u in self.thrust_wrench.T]
+        )
 
     def grf_at(self, t_s: float, side: str = "right") -> np.ndarray:
-        """(4, 2) GRFs acting at ``t_s`` (linear inside the interval, zero for swing feet)."""
+        """(4, ng) GRFs acting at ``t_s`` (linear inside the interval, zero for swing feet)."""
         k = self.interval_of(t_s, side)
         left, right = self.interval_grf(k)
         tau = (t_s - self.times_s[k]) / (self.times_s[k + 1] - self.times_s[k])
         tau = min(max(tau, 0.0), 1.0)
         return (1.0 - tau) * left + tau * right
 
-    def state_rates(self, k: int, model: HromSagittal | None = None) -> tuple[np.ndarray, ...]:
+    def state_rates(self, k: int, model: Hrom | None = None) -> tuple[np.ndarray, ...]:
         """dx/dt at the left knot, midpoint and right knot of interval ``k`` (its own contacts)."""
         m = model if model is not None else self.model
-        contacts = self.data.contact_m[k][:, [0, 2]]
+        nq = self.body.nq
+        contacts = self.data.contact_m[k][:, list(self.body.axes)]
         left, right = self.interval_grf(k)
         u0, u1 = self.thrust_wrench[k], self.thrust_wrench[k + 1]
 
         def f(x: np.ndarray, u: np.ndarray, grf: np.ndarray) -> np.ndarray:
-            return np.concatenate([x[3:], m.accelerations(x[:3], x[3:], u, contacts, grf)])
+            return np.concatenate([x[nq:], m.accelerations(x[:nq], x[nq:], u, contacts, grf)])
 
         return (
             f(self.states[k], u0, left),
@@ -907,8 +962,8 @@ class CollocationResult:
             f(self.states[k + 1], u1, right),
         )
 
-    def state_at(self, t_s: float, model: HromSagittal | None = None) -> np.ndarray:
-        """The collocated (Hermite cubic) state at ``t_s``, (6,)."""
+    def state_at(self, t_s: float, model: Hrom | None = None) -> np.ndarray:
+        """The collocated (Hermite cubic) state at ``t_s``, (nx,)."""
         k = self.interval_of(t_s)
         f0, _, f1 = self.state_rates(k, model)
         h = self.times_s[k + 1] - self.times_s[k]
@@ -957,17 +1012,19 @@ def _reference_guess(
     nlp: _Nlp, data: ScenarioData, params: HuskyParams, config: CollocationConfig
 ) -> np.ndarray:
     """States on the body reference, the local static minimum thrust, GRFs split evenly."""
+    body = body_form(config.body)
     m = params.hrom_mass_kg
     z0 = np.zeros(nlp.n_z)
     n = data.grid.n_intervals
     for j in range(n + 1):
         z0[nlp.x_idx[j]] = data.ref_knots[j]
-        local_slope_deg = math.degrees(max(0.0, -float(data.ref_knots[j, 2])))
+        local_slope_deg = math.degrees(max(0.0, -float(data.ref_knots[j, body.pitch_idx])))
         thrust = minimum_static_thrust(m, min(local_slope_deg, 89.0), config.mu).world_N
-        z0[nlp.u_idx[j]] = [thrust[0], thrust[2], 0.0]
+        z0[nlp.u_idx[j]] = body.wrench_from_world(thrust)
+    weight = body.gravity_world(m)
     for (j, _leg), idx in nlp.lam_idx.items():
         u = z0[nlp.u_idx[j]]
-        z0[idx] = 0.5 * (np.array([0.0, m * GRAVITY_MPS2]) - u[:2])
+        z0[idx] = 0.5 * (weight - u[list(body.force_idx)])
     if nlp.t_idx is not None:
         z0[nlp.t_idx] = 1.0
     return z0
@@ -1037,17 +1094,21 @@ def _bounds(
     config: CollocationConfig,
     x_init: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    body = body_form(config.body)
     lbx = np.full(nlp.n_z, -np.inf)
     ubx = np.full(nlp.n_z, np.inf)
     f_max = params.max_total_thrust_N
     m_max = moment_bound_Nm(params)
+    u_max = np.zeros(body.nu)
+    u_max[list(body.force_idx)] = f_max
+    u_max[list(body.moment_idx)] = m_max
     for j in range(data.grid.n_intervals + 1):
-        lbx[nlp.u_idx[j]] = [-f_max, -f_max, -m_max]
-        ubx[nlp.u_idx[j]] = [f_max, f_max, m_max]
+        lbx[nlp.u_idx[j]] = -u_max
+        ubx[nlp.u_idx[j]] = u_max
     lbx[nlp.x_idx[0]] = ubx[nlp.x_idx[0]] = x_init
     if config.terminal_constraint:
         end = data.ref_knots[-1]
-        fixed = nlp.x_idx[-1] if nlp.t_idx is None else nlp.x_idx[-1][:3]
+        fixed = nlp.x_idx[-1] if nlp.t_idx is None else nlp.x_idx[-1][: body.nq]
         lbx[fixed] = ubx[fixed] = end[: len(fixed)]
     if nlp.t_idx is not None:
         lbx[nlp.t_idx] = config.final_time_range[0]
@@ -1079,14 +1140,16 @@ def _bounds(
 def _param_values(nlp: _Nlp, data: ScenarioData, config: CollocationConfig) -> np.ndarray:
     grid = data.grid
     n = grid.n_intervals
+    body = body_form(config.body)
+    axes = list(body.axes)
     # Contacts in the order of each interval's stance feet (the interval function's layout).
-    contact = np.zeros((n, N_LEGS, NG))
+    contact = np.zeros((n, N_LEGS, body.ng))
     for k in range(n):
         for a, leg in enumerate(np.flatnonzero(grid.interval_stance[k])):
-            contact[k, a] = data.contact_m[k, leg, [0, 2]]
+            contact[k, a] = data.contact_m[k, leg, axes]
     lam_normal = np.array(
-        [data.normal[nlp.lam_interval[key], key[1], [0, 2]] for key in nlp.lam_order]
-    ).reshape(len(nlp.lam_order), NG)
+        [data.normal[nlp.lam_interval[key], key[1], axes] for key in nlp.lam_order]
+    ).reshape(len(nlp.lam_order), body.ng)
     return nlp.params.pack(
         {
             "h_nom": grid.h_s,
@@ -1125,7 +1188,7 @@ class CollocationProblem:
     ramp: RampConfig
     data: ScenarioData
     nlp: _Nlp
-    model: HromSagittal
+    model: Hrom
     initial_state: np.ndarray
     lbx: np.ndarray
     ubx: np.ndarray
@@ -1152,12 +1215,6 @@ class CollocationProblem:
 
 
 @functools.lru_cache(maxsize=8)
-def _hrom(params: HuskyParams) -> HromSagittal:
-    """One compiled HROM per parameter set: a receding-horizon controller solves many times."""
-    return HromSagittal(params)
-
-
-@functools.lru_cache(maxsize=8)
 def _gait(params: HuskyParams, ramp: RampConfig, trot: TrotConfig) -> TrotGait:
     """One gait per scenario (building its body path costs milliseconds per solve)."""
     return TrotGait(params, ramp, trot)
@@ -1176,21 +1233,26 @@ def build_problem(
     :raises ValueError: for a malformed ``initial_state``.
     """
     cfg = config if config is not None else CollocationConfig()
+    body = body_form(cfg.body)
     p = cfg.husky_params(params)
     check_statics(cfg, p)
     x_init: np.ndarray | None = None
     if initial_state is not None:
         x_init = np.asarray(initial_state, dtype=float).ravel()
-        if x_init.shape != (NX,):
-            raise ValueError(f"initial_state must have shape ({NX},), got {x_init.shape}")
-        for name, v in zip(STATE_NAMES, x_init, strict=True):
+        if x_init.shape != (body.nx,):
+            raise ValueError(
+                f"initial_state must have shape ({body.nx},) for body {body.name!r}, "
+                f"got {x_init.shape}"
+            )
+        for name, v in zip(body.state_names, x_init, strict=True):
             check_finite(f"initial_state[{name}]", v)
     t_build = time.perf_counter()
     ramp = cfg.ramp_config()
-    gait = _gait(p, ramp, cfg.trot_config())
-    model = _hrom(p)
+    ground = cfg.ground()
+    gait = _gait(p, ground.path_ramp(), cfg.trot_config())
+    model = body.model(p)
     grid = build_time_grid(gait, cfg.start_time_s, cfg.end_time_s, int(cfg.n_intervals))
-    data = scenario_data(gait, grid)
+    data = scenario_data(gait, grid, body, ground)
     if current_contacts_m is not None:
         data = with_current_contacts(data, current_contacts_m)
     key = _structure_key(grid, cfg, p)
@@ -1236,8 +1298,9 @@ def solve_collocation(
     :param warm_start: a previous result (e.g. the last receding-horizon solve). Its trajectory,
         interpolated onto the new knots, is the initial guess; its multipliers are reused on the
         rows both problems share (same kind, knot time and leg) when most rows are shared.
-    :param initial_state: (6,) COM state [x, z, pitch, vx, vz, pitch_rate] at the horizon start
-        (``config.start_time_s``); default: the body reference there.
+    :param initial_state: (nx,) COM state (``body.state_names``; sagittal [x, z, pitch, vx, vz,
+        pitch_rate]) at the horizon start (``config.start_time_s``); default: the body reference
+        there.
     :param params: robot parameters (``config.thrust_to_weight`` overrides theirs).
     :param current_contacts_m: (4, 3) measured contact points of the feet standing at the horizon
         start (NaN rows keep the plan's footholds); see :func:`with_current_contacts`.
@@ -1245,6 +1308,11 @@ def solve_collocation(
     :returns: the result, also when IPOPT fails (``converged`` False, ``message`` says why).
     """
     t_build = time.perf_counter()
+    if warm_start is not None and config is not None and warm_start.config.body != config.body:
+        raise ValueError(
+            f"warm_start is a {warm_start.config.body!r} result; body {config.body!r} needs one "
+            "of its own form"
+        )
     prob = build_problem(config, initial_state, params, current_contacts_m)
     nlp, data = prob.nlp, prob.data
     args: dict[str, Any] = {
@@ -1308,12 +1376,14 @@ def _assemble(
     build_time: float,
     objective: float,
     message: str,
-    model: HromSagittal,
+    model: Hrom,
 ) -> CollocationResult:
+    body = body_form(cfg.body)
+    nq = body.nq
     n = data.grid.n_intervals
     states = zs[nlp.x_idx]
     thrust = zs[nlp.u_idx]
-    grf = np.zeros((n + 1, N_LEGS, NG))
+    grf = np.zeros((n + 1, N_LEGS, body.ng))
     defined = np.zeros((n + 1, N_LEGS), dtype=bool)
     for (j, leg), idx in nlp.lam_idx.items():
         grf[j, leg] = zs[idx]
@@ -1325,15 +1395,15 @@ def _assemble(
     defects = g_val[kinds == "defect"]
     max_defect = float(np.max(np.abs(defects))) if defects.size else 0.0
 
-    x_mid = np.zeros((n, NX))
+    x_mid = np.zeros((n, body.nx))
     for k in range(n):
-        contacts = data.contact_m[k][:, [0, 2]]
+        contacts = data.contact_m[k][:, list(body.axes)]
         left = np.where(data.grid.interval_stance[k][:, None], grf[k], 0.0)
         right = np.where(data.grid.interval_stance[k][:, None], grf[k + 1], 0.0)
         h = times[k + 1] - times[k]
 
         def f(x: np.ndarray, u: np.ndarray, g: np.ndarray, contacts=contacts) -> np.ndarray:
-            return np.concatenate([x[3:], model.accelerations(x[:3], x[3:], u, contacts, g)])
+            return np.concatenate([x[nq:], model.accelerations(x[:nq], x[nq:], u, contacts, g)])
 
         f0 = f(states[k], thrust[k], left)
         f1 = f(states[k + 1], thrust[k + 1], right)

@@ -34,6 +34,7 @@ results use with frontal-plane motion constrained.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -95,13 +96,17 @@ def _build(
     r_of_c: ca.SX,
     c: ca.SX,
     nu: int,
+    explicit_accelerations: Callable[[ca.SX, ca.SX, ca.SX, ca.SX], ca.SX] | None = None,
 ) -> HromFunctions:
     """Assemble the functions from the Lagrangian and the body-fixed point map.
 
     ``twist`` is the COM velocity and world angular velocity in the wrench's components, so
     B = (d twist / d v)^T by virtual power. ``point_world(q, r_body)`` is the world position of the
     body-fixed point ``r_body`` (body axes, from the COM); ``r_of_c`` is r_body in terms of the
-    world point ``c`` it occupies now.
+    world point ``c`` it occupies now. ``explicit_accelerations(q, v, u_e, contacts, grfs)``, if
+    given, is dv/dt of the same equations in a closed form for ``accelerations`` and ``ode``
+    (``mass_matrix``, ``bias`` and the Jacobians stay those of the Lagrangian, and a test holds
+    the two equal).
     """
     nq = q.numel()
     nc = c.numel()
@@ -116,8 +121,11 @@ def _build(
     force = b_mat @ u
     for i in range(N_LEGS):
         force += jac_f(q, contacts[:, i]).T @ grfs[:, i]
-    # M is constant or block-diagonal-ish and tiny: solve() keeps the expression exact.
-    vdot = ca.solve(mass, force - bias)
+    if explicit_accelerations is None:
+        # M is constant or block-diagonal-ish and tiny: solve() keeps the expression exact.
+        vdot = ca.solve(mass, force - bias)
+    else:
+        vdot = explicit_accelerations(q, v, u, contacts, grfs)
     x = ca.vertcat(q, v)
     return HromFunctions(
         nq=nq,
@@ -208,7 +216,37 @@ class Hrom3D(_HromNumeric):
             rot.T @ (c - pos),
             c,
             nu=6,
+            explicit_accelerations=self._newton_euler,
         )
+
+    def _newton_euler(
+        self, q: ca.SX, v: ca.SX, u: ca.SX, contacts: ca.SX, grfs: ca.SX
+    ) -> ca.SX:
+        """dv/dt in closed form: Newton for the COM, Euler's equations I dw/dt + w x I w = tau in
+        body axes with w = E(Phi) dPhi/dt, so d^2Phi/dt^2 = E^-1 (dw/dt - dE/dt dPhi/dt).
+
+        The same equations as M dv/dt + h = B u_e + sum J^T lambda of the Lagrangian, but a few
+        hundred operations instead of a symbolic factorisation of M: the collocation problem
+        differentiates this twice per interval."""
+        pos, euler, rates = q[0:3], q[3:6], v[3:6]
+        force = u[0:3] + ca.sum2(grfs) - ca.vertcat(0, 0, self.mass_kg * self.gravity_mps2)
+        moment = u[3:6]
+        for i in range(N_LEGS):
+            moment += ca.cross(contacts[:, i] - pos, grfs[:, i])
+        e_mat = euler_rate_matrix_sx(euler)
+        omega = e_mat @ rates
+        inertia = ca.SX(self.inertia_kgm2)
+        inv_inertia = ca.SX(np.diag(1.0 / np.diag(self.inertia_kgm2)))
+        omega_dot = inv_inertia @ (
+            rotation_matrix_sx(euler).T @ moment - ca.cross(omega, inertia @ omega)
+        )
+        e_dot = ca.jtimes(e_mat, euler, rates)
+        roll, pitch = euler[0], euler[1]
+        cr, sr, cp, tp = ca.cos(roll), ca.sin(roll), ca.cos(pitch), ca.tan(pitch)
+        e_inv = ca.vertcat(
+            ca.horzcat(1, sr * tp, cr * tp), ca.horzcat(0, cr, -sr), ca.horzcat(0, sr / cp, cr / cp)
+        )
+        return ca.vertcat(force / self.mass_kg, e_inv @ (omega_dot - e_dot @ rates))
 
 
 

@@ -67,6 +67,16 @@ def euler_rate_matrix_sx(euler: ca.SX) -> ca.SX:
     )
 
 
+def euler_rate_matrix_inverse_sx(euler: ca.SX) -> ca.SX:
+    """Symbolic E(Phi)^-1 in closed form: d/dt(roll, pitch, yaw) = E^-1 omega_B^B."""
+    roll, pitch = euler[0], euler[1]
+    cr, sr = ca.cos(roll), ca.sin(roll)
+    cp, tp = ca.cos(pitch), ca.tan(pitch)
+    return ca.vertcat(
+        ca.horzcat(1, sr * tp, cr * tp), ca.horzcat(0, cr, -sr), ca.horzcat(0, sr / cp, cr / cp)
+    )
+
+
 @dataclass(frozen=True)
 class LegState:
     """The paper's leg coordinates (phi_i, gamma_i, l_i) of one massless leg."""
