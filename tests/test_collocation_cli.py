@@ -108,3 +108,51 @@ def test_cli_help_lists_every_config_flag(capsys: pytest.CaptureFixture[str]) ->
                  "--free-final-time", "--thrust-to-weight", "--start-time-s", "--horizon-s"):
         assert flag in text
     assert "Incline angle" in text  # field docstrings become the help
+
+
+def test_cli_3d_on_a_yawed_ramp_writes_the_frontal_plane(tmp_path: Path) -> None:
+    out = tmp_path / "run3d"
+    proc = _run(["--body", "3d", "--slope-deg", "30", "--mu", "0.35", "--ramp-yaw-deg", "20",
+                 "--n-intervals", "36", "--out", str(out)])
+    assert proc.returncode == 0, proc.stderr
+    assert "3d HROM" in proc.stdout and "fall line 20 deg" in proc.stdout
+    assert "lateral" in proc.stdout and "results in" in proc.stdout
+    for name in ("solution.npz", "summary.json", "config.json", "snapshots.png", "body_states.png",
+                 "grfs.png", "thrust_body_frame.png", "mu_eff.png"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["converged"] is True and summary["body"] == "3d"
+    assert summary["max_defect"] <= 1e-6 and summary["grf_within_cone"] is True
+    assert summary["ramp_yaw_deg"] == 20.0 and summary["cross_slope_deg"] > 10.0
+    for key in ("grf_lateral_range_N", "thrust_roll_moment_range_Nm",
+                "thrust_yaw_moment_range_Nm", "hip_frontal_abduction_range_deg"):
+        assert len(summary[key]) == 2
+    body = summary["thrust_mean_slope_body_frame_N"]
+    assert {"lateral", "roll_moment_Nm", "yaw_moment_Nm"} <= set(body)
+    config = json.loads((out / "config.json").read_text())
+    assert config["collocation"]["body"] == "3d" and config["ramp_yaw_deg"] == 20.0
+    with np.load(out / "solution.npz") as sol:
+        n = sol["times_s"].size
+        assert str(sol["body"]) == "3d"
+        assert sol["states"].shape == (n, 12)
+        assert sol["thrust_wrench_world"].shape == (n, 6)
+        assert sol["thrust_wrench_body"].shape == (n, 6)
+        assert sol["grf_N"].shape == (n, 4, 3)
+        assert "no_thrust_grf_N" not in sol
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--body", "2d"], "argument --body: invalid choice: '2d'"),
+        (["--ramp-yaw-deg", "20"], "--ramp-yaw-deg must be 0 with body 'sagittal'"),
+        (["--body", "3d", "--ramp-yaw-deg", "50"], "--ramp-yaw-deg must be in [-45, 45]"),
+    ],
+)
+def test_cli_bad_body_and_ramp_yaw_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], expected: str
+) -> None:
+    with pytest.raises(SystemExit) as info:
+        main([*args, "--out", str(tmp_path / "x")])
+    assert info.value.code == EXIT_BAD_INPUT
+    assert expected in capsys.readouterr().err

@@ -40,7 +40,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from wair_gym.hrom.kinematics import euler_rate_matrix_sx, rotation_matrix_sx
+from wair_gym.hrom.kinematics import (
+    euler_rate_matrix_inverse_sx,
+    euler_rate_matrix_sx,
+    rotation_matrix_sx,
+)
 from wair_gym.params import GRAVITY_MPS2, HuskyParams
 
 N_LEGS = 4
@@ -241,11 +245,7 @@ class Hrom3D(_HromNumeric):
             rotation_matrix_sx(euler).T @ moment - ca.cross(omega, inertia @ omega)
         )
         e_dot = ca.jtimes(e_mat, euler, rates)
-        roll, pitch = euler[0], euler[1]
-        cr, sr, cp, tp = ca.cos(roll), ca.sin(roll), ca.cos(pitch), ca.tan(pitch)
-        e_inv = ca.vertcat(
-            ca.horzcat(1, sr * tp, cr * tp), ca.horzcat(0, cr, -sr), ca.horzcat(0, sr / cp, cr / cp)
-        )
+        e_inv = euler_rate_matrix_inverse_sx(euler)
         return ca.vertcat(force / self.mass_kg, e_inv @ (omega_dot - e_dot @ rates))
 
 
