@@ -1,5 +1,8 @@
-"""Collocation speed: the headline solve, and IPOPT with exact derivatives against SLSQP with
-finite-difference gradients on the same (reduced) NLP.
+"""Collocation speed: the headline solve (sagittal or 3-D HROM), and IPOPT with exact derivatives
+against SLSQP with finite-difference gradients on the same (reduced) NLP.
+
+Each solve prints IPOPT's wall time and the process CPU time it took (IPOPT runs on one thread,
+so on a shared machine the CPU time is the figure other users' load does not inflate).
 
 SLSQP with finite differences is what a MATLAB fmincon user gets by default (no user gradients):
 every gradient costs one function evaluation per decision variable. Both solvers start from the
@@ -7,6 +10,7 @@ same reference-based guess and see exactly the same objective, constraints and b
 initial state, fixed by bounds, is eliminated for SLSQP, which has no equality bounds).
 
 Run: python benchmarks/bench_collocation.py [--repeats 3] [--slsqp-intervals 12]
+     python benchmarks/bench_collocation.py --body 3d [--ramp-yaw-deg 20] --no-slsqp
 """
 
 from __future__ import annotations
@@ -20,18 +24,23 @@ from scipy.optimize import minimize
 from wair_gym.collocation import CollocationConfig, build_problem, solve_collocation
 
 
-def headline(repeats: int) -> None:
-    print("== headline: 30 deg, mu 0.35, 6 s, ~120 intervals ==")
-    cfg = CollocationConfig()
+def headline(repeats: int, body: str, ramp_yaw_deg: float) -> None:
+    print(
+        f"== headline, {body} HROM: 30 deg, mu 0.35, fall line {ramp_yaw_deg:g} deg from the "
+        "walk, 6 s, ~120 intervals =="
+    )
+    cfg = CollocationConfig(body=body, ramp_yaw_deg=ramp_yaw_deg)
     for i in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = solve_collocation(cfg)
-        total = time.perf_counter() - t0
+        total, cpu = time.perf_counter() - t0, time.process_time() - c0
         label = "first (builds the NLP)" if i == 0 else "again (cached NLP)"
         print(
             f"{label:24s} converged={r.converged} iterations={r.iterations} "
             f"IPOPT solve {r.solve_time_s:.3f} s, build {r.build_time_s:.3f} s, "
-            f"total {total:.3f} s, max defect {r.max_defect:.1e}, objective {r.objective:.4f}"
+            f"total {total:.3f} s (CPU {cpu:.3f} s), max defect {r.max_defect:.1e}, "
+            f"objective {r.objective:.4f}",
+            flush=True,
         )
     t0 = time.perf_counter()
     w = solve_collocation(cfg, warm_start=r)
@@ -117,12 +126,16 @@ def compare(n_intervals: int, horizon_s: float, maxiter: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3, help="headline solves")
+    ap.add_argument("--body", choices=("sagittal", "3d"), default="sagittal", help="HROM form")
+    ap.add_argument("--ramp-yaw-deg", type=float, default=0.0, help="fall line from the walk (3d)")
+    ap.add_argument("--no-slsqp", action="store_true", help="skip the SLSQP comparison")
     ap.add_argument("--slsqp-intervals", type=int, default=12, help="intervals of the reduced NLP")
     ap.add_argument("--slsqp-horizon-s", type=float, default=1.5, help="horizon of the reduced NLP")
     ap.add_argument("--slsqp-maxiter", type=int, default=1000, help="SLSQP iteration limit")
     args = ap.parse_args()
-    headline(args.repeats)
-    compare(args.slsqp_intervals, args.slsqp_horizon_s, args.slsqp_maxiter)
+    headline(args.repeats, args.body, args.ramp_yaw_deg)
+    if not args.no_slsqp:
+        compare(args.slsqp_intervals, args.slsqp_horizon_s, args.slsqp_maxiter)
 
 
 if __name__ == "__main__":

@@ -69,3 +69,24 @@ def test_wrench_to_action_scales_and_clips() -> None:
     np.testing.assert_allclose(a, [0.5, -1.0, 0.25], atol=1e-6)
     with pytest.raises(ValueError, match="action_mode"):
         wrench_to_action(WairHuskyEnv(action_mode="edf"), np.zeros(6))
+
+
+def test_collocation_on_a_3d_env_replays_the_3d_plan_in_the_torso_frame() -> None:
+    env = WairHuskyEnv(body_mode="3d")
+    obs, _ = env.reset(seed=0)
+    ctl = CollocationController()
+    ctl.reset(env)
+    assert ctl.plan is not None and ctl.plan.body.name == "3d"
+    for _ in range(30):
+        obs, *_ = env.step(ctl.act(obs, env))
+    action = ctl.act(obs, env)
+    w = ctl.plan.thrust_at(env.time_s + ctl._lookahead)
+    rot = env.data.xmat[env.index.torso_body].reshape(3, 3)
+    np.testing.assert_allclose(action[:3] * env.force_limit_N, rot.T @ w[:3], atol=1e-5)
+    np.testing.assert_allclose(action[3:] * env.moment_limit_Nm, rot.T @ w[3:], atol=1e-5)
+    # The sagittal plan can still be asked for there; a 3-D plan needs a 3-D environment.
+    sag = CollocationController(body="sagittal")
+    sag.reset(env)
+    assert sag.plan is not None and sag.plan.body.name == "sagittal"
+    with pytest.raises(ValueError, match="body_mode '3d'"):
+        CollocationController(body="3d").reset(WairHuskyEnv())

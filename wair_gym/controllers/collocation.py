@@ -4,6 +4,10 @@ The plan is solved once per scenario on the HROM (``wair_gym.collocation``) for 
 nominal ramp, gait and robot; every control step the controller applies the planned world-frame
 thrust for the current time, rotated into the measured body frame (the EDFs are fixed to the
 torso), while the legs run the same scripted trot the plan assumed.
+
+On a 3-D environment (``body_mode="3d"``, e.g. ``WairHusky3D-v0``) the plan is by default the 3-D
+HROM's: its 6-D wrench, lateral force and roll and yaw moments included, rotated into the measured
+torso frame (``body="sagittal"`` replays the sagittal plan there instead, for comparison).
 """
 
 from __future__ import annotations
@@ -12,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from wair_gym._validation import check_range
+from wair_gym._validation import check_choice, check_range
+from wair_gym.collocation.body import BODIES
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.problem import CollocationResult, solve_collocation
 from wair_gym.config_hash import config_hash
@@ -36,7 +41,8 @@ def collocation_config_for(
     env: WairHuskyEnv, friction_margin: float = 0.0, **overrides: Any
 ) -> CollocationConfig:
     """The collocation scenario that matches ``env``'s nominal ramp, gait and robot, planned
-    with the friction coefficient ``env.ramp.mu * (1 - friction_margin)``."""
+    with the friction coefficient ``env.ramp.mu * (1 - friction_margin)`` on the HROM form of
+    ``env.body_mode`` (``overrides`` may set another ``body``)."""
     check_range("friction_margin", friction_margin, 0.0, 1.0, high_inclusive=False)
     trot = env.gait.config
     if trot.start_path_length_m > 0.0 or trot.speed_mps <= 0.0:
@@ -48,6 +54,7 @@ def collocation_config_for(
     flat_s = -trot.start_path_length_m / trot.speed_mps
     slope_s = trot.duration_s - flat_s
     cfg = CollocationConfig(
+        body="3d" if env.body_mode == "3d" else "sagittal",
         slope_deg=env.ramp.slope_deg,
         mu=env.ramp.mu * (1.0 - friction_margin),
         flat_duration_s=flat_s,
@@ -95,20 +102,34 @@ class CollocationController:
         the first-order lag would otherwise add as delay.
     :param friction_margin: fraction of the friction coefficient the plan leaves unused (see
         :data:`PLAN_FRICTION_MARGIN`); 0 plans with the ground's own mu, as the paper does.
+    :param body: HROM form of the plan; None follows the environment's ``body_mode``. A 3-D
+        plan needs a 3-D environment; a sagittal plan runs on either.
     """
 
     name = "collocation"
 
     def __init__(
-        self, lookahead_s: float | None = None, friction_margin: float = PLAN_FRICTION_MARGIN
+        self,
+        lookahead_s: float | None = None,
+        friction_margin: float = PLAN_FRICTION_MARGIN,
+        body: str | None = None,
     ) -> None:
         check_range("friction_margin", friction_margin, 0.0, 1.0, high_inclusive=False)
+        if body is not None:
+            check_choice("body", body, BODIES)
         self.lookahead_s = lookahead_s
         self.friction_margin = float(friction_margin)
+        self.body = body
         self.plan: CollocationResult | None = None
 
     def reset(self, env: WairHuskyEnv) -> None:
-        self.plan = plan_for(env, collocation_config_for(env, self.friction_margin))
+        overrides = {} if self.body is None else {"body": self.body}
+        if overrides.get("body") == "3d" and env.body_mode != "3d":
+            raise ValueError(
+                f"a 3-D collocation plan needs an environment with body_mode '3d', got "
+                f"{env.body_mode!r}"
+            )
+        self.plan = plan_for(env, collocation_config_for(env, self.friction_margin, **overrides))
         self._lookahead = (
             self.lookahead_s
             if self.lookahead_s is not None
@@ -116,13 +137,18 @@ class CollocationController:
         )
 
     def planned_world_wrench(self, t_s: float) -> np.ndarray:
-        """Plan's [f_x, f_z, m_y] (world axes) at ``t_s``; inputs are linear between knots."""
+        """Plan's wrench (world axes) at ``t_s``: [f_x, f_z, m_y], or the 6-D wrench of a 3-D
+        plan; inputs are linear between knots."""
         assert self.plan is not None
-        ts, u = self.plan.times_s, self.plan.thrust_wrench
-        t = min(max(t_s, float(ts[0])), float(ts[-1]))
-        return np.array([np.interp(t, ts, u[:, i]) for i in range(3)])
+        ts = self.plan.times_s
+        return self.plan.thrust_at(min(max(t_s, float(ts[0])), float(ts[-1])))
 
     def act(self, obs: np.ndarray, env: WairHuskyEnv) -> np.ndarray:
+        assert self.plan is not None
         w_world = self.planned_world_wrench(env.time_s + self._lookahead)
+        if self.plan.body.name == "3d":
+            # The EDFs turn with the torso: the world wrench in its measured frame.
+            rot = np.asarray(env.data.xmat[env.index.torso_body], dtype=float).reshape(3, 3)
+            return wrench_to_action(env, np.concatenate([rot.T @ w_world[:3], rot.T @ w_world[3:]]))
         pitch = env.body_pitch_rad()
         return wrench_to_action(env, sagittal_to_wrench(wrench_world_to_body(w_world, pitch)))

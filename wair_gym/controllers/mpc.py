@@ -107,7 +107,8 @@ class MPCController:
         self.plan: CollocationResult | None = None
 
     def reset(self, env: WairHuskyEnv) -> None:
-        self._base = collocation_config_for(env, self.config.friction_margin)
+        # The receding horizon starts from the measured sagittal state (measured_com_state).
+        self._base = collocation_config_for(env, self.config.friction_margin, body="sagittal")
         # The full open-loop plan is the fall-back and the first warm start.
         self.plan = plan_for(env, self._base)
         self._next_replan_s = 0.0
