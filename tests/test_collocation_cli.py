@@ -125,7 +125,7 @@ def test_cli_3d_on_a_yawed_ramp_writes_the_frontal_plane(tmp_path: Path) -> None
     assert summary["max_defect"] <= 1e-6 and summary["grf_within_cone"] is True
     assert summary["ramp_yaw_deg"] == 20.0 and summary["cross_slope_deg"] > 10.0
     for key in ("grf_lateral_range_N", "thrust_roll_moment_range_Nm",
-                "thrust_yaw_moment_range_Nm", "hip_frontal_abduction_range_deg"):
+                "thrust_yaw_moment_range_Nm", "hip_frontal_stance_range_deg"):
         assert len(summary[key]) == 2
     body = summary["thrust_mean_slope_body_frame_N"]
     assert {"lateral", "roll_moment_Nm", "yaw_moment_Nm"} <= set(body)

@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import casadi as ca
 import numpy as np
 from scipy.optimize import linprog
 
@@ -506,6 +507,20 @@ def _no_thrust_summary(result: CollocationResult, slope_ks: np.ndarray) -> dict[
     return out
 
 
+def hip_frontal_angles_deg(result: CollocationResult) -> np.ndarray:
+    """(N + 1, 4) hip frontal joint angles of the real legs at the knots (abduction positive),
+    3-D results only (:func:`wair_gym.hrom.kinematics.hip_frontal_angle_sx`)."""
+    body = result.body
+    if body.name == "sagittal":
+        raise ValueError("hip frontal angles need a 3-D result")
+    x, feet = ca.SX.sym("x", body.nx), ca.SX.sym("feet", 3 * N_LEGS)
+    fun = ca.Function("hf", [x, feet], [body.hip_frontal_angles(x, result.params, feet)])
+    out = np.zeros((result.n_intervals + 1, N_LEGS))
+    for j, xj in enumerate(result.states):
+        out[j] = np.asarray(fun(xj, result.data.foot_centre_knots_m[j].ravel())).ravel()
+    return np.degrees(out)
+
+
 def _frontal_summary(
     result: CollocationResult, samples: StanceSamples, lateral: np.ndarray
 ) -> dict[str, Any]:
@@ -515,13 +530,19 @@ def _frontal_summary(
     u, x = result.thrust_wrench, result.states
     body_w = np.array([body_frame_wrench(result, ui, xi) for ui, xi in zip(u, x, strict=True)])
     grf_lateral = samples.grf_N @ lateral
-    q_l = leg_states(result)
-    # gamma > 0 moves a foot towards +y: outward on the left legs, inward on the right ones.
-    left = np.array([name.endswith("L") for name in LEG_NAMES])
-    abduction = np.where(left[None, :], q_l[:, :, 1], -q_l[:, :, 1])
+    hf = hip_frontal_angles_deg(result)
+    # Only the legs that stand at a knot need to reach their foothold there.
+    standing = np.zeros_like(hf, dtype=bool)
+    standing[:-1] |= result.interval_stance
+    standing[1:] |= result.interval_stance
     ref = result.data.ref_knots
     ground = result.ground
+    shifts = result.foothold_shifts_m
     return {
+        "lateral_foothold_range_m": result.config.lateral_foothold_range_m,
+        "lateral_foothold_shift_range_m": None
+        if shifts is None or shifts.size == 0
+        else [float(shifts.min()), float(shifts.max())],
         "ramp_yaw_deg": result.config.ramp_yaw_deg,
         "path_slope_deg": ground.path_slope_deg,
         "cross_slope_deg": ground.cross_slope_deg,
@@ -535,11 +556,11 @@ def _frontal_summary(
         "max_lateral_com_error_m": float(np.max(np.abs(x[:, 1] - ref[:, 1]))),
         "max_roll_tracking_error_deg": float(np.degrees(np.max(np.abs(x[:, 3] - ref[:, 3])))),
         "max_yaw_tracking_error_deg": float(np.degrees(np.max(np.abs(x[:, 5] - ref[:, 5])))),
-        "hip_frontal_abduction_range_deg": [
-            float(np.degrees(abduction.min())), float(np.degrees(abduction.max()))
-        ],
-        "hip_frontal_abduction_note": "the HROM leg angle gamma from the hip frontal joint to the "
-        "foot centre, outward positive (the leg states follow from body pose and footholds)",
+        "hip_frontal_stance_range_deg": [float(hf[standing].min()), float(hf[standing].max())],
+        "hip_frontal_range_deg": [float(hf.min()), float(hf.max())],
+        "hip_frontal_limits_deg": list(result.params.hip_frontal_range_deg),
+        "hip_frontal_note": "the real legs' hip frontal joint angle (abduction positive) that "
+        "puts each foot centre where the plan has it; stance: legs on the ground at the knot",
     }
 
 

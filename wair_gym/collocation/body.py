@@ -8,6 +8,10 @@ The builder in :mod:`wair_gym.collocation.problem` is written once against this 
 time grid, gait, cost, reach and defect code are shared and the sagittal problem is exactly the 3-D
 one with y, roll and yaw and the lateral components left out.
 
+Hip frontal joints. The 3-D form keeps the real legs' hip frontal joint angles
+(:meth:`BodyForm.hip_frontal_angles`) within ``HuskyParams.hip_frontal_range_deg`` at the knots;
+the sagittal form has no frontal plane to check.
+
 Friction cones. Sagittal: the 2-D cone |t . f| <= mu n . f as two linear rows. 3-D: the exact
 (second-order) cone |f - (n . f) n| <= mu n . f, written as the smooth quadratic row
 mu^2 (n . f)^2 - |f - (n . f) n|^2 >= 0 beside the row n . f >= f_min. With n . f > 0 the quadratic
@@ -25,8 +29,8 @@ import numpy as np
 
 from wair_gym.gait import GaitPlan
 from wair_gym.hrom.dynamics import N_LEGS, Hrom3D, HromSagittal
-from wair_gym.hrom.kinematics import rotation_matrix, rotation_matrix_sx
-from wair_gym.params import GRAVITY_MPS2, HuskyParams
+from wair_gym.hrom.kinematics import hip_frontal_angle_sx, rotation_matrix, rotation_matrix_sx
+from wair_gym.params import GRAVITY_MPS2, LEG_SIGN_Y, HuskyParams
 
 BODIES = ("sagittal", "3d")
 """Names of the body forms, as ``CollocationConfig.body`` takes them."""
@@ -150,6 +154,18 @@ class BodyForm:
         for leg in range(N_LEGS):
             d = x[0:3] + rot @ ca.DM(hips[leg]) - feet[3 * leg : 3 * leg + 3]
             out.append(ca.dot(d, d))
+        return ca.vertcat(*out)
+
+    def hip_frontal_angles(self, x: ca.SX, params: HuskyParams, feet: ca.SX) -> ca.SX:
+        """(4,) hip frontal joint angles (rad, abduction positive) that put the foot centres
+        ``feet`` (12,) under the body of state ``x`` (3-D form)."""
+        rot = rotation_matrix_sx(x[3:6])
+        hf = params.hip_positions_from_com_m()
+        offset = abs(float(params.sagittal_hip_offset_m[1]))
+        out = []
+        for leg in range(N_LEGS):
+            d = rot.T @ (feet[3 * leg : 3 * leg + 3] - x[0:3]) - ca.DM(hf[leg])
+            out.append(hip_frontal_angle_sx(d, float(LEG_SIGN_Y[leg]), offset))
         return ca.vertcat(*out)
 
     def cone(self, f: ca.SX, n: ca.SX, mu: ca.SX) -> ca.SX:

@@ -52,6 +52,10 @@ class CollocationConfig:
     """Body travel along the incline during ``slope_duration_s``, m (sets the constant speed)."""
     f_min_N: float = 5.0
     """Smallest admissible normal force of every stance foot, N."""
+    lateral_foothold_range_m: float = 0.0
+    """Body "3d": how far across the walk each stance may move its foot from the planned
+    foothold (frontal-plane foot placement by the hip frontal joints), m, in [0, 0.1]; 0 keeps
+    the gait's footholds."""
     thrust_to_weight: float | None = None
     """Total EDF thrust over weight; None keeps ``HuskyParams.thrust_to_weight``."""
     cycle_period_s: float = 0.5
@@ -80,6 +84,10 @@ class CollocationConfig:
     """Penalty on the rate of the internal force between the two stance feet, s/N^2. The dynamics
     leave that force free (it is not unique); the penalty picks a smooth one and so rules out
     knot-to-knot oscillation, without pulling on the motion (the net GRF is not penalised)."""
+    w_foothold_shift: float = 1.0e2
+    """Body "3d" with lateral_foothold_range_m > 0: penalty on the feet's displacement across
+    the walk from the planned footholds, 1/(m^2 s) (3 cm for 6 s of one foot cost 0.27): the
+    feet move only where it saves thrust."""
     w_thrust_rate: float = 1.0e-2
     """Small penalty on thrust-wrench rates, s/N^2: the EDFs spool up in tens of milliseconds,
     so the plan should not switch the wrench knot to knot. 0 gives the paper's pure thrust cost."""
@@ -114,6 +122,12 @@ class CollocationConfig:
         check_choice("body", self.body, BODIES)
         check_range("slope_deg", self.slope_deg, 0.0, 80.0)
         check_range("ramp_yaw_deg", self.ramp_yaw_deg, -45.0, 45.0)
+        check_range("lateral_foothold_range_m", self.lateral_foothold_range_m, 0.0, 0.1)
+        if self.lateral_foothold_range_m != 0.0 and self.body != "3d":
+            raise ValueError(
+                f"lateral_foothold_range_m must be 0 with body {self.body!r} (got "
+                f"{self.lateral_foothold_range_m:g}); frontal-plane foot placement needs body '3d'"
+            )
         if self.ramp_yaw_deg != 0.0 and self.body != "3d":
             raise ValueError(
                 f"ramp_yaw_deg must be 0 with body {self.body!r} (got {self.ramp_yaw_deg:g}); "
@@ -132,7 +146,7 @@ class CollocationConfig:
         check_range("w_force", self.w_force, 0.0, 1e6, low_inclusive=False)
         for name in (
             "w_moment", "w_track_pos", "w_track_pitch", "w_track_vel", "w_grf_rate",
-            "w_thrust_rate",
+            "w_thrust_rate", "w_foothold_shift",
         ):
             check_range(name, getattr(self, name), 0.0, 1e9)
         check_range("n_intervals", self.n_intervals, 4, 5000)

@@ -66,6 +66,12 @@ import numpy as np
 from wair_gym._validation import check_finite
 from wair_gym.collocation.body import SAGITTAL, BodyForm, Hrom, body_form
 from wair_gym.collocation.config import CollocationConfig
+from wair_gym.collocation.footholds import (
+    LateralFootholds,
+    lateral_footholds,
+    shift_directions,
+    shifted_contacts,
+)
 from wair_gym.collocation.hermite_simpson import (
     collocation_defects,
     hermite_state,
@@ -185,15 +191,21 @@ class ScenarioData:
 
 
 def _on_ground(
-    plan: GaitPlan, ground: YawedRamp, params: HuskyParams
+    plan: GaitPlan, ground: YawedRamp, gait: TrotGait
 ) -> tuple[GaitPlan, np.ndarray, np.ndarray]:
     """A plan made on ``ground.path_ramp()`` carried over to the yawed ground, with the roll
     reference (and its rate) that keeps the body parallel to it.
 
     The feet keep their planned x and y and are lifted by the cross-slope height there (stance
-    feet then stand on the yawed surface); normals are the yawed ground's. The body centre path
-    on y = 0 has the same profile on both grounds; roll follows the pitch reference's blend
-    between flat and incline, and the COM reference is the centre plus the rolled COM offset.
+    feet then stand on the yawed surface); normals are the yawed ground's. Each foothold also moves
+    across the walk, by the body height times tan(roll) of the roll reference in the middle of its
+    stance, to about where the rolled body's down axis through the hip meets the ground: hanging
+    plumb from a rolled body the uphill legs would need some 10 deg of hip adduction, beyond the
+    hip frontal joint's 3.2 deg.
+
+    The body centre path on y = 0 has the same profile on both grounds; roll follows the pitch
+    reference's blend between flat and incline, and the COM reference is the centre plus the
+    rolled COM offset.
     """
     n = plan.times_s.size
     if ground.yaw_deg == 0.0:
@@ -201,17 +213,25 @@ def _on_ground(
     path = ground.path_ramp()
     feet = plan.foot_pos_m.copy()
     normals = np.zeros_like(feet)
-    for i in range(n):
+    pitch_full = -math.radians(ground.path_slope_deg)
+    half = gait.config.stance_duration_s
+    for i, t in enumerate(plan.times_s):
         for leg in range(N_LEGS):
-            x, y = float(feet[i, leg, 0]), float(feet[i, leg, 1])
+            # The stance this foot stands in, or (swinging) the one it lands in.
+            in_stance, start, end = gait.stance_interval(leg, float(t))
+            t_mid = 0.5 * (start + end) if in_stance else end + 0.5 * half
+            roll = ground.body_roll_rad * gait.body_reference(t_mid).pitch_rad / pitch_full
+            x = float(feet[i, leg, 0])
+            y = float(feet[i, leg, 1]) + gait.body_height_m * math.tan(roll)
+            # A stance foot on the surface there, a swing foot as high above it as planned.
+            feet[i, leg, 1] = y
             feet[i, leg, 2] += float(ground.height_m(x, y)) - float(path.height_m(x))
             normals[i, leg] = ground.normal_at(x, y)
-    pitch_full = -math.radians(ground.path_slope_deg)
     blend = plan.pitch_rad / pitch_full if pitch_full != 0.0 else np.zeros(n)
     blend_rate = plan.pitch_rate_radps / pitch_full if pitch_full != 0.0 else np.zeros(n)
     roll = ground.body_roll_rad * blend
     roll_rate = ground.body_roll_rad * blend_rate
-    off = np.asarray(params.com_offset_m, float)
+    off = np.asarray(gait.params.com_offset_m, float)
     com = np.zeros((n, 3))
     com_vel = np.zeros((n, 3))
     eps = 1e-6
@@ -237,8 +257,8 @@ def scenario_data(
     """Sample the gait plan on the grid (made on ``ground.path_ramp()`` for a yawed ground)."""
     r = gait.params.foot_radius_m
     g = ground if ground is not None else YawedRamp(gait.ramp)
-    pk, roll_k, roll_rate_k = _on_ground(gait.plan(grid.times_s), g, gait.params)
-    pm, roll_m, roll_rate_m = _on_ground(gait.plan(grid.mid_times_s), g, gait.params)
+    pk, roll_k, roll_rate_k = _on_ground(gait.plan(grid.times_s), g, gait)
+    pm, roll_m, roll_rate_m = _on_ground(gait.plan(grid.mid_times_s), g, gait)
     # Stance feet stay on their foothold over the whole interval, so the midpoint sample holds it.
     return ScenarioData(
         grid=grid,
@@ -362,6 +382,9 @@ class _Nlp:
     """(knot, leg) of every GRF, in the order of the ``lam_normal`` parameter block."""
     t_idx: int | None
     """Index of the time scale (horizon over nominal horizon) when the final time is free."""
+    dy_idx: np.ndarray | None
+    """Indices of the lateral foothold shift slots (:mod:`.footholds`), or None."""
+    footholds: LateralFootholds | None
     params: _Params
     g_kind: list[str]
     z_labels: list[tuple[Any, ...]]
@@ -395,7 +418,22 @@ def _structure_key(
         params.hrom_mass_kg,
         tuple(params.body_inertia_kgm2),
         tuple(np.round(sagittal_hip_from_com_m(params), 12).ravel()),
+        _lateral(config),
     )
+
+
+def _lateral(config: CollocationConfig) -> bool:
+    """Whether the footholds move across the walk (decision variables, :mod:`.footholds`)."""
+    return config.body == "3d" and config.lateral_foothold_range_m > 0.0
+
+
+def _foot_offsets(dy: ca.SX, w: ca.SX, shift: ca.SX) -> list[ca.SX]:
+    """Displacement (3,) of each of the four feet from its two shift slots ``dy`` (8), their
+    weights ``w`` (8) and the legs' shift directions ``shift`` (12)."""
+    return [
+        (w[2 * leg] * dy[2 * leg] + w[2 * leg + 1] * dy[2 * leg + 1]) * shift[3 * leg : 3 * leg + 3]
+        for leg in range(N_LEGS)
+    ]
 
 
 def _nonzeros(expr: ca.SX) -> tuple[ca.SX, np.ndarray, np.ndarray]:
@@ -459,13 +497,14 @@ def _scatter(
 
 
 def _interval_block_function(
-    body: BodyForm, model: Hrom, hips: np.ndarray, nc: int, free_time: bool
+    body: BodyForm, model: Hrom, hips: np.ndarray, nc: int, free_time: bool, lateral: bool = False
 ) -> ca.Function:
     """Defects, midpoint reach and cost of one interval with ``nc`` stance feet.
 
-    v = [x_k, x_k1, u_k, u_k1, grf_k, grf_k1, (time scale)],
+    v = [x_k, x_k1, u_k, u_k1, grf_k, grf_k1, (time scale), (shift slots (8))],
     p = [h_nominal, ref_k, ref_mid, ref_k1, stance contacts (ng each), foot centres at the
-    midpoint (4 x 3), weights (N_WEIGHTS)].
+    midpoint (4 x 3), weights (N_WEIGHTS), (slot weights (8), shift directions (12), stance-to-leg
+    selection (nc x 4))]; the bracketed parts with ``lateral`` footholds only.
     """
     nx, nu, ng, nq = body.nx, body.nu, body.ng, body.nq
     xk, xk1 = ca.SX.sym("xk", nx), ca.SX.sym("xk1", nx)
@@ -482,11 +521,27 @@ def _interval_block_function(
     )
     h = h_nom * scale
     pos, ang = list(body.position_idx), list(body.angle_idx)
+    extra_v: list[ca.SX] = []
+    extra_p: list[ca.SX] = []
+    contacts = [cab[ng * a : ng * a + ng] for a in range(nc)]
+    feet = foot_mid
+    if lateral:
+        dy, w_dy = ca.SX.sym("dy", 2 * N_LEGS), ca.SX.sym("w_dy", 2 * N_LEGS)
+        shift, sel = ca.SX.sym("shift", 3 * N_LEGS), ca.SX.sym("sel", N_LEGS * nc)
+        w_shift = ca.SX.sym("w_shift")
+        moved = _foot_offsets(dy, w_dy, shift)
+        feet = foot_mid + ca.vertcat(*moved)
+        # Stance foot a is leg l where sel[4 a + l] = 1 (the stance feet vary by interval).
+        contacts = [
+            contacts[a] + sum(sel[N_LEGS * a + leg] * moved[leg] for leg in range(N_LEGS))
+            for a in range(nc)
+        ]
+        extra_v, extra_p = [dy], [w_dy, shift, sel, w_shift]
 
     # The HROM's contact columns are just points: the first nc carry this interval's feet.
     cmat = ca.SX.zeros(ng, N_LEGS)
     for a in range(nc):
-        cmat[:, a] = cab[ng * a : ng * a + ng]
+        cmat[:, a] = contacts[a]
 
     def dyn(x: ca.SX, w: ca.SX) -> ca.SX:
         grf = ca.SX.zeros(ng, N_LEGS)
@@ -520,7 +575,7 @@ def _interval_block_function(
         # Only the internal force between the two feet (along the line joining them) is left
         # free by the dynamics; penalising its rate picks a smooth one without pulling on the
         # motion.
-        e = cab[0:ng] - cab[ng : 2 * ng]
+        e = contacts[0] - contacts[1]
         e = e / ca.norm_2(e)
         s_k = 0.5 * ca.dot(lk[0:ng] - lk[ng : 2 * ng], e)
         s_k1 = 0.5 * ca.dot(lk1[0:ng] - lk1[ng : 2 * ng], e)
@@ -528,21 +583,39 @@ def _interval_block_function(
     elif nc > 2:
         d = lk1 - lk
         cost += 0.5 * w_rate * ca.dot(d, d) / h
-    reach = body.reach_sq(iv.x_mid, hips, foot_mid)
-    v = [xk, xk1, uk, uk1, lk, lk1] + ([scale] if free_time else [])
-    p = [h_nom, ref_k, ref_m, ref_k1, cab, foot_mid, weights]
+    if lateral:
+        # 1/2 w int |dy|^2 dt over the four feet (midpoint rule): a unique choice where
+        # moving a foot buys nothing (flat ground).
+        across = [w_dy[2 * leg] * dy[2 * leg] + w_dy[2 * leg + 1] * dy[2 * leg + 1]
+                  for leg in range(N_LEGS)]
+        cost += 0.5 * w_shift * h * ca.sumsqr(ca.vertcat(*across))
+    reach = body.reach_sq(iv.x_mid, hips, feet)
+    v = [xk, xk1, uk, uk1, lk, lk1] + ([scale] if free_time else []) + extra_v
+    p = [h_nom, ref_k, ref_m, ref_k1, cab, foot_mid, weights, *extra_p]
     return ca.Function(
         f"interval_{body.name}_{nc}", [ca.vertcat(*v), ca.vertcat(*p)],
         [ca.vertcat(iv.defect, reach), cost],
     )
 
 
-def _knot_block_function(body: BodyForm, hips: np.ndarray) -> ca.Function:
-    """Reach of the four legs and the squared thrust norm at a knot: v = [x, u], p = feet (12)."""
+def _knot_block_function(
+    body: BodyForm, hips: np.ndarray, params: HuskyParams | None = None, lateral: bool = False
+) -> ca.Function:
+    """Reach of the four legs and the squared thrust norm at a knot, and (``params`` given, 3-D)
+    the four hip frontal joint angles: v = [x, u, (shift slots (8) with ``lateral``
+    footholds)], p = [feet (12), (slot weights (8), shift directions (12))]."""
     x, u = ca.SX.sym("x", body.nx), ca.SX.sym("u", body.nu)
     feet = ca.SX.sym("feet", 3 * N_LEGS)
-    g = ca.vertcat(body.reach_sq(x, hips, feet), body.thrust_force_sq(u))
-    return ca.Function("knot", [ca.vertcat(x, u), feet], [g, ca.SX(0.0)])
+    v, p, moved = [x, u], [feet], feet
+    if lateral:
+        dy, w_dy = ca.SX.sym("dy", 2 * N_LEGS), ca.SX.sym("w_dy", 2 * N_LEGS)
+        shift = ca.SX.sym("shift", 3 * N_LEGS)
+        moved = feet + ca.vertcat(*_foot_offsets(dy, w_dy, shift))
+        v, p = [x, u, dy], [feet, w_dy, shift]
+    g = ca.vertcat(body.reach_sq(x, hips, moved), body.thrust_force_sq(u))
+    if params is not None:
+        g = ca.vertcat(g, body.hip_frontal_angles(x, params, moved))
+    return ca.Function("knot", [ca.vertcat(*v), ca.vertcat(*p)], [g, ca.SX(0.0)])
 
 
 def _cone_block_function(body: BodyForm) -> ca.Function:
@@ -591,6 +664,9 @@ def _build_nlp(
                     lam_interval[(j, int(leg))] = k
     # The time scale (horizon / nominal horizon) of the paper's optional free t_f.
     t_idx = int(take(1)[0]) if free_time else None
+    lateral = _lateral(config)
+    lf = lateral_footholds(grid.times_s, stance) if lateral else None
+    dy_idx = take(lf.n_slots) if lf is not None else None
     lam_order = sorted(lam_idx)
     n_z = counter
 
@@ -610,20 +686,36 @@ def _build_nlp(
             z_labels[idx[c]] = ("grf", tk(j), leg, side, c)
     if t_idx is not None:
         z_labels[t_idx] = ("time_scale",)
+    if lf is not None and dy_idx is not None:
+        for r, (leg, first, _) in enumerate(lf.runs):
+            z_labels[dy_idx[r]] = ("foothold_dy", leg, tk(first))
+        for leg in range(N_LEGS):
+            z_labels[dy_idx[lf.zero_slot(leg)]] = ("foothold_zero", leg)
 
-    pp = _Params(
-        {
-            "h_nom": (n,),
-            "mu": (1,),
-            "weights": (N_WEIGHTS,),
-            "ref_knots": (n + 1, nx),
-            "ref_mids": (n, nx),
-            "contact": (n, N_LEGS, ng),
-            "lam_normal": (len(lam_order), ng),
-            "foot_knots": (n + 1, N_LEGS, 3),
-            "foot_mids": (n, N_LEGS, 3),
-        }
-    )
+    shapes: dict[str, tuple[int, ...]] = {
+        "h_nom": (n,),
+        "mu": (1,),
+        "weights": (N_WEIGHTS,),
+        "ref_knots": (n + 1, nx),
+        "ref_mids": (n, nx),
+        "contact": (n, N_LEGS, ng),
+        "lam_normal": (len(lam_order), ng),
+        "foot_knots": (n + 1, N_LEGS, 3),
+        "foot_mids": (n, N_LEGS, 3),
+    }
+    if lateral:
+        shapes.update(
+            {
+                "dy_w_mids": (n, N_LEGS, 2),
+                "dy_shift_mids": (n, N_LEGS, 3),
+                "dy_sel": (n, N_LEGS, N_LEGS),
+                "dy_w_knots": (n + 1, N_LEGS, 2),
+                "dy_shift_knots": (n + 1, N_LEGS, 3),
+                "w_shift": (1,),
+            }
+        )
+
+    pp = _Params(shapes)
     ref_k_idx, ref_m_idx = pp.index("ref_knots"), pp.index("ref_mids")
     weights_idx = pp.index("weights")
     mu_idx = pp.index("mu")
@@ -646,6 +738,8 @@ def _build_nlp(
         ]
         if t_idx is not None:
             v_parts.append(np.full((len(ks), 1), t_idx))
+        if lf is not None and dy_idx is not None:
+            v_parts.append(dy_idx[lf.mid_pairs[ks]].reshape(len(ks), 2 * N_LEGS))
         p_parts = [
             pp.index("h_nom")[ks][:, None],
             ref_k_idx[ks],
@@ -655,6 +749,13 @@ def _build_nlp(
             pp.index("foot_mids")[ks].reshape(len(ks), 3 * N_LEGS),
             np.tile(weights_idx, (len(ks), 1)),
         ]
+        if lateral:
+            p_parts += [
+                pp.index("dy_w_mids")[ks].reshape(len(ks), 2 * N_LEGS),
+                pp.index("dy_shift_mids")[ks].reshape(len(ks), 3 * N_LEGS),
+                pp.index("dy_sel")[ks][:, :nc, :].reshape(len(ks), N_LEGS * nc),
+                np.tile(pp.index("w_shift"), (len(ks), 1)),
+            ]
         interval_kinds: list[str] = []
         interval_labels: list[tuple[Any, ...]] = []
         for k in ks:
@@ -667,7 +768,7 @@ def _build_nlp(
             interval_labels += [("reach_mid", tk(k), leg) for leg in range(N_LEGS)]
         blocks.append(
             _Block(
-                _interval_block_function(body, model, hips, nc, free_time),
+                _interval_block_function(body, model, hips, nc, free_time, lateral),
                 np.hstack(v_parts),
                 np.hstack(p_parts),
                 tuple(interval_kinds),
@@ -687,11 +788,25 @@ def _build_nlp(
         ]
         knot_kinds.append("thrust")
         knot_labels += [("reach", tk(j), leg) for leg in range(N_LEGS)] + [("thrust", tk(j))]
+        if body.name == "3d":
+            knot_kinds += [
+                "hip_frontal" if (config.reach_swing_legs or in_stance_at_knot[j, leg])
+                else "free"
+                for leg in range(N_LEGS)
+            ]
+            knot_labels += [("hip_frontal", tk(j), leg) for leg in range(N_LEGS)]
+    knot_v, knot_p = [x_idx, u_idx], [pp.index("foot_knots").reshape(n + 1, 3 * N_LEGS)]
+    if lf is not None and dy_idx is not None:
+        knot_v.append(dy_idx[lf.knot_pairs].reshape(n + 1, 2 * N_LEGS))
+        knot_p += [
+            pp.index("dy_w_knots").reshape(n + 1, 2 * N_LEGS),
+            pp.index("dy_shift_knots").reshape(n + 1, 3 * N_LEGS),
+        ]
     blocks.append(
         _Block(
-            _knot_block_function(body, hips),
-            np.hstack([x_idx, u_idx]),
-            pp.index("foot_knots").reshape(n + 1, 3 * N_LEGS),
+            _knot_block_function(body, hips, params if body.name == "3d" else None, lateral),
+            np.hstack(knot_v),
+            np.hstack(knot_p),
             tuple(knot_kinds),
             tuple(knot_labels),
         )
@@ -791,6 +906,8 @@ def _build_nlp(
         lam_interval=lam_interval,
         lam_order=lam_order,
         t_idx=t_idx,
+        dy_idx=dy_idx,
+        footholds=lf,
         params=pp,
         g_kind=kinds,
         z_labels=z_labels,
@@ -872,6 +989,7 @@ class CollocationResult:
     converged: bool
     return_status: str
     iterations: int
+    """IPOPT iterations (with movable footholds: of both solves, see solve_collocation)."""
     solve_time_s: float
     build_time_s: float
     objective: float
@@ -884,6 +1002,10 @@ class CollocationResult:
     z_labels: list[tuple[Any, ...]]
     g_labels: list[tuple[Any, ...]]
     message: str = ""
+    footholds: LateralFootholds | None = None
+    """The stances whose footholds were decision variables (lateral_foothold_range_m > 0)."""
+    foothold_shifts_m: np.ndarray | None = None
+    """(runs,) how far each of those stances moved its foot across the walk, m."""
     _model: Hrom | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
@@ -1113,6 +1235,11 @@ def _bounds(
     if nlp.t_idx is not None:
         lbx[nlp.t_idx] = config.final_time_range[0]
         ubx[nlp.t_idx] = config.final_time_range[1]
+    if nlp.dy_idx is not None and nlp.footholds is not None:
+        r = nlp.footholds.n_runs
+        lbx[nlp.dy_idx[:r]] = -config.lateral_foothold_range_m
+        ubx[nlp.dy_idx[:r]] = config.lateral_foothold_range_m
+        lbx[nlp.dy_idx[r:]] = ubx[nlp.dy_idx[r:]] = 0.0
 
     lo = {
         "defect": 0.0,
@@ -1122,6 +1249,7 @@ def _bounds(
         "reach": params.min_leg_length_m**2,
         "free": -np.inf,
         "terminal": 0.0,
+        "hip_frontal": math.radians(params.hip_frontal_range_deg[0]),
     }
     hi = {
         "defect": 0.0,
@@ -1131,6 +1259,7 @@ def _bounds(
         "reach": params.max_leg_length_m**2,
         "free": np.inf,
         "terminal": 0.0,
+        "hip_frontal": math.radians(params.hip_frontal_range_deg[1]),
     }
     lbg = np.array([lo[k] for k in nlp.g_kind])
     ubg = np.array([hi[k] for k in nlp.g_kind])
@@ -1150,8 +1279,24 @@ def _param_values(nlp: _Nlp, data: ScenarioData, config: CollocationConfig) -> n
     lam_normal = np.array(
         [data.normal[nlp.lam_interval[key], key[1], axes] for key in nlp.lam_order]
     ).reshape(len(nlp.lam_order), body.ng)
+    values: dict[str, np.ndarray] = {}
+    if nlp.footholds is not None:
+        lf = lateral_footholds(grid.times_s, grid.interval_stance)
+        sel = np.zeros((n, N_LEGS, N_LEGS))
+        for k in range(n):
+            for a, leg in enumerate(np.flatnonzero(grid.interval_stance[k])):
+                sel[k, a, leg] = 1.0
+        values = {
+            "dy_w_mids": lf.mid_weights,
+            "dy_shift_mids": shift_directions(data.normal),
+            "dy_sel": sel,
+            "dy_w_knots": lf.knot_weights,
+            "dy_shift_knots": shift_directions(data.plan_knots.foot_normal),
+            "w_shift": np.array([config.w_foothold_shift]),
+        }
     return nlp.params.pack(
         {
+            **values,
             "h_nom": grid.h_s,
             "mu": np.array([config.mu]),
             "weights": np.array(
@@ -1306,6 +1451,9 @@ def solve_collocation(
         start (NaN rows keep the plan's footholds); see :func:`with_current_contacts`.
     :raises InfeasibleScenarioError: before any solving, if the statics of the slope rule it out.
     :returns: the result, also when IPOPT fails (``converged`` False, ``message`` says why).
+        With movable footholds (``lateral_foothold_range_m`` > 0) and no ``warm_start`` the
+        problem with the planned footholds is solved first and starts the second solve; the
+        result's iterations and solve time are those of both.
     """
     t_build = time.perf_counter()
     if warm_start is not None and config is not None and warm_start.config.body != config.body:
@@ -1328,6 +1476,19 @@ def solve_collocation(
         if duals is not None:
             args["lam_x0"], args["lam_g0"] = duals
             warm = "dual"
+    first: CollocationResult | None = None
+    if warm_start is None and nlp.dy_idx is not None:
+        # Measured on the 3-D headline: from the reference guess IPOPT needs about 270
+        # iterations with movable footholds, from the planned footholds' optimum about 50 (plus
+        # the 40 of that solve). Its variables are this problem's first ones (the shift slots
+        # come last).
+        first = solve_collocation(
+            prob.config.replace(lateral_foothold_range_m=0.0), None, initial_state, params,
+            current_contacts_m,
+        )
+        if first.converged:
+            z_guess[: first.z.size] = first.z
+            warm = "primal"
     args["x0"] = np.clip(z_guess, prob.lbx, prob.ubx)
     solver = _get_solver(nlp, prob.config, warm)
     build_time = time.perf_counter() - t_build
@@ -1352,6 +1513,12 @@ def solve_collocation(
     solve_time = time.perf_counter() - t_solve
     if not converged and not message:
         message = f"IPOPT did not converge: {status} after {iterations} iterations"
+    if first is not None:
+        # Both solves count: the result's time and iterations are what it cost from scratch.
+        # (build_time ran over the first solve: keep only its build there.)
+        solve_time += first.solve_time_s
+        build_time -= first.solve_time_s
+        iterations += max(first.iterations, 0)
 
     return _assemble(
         prob.config, prob.params, prob.ramp, data, nlp, zs, lam_x, lam_g, prob.p, converged,
@@ -1381,6 +1548,20 @@ def _assemble(
     body = body_form(cfg.body)
     nq = body.nq
     n = data.grid.n_intervals
+    shifts: np.ndarray | None = None
+    lf: LateralFootholds | None = None
+    if nlp.dy_idx is not None:
+        # The result's scenario holds the footholds the solve chose.
+        lf = lateral_footholds(data.grid.times_s, data.grid.interval_stance)
+        slots = zs[nlp.dy_idx]
+        shifts = slots[: lf.n_runs].copy()
+        contact, knots_c, mids_c = shifted_contacts(
+            data.contact_m, data.foot_centre_knots_m, data.foot_centre_mids_m,
+            data.plan_knots.foot_normal, data.normal, lf, slots,
+        )
+        data = dataclasses.replace(
+            data, contact_m=contact, foot_centre_knots_m=knots_c, foot_centre_mids_m=mids_c
+        )
     states = zs[nlp.x_idx]
     thrust = zs[nlp.u_idx]
     grf = np.zeros((n + 1, N_LEGS, body.ng))
@@ -1435,4 +1616,6 @@ def _assemble(
         z_labels=nlp.z_labels,
         g_labels=nlp.g_labels,
         message=message,
+        footholds=lf,
+        foothold_shifts_m=shifts,
     )

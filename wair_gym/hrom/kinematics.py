@@ -122,6 +122,21 @@ def leg_state_from_foot(
     return LegState(phi, gamma, length)
 
 
+def hip_frontal_angle_sx(d: ca.SX, side: float, sagittal_offset_m: float) -> ca.SX:
+    """The real leg's hip frontal (HF) joint angle, abduction positive, that puts the foot centre
+    at ``d`` (3,) from the HF joint in body axes; ``side`` +1 for a left leg, -1 for a right one.
+
+    Beyond the HF joint the leg is the hip sagittal joint, ``sagittal_offset_m`` outward, and a
+    femur and tibia moving in the plane that joint turns in: in the body's y-z plane the foot sits
+    that far out of the leg's line and h = sqrt(y^2 + z^2 - offset^2) below it, so the HF angle
+    is atan2(y, -z) - atan2(side offset, h), measured outward. The HROM's own leg angle gamma
+    (:func:`leg_state_from_foot`) ignores the offset.
+    """
+    y, z = d[1], d[2]
+    h = ca.sqrt(y**2 + z**2 - sagittal_offset_m**2)
+    return side * (ca.atan2(y, -z) - ca.atan2(side * sagittal_offset_m, h))
+
+
 def sagittal_hip_from_com_m(params: HuskyParams) -> np.ndarray:
     """Hip *sagittal* joint positions relative to the COM in body axes with hip frontal angles at
     zero, shape (4, 3). HuskyParams measures its leg-length limits from this joint, so the
