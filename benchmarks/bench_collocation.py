@@ -10,7 +10,8 @@ same reference-based guess and see exactly the same objective, constraints and b
 initial state, fixed by bounds, is eliminated for SLSQP, which has no equality bounds).
 
 Run: python benchmarks/bench_collocation.py [--repeats 3] [--slsqp-intervals 12]
-     python benchmarks/bench_collocation.py --body 3d [--ramp-yaw-deg 20] --no-slsqp
+     python benchmarks/bench_collocation.py --body 3d [--ramp-yaw-deg 20]
+         [--lateral-foothold-range-m 0.03] --no-slsqp
 """
 
 from __future__ import annotations
@@ -24,12 +25,14 @@ from scipy.optimize import minimize
 from wair_gym.collocation import CollocationConfig, build_problem, solve_collocation
 
 
-def headline(repeats: int, body: str, ramp_yaw_deg: float) -> None:
+def headline(repeats: int, body: str, ramp_yaw_deg: float, lateral_m: float) -> None:
     print(
         f"== headline, {body} HROM: 30 deg, mu 0.35, fall line {ramp_yaw_deg:g} deg from the "
-        "walk, 6 s, ~120 intervals =="
+        f"walk, footholds movable by {lateral_m:g} m across it, 6 s, ~120 intervals =="
     )
-    cfg = CollocationConfig(body=body, ramp_yaw_deg=ramp_yaw_deg)
+    cfg = CollocationConfig(
+        body=body, ramp_yaw_deg=ramp_yaw_deg, lateral_foothold_range_m=lateral_m
+    )
     for i in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
         r = solve_collocation(cfg)
@@ -128,12 +131,14 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="headline solves")
     ap.add_argument("--body", choices=("sagittal", "3d"), default="sagittal", help="HROM form")
     ap.add_argument("--ramp-yaw-deg", type=float, default=0.0, help="fall line from the walk (3d)")
+    ap.add_argument("--lateral-foothold-range-m", type=float, default=0.0,
+                    help="frontal-plane foot placement range (3d)")
     ap.add_argument("--no-slsqp", action="store_true", help="skip the SLSQP comparison")
     ap.add_argument("--slsqp-intervals", type=int, default=12, help="intervals of the reduced NLP")
     ap.add_argument("--slsqp-horizon-s", type=float, default=1.5, help="horizon of the reduced NLP")
     ap.add_argument("--slsqp-maxiter", type=int, default=1000, help="SLSQP iteration limit")
     args = ap.parse_args()
-    headline(args.repeats, args.body, args.ramp_yaw_deg)
+    headline(args.repeats, args.body, args.ramp_yaw_deg, args.lateral_foothold_range_m)
     if not args.no_slsqp:
         compare(args.slsqp_intervals, args.slsqp_horizon_s, args.slsqp_maxiter)
 

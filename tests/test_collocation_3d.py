@@ -12,15 +12,18 @@ import pytest
 
 from wair_gym.collocation import CollocationConfig, build_problem, solve_collocation, summarize
 from wair_gym.collocation.body import BODY_3D, body_form
+from wair_gym.collocation.footholds import lateral_footholds, stance_runs
 from wair_gym.hrom import Hrom3D, rotation_matrix
 from wair_gym.hrom.kinematics import euler_rate_matrix
-from wair_gym.params import GRAVITY_MPS2, HuskyParams
+from wair_gym.params import GRAVITY_MPS2, LEG_SIGN_Y, HuskyParams
 from wair_gym.statics import minimum_static_thrust
 from wair_gym.terrain import RampConfig, YawedRamp
 
 HEADLINE_3D = CollocationConfig(body="3d")
 YAW_DEG = 20.0
 YAWED = CollocationConfig(body="3d", ramp_yaw_deg=YAW_DEG)
+LATERAL_M = 0.03
+YAWED_PLACED = YAWED.replace(lateral_foothold_range_m=LATERAL_M)
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +43,13 @@ def sagittal():
 @pytest.fixture(scope="module")
 def yawed():
     r = solve_collocation(YAWED)
+    assert r.converged, r.message
+    return r
+
+
+@pytest.fixture(scope="module")
+def yawed_placed():
+    r = solve_collocation(YAWED_PLACED)
     assert r.converged, r.message
     return r
 
@@ -332,9 +342,11 @@ def test_closed_form_accelerations_equal_the_euler_lagrange_ones() -> None:
         assert np.allclose(model.accelerations(q, v, u, contacts, grfs), vdot_el, atol=1e-9)
 
 
-def test_assembled_derivatives_equal_automatic_ones_3d() -> None:
+@pytest.mark.parametrize("lateral_m", [0.0, 0.02])
+def test_assembled_derivatives_equal_automatic_ones_3d(lateral_m: float) -> None:
     cfg = CollocationConfig(
-        body="3d", start_time_s=1.5, horizon_s=1.0, n_intervals=10, free_final_time=True
+        body="3d", start_time_s=1.5, horizon_s=1.0, n_intervals=10, free_final_time=True,
+        ramp_yaw_deg=15.0, lateral_foothold_range_m=lateral_m,
     )
     prob = build_problem(cfg)
     nlp = prob.nlp
@@ -388,3 +400,94 @@ def test_3d_inputs_are_checked() -> None:
 def test_warm_start_must_be_of_the_same_body(sagittal) -> None:
     with pytest.raises(ValueError, match="warm_start is a 'sagittal' result"):
         solve_collocation(HEADLINE_3D, warm_start=sagittal)
+
+
+# --- frontal-plane foot placement and the hip frontal joints -----------------------------------
+
+
+def _hip_frontal_deg(r) -> tuple[np.ndarray, np.ndarray]:
+    """Hip frontal angles of the real legs at the knots, by hand: in the hip frontal joint's
+    y-z plane the hip sagittal joint sits ``offset`` outward and the foot below it, so the joint
+    turns the line to the foot by atan2(y, -z) less the offset's own angle; and which legs
+    stand at each knot."""
+    p = r.params
+    hf_joints = p.hip_positions_from_com_m()
+    offset = abs(p.sagittal_hip_offset_m[1])
+    out = np.zeros((r.n_intervals + 1, 4))
+    for j, x in enumerate(r.states):
+        rot = rotation_matrix(x[3:6])
+        for leg in range(4):
+            d = rot.T @ (r.data.foot_centre_knots_m[j, leg] - x[:3]) - hf_joints[leg]
+            side = LEG_SIGN_Y[leg]
+            below = math.sqrt(d[1] ** 2 + d[2] ** 2 - offset**2)
+            angle = math.atan2(d[1], -d[2]) - math.atan2(side * offset, below)
+            out[j, leg] = math.degrees(side * angle)
+    standing = np.zeros(out.shape, dtype=bool)
+    standing[:-1] |= r.interval_stance
+    standing[1:] |= r.interval_stance
+    return out, standing
+
+
+def test_standing_legs_keep_their_hip_frontal_joints_in_range(headline, yawed, yawed_placed) -> None:
+    lo, hi = HuskyParams().hip_frontal_range_deg
+    for r in (headline, yawed, yawed_placed):
+        hf, standing = _hip_frontal_deg(r)
+        assert np.all(hf[standing] >= lo - 1e-4) and np.all(hf[standing] <= hi + 1e-4)
+        s = summarize(r)
+        assert s["hip_frontal_stance_range_deg"] == pytest.approx(
+            [hf[standing].min(), hf[standing].max()], abs=1e-6
+        )
+    # On the straight ramp the planned feet stand right below the hip sagittal joints.
+    hf, standing = _hip_frontal_deg(headline)
+    assert np.max(np.abs(hf[standing])) < 0.5
+
+
+def test_feet_placed_across_the_walk_stay_pinned_and_save_thrust(yawed, yawed_placed) -> None:
+    r = yawed_placed
+    shifts = r.foothold_shifts_m
+    assert shifts is not None and shifts.size == len(stance_runs(r.interval_stance))
+    assert np.all(np.abs(shifts) <= LATERAL_M + 1e-6)
+    assert np.max(np.abs(shifts)) > 0.01  # the optimiser does use them
+    # Every stance foot stands still on the surface for its whole stance, moved across the walk
+    # (along its plane) by its stance's shift from the planned foothold.
+    planned = yawed.data.contact_m
+    for r_idx, (leg, first, last) in enumerate(stance_runs(r.interval_stance)):
+        c = r.data.contact_m[first : last + 1, leg]
+        assert np.allclose(c, c[0], atol=1e-12)
+        assert c[0, 1] - planned[first, leg, 1] == pytest.approx(shifts[r_idx], abs=1e-12)
+        assert c[0, 2] == pytest.approx(float(r.ground.height_m(c[0, 0], c[0, 1])), abs=1e-9)
+    assert r.max_defect <= 1e-6
+    assert _check_cones(r) <= YAWED.mu + 1e-6
+    _check_statics(r)
+    # The planned footholds are a feasible choice, so moving them can only lower the optimum.
+    assert r.objective < yawed.objective
+    s = summarize(r)
+    assert s["lateral_foothold_shift_range_m"] == pytest.approx(
+        [shifts.min(), shifts.max()], abs=1e-12
+    )
+
+
+def test_shift_slots_blend_the_swing_between_its_stances() -> None:
+    stance = np.array([[1, 0, 0, 1]] * 3 + [[0, 1, 1, 0]] * 3 + [[1, 0, 0, 1]] * 3, dtype=bool)
+    times = np.linspace(0.0, 0.9, 10)
+    lf = lateral_footholds(times, stance)
+    runs = stance_runs(stance)
+    assert runs[0] == (0, 0, 2) and runs[1] == (0, 6, 8)
+    # FR stands in runs 0 and 1; in between it swings: weights go from run 0 to run 1.
+    assert tuple(lf.mid_pairs[0, 0]) == (0, lf.zero_slot(0))
+    assert tuple(lf.mid_weights[0, 0]) == (1.0, 0.0)
+    for k in (3, 4, 5):
+        a, b = lf.mid_pairs[k, 0]
+        assert (a, b) == (0, 1)
+        sigma = (0.5 * (times[k] + times[k + 1]) - times[3]) / (times[6] - times[3])
+        assert lf.mid_weights[k, 0] == pytest.approx([1 - sigma, sigma])
+    # HR swings first: only the stance after is in the horizon.
+    assert tuple(lf.mid_pairs[0, 1]) == (2, lf.zero_slot(1))
+    assert np.all(lf.knot_weights.sum(axis=-1) == pytest.approx(1.0))
+
+
+def test_lateral_footholds_are_3d_only() -> None:
+    with pytest.raises(ValueError, match="lateral_foothold_range_m must be 0 with body"):
+        CollocationConfig(lateral_foothold_range_m=0.02)
+    with pytest.raises(ValueError, match=r"lateral_foothold_range_m must be in \[0, 0.1\]"):
+        CollocationConfig(body="3d", lateral_foothold_range_m=0.5)

@@ -147,6 +147,8 @@ def test_cli_3d_on_a_yawed_ramp_writes_the_frontal_plane(tmp_path: Path) -> None
         (["--body", "2d"], "argument --body: invalid choice: '2d'"),
         (["--ramp-yaw-deg", "20"], "--ramp-yaw-deg must be 0 with body 'sagittal'"),
         (["--body", "3d", "--ramp-yaw-deg", "50"], "--ramp-yaw-deg must be in [-45, 45]"),
+        (["--lateral-foothold-range-m", "0.02"],
+         "--lateral-foothold-range-m must be 0 with body 'sagittal'"),
     ],
 )
 def test_cli_bad_body_and_ramp_yaw_are_refused(

@@ -1,7 +1,9 @@
 """Hermite-Simpson direct collocation for the smallest friction-cone-admissible thrust wrench.
 
 ``solve_collocation(CollocationConfig(...))`` solves the paper's WAIR problem on the sagittal
-HROM; ``summarize`` and ``save_result`` turn a result into the numbers and files of a run.
+HROM, or with ``body="3d"`` on the 3-D one (optionally on a ramp yawed from the walk and with
+frontal-plane foot placement); ``summarize`` and ``save_result`` turn a result into the numbers and
+files of a run.
 """
 
 from wair_gym.collocation.analysis import no_thrust_grfs, summarize

@@ -1,8 +1,12 @@
-"""The paper's collocation-based controller on the sagittal HROM, transcribed with Hermite-Simpson
-and solved by IPOPT with exact derivatives (CasADi).
+"""The paper's collocation-based controller on the HROM, transcribed with Hermite-Simpson and solved
+by IPOPT with exact derivatives (CasADi). One builder serves both body forms
+(``CollocationConfig.body``, :mod:`wair_gym.collocation.body`): the paper's sagittal HROM and the
+3-D one, whose problem is the same with y, roll, yaw, the lateral thrust and GRF components and the
+roll and yaw moments added (the sagittal problem is the 3-D one with the frontal plane held).
 
-Decision vector ``[X; U; Lambda; t_f]``: the paper's states X (COM x, z, pitch and their rates at
-every knot) and thrust wrenches U = [f_x, f_z, m_y] (world axes), plus the stance feet's GRFs
+Decision vector ``[X; U; Lambda; t_f]``: the paper's states X (sagittal: COM x, z, pitch and their
+rates; 3-D: x, y, z, roll, pitch, yaw and their rates, at every knot) and thrust wrenches U
+(sagittal [f_x, f_z, m_y], 3-D [f_x, f_y, f_z, m_x, m_y, m_z], world axes), plus the stance feet's GRFs
 Lambda at the knots and, optionally, t_f as the horizon's time scale (horizon / nominal horizon:
 knot times, interval lengths and reference speeds scale with it, the contact sequence and footholds
 stay). With an integral cost a free t_f runs to the lower end of ``final_time_range`` (less time,
@@ -24,9 +28,10 @@ Constraints:
 
 * Hermite-Simpson collocation defects (:func:`collocation_defects`) on every interval, with the
   interval's own stance pair at its left knot, midpoint and right knot;
-* friction cone |t . lambda| <= mu n . lambda and n . lambda >= f_min with the ground normal n of
-  the foothold (the slope normal on the incline);
-* |f_t| <= params.max_total_thrust_N; |m_y| <= sum_i |r_i| F_i, the largest moment the four EDFs can
+* friction cone |t . lambda| <= mu n . lambda (3-D: |lambda - (n . lambda) n| <= mu n . lambda, the
+  second-order cone) and n . lambda >= f_min with the ground normal n of the foothold (the slope
+  normal on the incline);
+* |f_t| <= params.max_total_thrust_N; each |m_i| <= sum_i |r_i| F_i, the largest moment the four EDFs can
   make about the COM with each EDF at its maximum thrust F_i and lever r_i (a necessary bound, the
   exact per-EDF allocation is checked after the solve in the summary);
 * leg reach: the distance from each hip *sagittal* joint (HF at zero, the point HuskyParams measures
@@ -34,7 +39,13 @@ Constraints:
   [params.min_leg_length_m, params.max_leg_length_m] at knots and midpoints, for stance feet and,
   by default, for the planned swing feet;
 * the initial state equals the given one (the body reference by default) and, by default, the final
-  state equals the body reference.
+  state equals the body reference;
+* 3-D only: the hip frontal joint angles of the real legs (:meth:`BodyForm.hip_frontal_angles`)
+  within ``params.hip_frontal_range_deg`` at the knots, and with ``lateral_foothold_range_m`` > 0
+  one lateral shift per stance as a decision variable (:mod:`wair_gym.collocation.footholds`).
+
+On a ramp yawed from the walk (``ramp_yaw_deg``, 3-D only) the gait plans on the ramp's profile
+along the walking line and the plan is carried over to the yawed ground (:func:`_on_ground`).
 
 The cost is described in :class:`CollocationConfig`: the paper's thrust cost, soft tracking of the
 gait's body reference, and small rate penalties on the internal force between the stance feet and
