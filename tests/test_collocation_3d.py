@@ -428,7 +428,9 @@ def _hip_frontal_deg(r) -> tuple[np.ndarray, np.ndarray]:
     return out, standing
 
 
-def test_standing_legs_keep_their_hip_frontal_joints_in_range(headline, yawed, yawed_placed) -> None:
+def test_standing_legs_keep_their_hip_frontal_joints_in_range(
+    headline, yawed, yawed_placed
+) -> None:
     lo, hi = HuskyParams().hip_frontal_range_deg
     for r in (headline, yawed, yawed_placed):
         hf, standing = _hip_frontal_deg(r)

@@ -203,7 +203,9 @@ class YawedRamp:
             return self.ramp
         run_m = self.ramp.slope_length_m * math.cos(self.ramp.slope_rad) / math.cos(self.yaw_rad)
         a_path = math.radians(self.path_slope_deg)
-        return self.ramp.replace(slope_deg=self.path_slope_deg, slope_length_m=run_m / math.cos(a_path))
+        return self.ramp.replace(
+            slope_deg=self.path_slope_deg, slope_length_m=run_m / math.cos(a_path)
+        )
 
     def _fall_distance_m(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return (x - self.ramp.slope_start_m) * math.cos(self.yaw_rad) + y * math.sin(self.yaw_rad)

@@ -75,7 +75,9 @@ def lateral_footholds(times_s: np.ndarray, interval_stance: np.ndarray) -> Later
     n_runs = len(runs)
     mids = 0.5 * (times_s[1:] + times_s[:-1])
 
-    def sample(leg: int, t: float, in_run: int | None) -> tuple[tuple[int, int], tuple[float, float]]:
+    def sample(
+        leg: int, t: float, in_run: int | None
+    ) -> tuple[tuple[int, int], tuple[float, float]]:
         zero = n_runs + leg
         if in_run is not None:
             return (in_run, zero), (1.0, 0.0)

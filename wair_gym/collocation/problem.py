@@ -6,11 +6,11 @@ roll and yaw moments added (the sagittal problem is the 3-D one with the frontal
 
 Decision vector ``[X; U; Lambda; t_f]``: the paper's states X (sagittal: COM x, z, pitch and their
 rates; 3-D: x, y, z, roll, pitch, yaw and their rates, at every knot) and thrust wrenches U
-(sagittal [f_x, f_z, m_y], 3-D [f_x, f_y, f_z, m_x, m_y, m_z], world axes), plus the stance feet's GRFs
-Lambda at the knots and, optionally, t_f as the horizon's time scale (horizon / nominal horizon:
-knot times, interval lengths and reference speeds scale with it, the contact sequence and footholds
-stay). With an integral cost a free t_f runs to the lower end of ``final_time_range`` (less time,
-less thrust integral), so bound it to the speeds the gait can walk.
+(sagittal [f_x, f_z, m_y], 3-D [f_x, f_y, f_z, m_x, m_y, m_z], world axes), plus the stance feet's
+GRFs Lambda at the knots and, optionally, t_f as the horizon's time scale (horizon / nominal
+horizon: knot times, interval lengths and reference speeds scale with it, the contact sequence and
+footholds stay). With an integral cost a free t_f runs to the lower end of ``final_time_range``
+(less time, less thrust integral), so bound it to the speeds the gait can walk.
 
 The GRFs are decision variables because two pinned feet put 4 constraints on 3 body coordinates,
 so the multipliers the paper solves from the no-slip conditions are not unique; no-slip itself
@@ -31,9 +31,9 @@ Constraints:
 * friction cone |t . lambda| <= mu n . lambda (3-D: |lambda - (n . lambda) n| <= mu n . lambda, the
   second-order cone) and n . lambda >= f_min with the ground normal n of the foothold (the slope
   normal on the incline);
-* |f_t| <= params.max_total_thrust_N; each |m_i| <= sum_i |r_i| F_i, the largest moment the four EDFs can
-  make about the COM with each EDF at its maximum thrust F_i and lever r_i (a necessary bound, the
-  exact per-EDF allocation is checked after the solve in the summary);
+* |f_t| <= params.max_total_thrust_N; each |m_i| <= sum_i |r_i| F_i, the largest moment the four
+  EDFs can make about the COM with each EDF at its maximum thrust F_i and lever r_i (a necessary
+  bound, the exact per-EDF allocation is checked after the solve in the summary);
 * leg reach: the distance from each hip *sagittal* joint (HF at zero, the point HuskyParams measures
   leg length from) to the foot centre (contact point + foot radius along the normal) stays in
   [params.min_leg_length_m, params.max_leg_length_m] at knots and midpoints, for stance feet and,
