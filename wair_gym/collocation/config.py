@@ -6,10 +6,11 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from wair_gym._validation import check_range
+from wair_gym._validation import check_choice, check_range
+from wair_gym.collocation.body import BODIES
 from wair_gym.gait import TrotConfig
 from wair_gym.params import HuskyParams
-from wair_gym.terrain import RampConfig
+from wair_gym.terrain import RampConfig, YawedRamp
 
 # Extra incline and flat ground beyond what the body travels, so the leading feet always land on
 # the ramp's own surfaces (the hips reach about 0.25 m ahead of the body centre).
@@ -33,10 +34,16 @@ class CollocationConfig:
     """
 
     # --- scenario ---
+    body: str = "sagittal"
+    """HROM form: "sagittal" (the paper's results: x, z, pitch and the wrench f_x, f_z, m_y) or
+    "3d" (x, y, z, roll, pitch, yaw, the 6-D wrench and 3-D GRFs in their cones)."""
     slope_deg: float = 30.0
     """Incline angle, degrees, in [0, 80]."""
     mu: float = 0.35
     """Ground friction coefficient (flat and incline), in (0, 2]."""
+    ramp_yaw_deg: float = 0.0
+    """Angle of the ramp's fall line from the walking direction, degrees, in [-45, 45] (positive:
+    uphill to the left); not 0 only with body "3d", the form that has a cross-slope to plan for."""
     flat_duration_s: float = 2.0
     """Trotting time on the flat before the body centre reaches the foot of the incline, s."""
     slope_duration_s: float = 4.0
@@ -45,6 +52,10 @@ class CollocationConfig:
     """Body travel along the incline during ``slope_duration_s``, m (sets the constant speed)."""
     f_min_N: float = 5.0
     """Smallest admissible normal force of every stance foot, N."""
+    lateral_foothold_range_m: float = 0.0
+    """Body "3d": how far across the walk each stance may move its foot from the planned
+    foothold (frontal-plane foot placement by the hip frontal joints), m, in [0, 0.1]; 0 keeps
+    the gait's footholds."""
     thrust_to_weight: float | None = None
     """Total EDF thrust over weight; None keeps ``HuskyParams.thrust_to_weight``."""
     cycle_period_s: float = 0.5
@@ -63,7 +74,8 @@ class CollocationConfig:
     """Soft tracking of the COM reference path, 1/(m^2 s): keeps the body near the gait's
     reference so the pinned feet stay within leg reach (1 cm costs as much as 1 N of thrust)."""
     w_track_pitch: float = 1.0e3
-    """Soft tracking of the pitch reference (body parallel to the ground), 1/(rad^2 s)."""
+    """Soft tracking of the pitch reference (body parallel to the ground), 1/(rad^2 s); in 3-D of
+    roll, pitch and yaw alike."""
     w_track_vel: float = 1.0e4
     """Soft tracking of the COM-velocity and pitch-rate reference, 1/((m/s)^2 s). Without it the
     optimum lunges at the foot of the incline (it gains speed while a foot still has flat-ground
@@ -72,6 +84,10 @@ class CollocationConfig:
     """Penalty on the rate of the internal force between the two stance feet, s/N^2. The dynamics
     leave that force free (it is not unique); the penalty picks a smooth one and so rules out
     knot-to-knot oscillation, without pulling on the motion (the net GRF is not penalised)."""
+    w_foothold_shift: float = 1.0e2
+    """Body "3d" with lateral_foothold_range_m > 0: penalty on the feet's displacement across
+    the walk from the planned footholds, 1/(m^2 s) (3 cm for 6 s of one foot cost 0.27): the
+    feet move only where it saves thrust."""
     w_thrust_rate: float = 1.0e-2
     """Small penalty on thrust-wrench rates, s/N^2: the EDFs spool up in tens of milliseconds,
     so the plan should not switch the wrench knot to knot. 0 gives the paper's pure thrust cost."""
@@ -103,7 +119,20 @@ class CollocationConfig:
     """IPOPT print level, 0 (silent) to 12; 5 prints one line per iteration."""
 
     def __post_init__(self) -> None:
+        check_choice("body", self.body, BODIES)
         check_range("slope_deg", self.slope_deg, 0.0, 80.0)
+        check_range("ramp_yaw_deg", self.ramp_yaw_deg, -45.0, 45.0)
+        check_range("lateral_foothold_range_m", self.lateral_foothold_range_m, 0.0, 0.1)
+        if self.lateral_foothold_range_m != 0.0 and self.body != "3d":
+            raise ValueError(
+                f"lateral_foothold_range_m must be 0 with body {self.body!r} (got "
+                f"{self.lateral_foothold_range_m:g}); frontal-plane foot placement needs body '3d'"
+            )
+        if self.ramp_yaw_deg != 0.0 and self.body != "3d":
+            raise ValueError(
+                f"ramp_yaw_deg must be 0 with body {self.body!r} (got {self.ramp_yaw_deg:g}); "
+                "a yawed ramp needs body '3d'"
+            )
         check_range("mu", self.mu, 0.0, 2.0, low_inclusive=False)
         check_range("flat_duration_s", self.flat_duration_s, 0.0, 60.0)
         check_range("slope_duration_s", self.slope_duration_s, 0.0, 60.0, low_inclusive=False)
@@ -117,7 +146,7 @@ class CollocationConfig:
         check_range("w_force", self.w_force, 0.0, 1e6, low_inclusive=False)
         for name in (
             "w_moment", "w_track_pos", "w_track_pitch", "w_track_vel", "w_grf_rate",
-            "w_thrust_rate",
+            "w_thrust_rate", "w_foothold_shift",
         ):
             check_range(name, getattr(self, name), 0.0, 1e9)
         check_range("n_intervals", self.n_intervals, 4, 5000)
@@ -162,6 +191,10 @@ class CollocationConfig:
             slope_length_m=max(3.0, self.slope_distance_m + _RAMP_MARGIN_M),
             flat_length_m=max(3.0, self.speed_mps * self.flat_duration_s + _RAMP_MARGIN_M),
         )
+
+    def ground(self) -> YawedRamp:
+        """The ground the body walks on: :meth:`ramp_config` turned by ``ramp_yaw_deg``."""
+        return YawedRamp(self.ramp_config(), self.ramp_yaw_deg)
 
     def trot_config(self) -> TrotConfig:
         """The gait: the body centre reaches the foot of the incline after ``flat_duration_s``."""

@@ -1,12 +1,16 @@
-"""The paper's collocation-based controller on the sagittal HROM, transcribed with Hermite-Simpson
-and solved by IPOPT with exact derivatives (CasADi).
+"""The paper's collocation-based controller on the HROM, transcribed with Hermite-Simpson and solved
+by IPOPT with exact derivatives (CasADi). One builder serves both body forms
+(``CollocationConfig.body``, :mod:`wair_gym.collocation.body`): the paper's sagittal HROM and the
+3-D one, whose problem is the same with y, roll, yaw, the lateral thrust and GRF components and the
+roll and yaw moments added (the sagittal problem is the 3-D one with the frontal plane held).
 
-Decision vector ``[X; U; Lambda; t_f]``: the paper's states X (COM x, z, pitch and their rates at
-every knot) and thrust wrenches U = [f_x, f_z, m_y] (world axes), plus the stance feet's GRFs
-Lambda at the knots and, optionally, t_f as the horizon's time scale (horizon / nominal horizon:
-knot times, interval lengths and reference speeds scale with it, the contact sequence and footholds
-stay). With an integral cost a free t_f runs to the lower end of ``final_time_range`` (less time,
-less thrust integral), so bound it to the speeds the gait can walk.
+Decision vector ``[X; U; Lambda; t_f]``: the paper's states X (sagittal: COM x, z, pitch and their
+rates; 3-D: x, y, z, roll, pitch, yaw and their rates, at every knot) and thrust wrenches U
+(sagittal [f_x, f_z, m_y], 3-D [f_x, f_y, f_z, m_x, m_y, m_z], world axes), plus the stance feet's
+GRFs Lambda at the knots and, optionally, t_f as the horizon's time scale (horizon / nominal
+horizon: knot times, interval lengths and reference speeds scale with it, the contact sequence and
+footholds stay). With an integral cost a free t_f runs to the lower end of ``final_time_range``
+(less time, less thrust integral), so bound it to the speeds the gait can walk.
 
 The GRFs are decision variables because two pinned feet put 4 constraints on 3 body coordinates,
 so the multipliers the paper solves from the no-slip conditions are not unique; no-slip itself
@@ -24,17 +28,24 @@ Constraints:
 
 * Hermite-Simpson collocation defects (:func:`collocation_defects`) on every interval, with the
   interval's own stance pair at its left knot, midpoint and right knot;
-* friction cone |t . lambda| <= mu n . lambda and n . lambda >= f_min with the ground normal n of
-  the foothold (the slope normal on the incline);
-* |f_t| <= params.max_total_thrust_N; |m_y| <= sum_i |r_i| F_i, the largest moment the four EDFs can
-  make about the COM with each EDF at its maximum thrust F_i and lever r_i (a necessary bound, the
-  exact per-EDF allocation is checked after the solve in the summary);
+* friction cone |t . lambda| <= mu n . lambda (3-D: |lambda - (n . lambda) n| <= mu n . lambda, the
+  second-order cone) and n . lambda >= f_min with the ground normal n of the foothold (the slope
+  normal on the incline);
+* |f_t| <= params.max_total_thrust_N; each |m_i| <= sum_i |r_i| F_i, the largest moment the four
+  EDFs can make about the COM with each EDF at its maximum thrust F_i and lever r_i (a necessary
+  bound, the exact per-EDF allocation is checked after the solve in the summary);
 * leg reach: the distance from each hip *sagittal* joint (HF at zero, the point HuskyParams measures
   leg length from) to the foot centre (contact point + foot radius along the normal) stays in
   [params.min_leg_length_m, params.max_leg_length_m] at knots and midpoints, for stance feet and,
   by default, for the planned swing feet;
 * the initial state equals the given one (the body reference by default) and, by default, the final
-  state equals the body reference.
+  state equals the body reference;
+* 3-D only: the hip frontal joint angles of the real legs (:meth:`BodyForm.hip_frontal_angles`)
+  within ``params.hip_frontal_range_deg`` at the knots, and with ``lateral_foothold_range_m`` > 0
+  one lateral shift per stance as a decision variable (:mod:`wair_gym.collocation.footholds`).
+
+On a ramp yawed from the walk (``ramp_yaw_deg``, 3-D only) the gait plans on the ramp's profile
+along the walking line and the plan is carried over to the yawed ground (:func:`_on_ground`).
 
 The cost is described in :class:`CollocationConfig`: the paper's thrust cost, soft tracking of the
 gait's body reference, and small rate penalties on the internal force between the stance feet and
@@ -64,27 +75,35 @@ import casadi as ca
 import numpy as np
 
 from wair_gym._validation import check_finite
+from wair_gym.collocation.body import SAGITTAL, BodyForm, Hrom, body_form
 from wair_gym.collocation.config import CollocationConfig
+from wair_gym.collocation.footholds import (
+    LateralFootholds,
+    lateral_footholds,
+    shift_directions,
+    shifted_contacts,
+)
 from wair_gym.collocation.hermite_simpson import (
     collocation_defects,
     hermite_state,
     simpson_quadrature,
 )
 from wair_gym.gait import GaitPlan, TrotConfig, TrotGait
-from wair_gym.hrom.dynamics import N_LEGS, HromSagittal
-from wair_gym.hrom.kinematics import sagittal_hip_from_com_m
+from wair_gym.hrom.dynamics import N_LEGS
+from wair_gym.hrom.kinematics import rotation_matrix, sagittal_hip_from_com_m
 from wair_gym.params import GRAVITY_MPS2, HuskyParams
 from wair_gym.statics import friction_shortfall_N, minimum_static_thrust
-from wair_gym.terrain import RampConfig
+from wair_gym.terrain import RampConfig, YawedRamp
 
-NX = 6
-"""State [x, z, pitch, vx, vz, pitch_rate] of the COM (m, m, rad, m/s, m/s, rad/s)."""
-NU = 3
-"""Thrust wrench [f_x, f_z, m_y] at the COM in world axes (N, N, N m)."""
-NG = 2
-"""GRF [f_x, f_z] per foot, world axes, N."""
+NX = SAGITTAL.nx
+"""Sagittal state [x, z, pitch, vx, vz, pitch_rate] of the COM (m, m, rad, m/s, m/s, rad/s); the
+3-D form's sizes are in :data:`wair_gym.collocation.body.BODY_3D`."""
+NU = SAGITTAL.nu
+"""Sagittal thrust wrench [f_x, f_z, m_y] at the COM in world axes (N, N, N m)."""
+NG = SAGITTAL.ng
+"""Sagittal GRF [f_x, f_z] per foot, world axes, N."""
 
-STATE_NAMES = ("x_m", "z_m", "pitch_rad", "vx_mps", "vz_mps", "pitch_rate_radps")
+STATE_NAMES = SAGITTAL.state_names
 _SWITCH_EPS_S = 1e-9
 N_WEIGHTS = 7
 """w_force, w_moment, w_track_pos, w_track_pitch, w_track_vel, w_grf_rate, w_thrust_rate."""
@@ -169,9 +188,9 @@ class ScenarioData:
     plan_mids: GaitPlan
     """Gait plan at the interval midpoints."""
     ref_knots: np.ndarray
-    """(N + 1, 6) body reference as COM state."""
+    """(N + 1, nx) body reference as COM state of the body form."""
     ref_mids: np.ndarray
-    """(N, 6)."""
+    """(N, nx)."""
     contact_m: np.ndarray
     """(N, 4, 3) contact point of each foot over each interval (stance: its foothold)."""
     normal: np.ndarray
@@ -182,31 +201,82 @@ class ScenarioData:
     """(N, 4, 3)."""
 
 
-def _ref_state(plan: GaitPlan) -> np.ndarray:
-    return np.column_stack(
-        [
-            plan.com_m[:, 0],
-            plan.com_m[:, 2],
-            plan.pitch_rad,
-            plan.com_vel_mps[:, 0],
-            plan.com_vel_mps[:, 2],
-            plan.pitch_rate_radps,
-        ]
+def _on_ground(
+    plan: GaitPlan, ground: YawedRamp, gait: TrotGait
+) -> tuple[GaitPlan, np.ndarray, np.ndarray]:
+    """A plan made on ``ground.path_ramp()`` carried over to the yawed ground, with the roll
+    reference (and its rate) that keeps the body parallel to it.
+
+    The feet keep their planned x and y and are lifted by the cross-slope height there (stance
+    feet then stand on the yawed surface); normals are the yawed ground's. Each foothold also moves
+    across the walk, by the body height times tan(roll) of the roll reference in the middle of its
+    stance, to about where the rolled body's down axis through the hip meets the ground: hanging
+    plumb from a rolled body the uphill legs would need some 10 deg of hip adduction, beyond the
+    hip frontal joint's 3.2 deg.
+
+    The body centre path on y = 0 has the same profile on both grounds; roll follows the pitch
+    reference's blend between flat and incline, and the COM reference is the centre plus the
+    rolled COM offset.
+    """
+    n = plan.times_s.size
+    if ground.yaw_deg == 0.0:
+        return plan, np.zeros(n), np.zeros(n)
+    path = ground.path_ramp()
+    feet = plan.foot_pos_m.copy()
+    normals = np.zeros_like(feet)
+    pitch_full = -math.radians(ground.path_slope_deg)
+    half = gait.config.stance_duration_s
+    for i, t in enumerate(plan.times_s):
+        for leg in range(N_LEGS):
+            # The stance this foot stands in, or (swinging) the one it lands in.
+            in_stance, start, end = gait.stance_interval(leg, float(t))
+            t_mid = 0.5 * (start + end) if in_stance else end + 0.5 * half
+            roll = ground.body_roll_rad * gait.body_reference(t_mid).pitch_rad / pitch_full
+            x = float(feet[i, leg, 0])
+            y = float(feet[i, leg, 1]) + gait.body_height_m * math.tan(roll)
+            # A stance foot on the surface there, a swing foot as high above it as planned.
+            feet[i, leg, 1] = y
+            feet[i, leg, 2] += float(ground.height_m(x, y)) - float(path.height_m(x))
+            normals[i, leg] = ground.normal_at(x, y)
+    blend = plan.pitch_rad / pitch_full if pitch_full != 0.0 else np.zeros(n)
+    blend_rate = plan.pitch_rate_radps / pitch_full if pitch_full != 0.0 else np.zeros(n)
+    roll = ground.body_roll_rad * blend
+    roll_rate = ground.body_roll_rad * blend_rate
+    off = np.asarray(gait.params.com_offset_m, float)
+    com = np.zeros((n, 3))
+    com_vel = np.zeros((n, 3))
+    eps = 1e-6
+    for i in range(n):
+        com[i] = plan.centre_m[i] + rotation_matrix([roll[i], plan.pitch_rad[i], 0.0]) @ off
+        ahead = rotation_matrix([roll[i] + eps * roll_rate[i],
+                                 plan.pitch_rad[i] + eps * plan.pitch_rate_radps[i], 0.0])
+        behind = rotation_matrix([roll[i] - eps * roll_rate[i],
+                                  plan.pitch_rad[i] - eps * plan.pitch_rate_radps[i], 0.0])
+        com_vel[i] = plan.vel_mps[i] + (ahead - behind) @ off / (2.0 * eps)
+    moved = dataclasses.replace(
+        plan, foot_pos_m=feet, foot_normal=normals, com_m=com, com_vel_mps=com_vel
     )
+    return moved, roll, roll_rate
 
 
-def scenario_data(gait: TrotGait, grid: TimeGrid) -> ScenarioData:
-    """Sample the gait plan on the grid."""
+def scenario_data(
+    gait: TrotGait,
+    grid: TimeGrid,
+    body: BodyForm = SAGITTAL,
+    ground: YawedRamp | None = None,
+) -> ScenarioData:
+    """Sample the gait plan on the grid (made on ``ground.path_ramp()`` for a yawed ground)."""
     r = gait.params.foot_radius_m
-    pk = gait.plan(grid.times_s)
-    pm = gait.plan(grid.mid_times_s)
+    g = ground if ground is not None else YawedRamp(gait.ramp)
+    pk, roll_k, roll_rate_k = _on_ground(gait.plan(grid.times_s), g, gait)
+    pm, roll_m, roll_rate_m = _on_ground(gait.plan(grid.mid_times_s), g, gait)
     # Stance feet stay on their foothold over the whole interval, so the midpoint sample holds it.
     return ScenarioData(
         grid=grid,
         plan_knots=pk,
         plan_mids=pm,
-        ref_knots=_ref_state(pk),
-        ref_mids=_ref_state(pm),
+        ref_knots=body.ref_state(pk, roll_k, roll_rate_k),
+        ref_mids=body.ref_state(pm, roll_m, roll_rate_m),
         contact_m=pm.foot_pos_m.copy(),
         normal=pm.foot_normal.copy(),
         foot_centre_knots_m=pk.foot_pos_m + r * pk.foot_normal,
@@ -323,6 +393,9 @@ class _Nlp:
     """(knot, leg) of every GRF, in the order of the ``lam_normal`` parameter block."""
     t_idx: int | None
     """Index of the time scale (horizon over nominal horizon) when the final time is free."""
+    dy_idx: np.ndarray | None
+    """Indices of the lateral foothold shift slots (:mod:`.footholds`), or None."""
+    footholds: LateralFootholds | None
     params: _Params
     g_kind: list[str]
     z_labels: list[tuple[Any, ...]]
@@ -348,6 +421,7 @@ def _structure_key(
     """What fixes the NLP's symbolic form; everything else is a parameter or a bound."""
     pattern = tuple(tuple(bool(b) for b in row) for row in grid.interval_stance)
     return (
+        config.body,
         pattern,
         bool(config.free_final_time),
         bool(config.terminal_constraint),
@@ -355,7 +429,22 @@ def _structure_key(
         params.hrom_mass_kg,
         tuple(params.body_inertia_kgm2),
         tuple(np.round(sagittal_hip_from_com_m(params), 12).ravel()),
+        _lateral(config),
     )
+
+
+def _lateral(config: CollocationConfig) -> bool:
+    """Whether the footholds move across the walk (decision variables, :mod:`.footholds`)."""
+    return config.body == "3d" and config.lateral_foothold_range_m > 0.0
+
+
+def _foot_offsets(dy: ca.SX, w: ca.SX, shift: ca.SX) -> list[ca.SX]:
+    """Displacement (3,) of each of the four feet from its two shift slots ``dy`` (8), their
+    weights ``w`` (8) and the legs' shift directions ``shift`` (12)."""
+    return [
+        (w[2 * leg] * dy[2 * leg] + w[2 * leg + 1] * dy[2 * leg + 1]) * shift[3 * leg : 3 * leg + 3]
+        for leg in range(N_LEGS)
+    ]
 
 
 def _nonzeros(expr: ca.SX) -> tuple[ca.SX, np.ndarray, np.ndarray]:
@@ -419,120 +508,147 @@ def _scatter(
 
 
 def _interval_block_function(
-    model: HromSagittal, hips: np.ndarray, nc: int, free_time: bool
+    body: BodyForm, model: Hrom, hips: np.ndarray, nc: int, free_time: bool, lateral: bool = False
 ) -> ca.Function:
     """Defects, midpoint reach and cost of one interval with ``nc`` stance feet.
 
-    v = [x_k, x_k1, u_k, u_k1, grf_k, grf_k1, (time scale)],
-    p = [h_nominal, ref_k, ref_mid, ref_k1, stance contacts (x, z), foot centres at the midpoint
-    (4 x 3), weights (N_WEIGHTS)].
+    v = [x_k, x_k1, u_k, u_k1, grf_k, grf_k1, (time scale), (shift slots (8))],
+    p = [h_nominal, ref_k, ref_mid, ref_k1, stance contacts (ng each), foot centres at the
+    midpoint (4 x 3), weights (N_WEIGHTS), (slot weights (8), shift directions (12), stance-to-leg
+    selection (nc x 4))]; the bracketed parts with ``lateral`` footholds only.
     """
-    xk, xk1 = ca.SX.sym("xk", NX), ca.SX.sym("xk1", NX)
-    uk, uk1 = ca.SX.sym("uk", NU), ca.SX.sym("uk1", NU)
-    lk, lk1 = ca.SX.sym("lk", NG * nc), ca.SX.sym("lk1", NG * nc)
+    nx, nu, ng, nq = body.nx, body.nu, body.ng, body.nq
+    xk, xk1 = ca.SX.sym("xk", nx), ca.SX.sym("xk1", nx)
+    uk, uk1 = ca.SX.sym("uk", nu), ca.SX.sym("uk1", nu)
+    lk, lk1 = ca.SX.sym("lk", ng * nc), ca.SX.sym("lk1", ng * nc)
     scale = ca.SX.sym("scale") if free_time else ca.SX(1.0)
     h_nom = ca.SX.sym("h_nom")
-    ref_k, ref_m, ref_k1 = ca.SX.sym("ref_k", NX), ca.SX.sym("ref_m", NX), ca.SX.sym("ref_k1", NX)
-    cab = ca.SX.sym("contacts", NG * nc)
+    ref_k, ref_m, ref_k1 = ca.SX.sym("ref_k", nx), ca.SX.sym("ref_m", nx), ca.SX.sym("ref_k1", nx)
+    cab = ca.SX.sym("contacts", ng * nc)
     foot_mid = ca.SX.sym("foot_mid", 3 * N_LEGS)
     weights = ca.SX.sym("weights", N_WEIGHTS)
     w_force, w_moment, w_pos, w_pitch, w_vel, w_rate, w_urate = (
         weights[i] for i in range(N_WEIGHTS)
     )
     h = h_nom * scale
+    pos, ang = list(body.position_idx), list(body.angle_idx)
+    extra_v: list[ca.SX] = []
+    extra_p: list[ca.SX] = []
+    contacts = [cab[ng * a : ng * a + ng] for a in range(nc)]
+    feet = foot_mid
+    if lateral:
+        dy, w_dy = ca.SX.sym("dy", 2 * N_LEGS), ca.SX.sym("w_dy", 2 * N_LEGS)
+        shift, sel = ca.SX.sym("shift", 3 * N_LEGS), ca.SX.sym("sel", N_LEGS * nc)
+        w_shift = ca.SX.sym("w_shift")
+        moved = _foot_offsets(dy, w_dy, shift)
+        feet = foot_mid + ca.vertcat(*moved)
+        # Stance foot a is leg l where sel[4 a + l] = 1 (the stance feet vary by interval).
+        contacts = [
+            contacts[a] + sum(sel[N_LEGS * a + leg] * moved[leg] for leg in range(N_LEGS))
+            for a in range(nc)
+        ]
+        extra_v, extra_p = [dy], [w_dy, shift, sel, w_shift]
 
     # The HROM's contact columns are just points: the first nc carry this interval's feet.
-    cmat = ca.SX.zeros(NG, N_LEGS)
+    cmat = ca.SX.zeros(ng, N_LEGS)
     for a in range(nc):
-        cmat[:, a] = cab[NG * a : NG * a + NG]
+        cmat[:, a] = contacts[a]
 
     def dyn(x: ca.SX, w: ca.SX) -> ca.SX:
-        grf = ca.SX.zeros(NG, N_LEGS)
+        grf = ca.SX.zeros(ng, N_LEGS)
         for a in range(nc):
-            grf[:, a] = w[NU + NG * a : NU + NG * a + NG]
-        return model.functions.ode(x, w[:NU], cmat, grf)
+            grf[:, a] = w[nu + ng * a : nu + ng * a + ng]
+        return model.functions.ode(x, w[:nu], cmat, grf)
 
     def running_cost(x: ca.SX, u: ca.SX, ref: ca.SX) -> ca.SX:
-        e_pos = x[0:2] - ref[0:2]
+        e_pos = x[pos] - ref[pos]
+        e_ang = x[ang] - ref[ang]
         # A re-timed (free final time) reference moves 1/scale times as fast.
-        e_vel = x[3:6] - ref[3:6] / scale
+        e_vel = x[nq:] - ref[nq:] / scale
         return (
-            0.5 * w_force * (u[0] ** 2 + u[1] ** 2)
-            + 0.5 * w_moment * u[2] ** 2
+            0.5 * w_force * body.thrust_force_sq(u)
+            + 0.5 * w_moment * body.thrust_moment_sq(u)
             + 0.5 * w_pos * ca.dot(e_pos, e_pos)
-            + 0.5 * w_pitch * (x[2] - ref[2]) ** 2
+            + 0.5 * w_pitch * ca.dot(e_ang, e_ang)
             + 0.5 * w_vel * ca.dot(e_vel, e_vel)
         )
 
     iv = collocation_defects(dyn, xk, xk1, ca.vertcat(uk, lk), ca.vertcat(uk1, lk1), h)
     cost = simpson_quadrature(
         running_cost(xk, uk, ref_k),
-        running_cost(iv.x_mid, iv.u_mid[:NU], ref_m),
+        running_cost(iv.x_mid, iv.u_mid[:nu], ref_m),
         running_cost(xk1, uk1, ref_k1),
         h,
     )
     du = uk1 - uk
     cost += 0.5 * w_urate * ca.dot(du, du) / h
     if nc == 2:
-        # Only the internal force between the two feet is left free by the dynamics; penalising
-        # its rate picks a smooth one without pulling on the motion.
-        e = cab[0:2] - cab[2:4]
+        # Only the internal force between the two feet (along the line joining them) is left
+        # free by the dynamics; penalising its rate picks a smooth one without pulling on the
+        # motion.
+        e = contacts[0] - contacts[1]
         e = e / ca.norm_2(e)
-        s_k = 0.5 * ca.dot(lk[0:2] - lk[2:4], e)
-        s_k1 = 0.5 * ca.dot(lk1[0:2] - lk1[2:4], e)
+        s_k = 0.5 * ca.dot(lk[0:ng] - lk[ng : 2 * ng], e)
+        s_k1 = 0.5 * ca.dot(lk1[0:ng] - lk1[ng : 2 * ng], e)
         cost += 0.5 * w_rate * (s_k1 - s_k) ** 2 / h
     elif nc > 2:
         d = lk1 - lk
         cost += 0.5 * w_rate * ca.dot(d, d) / h
-    reach = _reach_sq(iv.x_mid, hips, foot_mid)
-    v = [xk, xk1, uk, uk1, lk, lk1] + ([scale] if free_time else [])
-    p = [h_nom, ref_k, ref_m, ref_k1, cab, foot_mid, weights]
+    if lateral:
+        # 1/2 w int |dy|^2 dt over the four feet (midpoint rule): a unique choice where
+        # moving a foot buys nothing (flat ground).
+        across = [w_dy[2 * leg] * dy[2 * leg] + w_dy[2 * leg + 1] * dy[2 * leg + 1]
+                  for leg in range(N_LEGS)]
+        cost += 0.5 * w_shift * h * ca.sumsqr(ca.vertcat(*across))
+    reach = body.reach_sq(iv.x_mid, hips, feet)
+    v = [xk, xk1, uk, uk1, lk, lk1] + ([scale] if free_time else []) + extra_v
+    p = [h_nom, ref_k, ref_m, ref_k1, cab, foot_mid, weights, *extra_p]
     return ca.Function(
-        f"interval_{nc}", [ca.vertcat(*v), ca.vertcat(*p)], [ca.vertcat(iv.defect, reach), cost]
+        f"interval_{body.name}_{nc}", [ca.vertcat(*v), ca.vertcat(*p)],
+        [ca.vertcat(iv.defect, reach), cost],
     )
 
 
-def _reach_sq(x: ca.SX, hips: np.ndarray, feet: ca.SX) -> ca.SX:
-    """Squared distances from the four hip sagittal joints to the foot centres ``feet`` (12,)."""
-    c, s = ca.cos(x[2]), ca.sin(x[2])
-    out = []
-    for leg in range(N_LEGS):
-        hx = x[0] + c * hips[leg, 0] + s * hips[leg, 2]
-        hz = x[1] - s * hips[leg, 0] + c * hips[leg, 2]
-        f = feet[3 * leg : 3 * leg + 3]
-        out.append((hx - f[0]) ** 2 + (float(hips[leg, 1]) - f[1]) ** 2 + (hz - f[2]) ** 2)
-    return ca.vertcat(*out)
-
-
-def _knot_block_function(hips: np.ndarray) -> ca.Function:
-    """Reach of the four legs and the squared thrust norm at a knot: v = [x, u], p = feet (12)."""
-    x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+def _knot_block_function(
+    body: BodyForm, hips: np.ndarray, params: HuskyParams | None = None, lateral: bool = False
+) -> ca.Function:
+    """Reach of the four legs and the squared thrust norm at a knot, and (``params`` given, 3-D)
+    the four hip frontal joint angles: v = [x, u, (shift slots (8) with ``lateral``
+    footholds)], p = [feet (12), (slot weights (8), shift directions (12))]."""
+    x, u = ca.SX.sym("x", body.nx), ca.SX.sym("u", body.nu)
     feet = ca.SX.sym("feet", 3 * N_LEGS)
-    g = ca.vertcat(_reach_sq(x, hips, feet), u[0] ** 2 + u[1] ** 2)
-    return ca.Function("knot", [ca.vertcat(x, u), feet], [g, ca.SX(0.0)])
+    v, p, moved = [x, u], [feet], feet
+    if lateral:
+        dy, w_dy = ca.SX.sym("dy", 2 * N_LEGS), ca.SX.sym("w_dy", 2 * N_LEGS)
+        shift = ca.SX.sym("shift", 3 * N_LEGS)
+        moved = feet + ca.vertcat(*_foot_offsets(dy, w_dy, shift))
+        v, p = [x, u, dy], [feet, w_dy, shift]
+    g = ca.vertcat(body.reach_sq(x, hips, moved), body.thrust_force_sq(u))
+    if params is not None:
+        g = ca.vertcat(g, body.hip_frontal_angles(x, params, moved))
+    return ca.Function("knot", [ca.vertcat(*v), ca.vertcat(*p)], [g, ca.SX(0.0)])
 
 
-def _cone_block_function() -> ca.Function:
-    """Friction cone rows mu n.f - t.f >= 0, mu n.f + t.f >= 0 and the normal force n.f of one
-    GRF: v = f (2), p = [n (2), mu]. The tangent t = (n_z, -n_x) points forward / up the slope."""
-    f, p = ca.SX.sym("f", NG), ca.SX.sym("p", 3)
-    nx_, nz_, mu = p[0], p[1], p[2]
-    f_n = nx_ * f[0] + nz_ * f[1]
-    f_t = nz_ * f[0] - nx_ * f[1]
-    return ca.Function("cone", [f, p], [ca.vertcat(mu * f_n - f_t, mu * f_n + f_t, f_n),
-                                        ca.SX(0.0)])
+def _cone_block_function(body: BodyForm) -> ca.Function:
+    """Friction-cone rows and the normal force n.f of one GRF (see
+    :meth:`BodyForm.cone`): v = f (ng), p = [n (ng), mu]."""
+    f, p = ca.SX.sym("f", body.ng), ca.SX.sym("p", body.ng + 1)
+    return ca.Function("cone", [f, p], [body.cone(f, p[: body.ng], p[body.ng]), ca.SX(0.0)])
 
 
-def _terminal_block_function() -> ca.Function:
-    """Final velocities of a re-timed horizon: v = [vel_N (3), scale], p = nominal ref vel (3)."""
-    v, p = ca.SX.sym("v", 4), ca.SX.sym("p", 3)
-    return ca.Function("terminal", [v, p], [v[0:3] * v[3] - p, ca.SX(0.0)])
+def _terminal_block_function(body: BodyForm) -> ca.Function:
+    """Final velocities of a re-timed horizon: v = [vel_N (nq), scale], p = nominal ref vel."""
+    nq = body.nq
+    v, p = ca.SX.sym("v", nq + 1), ca.SX.sym("p", nq)
+    return ca.Function("terminal", [v, p], [v[0:nq] * v[nq] - p, ca.SX(0.0)])
 
 
 def _build_nlp(
-    grid: TimeGrid, config: CollocationConfig, params: HuskyParams, model: HromSagittal
+    grid: TimeGrid, config: CollocationConfig, params: HuskyParams, model: Hrom
 ) -> _Nlp:
     t_start = time.perf_counter()
+    body = body_form(config.body)
+    nx, nu, ng = body.nx, body.nu, body.ng
     n = grid.n_intervals
     stance = grid.interval_stance
     hips = sagittal_hip_from_com_m(params)
@@ -547,18 +663,21 @@ def _build_nlp(
         counter += k
         return idx
 
-    x_idx = np.stack([take(NX) for _ in range(n + 1)])
-    u_idx = np.stack([take(NU) for _ in range(n + 1)])
+    x_idx = np.stack([take(nx) for _ in range(n + 1)])
+    u_idx = np.stack([take(nu) for _ in range(n + 1)])
     lam_idx: dict[tuple[int, int], np.ndarray] = {}
     lam_interval: dict[tuple[int, int], int] = {}
     for k in range(n):
         for leg in np.flatnonzero(stance[k]):
             for j in (k, k + 1):
                 if (j, int(leg)) not in lam_idx:
-                    lam_idx[(j, int(leg))] = take(NG)
+                    lam_idx[(j, int(leg))] = take(ng)
                     lam_interval[(j, int(leg))] = k
     # The time scale (horizon / nominal horizon) of the paper's optional free t_f.
     t_idx = int(take(1)[0]) if free_time else None
+    lateral = _lateral(config)
+    lf = lateral_footholds(grid.times_s, stance) if lateral else None
+    dy_idx = take(lf.n_slots) if lf is not None else None
     lam_order = sorted(lam_idx)
     n_z = counter
 
@@ -567,31 +686,47 @@ def _build_nlp(
 
     z_labels: list[tuple[Any, ...]] = [()] * n_z
     for j in range(n + 1):
-        for c in range(NX):
+        for c in range(nx):
             z_labels[x_idx[j, c]] = ("x", tk(j), c)
-        for c in range(NU):
+        for c in range(nu):
             z_labels[u_idx[j, c]] = ("u", tk(j), c)
     for (j, leg), idx in lam_idx.items():
         # A GRF at a switch knot belongs to the stance before or after it: say which.
         side = "start" if lam_interval[(j, leg)] == j else "end"
-        for c in range(NG):
+        for c in range(ng):
             z_labels[idx[c]] = ("grf", tk(j), leg, side, c)
     if t_idx is not None:
         z_labels[t_idx] = ("time_scale",)
+    if lf is not None and dy_idx is not None:
+        for r, (leg, first, _) in enumerate(lf.runs):
+            z_labels[dy_idx[r]] = ("foothold_dy", leg, tk(first))
+        for leg in range(N_LEGS):
+            z_labels[dy_idx[lf.zero_slot(leg)]] = ("foothold_zero", leg)
 
-    pp = _Params(
-        {
-            "h_nom": (n,),
-            "mu": (1,),
-            "weights": (N_WEIGHTS,),
-            "ref_knots": (n + 1, NX),
-            "ref_mids": (n, NX),
-            "contact": (n, N_LEGS, NG),
-            "lam_normal": (len(lam_order), NG),
-            "foot_knots": (n + 1, N_LEGS, 3),
-            "foot_mids": (n, N_LEGS, 3),
-        }
-    )
+    shapes: dict[str, tuple[int, ...]] = {
+        "h_nom": (n,),
+        "mu": (1,),
+        "weights": (N_WEIGHTS,),
+        "ref_knots": (n + 1, nx),
+        "ref_mids": (n, nx),
+        "contact": (n, N_LEGS, ng),
+        "lam_normal": (len(lam_order), ng),
+        "foot_knots": (n + 1, N_LEGS, 3),
+        "foot_mids": (n, N_LEGS, 3),
+    }
+    if lateral:
+        shapes.update(
+            {
+                "dy_w_mids": (n, N_LEGS, 2),
+                "dy_shift_mids": (n, N_LEGS, 3),
+                "dy_sel": (n, N_LEGS, N_LEGS),
+                "dy_w_knots": (n + 1, N_LEGS, 2),
+                "dy_shift_knots": (n + 1, N_LEGS, 3),
+                "w_shift": (1,),
+            }
+        )
+
+    pp = _Params(shapes)
     ref_k_idx, ref_m_idx = pp.index("ref_knots"), pp.index("ref_mids")
     weights_idx = pp.index("weights")
     mu_idx = pp.index("mu")
@@ -609,33 +744,42 @@ def _build_nlp(
             x_idx[ks + 1],
             u_idx[ks],
             u_idx[ks + 1],
-            lk.reshape(len(ks), NG * nc),
-            lk1.reshape(len(ks), NG * nc),
+            lk.reshape(len(ks), ng * nc),
+            lk1.reshape(len(ks), ng * nc),
         ]
         if t_idx is not None:
             v_parts.append(np.full((len(ks), 1), t_idx))
+        if lf is not None and dy_idx is not None:
+            v_parts.append(dy_idx[lf.mid_pairs[ks]].reshape(len(ks), 2 * N_LEGS))
         p_parts = [
             pp.index("h_nom")[ks][:, None],
             ref_k_idx[ks],
             ref_m_idx[ks],
             ref_k_idx[ks + 1],
-            pp.index("contact")[ks][:, :nc, :].reshape(len(ks), NG * nc),
+            pp.index("contact")[ks][:, :nc, :].reshape(len(ks), ng * nc),
             pp.index("foot_mids")[ks].reshape(len(ks), 3 * N_LEGS),
             np.tile(weights_idx, (len(ks), 1)),
         ]
+        if lateral:
+            p_parts += [
+                pp.index("dy_w_mids")[ks].reshape(len(ks), 2 * N_LEGS),
+                pp.index("dy_shift_mids")[ks].reshape(len(ks), 3 * N_LEGS),
+                pp.index("dy_sel")[ks][:, :nc, :].reshape(len(ks), N_LEGS * nc),
+                np.tile(pp.index("w_shift"), (len(ks), 1)),
+            ]
         interval_kinds: list[str] = []
         interval_labels: list[tuple[Any, ...]] = []
         for k in ks:
-            interval_kinds += ["defect"] * NX
+            interval_kinds += ["defect"] * nx
             interval_kinds += [
                 "reach" if (config.reach_swing_legs or stance[k, leg]) else "free"
                 for leg in range(N_LEGS)
             ]
-            interval_labels += [("defect", tk(k), c) for c in range(NX)]
+            interval_labels += [("defect", tk(k), c) for c in range(nx)]
             interval_labels += [("reach_mid", tk(k), leg) for leg in range(N_LEGS)]
         blocks.append(
             _Block(
-                _interval_block_function(model, hips, nc, free_time),
+                _interval_block_function(body, model, hips, nc, free_time, lateral),
                 np.hstack(v_parts),
                 np.hstack(p_parts),
                 tuple(interval_kinds),
@@ -655,11 +799,25 @@ def _build_nlp(
         ]
         knot_kinds.append("thrust")
         knot_labels += [("reach", tk(j), leg) for leg in range(N_LEGS)] + [("thrust", tk(j))]
+        if body.name == "3d":
+            knot_kinds += [
+                "hip_frontal" if (config.reach_swing_legs or in_stance_at_knot[j, leg])
+                else "free"
+                for leg in range(N_LEGS)
+            ]
+            knot_labels += [("hip_frontal", tk(j), leg) for leg in range(N_LEGS)]
+    knot_v, knot_p = [x_idx, u_idx], [pp.index("foot_knots").reshape(n + 1, 3 * N_LEGS)]
+    if lf is not None and dy_idx is not None:
+        knot_v.append(dy_idx[lf.knot_pairs].reshape(n + 1, 2 * N_LEGS))
+        knot_p += [
+            pp.index("dy_w_knots").reshape(n + 1, 2 * N_LEGS),
+            pp.index("dy_shift_knots").reshape(n + 1, 3 * N_LEGS),
+        ]
     blocks.append(
         _Block(
-            _knot_block_function(hips),
-            np.hstack([x_idx, u_idx]),
-            pp.index("foot_knots").reshape(n + 1, 3 * N_LEGS),
+            _knot_block_function(body, hips, params if body.name == "3d" else None, lateral),
+            np.hstack(knot_v),
+            np.hstack(knot_p),
             tuple(knot_kinds),
             tuple(knot_labels),
         )
@@ -667,14 +825,16 @@ def _build_nlp(
     if lam_order:
         blocks.append(
             _Block(
-                _cone_block_function(),
+                _cone_block_function(body),
                 np.array([lam_idx[key] for key in lam_order]),
                 np.hstack(
                     [pp.index("lam_normal"), np.tile(mu_idx, (len(lam_order), 1))]
                 ),
-                ("cone", "cone", "normal") * len(lam_order),
+                body.cone_rows * len(lam_order),
                 tuple(
-                    ("cone", tk(j), leg, r) for (j, leg) in lam_order for r in range(3)
+                    ("cone", tk(j), leg, r)
+                    for (j, leg) in lam_order
+                    for r in range(len(body.cone_rows))
                 ),
             )
         )
@@ -682,11 +842,11 @@ def _build_nlp(
         # Position and pitch are pinned through bounds; velocities re-time with the horizon.
         blocks.append(
             _Block(
-                _terminal_block_function(),
-                np.concatenate([x_idx[n, 3:], [t_idx]])[None, :],
-                ref_k_idx[n, 3:][None, :],
-                ("terminal",) * 3,
-                tuple(("terminal", c) for c in range(3)),
+                _terminal_block_function(body),
+                np.concatenate([x_idx[n, body.nq :], [t_idx]])[None, :],
+                ref_k_idx[n, body.nq :][None, :],
+                ("terminal",) * body.nq,
+                tuple(("terminal", c) for c in range(body.nq)),
             )
         )
 
@@ -757,6 +917,8 @@ def _build_nlp(
         lam_interval=lam_interval,
         lam_order=lam_order,
         t_idx=t_idx,
+        dy_idx=dy_idx,
+        footholds=lf,
         params=pp,
         g_kind=kinds,
         z_labels=z_labels,
@@ -778,7 +940,7 @@ are used (otherwise only its primal trajectory is)."""
 def _get_solver(nlp: _Nlp, config: CollocationConfig, warm: str) -> ca.Function:
     """IPOPT on ``nlp``; ``warm`` is "cold", "primal" (a good trajectory, no multipliers: start
     with a small barrier so IPOPT does not push it back into the interior) or "dual"."""
-    key = (config.ipopt_max_iter, config.ipopt_tol, config.print_level, warm)
+    key = (config.ipopt_max_iter, config.ipopt_tol, config.print_level, warm, config.body)
     if key not in nlp.solvers:
         opts: dict[str, Any] = {
             "print_time": False,
@@ -789,6 +951,10 @@ def _get_solver(nlp: _Nlp, config: CollocationConfig, warm: str) -> ca.Function:
             "ipopt.constr_viol_tol": float(config.ipopt_tol),
             **nlp.derivatives,
         }
+        if warm == "cold" and config.body == "3d":
+            # Measured on the 3-D headline: 40 iterations instead of 77 (the monotone barrier
+            # wanders with the frontal-plane moments); the sagittal problem keeps its settings.
+            opts["ipopt.mu_strategy"] = "adaptive"
         if warm == "primal":
             opts.update({"ipopt.mu_init": 1e-4, "ipopt.bound_push": 1e-6, "ipopt.bound_frac": 1e-6})
         elif warm == "dual":
@@ -819,18 +985,22 @@ class CollocationResult:
     times_s: np.ndarray
     """(N + 1,) knot times (re-timed if the final time was free)."""
     states: np.ndarray
-    """(N + 1, 6) [x, z, pitch, vx, vz, pitch_rate] of the COM at the knots."""
+    """(N + 1, nx) COM states at the knots (``body.state_names``; sagittal
+    [x, z, pitch, vx, vz, pitch_rate])."""
     thrust_wrench: np.ndarray
-    """(N + 1, 3) [f_x, f_z, m_y] at the COM, world axes (N, N, N m)."""
+    """(N + 1, nu) thrust wrench at the COM, world axes (sagittal [f_x, f_z, m_y]; 3-D
+    [f_x, f_y, f_z, m_x, m_y, m_z]; N and N m)."""
     grf_N: np.ndarray
-    """(N + 1, 4, 2) knot GRF [f_x, f_z] of each foot (world axes); zero where not in stance."""
+    """(N + 1, 4, ng) knot GRF of each foot (world axes; sagittal [f_x, f_z], 3-D [f_x, f_y, f_z]);
+    zero where not in stance."""
     grf_defined: np.ndarray
     """(N + 1, 4) bool: the foot has a GRF at that knot (it is in stance next to it)."""
     x_mid: np.ndarray
-    """(N, 6) Hermite midpoint states."""
+    """(N, nx) Hermite midpoint states."""
     converged: bool
     return_status: str
     iterations: int
+    """IPOPT iterations (with movable footholds: of both solves, see solve_collocation)."""
     solve_time_s: float
     build_time_s: float
     objective: float
@@ -843,13 +1013,27 @@ class CollocationResult:
     z_labels: list[tuple[Any, ...]]
     g_labels: list[tuple[Any, ...]]
     message: str = ""
-    _model: HromSagittal | None = field(default=None, init=False, repr=False, compare=False)
+    footholds: LateralFootholds | None = None
+    """The stances whose footholds were decision variables (lateral_foothold_range_m > 0)."""
+    foothold_shifts_m: np.ndarray | None = None
+    """(runs,) how far each of those stances moved its foot across the walk, m."""
+    _model: Hrom | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
-    def model(self) -> HromSagittal:
-        """The sagittal HROM of these parameters (built once)."""
+    def body(self) -> BodyForm:
+        """The HROM form the problem was transcribed on."""
+        return body_form(self.config.body)
+
+    @property
+    def ground(self) -> YawedRamp:
+        """The ground walked on (the ramp, turned by ``config.ramp_yaw_deg``)."""
+        return YawedRamp(self.ramp, self.config.ramp_yaw_deg)
+
+    @property
+    def model(self) -> Hrom:
+        """The HROM of this form and these parameters (built once)."""
         if self._model is None:
-            self._model = _hrom(self.params)
+            self._model = self.body.model(self.params)
         return self._model
 
     @property
@@ -865,9 +1049,10 @@ class CollocationResult:
         return self.params.hrom_mass_kg
 
     def interval_grf(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """(4, 2) GRFs at the left and right ends of interval ``k`` (zero for swing feet)."""
-        left = np.zeros((N_LEGS, NG))
-        right = np.zeros((N_LEGS, NG))
+        """(4, ng) GRFs at the left and right ends of interval ``k`` (zero for swing feet)."""
+        ng = self.body.ng
+        left = np.zeros((N_LEGS, ng))
+        right = np.zeros((N_LEGS, ng))
         for leg in np.flatnonzero(self.interval_stance[k]):
             left[leg] = self.grf_N[k, leg]
             right[leg] = self.grf_N[k + 1, leg]
@@ -880,26 +1065,29 @@ class CollocationResult:
         return min(max(k, 0), self.n_intervals - 1)
 
     def thrust_at(self, t_s: float) -> np.ndarray:
-        """Thrust wrench (linear between knots), (3,)."""
-        return np.array([np.interp(t_s, self.times_s, self.thrust_wrench[:, i]) for i in range(3)])
+        """Thrust wrench (linear between knots), (nu,)."""
+        return np.array(
+            [np.interp(t_s, self.times_s, u) for u in self.thrust_wrench.T]
+        )
 
     def grf_at(self, t_s: float, side: str = "right") -> np.ndarray:
-        """(4, 2) GRFs acting at ``t_s`` (linear inside the interval, zero for swing feet)."""
+        """(4, ng) GRFs acting at ``t_s`` (linear inside the interval, zero for swing feet)."""
         k = self.interval_of(t_s, side)
         left, right = self.interval_grf(k)
         tau = (t_s - self.times_s[k]) / (self.times_s[k + 1] - self.times_s[k])
         tau = min(max(tau, 0.0), 1.0)
         return (1.0 - tau) * left + tau * right
 
-    def state_rates(self, k: int, model: HromSagittal | None = None) -> tuple[np.ndarray, ...]:
+    def state_rates(self, k: int, model: Hrom | None = None) -> tuple[np.ndarray, ...]:
         """dx/dt at the left knot, midpoint and right knot of interval ``k`` (its own contacts)."""
         m = model if model is not None else self.model
-        contacts = self.data.contact_m[k][:, [0, 2]]
+        nq = self.body.nq
+        contacts = self.data.contact_m[k][:, list(self.body.axes)]
         left, right = self.interval_grf(k)
         u0, u1 = self.thrust_wrench[k], self.thrust_wrench[k + 1]
 
         def f(x: np.ndarray, u: np.ndarray, grf: np.ndarray) -> np.ndarray:
-            return np.concatenate([x[3:], m.accelerations(x[:3], x[3:], u, contacts, grf)])
+            return np.concatenate([x[nq:], m.accelerations(x[:nq], x[nq:], u, contacts, grf)])
 
         return (
             f(self.states[k], u0, left),
@@ -907,8 +1095,8 @@ class CollocationResult:
             f(self.states[k + 1], u1, right),
         )
 
-    def state_at(self, t_s: float, model: HromSagittal | None = None) -> np.ndarray:
-        """The collocated (Hermite cubic) state at ``t_s``, (6,)."""
+    def state_at(self, t_s: float, model: Hrom | None = None) -> np.ndarray:
+        """The collocated (Hermite cubic) state at ``t_s``, (nx,)."""
         k = self.interval_of(t_s)
         f0, _, f1 = self.state_rates(k, model)
         h = self.times_s[k + 1] - self.times_s[k]
@@ -957,17 +1145,19 @@ def _reference_guess(
     nlp: _Nlp, data: ScenarioData, params: HuskyParams, config: CollocationConfig
 ) -> np.ndarray:
     """States on the body reference, the local static minimum thrust, GRFs split evenly."""
+    body = body_form(config.body)
     m = params.hrom_mass_kg
     z0 = np.zeros(nlp.n_z)
     n = data.grid.n_intervals
     for j in range(n + 1):
         z0[nlp.x_idx[j]] = data.ref_knots[j]
-        local_slope_deg = math.degrees(max(0.0, -float(data.ref_knots[j, 2])))
+        local_slope_deg = math.degrees(max(0.0, -float(data.ref_knots[j, body.pitch_idx])))
         thrust = minimum_static_thrust(m, min(local_slope_deg, 89.0), config.mu).world_N
-        z0[nlp.u_idx[j]] = [thrust[0], thrust[2], 0.0]
+        z0[nlp.u_idx[j]] = body.wrench_from_world(thrust)
+    weight = body.gravity_world(m)
     for (j, _leg), idx in nlp.lam_idx.items():
         u = z0[nlp.u_idx[j]]
-        z0[idx] = 0.5 * (np.array([0.0, m * GRAVITY_MPS2]) - u[:2])
+        z0[idx] = 0.5 * (weight - u[list(body.force_idx)])
     if nlp.t_idx is not None:
         z0[nlp.t_idx] = 1.0
     return z0
@@ -1037,21 +1227,30 @@ def _bounds(
     config: CollocationConfig,
     x_init: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    body = body_form(config.body)
     lbx = np.full(nlp.n_z, -np.inf)
     ubx = np.full(nlp.n_z, np.inf)
     f_max = params.max_total_thrust_N
     m_max = moment_bound_Nm(params)
+    u_max = np.zeros(body.nu)
+    u_max[list(body.force_idx)] = f_max
+    u_max[list(body.moment_idx)] = m_max
     for j in range(data.grid.n_intervals + 1):
-        lbx[nlp.u_idx[j]] = [-f_max, -f_max, -m_max]
-        ubx[nlp.u_idx[j]] = [f_max, f_max, m_max]
+        lbx[nlp.u_idx[j]] = -u_max
+        ubx[nlp.u_idx[j]] = u_max
     lbx[nlp.x_idx[0]] = ubx[nlp.x_idx[0]] = x_init
     if config.terminal_constraint:
         end = data.ref_knots[-1]
-        fixed = nlp.x_idx[-1] if nlp.t_idx is None else nlp.x_idx[-1][:3]
+        fixed = nlp.x_idx[-1] if nlp.t_idx is None else nlp.x_idx[-1][: body.nq]
         lbx[fixed] = ubx[fixed] = end[: len(fixed)]
     if nlp.t_idx is not None:
         lbx[nlp.t_idx] = config.final_time_range[0]
         ubx[nlp.t_idx] = config.final_time_range[1]
+    if nlp.dy_idx is not None and nlp.footholds is not None:
+        r = nlp.footholds.n_runs
+        lbx[nlp.dy_idx[:r]] = -config.lateral_foothold_range_m
+        ubx[nlp.dy_idx[:r]] = config.lateral_foothold_range_m
+        lbx[nlp.dy_idx[r:]] = ubx[nlp.dy_idx[r:]] = 0.0
 
     lo = {
         "defect": 0.0,
@@ -1061,6 +1260,7 @@ def _bounds(
         "reach": params.min_leg_length_m**2,
         "free": -np.inf,
         "terminal": 0.0,
+        "hip_frontal": math.radians(params.hip_frontal_range_deg[0]),
     }
     hi = {
         "defect": 0.0,
@@ -1070,6 +1270,7 @@ def _bounds(
         "reach": params.max_leg_length_m**2,
         "free": np.inf,
         "terminal": 0.0,
+        "hip_frontal": math.radians(params.hip_frontal_range_deg[1]),
     }
     lbg = np.array([lo[k] for k in nlp.g_kind])
     ubg = np.array([hi[k] for k in nlp.g_kind])
@@ -1079,16 +1280,34 @@ def _bounds(
 def _param_values(nlp: _Nlp, data: ScenarioData, config: CollocationConfig) -> np.ndarray:
     grid = data.grid
     n = grid.n_intervals
+    body = body_form(config.body)
+    axes = list(body.axes)
     # Contacts in the order of each interval's stance feet (the interval function's layout).
-    contact = np.zeros((n, N_LEGS, NG))
+    contact = np.zeros((n, N_LEGS, body.ng))
     for k in range(n):
         for a, leg in enumerate(np.flatnonzero(grid.interval_stance[k])):
-            contact[k, a] = data.contact_m[k, leg, [0, 2]]
+            contact[k, a] = data.contact_m[k, leg, axes]
     lam_normal = np.array(
-        [data.normal[nlp.lam_interval[key], key[1], [0, 2]] for key in nlp.lam_order]
-    ).reshape(len(nlp.lam_order), NG)
+        [data.normal[nlp.lam_interval[key], key[1], axes] for key in nlp.lam_order]
+    ).reshape(len(nlp.lam_order), body.ng)
+    values: dict[str, np.ndarray] = {}
+    if nlp.footholds is not None:
+        lf = lateral_footholds(grid.times_s, grid.interval_stance)
+        sel = np.zeros((n, N_LEGS, N_LEGS))
+        for k in range(n):
+            for a, leg in enumerate(np.flatnonzero(grid.interval_stance[k])):
+                sel[k, a, leg] = 1.0
+        values = {
+            "dy_w_mids": lf.mid_weights,
+            "dy_shift_mids": shift_directions(data.normal),
+            "dy_sel": sel,
+            "dy_w_knots": lf.knot_weights,
+            "dy_shift_knots": shift_directions(data.plan_knots.foot_normal),
+            "w_shift": np.array([config.w_foothold_shift]),
+        }
     return nlp.params.pack(
         {
+            **values,
             "h_nom": grid.h_s,
             "mu": np.array([config.mu]),
             "weights": np.array(
@@ -1125,7 +1344,7 @@ class CollocationProblem:
     ramp: RampConfig
     data: ScenarioData
     nlp: _Nlp
-    model: HromSagittal
+    model: Hrom
     initial_state: np.ndarray
     lbx: np.ndarray
     ubx: np.ndarray
@@ -1152,12 +1371,6 @@ class CollocationProblem:
 
 
 @functools.lru_cache(maxsize=8)
-def _hrom(params: HuskyParams) -> HromSagittal:
-    """One compiled HROM per parameter set: a receding-horizon controller solves many times."""
-    return HromSagittal(params)
-
-
-@functools.lru_cache(maxsize=8)
 def _gait(params: HuskyParams, ramp: RampConfig, trot: TrotConfig) -> TrotGait:
     """One gait per scenario (building its body path costs milliseconds per solve)."""
     return TrotGait(params, ramp, trot)
@@ -1176,21 +1389,26 @@ def build_problem(
     :raises ValueError: for a malformed ``initial_state``.
     """
     cfg = config if config is not None else CollocationConfig()
+    body = body_form(cfg.body)
     p = cfg.husky_params(params)
     check_statics(cfg, p)
     x_init: np.ndarray | None = None
     if initial_state is not None:
         x_init = np.asarray(initial_state, dtype=float).ravel()
-        if x_init.shape != (NX,):
-            raise ValueError(f"initial_state must have shape ({NX},), got {x_init.shape}")
-        for name, v in zip(STATE_NAMES, x_init, strict=True):
+        if x_init.shape != (body.nx,):
+            raise ValueError(
+                f"initial_state must have shape ({body.nx},) for body {body.name!r}, "
+                f"got {x_init.shape}"
+            )
+        for name, v in zip(body.state_names, x_init, strict=True):
             check_finite(f"initial_state[{name}]", v)
     t_build = time.perf_counter()
     ramp = cfg.ramp_config()
-    gait = _gait(p, ramp, cfg.trot_config())
-    model = _hrom(p)
+    ground = cfg.ground()
+    gait = _gait(p, ground.path_ramp(), cfg.trot_config())
+    model = body.model(p)
     grid = build_time_grid(gait, cfg.start_time_s, cfg.end_time_s, int(cfg.n_intervals))
-    data = scenario_data(gait, grid)
+    data = scenario_data(gait, grid, body, ground)
     if current_contacts_m is not None:
         data = with_current_contacts(data, current_contacts_m)
     key = _structure_key(grid, cfg, p)
@@ -1236,15 +1454,24 @@ def solve_collocation(
     :param warm_start: a previous result (e.g. the last receding-horizon solve). Its trajectory,
         interpolated onto the new knots, is the initial guess; its multipliers are reused on the
         rows both problems share (same kind, knot time and leg) when most rows are shared.
-    :param initial_state: (6,) COM state [x, z, pitch, vx, vz, pitch_rate] at the horizon start
-        (``config.start_time_s``); default: the body reference there.
+    :param initial_state: (nx,) COM state (``body.state_names``; sagittal [x, z, pitch, vx, vz,
+        pitch_rate]) at the horizon start (``config.start_time_s``); default: the body reference
+        there.
     :param params: robot parameters (``config.thrust_to_weight`` overrides theirs).
     :param current_contacts_m: (4, 3) measured contact points of the feet standing at the horizon
         start (NaN rows keep the plan's footholds); see :func:`with_current_contacts`.
     :raises InfeasibleScenarioError: before any solving, if the statics of the slope rule it out.
     :returns: the result, also when IPOPT fails (``converged`` False, ``message`` says why).
+        With movable footholds (``lateral_foothold_range_m`` > 0) and no ``warm_start`` the
+        problem with the planned footholds is solved first and starts the second solve; the
+        result's iterations and solve time are those of both.
     """
     t_build = time.perf_counter()
+    if warm_start is not None and config is not None and warm_start.config.body != config.body:
+        raise ValueError(
+            f"warm_start is a {warm_start.config.body!r} result; body {config.body!r} needs one "
+            "of its own form"
+        )
     prob = build_problem(config, initial_state, params, current_contacts_m)
     nlp, data = prob.nlp, prob.data
     args: dict[str, Any] = {
@@ -1260,6 +1487,19 @@ def solve_collocation(
         if duals is not None:
             args["lam_x0"], args["lam_g0"] = duals
             warm = "dual"
+    first: CollocationResult | None = None
+    if warm_start is None and nlp.dy_idx is not None:
+        # Measured on the 3-D headline: from the reference guess IPOPT needs about 270
+        # iterations with movable footholds, from the planned footholds' optimum about 50 (plus
+        # the 40 of that solve). Its variables are this problem's first ones (the shift slots
+        # come last).
+        first = solve_collocation(
+            prob.config.replace(lateral_foothold_range_m=0.0), None, initial_state, params,
+            current_contacts_m,
+        )
+        if first.converged:
+            z_guess[: first.z.size] = first.z
+            warm = "primal"
     args["x0"] = np.clip(z_guess, prob.lbx, prob.ubx)
     solver = _get_solver(nlp, prob.config, warm)
     build_time = time.perf_counter() - t_build
@@ -1284,6 +1524,12 @@ def solve_collocation(
     solve_time = time.perf_counter() - t_solve
     if not converged and not message:
         message = f"IPOPT did not converge: {status} after {iterations} iterations"
+    if first is not None:
+        # Both solves count: the result's time and iterations are what it cost from scratch.
+        # (build_time ran over the first solve: keep only its build there.)
+        solve_time += first.solve_time_s
+        build_time -= first.solve_time_s
+        iterations += max(first.iterations, 0)
 
     return _assemble(
         prob.config, prob.params, prob.ramp, data, nlp, zs, lam_x, lam_g, prob.p, converged,
@@ -1308,12 +1554,28 @@ def _assemble(
     build_time: float,
     objective: float,
     message: str,
-    model: HromSagittal,
+    model: Hrom,
 ) -> CollocationResult:
+    body = body_form(cfg.body)
+    nq = body.nq
     n = data.grid.n_intervals
+    shifts: np.ndarray | None = None
+    lf: LateralFootholds | None = None
+    if nlp.dy_idx is not None:
+        # The result's scenario holds the footholds the solve chose.
+        lf = lateral_footholds(data.grid.times_s, data.grid.interval_stance)
+        slots = zs[nlp.dy_idx]
+        shifts = slots[: lf.n_runs].copy()
+        contact, knots_c, mids_c = shifted_contacts(
+            data.contact_m, data.foot_centre_knots_m, data.foot_centre_mids_m,
+            data.plan_knots.foot_normal, data.normal, lf, slots,
+        )
+        data = dataclasses.replace(
+            data, contact_m=contact, foot_centre_knots_m=knots_c, foot_centre_mids_m=mids_c
+        )
     states = zs[nlp.x_idx]
     thrust = zs[nlp.u_idx]
-    grf = np.zeros((n + 1, N_LEGS, NG))
+    grf = np.zeros((n + 1, N_LEGS, body.ng))
     defined = np.zeros((n + 1, N_LEGS), dtype=bool)
     for (j, leg), idx in nlp.lam_idx.items():
         grf[j, leg] = zs[idx]
@@ -1325,15 +1587,15 @@ def _assemble(
     defects = g_val[kinds == "defect"]
     max_defect = float(np.max(np.abs(defects))) if defects.size else 0.0
 
-    x_mid = np.zeros((n, NX))
+    x_mid = np.zeros((n, body.nx))
     for k in range(n):
-        contacts = data.contact_m[k][:, [0, 2]]
+        contacts = data.contact_m[k][:, list(body.axes)]
         left = np.where(data.grid.interval_stance[k][:, None], grf[k], 0.0)
         right = np.where(data.grid.interval_stance[k][:, None], grf[k + 1], 0.0)
         h = times[k + 1] - times[k]
 
         def f(x: np.ndarray, u: np.ndarray, g: np.ndarray, contacts=contacts) -> np.ndarray:
-            return np.concatenate([x[3:], model.accelerations(x[:3], x[3:], u, contacts, g)])
+            return np.concatenate([x[nq:], model.accelerations(x[:nq], x[nq:], u, contacts, g)])
 
         f0 = f(states[k], thrust[k], left)
         f1 = f(states[k + 1], thrust[k + 1], right)
@@ -1365,4 +1627,6 @@ def _assemble(
         z_labels=nlp.z_labels,
         g_labels=nlp.g_labels,
         message=message,
+        footholds=lf,
+        foothold_shifts_m=shifts,
     )
