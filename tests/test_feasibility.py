@@ -237,7 +237,7 @@ def test_mujoco_cells_the_trot_alone_cannot_climb_above_the_friction_angle(
 
 
 def test_a_policy_cell_is_keyed_by_the_policys_weights(tmp_path: Path) -> None:
-    from wair_gym.training.pipeline import FINAL_NORMALIZER, FINAL_POLICY
+    from wair_gym.training.pipeline import policy_files
 
     run_a = train_tiny(tmp_path / "a", seed=0)
     run_b = train_tiny(tmp_path / "b", seed=1)
@@ -249,8 +249,10 @@ def test_a_policy_cell_is_keyed_by_the_policys_weights(tmp_path: Path) -> None:
     assert list(episodes) == ["policy"] and episodes["policy"]["error"] is None
     assert run_map(cfg, progress=False).reused == 1
     # The same folder holding another run's weights is another policy: the cell is redone.
-    for name in (FINAL_POLICY, FINAL_NORMALIZER):
-        shutil.copyfile(run_b / name, run_a / name)
+    a, b = policy_files(run_a), policy_files(run_b)
+    for src, dst in ((b.model, a.model), (b.normalizer, a.normalizer), (b.artefact, a.artefact),
+                     (b.artefact.with_suffix(".safetensors"), a.artefact.with_suffix(".safetensors"))):
+        shutil.copyfile(src, dst)
     again = run_map(cfg, progress=False)
     assert (again.computed, again.reused) == (1, 0)
     assert again.cells[0]["key"] != first.cells[0]["key"]

@@ -82,6 +82,21 @@ class PolicyController:
         assert self.model is not None
         return tuple(self.model.observation_space.shape)  # type: ignore[arg-type]
 
+    def weights_hash(self) -> str:
+        """A hash of the weights and observation statistics this controller acts with (a
+        retrained run is another policy)."""
+        from wair_gym.config_hash import config_hash
+
+        if self.artefact is not None:
+            a = self.artefact
+            weights = {k: v.detach().cpu().numpy() for k, v in a.weights.items()}
+            return config_hash({"weights": weights, "obs_mean": a.obs_mean, "obs_var": a.obs_var})
+        assert self.model is not None and self.vecnorm is not None
+        policy = getattr(self.model, "policy", self.model)
+        weights = {k: v.detach().cpu().numpy() for k, v in policy.state_dict().items()}
+        rms = self.vecnorm.obs_rms
+        return config_hash({"weights": weights, "obs_mean": rms.mean, "obs_var": rms.var})
+
     def reset(self, env: WairHuskyEnv) -> None:
         if self.obs_shape != env.observation_space.shape:
             raise ValueError(

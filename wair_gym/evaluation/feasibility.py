@@ -401,11 +401,7 @@ def policy_identity(run_dir: str, kind: str) -> tuple[Controller, dict[str, Any]
     from wair_gym.controllers.policy import PolicyController
 
     controller = PolicyController(run_dir, which=kind)
-    model = controller.model
-    policy = model.policy if hasattr(model, "policy") else model
-    weights = {k: v.detach().cpu().numpy() for k, v in policy.state_dict().items()}
-    rms = controller.vecnorm.obs_rms
-    digest = config_hash({"weights": weights, "obs_mean": rms.mean, "obs_var": rms.var})
+    digest = controller.weights_hash()
     return controller, {"run_dir": str(Path(run_dir).resolve()), "kind": kind, "hash": digest}
 
 
