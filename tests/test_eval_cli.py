@@ -24,8 +24,8 @@ def test_eval_writes_metrics_for_every_controller(tmp_path: Path) -> None:
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics) == {"none", "collocation"}
     for name in ("none", "collocation"):
-        assert set(METRIC_NAMES) <= set(metrics[name])
-        for m in METRIC_NAMES:
+        assert set(METRIC_NAMES) | {"return"} <= set(metrics[name])
+        for m in (*METRIC_NAMES, "return"):
             assert {"mean", "std"} <= set(metrics[name][m])
     # 10 degrees, mu 0.35: friction alone holds, both succeed; only collocation spends thrust.
     assert metrics["none"]["success_rate"]["mean"] == 1.0
@@ -55,32 +55,32 @@ def test_bad_flags_exit_2(argv: list[str], name: str, tmp_path: Path,
     assert name in capsys.readouterr().err
 
 
-def test_ground_mu_is_hidden_from_the_planners(tmp_path: Path) -> None:
-    from wair_gym.evaluation.cli import EvalConfig
+def test_ground_mu_is_hidden_from_the_planners() -> None:
+    from wair_gym.evaluation.suites import Scenario
 
-    cfg = EvalConfig(mu=0.35, ground_mu=0.3, out=str(tmp_path))
-    kw = cfg.env_kwargs_resolved()
+    kw = Scenario(mu=0.35, ground_mu=0.3).env_kwargs_resolved()
     assert kw["mu"] == 0.35  # what the controllers plan with
     assert kw["domain_randomization"]["friction_mu"] == (0.3, 0.3)  # what the ground has
 
 
-def test_policy_kind_is_checked() -> None:
-    from wair_gym.evaluation.cli import EvalConfig
+def test_policy_kind_is_checked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--policy-kind", "best", "--out", str(tmp_path)]) == 2
+    assert "--policy-kind must be one of 'final', 'bc', 'dagger', 'latest'; got 'best'" in (
+        capsys.readouterr().err)
 
-    with pytest.raises(ValueError, match="--policy-kind must be one of final, bc, dagger, latest"):
-        EvalConfig(policy_kind="best")
 
-
-def test_task_robust_randomises_every_controllers_episodes_alike() -> None:
+def test_task_robust_randomises_every_controllers_episodes_alike(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from wair_gym.envs.randomization import ROBUST
-    from wair_gym.evaluation.cli import EvalConfig
+    from wair_gym.evaluation.suites import Scenario
 
-    kw = EvalConfig(task="robust").env_kwargs_resolved()
+    kw = Scenario(task="robust").env_kwargs_resolved()
     assert kw["domain_randomization"] == ROBUST.as_dict()
     # A named disturbance replaces the task's range for it alone.
-    kw = EvalConfig(task="robust", ground_mu=0.3).env_kwargs_resolved()
+    kw = Scenario(task="robust", ground_mu=0.3).env_kwargs_resolved()
     assert kw["domain_randomization"]["friction_mu"] == (0.3, 0.3)
     assert kw["domain_randomization"]["slope_deg"] == ROBUST.slope_deg
-    assert "domain_randomization" not in EvalConfig().env_kwargs_resolved()
-    with pytest.raises(ValueError, match="--task must be one of nominal, robust; got 'windy'"):
-        EvalConfig(task="windy")
+    assert "domain_randomization" not in Scenario().env_kwargs_resolved()
+    assert main(["--task", "windy", "--out", str(tmp_path)]) == 2
+    assert "--task must be one of 'nominal', 'robust'; got 'windy'" in capsys.readouterr().err

@@ -1,118 +1,110 @@
-"""``wair-eval``: seeded episodes of baselines and policies through a WairHusky environment.
+"""wair-eval: seeded episodes of baselines and trained policies through a WairHusky environment.
 
-    wair-eval --controller none collocation mpc --slope-deg 30 --mu 0.35 --episodes 5 --seed 0 \
-        --out results/eval
+    wair-eval --controller none collocation mpc --slope-deg 30 --mu 0.35 --episodes 5 --out DIR
+    wair-eval --suite headline --controller none collocation mpc --policy RUN [RUN ...] --out DIR
+    wair-eval --suite robust|sweep|SUITE.yaml --controller collocation mpc --out DIR
 
-writes ``DIR/metrics.json`` (per controller: every metric's mean, std, min and max over episodes),
-``DIR/episodes.json`` (per episode), ``DIR/config.json`` and ``DIR/comparison.png``, and prints a
-comparison table.
+Every controller meets the same episodes (episode i of a scenario resets with its seed + i).
+--policy takes training run folders or files in them (final_policy.zip, bc_policy.zip,
+dagger_policy.zip, checkpoints/latest.json, ...); each policy is named policy:<run>:<kind> in
+every output. A scenario's folder (DIR itself for one scenario, DIR/<scenario>/ for several)
+gets metrics.json (every metric's mean, std, min and max per controller, the episode return
+included), episodes.json, metrics.csv, metrics.md (a table with its caption), comparison.png
+and with --video an MP4 of the first episode per controller; a suite of several scenarios adds
+the combined metrics.json, metrics.csv and metrics.md in DIR. DIR/config.json records the run.
+
+DIR is locked while a run writes it, and a run's files appear there together when it finishes
+(wair_gym.output_dir): a folder holding another configuration's results is refused unless
+--overwrite, which replaces them (the previous run's files are removed).
 """
 
 from __future__ import annotations
 
+import os
+
+# Videos render headless. Set before mujoco is imported (it picks its GL backend then); a
+# backend the user chose is kept.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
 import argparse
+import re
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from wair_gym._validation import check_range
-from wair_gym.atomic import atomic_write_json
+from wair_gym._validation import check_choice
+from wair_gym.atomic import atomic_write_json, atomic_write_text
 from wair_gym.controllers.base import Controller, NoThrustController
-from wair_gym.envs.randomization import TASKS, DomainRandomization
+from wair_gym.envs.randomization import TASKS
 from wair_gym.envs.registration import ENV_IDS
-from wair_gym.evaluation.metrics import METRIC_NAMES
+from wair_gym.evaluation.policy_files import PolicySpec, name_policies, resolve_policy
+from wair_gym.evaluation.reports import ScenarioResults, to_csv, to_markdown, to_text
 from wair_gym.evaluation.runner import ControllerResult, run_episodes
+from wair_gym.evaluation.suites import SUITES, Scenario, Suite, load_suite
+from wair_gym.field_docs import field_docs
+from wair_gym.output_dir import OutputDir
 from wair_gym.training.config import POLICY_KINDS
 
-CONTROLLERS: tuple[str, ...] = ("none", "collocation", "mpc", "policy")
+BASELINES: tuple[str, ...] = ("none", "collocation", "mpc")
+CONTROLLERS: tuple[str, ...] = (*BASELINES, "policy")
+"""Names --controller takes; ``policy`` marks where the --policy ones run."""
 
+
+def _default_suite() -> Suite:
+    return Suite(name="custom", scenarios=(Scenario(),))
 
 
 @dataclass(frozen=True)
 class EvalConfig:
-    """One evaluation run."""
+    """One evaluation run (saved as config.json beside its results)."""
 
     controllers: tuple[str, ...] = ("none", "collocation")
-    """Which controllers to run, from CONTROLLERS."""
+    """Controllers to run: none (trot only), collocation (open-loop plan), mpc (receding horizon); policy marks where the --policy ones run (last when it is not named)."""
+    policies: tuple[PolicySpec, ...] = ()
+    """Trained policies: training run folders or files in them, each with its name in the outputs."""
     env_id: str = "WairHusky-v1"
     """Registered environment id."""
-    task: str = "nominal"
-    """Named domain randomisation (``wair_gym.envs.randomization.TASKS``): "nominal" or
-    "robust" (friction, slope, mass, thrust gain, EDF lag, pushes and sensor noise drawn per
-    episode from its seed, the same for every controller)."""
-    slope_deg: float = 30.0
-    """Incline angle, degrees."""
-    mu: float = 0.35
-    """Ground friction coefficient (the controllers plan with it)."""
-    ground_mu: float | None = None
-    """Actual ground friction, unknown to the controllers (robustness test); None: ``mu``."""
-    body_mass_scale: float = 1.0
-    """Torso mass multiplier the controllers do not know about (robustness test)."""
-    push_force_N: float = 0.0
-    """Magnitude of random horizontal pushes (0 = none); pushes start with probability 0.02 per
-    control step and last 0.1 s."""
-    episodes: int = 5
-    """Episodes per controller; episode i uses seed + i."""
-    seed: int = 0
-    """First seed."""
-    policy_dir: str | None = None
-    """Training run folder for the ``policy`` controller."""
-    policy_kind: str = "final"
-    """Which of the run's policies: final (after PPO), bc (cloned), dagger or latest (the last
-    checkpoint)."""
+    suite: Suite = field(default_factory=_default_suite)
+    """The scenarios: a built-in suite (headline, robust, sweep), a YAML file, or one scenario from the scenario flags."""
+    video: bool = False
+    """Write an MP4 of each controller's first episode per scenario (about 0.1 s of CPU rendering per control step)."""
     out: str = "results/eval"
-    """Output folder."""
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    """Extra environment keyword arguments."""
+    """Output folder (see the description above)."""
 
     def __post_init__(self) -> None:
+        if not self.controllers:
+            raise ValueError("--controller needs at least one of " + ", ".join(CONTROLLERS))
+        seen: set[str] = set()
         for c in self.controllers:
             if c not in CONTROLLERS:
                 raise ValueError(f"--controller {c!r} is not one of {', '.join(CONTROLLERS)}")
-        if not self.controllers:
-            raise ValueError("--controller needs at least one of " + ", ".join(CONTROLLERS))
+            if c in seen:
+                raise ValueError(f"--controller names {c!r} twice")
+            seen.add(c)
+        if "policy" in self.controllers and not self.policies:
+            raise ValueError("--controller policy needs --policy RUN_OR_FILE")
         if self.env_id not in ENV_IDS:
             raise ValueError(f"--env must be one of {', '.join(ENV_IDS)}; got {self.env_id!r}")
-        if self.task not in TASKS:
-            raise ValueError(f"--task must be one of {', '.join(TASKS)}; got {self.task!r}")
-        check_range("--slope-deg", self.slope_deg, 0.0, 90.0, high_inclusive=False)
-        check_range("--mu", self.mu, 0.0, None, low_inclusive=False)
-        if self.ground_mu is not None:
-            check_range("--ground-mu", self.ground_mu, 0.0, None, low_inclusive=False)
-        check_range("--mass-scale", self.body_mass_scale, 0.1, 10.0)
-        check_range("--push-N", self.push_force_N, 0.0, 1000.0)
-        if int(self.episodes) != self.episodes or self.episodes < 1:
-            raise ValueError(f"--episodes must be a positive integer, got {self.episodes!r}")
-        if "policy" in self.controllers and not self.policy_dir:
-            raise ValueError("--controller policy needs --policy RUN_DIR")
-        if self.policy_kind not in POLICY_KINDS:
-            raise ValueError(
-                f"--policy-kind must be one of {', '.join(POLICY_KINDS)}; got {self.policy_kind!r}"
-            )
-        if self.policy_dir and not Path(self.policy_dir).is_dir():
-            raise ValueError(f"--policy {self.policy_dir!r} is not a folder")
+        for s in self.suite.scenarios:
+            s.check_env(self.env_id, f"scenario {s.name!r}")
 
-    def env_kwargs_resolved(self) -> dict[str, Any]:
-        kw: dict[str, Any] = {"slope_deg": self.slope_deg, "mu": self.mu, **self.env_kwargs}
-        given = kw.pop("domain_randomization", None)
-        dr: dict[str, Any] = (
-            TASKS[self.task].as_dict() if given is None
-            else DomainRandomization.from_mapping(given).as_dict()
-        )
-        if self.ground_mu is not None:
-            dr["friction_mu"] = (self.ground_mu, self.ground_mu)
-        if self.body_mass_scale != 1.0:
-            dr["body_mass_scale"] = (self.body_mass_scale, self.body_mass_scale)
-        if self.push_force_N > 0.0:
-            dr.update(push_force_N=(self.push_force_N, self.push_force_N), push_probability=0.02)
-        if dr != DomainRandomization().as_dict():
-            kw["domain_randomization"] = dr
-        return kw
+    def runs(self) -> list[tuple[str, PolicySpec | None]]:
+        """(output name, policy or None) of every controller, in the order they run."""
+        names = list(self.controllers)
+        if self.policies and "policy" not in names:
+            names.append("policy")
+        out: list[tuple[str, PolicySpec | None]] = []
+        for n in names:
+            if n == "policy":
+                out += [(p.name, p) for p in self.policies]
+            else:
+                out.append((n, None))
+        return out
 
 
-def make_controller(name: str, cfg: EvalConfig) -> Controller:
-    """Build a controller by name (model-based ones plan for the nominal robot and ramp)."""
+def make_controller(name: str) -> Controller:
+    """A baseline by name (the model-based ones plan for the nominal robot and ramp)."""
     if name == "none":
         return NoThrustController()
     if name == "collocation":
@@ -123,85 +115,195 @@ def make_controller(name: str, cfg: EvalConfig) -> Controller:
         from wair_gym.controllers.mpc import MPCController
 
         return MPCController()
-    if name == "policy":
-        from wair_gym.controllers.policy import PolicyController
-
-        assert cfg.policy_dir is not None
-        return PolicyController(cfg.policy_dir, which=cfg.policy_kind)
-    raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
+    raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(BASELINES)}")
 
 
-def format_table(results: list[ControllerResult]) -> str:
-    head = f"{'metric':24s}" + "".join(f"{r.name:>22s}" for r in results)
-    lines = [head, "-" * len(head)]
-    for m in METRIC_NAMES:
-        row = f"{m:24s}"
-        for r in results:
-            s = r.summary[m]
-            row += f"{s['mean']:>13.3f} ± {s['std']:<6.3f}"
-        lines.append(row)
-    return "\n".join(lines)
+def load_policy_controller(spec: PolicySpec) -> Controller:
+    """The policy's controller; ValueError naming the argument and the file when it cannot be
+    loaded (missing, corrupt, or not a policy)."""
+    from wair_gym.controllers.policy import PolicyController
+
+    try:
+        return PolicyController(spec.run_dir, which=spec.kind)
+    except Exception as exc:  # a corrupt file fails anywhere in zip, pickle or torch loading
+        reason = (str(exc).splitlines() or [""])[0] or type(exc).__name__
+        raise ValueError(
+            f"--policy {spec.given!r}: the {spec.kind} policy of run {spec.run_dir!r} cannot be "
+            f"loaded: {reason}"
+        ) from exc
 
 
-def evaluate(cfg: EvalConfig, progress: bool = True) -> list[ControllerResult]:
-    """Run every controller of ``cfg`` and write the results into ``cfg.out``."""
+def file_stem(name: str) -> str:
+    """A controller name as part of a file name (``policy:run:final`` -> ``policy_run_final``)."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_")
+
+
+def scenario_title(s: Scenario, env_id: str) -> str:
+    return (f"{s.name}: {s.describe()}; {s.episodes} seeded episodes per controller "
+            f"({s.seeds()}), {env_id}")
+
+
+def _write_scenario(folder: Path, scenario: Scenario, env_id: str,
+                    results: list[ControllerResult]) -> ScenarioResults:
     from wair_gym.evaluation.plots import plot_comparison
 
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "config.json", asdict(cfg))
-    kwargs = cfg.env_kwargs_resolved()
-    results = []
-    for name in cfg.controllers:
-        controller = make_controller(name, cfg)
-        results.append(run_episodes(controller, cfg.env_id, kwargs, cfg.episodes, cfg.seed,
-                                    progress=progress))
-    atomic_write_json(out / "metrics.json", {r.name: r.summary for r in results})
-    atomic_write_json(out / "episodes.json", {r.name: r.episodes for r in results})
-    plot_comparison(results, cfg.mu, out / "comparison.png")
-    return results
+    summaries = {r.name: r.summary for r in results}
+    table = ScenarioResults(scenario, summaries)
+    atomic_write_json(folder / "metrics.json", summaries)
+    atomic_write_json(folder / "episodes.json", {r.name: r.episodes for r in results})
+    atomic_write_text(folder / "metrics.csv", to_csv([table]))
+    atomic_write_text(folder / "metrics.md", to_markdown([table], env_id))
+    plot_comparison(results, scenario_title(scenario, env_id), folder / "comparison.png")
+    return table
+
+
+def evaluate(cfg: EvalConfig, out_dir: OutputDir, progress: bool = True) -> list[ScenarioResults]:
+    """Run every controller of ``cfg`` on every scenario and stage the outputs in ``out_dir``
+    (committed by the caller). Policies are loaded first, so a bad one fails before any episode."""
+    runs = cfg.runs()
+    controllers: dict[str, Controller] = {}
+    for name, spec in runs:
+        controllers[name] = make_controller(name) if spec is None else load_policy_controller(spec)
+    stems = {name: file_stem(name) for name, _ in runs}
+    scenarios = cfg.suite.scenarios
+    many = len(scenarios) > 1
+    tables = []
+    for k, scenario in enumerate(scenarios, 1):
+        folder = out_dir.staging / scenario.name if many else out_dir.staging
+        if progress:
+            print(f"[{k}/{len(scenarios)}] {scenario_title(scenario, cfg.env_id)}", flush=True)
+        kwargs = scenario.env_kwargs_resolved()
+        results = []
+        for name, _ in runs:
+            video = folder / f"video_{stems[name]}.mp4" if cfg.video else None
+            results.append(run_episodes(controllers[name], cfg.env_id, kwargs, scenario.episodes,
+                                        scenario.seed, progress=progress, name=name,
+                                        video_path=video))
+        tables.append(_write_scenario(folder, scenario, cfg.env_id, results))
+    if many:
+        atomic_write_json(out_dir.staging / "metrics.json",
+                          {t.scenario.name: t.summaries for t in tables})
+        atomic_write_text(out_dir.staging / "metrics.csv", to_csv(tables))
+        atomic_write_text(out_dir.staging / "metrics.md", to_markdown(tables, cfg.env_id))
+    return tables
+
+
+# --- command line -------------------------------------------------------------------------------
+
+_SCENARIO_FLAGS: dict[str, str] = {
+    "task": "--task", "slope_deg": "--slope-deg", "mu": "--mu", "ground_mu": "--ground-mu",
+    "body_mass_scale": "--mass-scale", "push_force_N": "--push-N", "episodes": "--episodes",
+    "seed": "--seed",
+}
+"""Scenario fields settable by flag (the short names of disturbances kept from earlier releases)."""
+_METAVARS: dict[str, str] = {"task": "{" + ",".join(TASKS) + "}", "ground_mu": "X|none",
+                             "episodes": "N", "seed": "N"}
+_SUITE_OVERRIDES = ("episodes", "seed")
+"""Scenario flags that apply to every scenario of a --suite; the others only build one scenario."""
+
+
+def _help(cls: type, name: str, default: Any, extra: str = "") -> str:
+    shown = "none" if default is None else " ".join(map(str, default)) if isinstance(
+        default, tuple) else str(default)
+    return f"{field_docs(cls)[name]}{extra} (default: {shown})".replace("%", "%%")
+
+
+def _optional_float(text: str) -> float | None:
+    if text.lower() in ("none", "null"):
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or none, got {text!r}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="wair-eval", description=__doc__.splitlines()[0])
-    ap.add_argument("--controller", nargs="+", default=["none", "collocation"], metavar="NAME",
-                    help=f"controllers to run: {', '.join(CONTROLLERS)}")
-    ap.add_argument("--env", default=EvalConfig.env_id, help="environment id")
-    ap.add_argument("--task", default=EvalConfig.task, choices=tuple(TASKS),
-                    help="named domain randomisation drawn per seeded episode")
-    ap.add_argument("--slope-deg", type=float, default=30.0)
-    ap.add_argument("--mu", type=float, default=0.35)
-    ap.add_argument("--ground-mu", type=float, default=None,
-                    help="actual ground friction, unknown to the controllers")
-    ap.add_argument("--mass-scale", type=float, default=1.0,
-                    help="torso mass multiplier unknown to the controllers")
-    ap.add_argument("--push-N", type=float, default=0.0, help="random push magnitude, N")
-    ap.add_argument("--episodes", type=int, default=5)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--policy", default=None, help="training run folder (for --controller policy)")
-    ap.add_argument("--policy-kind", default=EvalConfig.policy_kind,
-                    help="final, bc, dagger or latest: which of the run's policies")
-    ap.add_argument("--out", default="results/eval")
-    ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    ap = argparse.ArgumentParser(prog="wair-eval", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    defaults = EvalConfig()
+    ap.add_argument("--suite", default=None, metavar="NAME|PATH.yaml",
+                    help=f"{field_docs(EvalConfig)['suite']} Built-in: "
+                    + "; ".join(f"{n}: {s.description}" for n, s in SUITES.items())
+                    + " (default: none, the scenario flags)")
+    ap.add_argument("--controller", nargs="+", default=list(defaults.controllers), metavar="NAME",
+                    help=_help(EvalConfig, "controllers", defaults.controllers))
+    ap.add_argument("--policy", nargs="+", default=[], metavar="RUN_OR_FILE",
+                    help=_help(EvalConfig, "policies", None))
+    ap.add_argument("--policy-kind", default="final", metavar="{" + ",".join(POLICY_KINDS) + "}",
+                    help="which policy of a run folder given to --policy: final (after PPO), bc "
+                    "(cloned), dagger or latest (the last checkpoint) (default: final)")
+    ap.add_argument("--env", default=defaults.env_id, metavar="ID",
+                    help=_help(EvalConfig, "env_id", defaults.env_id))
+    group = ap.add_argument_group(
+        "scenario (without --suite; --episodes and --seed also set every scenario of a suite)")
+    base = Scenario()
+    for name, flag in _SCENARIO_FLAGS.items():
+        default = getattr(base, name)
+        kind: Any = {"task": str, "episodes": int, "seed": int, "ground_mu": _optional_float}.get(
+            name, float)
+        extra = ", or each scenario's with --suite" if name in _SUITE_OVERRIDES else ""
+        group.add_argument(flag, dest=name, type=kind, default=argparse.SUPPRESS,
+                           metavar=_METAVARS.get(name, "X"),
+                           help=_help(Scenario, name, default, extra))
+    ap.add_argument("--video", action=argparse.BooleanOptionalAction, default=defaults.video,
+                    help=_help(EvalConfig, "video", "--video" if defaults.video else "--no-video"))
+    ap.add_argument("--out", default=defaults.out, metavar="DIR",
+                    help=f"output folder (default: {defaults.out})")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace a folder's results of another configuration (default: refuse)")
+    ap.add_argument("--quiet", action="store_true", help="no progress lines (default: off)")
     return ap
 
 
+def config_from_args(args: argparse.Namespace) -> EvalConfig:
+    """The run's config; ValueError naming the flag (or the suite file's key) that is wrong."""
+    given = {k: getattr(args, k) for k in _SCENARIO_FLAGS if hasattr(args, k)}
+    values = {k: Scenario.RULES[k](_SCENARIO_FLAGS[k], v) for k, v in given.items()}
+    if args.suite is not None:
+        extra = sorted(set(values) - set(_SUITE_OVERRIDES))
+        if extra:
+            raise ValueError(
+                f"{_SCENARIO_FLAGS[extra[0]]} cannot be combined with --suite (its scenarios set "
+                "it; write a suite file to change it)"
+            )
+        suite = load_suite(args.suite).with_overrides(**values)
+    else:
+        suite = Suite(name="custom", scenarios=(Scenario(**values),))
+    check_choice("--policy-kind", args.policy_kind, POLICY_KINDS)
+    specs = [resolve_policy(p, args.policy_kind) for p in args.policy]
+    return EvalConfig(
+        controllers=tuple(args.controller), policies=tuple(name_policies(specs)),
+        env_id=args.env, suite=suite, video=bool(args.video), out=str(Path(args.out)),
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
     try:
-        cfg = EvalConfig(
-            controllers=tuple(args.controller), env_id=args.env, task=args.task,
-            slope_deg=args.slope_deg,
-            mu=args.mu, ground_mu=args.ground_mu, body_mass_scale=args.mass_scale, push_force_N=args.push_N,
-            episodes=args.episodes, seed=args.seed, policy_dir=args.policy,
-            policy_kind=args.policy_kind, out=args.out,
-        )
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse's own errors (exit 2, message printed) and --help
+        return int(exc.code or 0)
+    try:
+        cfg = config_from_args(args)
+        out = OutputDir(cfg.out).open()
     except ValueError as exc:
         print(f"wair-eval: error: {exc}", file=sys.stderr)
         return 2
-    results = evaluate(cfg, progress=not args.quiet)
-    print(format_table(results))
-    print(f"\nwrote {Path(cfg.out) / 'metrics.json'} and comparison.png")
+    with out:
+        try:
+            out.check_config(cfg, overwrite=args.overwrite)
+            tables = evaluate(cfg, out, progress=not args.quiet)
+        except ValueError as exc:
+            print(f"wair-eval: error: {exc}", file=sys.stderr)
+            return 2
+        written = out.commit(cfg)
+    if len(tables) == 1:
+        print(to_text(tables[0].summaries))
+    else:
+        print(to_markdown(tables, cfg.env_id))
+    shown = [w for w in written if "/" not in w]
+    print(f"\nwrote {cfg.out}/: {', '.join(shown)}"
+          + (f" and {len(tables)} scenario folders" if len(tables) > 1 else ""))
     return 0
 
 

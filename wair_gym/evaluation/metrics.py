@@ -146,9 +146,11 @@ class EpisodeMetrics:
 
 
 def aggregate(episodes: list[dict[str, float]]) -> dict[str, dict[str, float]]:
-    """Mean, standard deviation, min and max of every metric over episodes."""
+    """Mean, standard deviation, min and max over episodes of every metric of
+    :data:`METRIC_NAMES`, and of the return when the episodes have one (envs with reward terms)."""
+    names = METRIC_NAMES + (("return",) if episodes and "return" in episodes[0] else ())
     out: dict[str, dict[str, float]] = {}
-    for name in METRIC_NAMES:
+    for name in names:
         vals = np.array([e[name] for e in episodes], dtype=float)
         out[name] = {
             "mean": float(np.mean(vals)),

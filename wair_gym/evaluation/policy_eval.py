@@ -15,7 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from wair_gym.evaluation.metrics import BatchEpisodeMetrics, aggregate
+from wair_gym.evaluation.metrics import BatchEpisodeMetrics
 
 Policy = Callable[[np.ndarray], np.ndarray]
 """(n, obs) raw observations -> (n, act) normalised actions."""
@@ -72,12 +72,3 @@ def run_policy_episodes(
             venv.close()
     return [r for r in rows if r is not None]
 
-
-def summarize(episodes: list[dict[str, float]]) -> dict[str, dict[str, float]]:
-    """:func:`~wair_gym.evaluation.metrics.aggregate` plus the mean return when present."""
-    out = aggregate(episodes)
-    if episodes and "return" in episodes[0]:
-        vals = np.array([e["return"] for e in episodes])
-        out["return"] = {"mean": float(vals.mean()), "std": float(vals.std()),
-                         "min": float(vals.min()), "max": float(vals.max())}
-    return out

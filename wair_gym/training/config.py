@@ -13,22 +13,23 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
-import numpy as np
 import yaml
 
-from wair_gym._validation import check_choice, check_range
+from wair_gym._validation import Rule, check_choice
+from wair_gym._validation import boolean_rule as _boolean
+from wair_gym._validation import choice_rule as _choice
+from wair_gym._validation import integer_rule as _integer
+from wair_gym._validation import mapping_rule as _mapping
+from wair_gym._validation import optional_rule as _optional
+from wair_gym._validation import real_rule as _real
 from wair_gym.atomic import atomic_write_text
 from wair_gym.config_hash import to_jsonable
 from wair_gym.envs.registration import ENV_IDS
-
-Rule = Callable[[str, Any], Any]
-"""Checks one value: ``rule(name, value)`` returns the (normalised) value or raises ValueError
-whose message starts with ``name``."""
 
 LOSSES: tuple[str, ...] = ("nll", "mse")
 VEC_ENV_KINDS: tuple[str, ...] = ("batched", "dummy", "subproc")
@@ -39,56 +40,6 @@ POLICY_KINDS: tuple[str, ...] = ("final", "bc", "dagger", "latest")
 DAGGER_EXPERTS: tuple[str, ...] = ("mpc", "collocation")
 
 _MAX_SEED = 2**31 - 1
-
-
-def _integer(low: int, high: int | None = None) -> Rule:
-    def rule(name: str, value: Any) -> int:
-        # bool is an int subclass, but "epochs: true" in a YAML file is a mistake, not 1 epoch.
-        if isinstance(value, bool) or not isinstance(value, int | np.integer):
-            raise ValueError(f"{name} must be an integer, got {value!r}")
-        hb = "inf" if high is None else str(high)
-        if value < low or (high is not None and value > high):
-            raise ValueError(f"{name} must be an integer in [{low}, {hb}], got {value!r}")
-        return int(value)
-
-    return rule
-
-
-def _real(
-    low: float | None,
-    high: float | None = None,
-    *,
-    low_inclusive: bool = True,
-    high_inclusive: bool = True,
-) -> Rule:
-    def rule(name: str, value: Any) -> float:
-        if isinstance(value, bool):
-            raise ValueError(f"{name} must be a real number, got {value!r}")
-        return check_range(
-            name, value, low, high, low_inclusive=low_inclusive, high_inclusive=high_inclusive
-        )
-
-    return rule
-
-
-def _optional(inner: Rule) -> Rule:
-    def rule(name: str, value: Any) -> Any:
-        return None if value is None else inner(name, value)
-
-    return rule
-
-
-def _choice(choices: tuple[str, ...]) -> Rule:
-    def rule(name: str, value: Any) -> str:
-        return str(check_choice(name, value, choices))
-
-    return rule
-
-
-def _boolean(name: str, value: Any) -> bool:
-    if not isinstance(value, bool | np.bool_):
-        raise ValueError(f"{name} must be true or false, got {value!r}")
-    return bool(value)
 
 
 def _text(name: str, value: Any) -> str:
@@ -103,12 +54,6 @@ def _path(name: str, value: Any) -> str:
     if isinstance(value, os.PathLike):
         value = os.fspath(value)
     return str(Path(_text(name, value)).expanduser().resolve())
-
-
-def _mapping(name: str, value: Any) -> dict[str, Any]:
-    if not isinstance(value, Mapping):
-        raise ValueError(f"{name} must be a mapping of keyword arguments, got {value!r}")
-    return {str(k): v for k, v in value.items()}
 
 
 def _layer_sizes(name: str, value: Any) -> tuple[int, ...]:

@@ -25,8 +25,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 
-from wair_gym.evaluation.metrics import BatchEpisodeMetrics
-from wair_gym.evaluation.policy_eval import episodes_env, run_policy_episodes, summarize
+from wair_gym.evaluation.metrics import BatchEpisodeMetrics, aggregate
+from wair_gym.evaluation.policy_eval import episodes_env, run_policy_episodes
 from wair_gym.training.vec_adapter import GymVectorAdapter
 
 log = logging.getLogger("wair_gym.training")
@@ -262,14 +262,14 @@ def reference_metrics(
     controllers: Sequence[str] = REFERENCE_CONTROLLERS,
 ) -> dict[str, dict[str, float]]:
     """Mean metrics of the model-based controllers on the seeded episodes ``seed + i``."""
-    from wair_gym.evaluation.cli import EvalConfig, make_controller
+    from wair_gym.evaluation.cli import make_controller
     from wair_gym.evaluation.runner import run_episodes
 
     out: dict[str, dict[str, float]] = {}
     for name in controllers:
-        controller = make_controller(name, EvalConfig(controllers=(name,)))
+        controller = make_controller(name)
         result = run_episodes(controller, env_id, env_kwargs, episodes, seed, progress=False)
-        out[name] = {k: v["mean"] for k, v in summarize(result.episodes).items() if k != "episodes"}
+        out[name] = {k: v["mean"] for k, v in aggregate(result.episodes).items() if k != "episodes"}
     return out
 
 
