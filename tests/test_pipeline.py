@@ -85,7 +85,7 @@ def test_pipeline_runs_every_stage_and_records_it(finished_run: Path) -> None:
               "eval/metrics.json", "eval/comparison.png", "pipeline_config.json"):
         assert (out / f).is_file(), f
     metrics = json.loads((out / "eval/metrics.json").read_text())
-    assert set(metrics) == {"none", "collocation", "mpc", "policy"}
+    assert set(metrics) == {"none", "collocation", "mpc", "policy:train:final"}
     records = _records(out)
     stages = plan(PipelineConfig(out=str(out), slope_deg=10, expert_episodes=2, bc_epochs=2,
                                  ppo_timesteps=64, eval_episodes=1))
@@ -173,7 +173,7 @@ def test_failed_stage_is_never_done_and_is_redone(
     assert [h.endswith("skipped (use --force to redo)") for h in heads.values()] == [True] * 3 + [False]
     assert _records(out)["eval"].status == "done"
     metrics = json.loads((out / "eval/metrics.json").read_text())
-    assert set(metrics) == {"none", "collocation", "mpc", "policy"}  # the real result, not the stub
+    assert set(metrics) == {"none", "collocation", "mpc", "policy:train:final"}  # the real result, not the stub
 
 
 def test_interrupted_stage_is_not_done_and_training_resumes(

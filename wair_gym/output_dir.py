@@ -144,12 +144,18 @@ class OutputDir:
         except (OSError, ValueError):
             return {"unreadable": str(path)}
 
-    def check_config(self, config: Any, overwrite: bool) -> None:
-        """Refuse a run whose configuration differs from the last run's, unless ``overwrite``."""
+    def check_config(self, config: Any, overwrite: bool, ignore: tuple[str, ...] = ()) -> None:
+        """Refuse a run whose configuration differs from the last run's, unless ``overwrite``.
+        ``ignore``: top-level keys that do not change the results (the folder's own path, which
+        differs when a results folder was moved)."""
         old = self.previous_config()
         if old is None or overwrite:
             return
-        diff = _first_difference(old, to_jsonable(config))
+        new = to_jsonable(config)
+        if isinstance(old, dict) and isinstance(new, dict):
+            old = {k: v for k, v in old.items() if k not in ignore}
+            new = {k: v for k, v in new.items() if k not in ignore}
+        diff = _first_difference(old, new)
         if diff is not None:
             raise OutputDirError(
                 f"{self.flag} {str(self.path)!r} holds the results of another configuration "
@@ -178,8 +184,10 @@ class OutputDir:
         new = sorted(
             p.relative_to(self.staging).as_posix() for p in self.staging.rglob("*") if p.is_file()
         )
+        previous = self._previous_outputs()
+        # The manifest first: a crash from here on leaves no list naming a mix of two runs.
         (self.path / MANIFEST).unlink(missing_ok=True)
-        for old in self._previous_outputs():
+        for old in previous:
             old.unlink(missing_ok=True)
             for parent in old.parents:
                 if parent == self.path.resolve():

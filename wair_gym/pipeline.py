@@ -440,13 +440,9 @@ def run(cfg: PipelineConfig) -> int:
         eval_ran = eval_ran or stage.name == "eval"
 
     if not eval_ran:  # the evaluation prints its table itself when it runs
-        from wair_gym.evaluation.metrics import METRIC_NAMES
+        from wair_gym.evaluation.reports import to_text
 
-        metrics = json.loads(stages[-1].result.read_text())
-        for m in METRIC_NAMES:
-            print(f"{m:24s}" + "".join(
-                f"{name}={v[m]['mean']:.3f}  " for name, v in metrics.items()
-            ))
+        print(to_text(json.loads(stages[-1].result.read_text())))
     print(f"\nwair-pipeline: finished in {time.perf_counter() - t0:.0f} s; results in {out}")
     return 0
 

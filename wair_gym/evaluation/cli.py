@@ -38,7 +38,12 @@ from wair_gym.atomic import atomic_write_json, atomic_write_text
 from wair_gym.controllers.base import Controller, NoThrustController
 from wair_gym.envs.randomization import TASKS
 from wair_gym.envs.registration import ENV_IDS
-from wair_gym.evaluation.policy_files import PolicySpec, name_policies, resolve_policy
+from wair_gym.evaluation.policy_files import (
+    PolicySpec,
+    name_policies,
+    policy_file,
+    resolve_policy,
+)
 from wair_gym.evaluation.reports import ScenarioResults, to_csv, to_markdown, to_text
 from wair_gym.evaluation.runner import ControllerResult, run_episodes
 from wair_gym.evaluation.suites import SUITES, Scenario, Suite, load_suite
@@ -128,8 +133,8 @@ def load_policy_controller(spec: PolicySpec) -> Controller:
     except Exception as exc:  # a corrupt file fails anywhere in zip, pickle or torch loading
         reason = (str(exc).splitlines() or [""])[0] or type(exc).__name__
         raise ValueError(
-            f"--policy {spec.given!r}: the {spec.kind} policy of run {spec.run_dir!r} cannot be "
-            f"loaded: {reason}"
+            f"--policy {spec.given!r}: cannot load {policy_file(spec)} (the {spec.kind} policy "
+            f"of the run): {reason}"
         ) from exc
 
 
@@ -291,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     with out:
         try:
-            out.check_config(cfg, overwrite=args.overwrite)
+            out.check_config(cfg, overwrite=args.overwrite, ignore=("out",))
             tables = evaluate(cfg, out, progress=not args.quiet)
         except ValueError as exc:
             print(f"wair-eval: error: {exc}", file=sys.stderr)

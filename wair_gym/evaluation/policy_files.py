@@ -89,6 +89,21 @@ def resolve_policy(given: str, default_kind: str) -> PolicySpec:
     )
 
 
+def policy_file(spec: PolicySpec) -> str:
+    """The weights file a policy loads from, for messages (the manifest when the latest
+    checkpoint's cannot be read)."""
+    from wair_gym.training.ppo import CHECKPOINT_DIR, LATEST, latest_checkpoint
+
+    run = Path(spec.run_dir)
+    if spec.kind == "latest":
+        try:
+            latest = latest_checkpoint(run)
+        except ValueError:
+            latest = None
+        return str(latest.model_path if latest is not None else run / CHECKPOINT_DIR / LATEST)
+    return str(run / _run_files()[spec.kind][0])
+
+
 def name_policies(specs: list[PolicySpec]) -> list[PolicySpec]:
     """Give each policy its unique name; a policy named twice (the same run and kind, however it
     was spelt) is a ValueError."""
