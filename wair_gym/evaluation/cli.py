@@ -41,7 +41,7 @@ from wair_gym.envs.registration import ENV_IDS
 from wair_gym.evaluation.policy_files import (
     PolicySpec,
     name_policies,
-    policy_file,
+    policy_files,
     resolve_policy,
 )
 from wair_gym.evaluation.reports import ScenarioResults, to_csv, to_markdown, to_text
@@ -133,8 +133,8 @@ def load_policy_controller(spec: PolicySpec) -> Controller:
     except Exception as exc:  # a corrupt file fails anywhere in zip, pickle or torch loading
         reason = (str(exc).splitlines() or [""])[0] or type(exc).__name__
         raise ValueError(
-            f"--policy {spec.given!r}: cannot load {policy_file(spec)} (the {spec.kind} policy "
-            f"of the run): {reason}"
+            f"--policy {spec.given!r}: cannot load the {spec.kind} policy of the run from "
+            f"{' with '.join(policy_files(spec))}: {reason}"
         ) from exc
 
 

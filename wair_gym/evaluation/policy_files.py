@@ -89,9 +89,9 @@ def resolve_policy(given: str, default_kind: str) -> PolicySpec:
     )
 
 
-def policy_file(spec: PolicySpec) -> str:
-    """The weights file a policy loads from, for messages (the manifest when the latest
-    checkpoint's cannot be read)."""
+def policy_files(spec: PolicySpec) -> tuple[str, ...]:
+    """The files a policy loads from (weights, then normalisation statistics), for messages;
+    the manifest when the latest checkpoint's cannot be read."""
     from wair_gym.training.ppo import CHECKPOINT_DIR, LATEST, latest_checkpoint
 
     run = Path(spec.run_dir)
@@ -100,8 +100,10 @@ def policy_file(spec: PolicySpec) -> str:
             latest = latest_checkpoint(run)
         except ValueError:
             latest = None
-        return str(latest.model_path if latest is not None else run / CHECKPOINT_DIR / LATEST)
-    return str(run / _run_files()[spec.kind][0])
+        if latest is None:
+            return (str(run / CHECKPOINT_DIR / LATEST),)
+        return str(latest.model_path), str(latest.normalizer_path)
+    return tuple(str(run / name) for name in _run_files()[spec.kind])
 
 
 def name_policies(specs: list[PolicySpec]) -> list[PolicySpec]:
