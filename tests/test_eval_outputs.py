@@ -66,11 +66,11 @@ def test_a_suite_writes_every_scenario_and_the_combined_tables(two_ramps: Path) 
     md = (two_ramps / "metrics.md").read_text()
     caption, _, header, rule, *body = md.splitlines()
     assert rule.count("---") == header.count("|") - 1
-    assert "flat (0 deg, mu 0.5, nominal task; 1 episodes, seeds 3-3)" in caption
-    assert "gentle (10 deg, mu 0.5, nominal task; 2 episodes, seeds 3-4)" in caption
-    assert header.startswith("| scenario | controller | success |") and "thrust energy" in header
-    assert [line.split(" | ")[:3] for line in body] == [["| flat", "none", "1/1"],
-                                                        ["| gentle", "none", "2/2"]]
+    assert caption.startswith("Table: two-ramps: 2 scenarios, the episodes and seeds of each")
+    assert header.startswith("| scenario | episodes (seeds) | controller | success |")
+    assert "thrust energy" in header
+    assert [line.split(" | ")[:4] for line in body] == [["| flat", "1 (3-3)", "none", "1/1"],
+                                                        ["| gentle", "2 (3-4)", "none", "2/2"]]
     single = (two_ramps / "gentle" / "metrics.md").read_text()
     assert single.startswith("Table: 10 deg, mu 0.5, nominal task: 2 seeded episodes")
     manifest = json.loads((two_ramps / MANIFEST).read_text())["files"]

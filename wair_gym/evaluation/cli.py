@@ -169,7 +169,13 @@ def evaluate(cfg: EvalConfig, out_dir: OutputDir, progress: bool = True) -> list
     controllers: dict[str, Controller] = {}
     for name, spec in runs:
         controllers[name] = make_controller(name) if spec is None else load_policy_controller(spec)
-    stems = {name: file_stem(name) for name, _ in runs}
+    stems: dict[str, str] = {}
+    for name, _ in runs:
+        stem = file_stem(name)
+        # Names that differ only in characters a file name drops are told apart by a trailing _.
+        while stem in stems.values():
+            stem += "_"
+        stems[name] = stem
     scenarios = cfg.suite.scenarios
     many = len(scenarios) > 1
     tables = []
@@ -189,7 +195,8 @@ def evaluate(cfg: EvalConfig, out_dir: OutputDir, progress: bool = True) -> list
         atomic_write_json(out_dir.staging / "metrics.json",
                           {t.scenario.name: t.summaries for t in tables})
         atomic_write_text(out_dir.staging / "metrics.csv", to_csv(tables))
-        atomic_write_text(out_dir.staging / "metrics.md", to_markdown(tables, cfg.env_id))
+        atomic_write_text(out_dir.staging / "metrics.md",
+                          to_markdown(tables, cfg.env_id, cfg.suite))
     return tables
 
 
@@ -305,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     if len(tables) == 1:
         print(to_text(tables[0].summaries))
     else:
-        print(to_markdown(tables, cfg.env_id))
+        print(to_markdown(tables, cfg.env_id, cfg.suite))
     shown = [w for w in written if "/" not in w]
     print(f"\nwrote {cfg.out}/: {', '.join(shown)}"
           + (f" and {len(tables)} scenario folders" if len(tables) > 1 else ""))

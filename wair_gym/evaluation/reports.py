@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from wair_gym.evaluation.metrics import METRIC_NAMES
-from wair_gym.evaluation.suites import Scenario
+from wair_gym.evaluation.suites import Scenario, Suite
 
 Summary = dict[str, dict[str, float]]
 """One controller's :func:`~wair_gym.evaluation.metrics.aggregate`."""
@@ -74,32 +74,42 @@ def _cell(summary: Summary, metric: str, episodes: int) -> str:
     return f"{s['mean']:{fmt}} ± {s['std']:{fmt}}"
 
 
-def caption(rows: Sequence[ScenarioResults], env_id: str) -> str:
-    """What the table shows: the scenarios with their episodes and seeds, and the env."""
-    parts = [
-        f"{r.scenario.name} ({r.scenario.describe()}; {r.scenario.episodes} episodes, "
-        f"{r.scenario.seeds()})" for r in rows
-    ]
+def _uniform(rows: Sequence[ScenarioResults]) -> bool:
+    return len({(r.scenario.episodes, r.scenario.seed) for r in rows}) == 1
+
+
+def caption(rows: Sequence[ScenarioResults], env_id: str, suite: Suite | None = None) -> str:
+    """What the table shows: the scenario (or the suite), the episodes and seeds, and the env."""
+    first = rows[0].scenario
     if len(rows) == 1:
-        head = f"{rows[0].scenario.describe()}: {rows[0].scenario.episodes} seeded episodes per " \
-               f"controller ({rows[0].scenario.seeds()}, the same for every controller)"
+        head = (f"{first.describe()}: {first.episodes} seeded episodes per controller "
+                f"({first.seeds()})")
     else:
-        head = "Scenarios: " + "; ".join(parts) + "; the same seeded episodes for every controller"
-    return f"{head}, {env_id}. Mean ± standard deviation over the episodes."
+        what = f"{suite.name}: {suite.description}; " if suite and suite.description else (
+            f"{suite.name}: " if suite else "")
+        each = (f"{first.episodes} seeded episodes per controller in each ({first.seeds()})"
+                if _uniform(rows) else "the episodes and seeds of each in its row")
+        head = f"{what}{len(rows)} scenarios, {each}"
+    return (f"{head}, the same for every controller; {env_id}. Mean ± standard deviation over "
+            "the episodes.")
 
 
-def to_markdown(rows: Sequence[ScenarioResults], env_id: str) -> str:
+def to_markdown(rows: Sequence[ScenarioResults], env_id: str, suite: Suite | None = None) -> str:
     """A Markdown table with its caption: controllers as rows (after a scenario column when
-    there are several scenarios), metrics as columns."""
+    there are several scenarios, and their episodes when those differ), metrics as columns."""
     names = _metrics(rows)
     many = len(rows) > 1
-    head = (["scenario"] if many else []) + ["controller"] + [COLUMNS[m][0] for m in names]
-    lines = [f"Table: {caption(rows, env_id)}", "", "| " + " | ".join(head) + " |",
+    per_row = many and not _uniform(rows)
+    head = (["scenario"] if many else []) + (["episodes (seeds)"] if per_row else [])
+    head += ["controller"] + [COLUMNS[m][0] for m in names]
+    lines = [f"Table: {caption(rows, env_id, suite)}", "", "| " + " | ".join(head) + " |",
              "| " + " | ".join("---" for _ in head) + " |"]
     for r in rows:
+        sc = r.scenario
         for controller, s in r.summaries.items():
-            cells = ([r.scenario.name] if many else []) + [controller]
-            cells += [_cell(s, m, r.scenario.episodes) for m in names]
+            cells = [sc.name] if many else []
+            cells += [f"{sc.episodes} ({sc.seed}-{sc.seed + sc.episodes - 1})"] if per_row else []
+            cells += [controller] + [_cell(s, m, sc.episodes) for m in names]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
