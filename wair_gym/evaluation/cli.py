@@ -73,7 +73,7 @@ class EvalConfig:
     suite: Suite = field(default_factory=_default_suite)
     """The scenarios: a built-in suite (headline, robust, sweep), a YAML file, or one scenario from the scenario flags."""
     video: bool = False
-    """Write an MP4 of each controller's first episode per scenario (about 0.1 s of CPU rendering per control step)."""
+    """Write an MP4 of each controller's first episode per scenario (0.1-0.3 s of software rendering per control step measured on two cores)."""
     out: str = "results/eval"
     """Output folder (see the description above)."""
 
