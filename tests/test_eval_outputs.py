@@ -97,6 +97,7 @@ def test_another_configuration_is_refused_unless_overwrite_and_then_replaces_eve
 
     out = tmp_path / "out"
     shutil.copytree(two_ramps, out)
+    (out / "notes.txt").write_text("mine")  # not the run's: never touched
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     argv = ["--controller", "none", "--slope-deg", "0", "--mu", "0.5", "--episodes", "1",
             "--out", str(out), "--quiet"]
@@ -111,6 +112,7 @@ def test_another_configuration_is_refused_unless_overwrite_and_then_replaces_eve
     config = json.loads((out / "config.json").read_text())
     assert config["suite"]["name"] == "custom"
     assert set(json.loads((out / "metrics.json").read_text())) == {"none"}
+    assert (out / "notes.txt").read_text() == "mine"
 
 
 def test_a_failed_run_leaves_the_previous_results_alone(
@@ -220,3 +222,19 @@ def test_video_writer_round_trip(tmp_path: Path) -> None:
         w.append(rng.integers(0, 255, (64, 96, 3), dtype=np.uint8))
         raise RuntimeError("stopped")
     assert list(tmp_path.iterdir()) == [tmp_path / "v.mp4"]  # no half-written video
+
+
+def test_each_scenario_reaches_its_own_ramp(tmp_path: Path) -> None:
+    # Statics: the trot alone (no thrust) holds on a slope only where tan(slope) < mu. Each pair
+    # sits on one side of that line, so a scenario run on another's ramp fails the check.
+    cells = {"a": (10.0, 0.25), "b": (20.0, 0.35), "c": (20.0, 0.5), "d": (30.0, 0.5)}
+    lines = "".join(f"  - {{name: {n}, slope_deg: {s}, mu: {m}, episodes: 1}}\n"
+                    for n, (s, m) in cells.items())
+    out = tmp_path / "out"
+    assert main(["--suite", _suite(tmp_path, "scenarios:\n" + lines), "--controller", "none",
+                 "--out", str(out), "--quiet"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    for name, (slope_deg, mu) in cells.items():
+        holds = np.tan(np.radians(slope_deg)) < mu
+        assert metrics[name]["none"]["success_rate"]["mean"] == float(holds), name
+        assert metrics[name]["none"]["max_mu_eff"]["max"] <= mu + 1e-6, name  # inside the cone

@@ -22,6 +22,10 @@ def test_builtin_suites_are_the_named_settings() -> None:
     (robust,) = SUITES["robust"].scenarios
     assert robust.episodes >= 50
     assert robust.env_kwargs_resolved()["domain_randomization"] == ROBUST.as_dict()
+    # A caption says what the task draws, not the commanded slope it replaces.
+    assert robust.describe() == ("0-35 deg drawn per episode, mu 0.35 planned, robust task, "
+                                 "ground mu 0.25-0.45 drawn per episode")
+    assert Scenario(ground_mu=0.3).describe() == "30 deg, mu 0.35 planned, nominal task, ground mu 0.3"
     grid = {(s.slope_deg, s.mu) for s in SUITES["sweep"].scenarios}
     assert grid == {(a, m) for a in (0.0, 10.0, 20.0, 30.0, 35.0) for m in (0.25, 0.35, 0.5)}
     assert len(SUITES["sweep"].scenarios) == 15

@@ -156,11 +156,17 @@ class Scenario:
 
     def describe(self) -> str:
         """What a caption says of the scenario: the ramp, the task and every disturbance."""
-        parts = [f"{self.slope_deg:g} deg", f"mu {self.mu:g}", f"{self.task} task"]
-        if self.task != "nominal":
-            parts[0] = f"commanded {parts[0]}"
+        dr = self.env_kwargs_resolved().get("domain_randomization") or {}
+        slope = dr.get("slope_deg")
+        parts = [f"{slope[0]:g}-{slope[1]:g} deg drawn per episode" if slope
+                 else f"{self.slope_deg:g} deg", f"mu {self.mu:g}", f"{self.task} task"]
+        friction = dr.get("friction_mu")
+        if friction:
+            parts[1] += " planned"
         if self.ground_mu is not None:
             parts.append(f"ground mu {self.ground_mu:g}")
+        elif friction:
+            parts.append(f"ground mu {friction[0]:g}-{friction[1]:g} drawn per episode")
         if self.body_mass_scale != 1.0:
             parts.append(f"torso mass x{self.body_mass_scale:g}")
         if self.push_force_N > 0.0:
