@@ -37,6 +37,7 @@ class ScenarioResults:
     """Every controller's summary on one scenario's episodes."""
 
     scenario: Scenario
+    """The scenario the episodes were run on."""
     summaries: dict[str, Summary]
     """Controller name -> summary, in the order the controllers ran."""
 
