@@ -136,7 +136,7 @@ def test_malicious_pickles_in_a_run_folder_are_never_unpickled(
     proc = _eval(run, tmp_path / "eval")
     assert proc.returncode == 0, proc.stderr
     assert not zip_marker.exists() and not pkl_marker.exists()
-    assert "policy" in json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    assert "policy:run:final" in json.loads((tmp_path / "eval" / "metrics.json").read_text())
 
     # Only the pickles: refused in one line naming the missing artefact, before any episode.
     (run / "final_policy.json").unlink()
