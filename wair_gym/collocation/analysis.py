@@ -19,7 +19,8 @@ from wair_gym.collocation.hermite_simpson import collocation_defects
 from wair_gym.collocation.problem import NG, CollocationResult, moment_bound_Nm
 from wair_gym.hrom.dynamics import N_LEGS, wrench_world_to_body
 from wair_gym.hrom.kinematics import leg_state_from_foot, sagittal_hip_from_com_m
-from wair_gym.params import GRAVITY_MPS2, LEG_NAMES
+from wair_gym.model.thrusters import SAGITTAL_ROWS, ThrustAllocator
+from wair_gym.params import EDF_NAMES, GRAVITY_MPS2, LEG_NAMES
 from wair_gym.statics import friction_shortfall_N, minimum_static_thrust
 
 NO_THRUST_CHOICE = (
@@ -286,23 +287,51 @@ def _minimax_1d(rows: np.ndarray, rhs: np.ndarray) -> float:
     return float(candidates[int(np.argmin(values))])
 
 
+def _plan_body_wrenches(result: CollocationResult, times_s: np.ndarray) -> np.ndarray:
+    """(T, 6) the plan's thrust wrench at ``times_s`` in body axes at the plan's own pitch."""
+    pitch = np.array([result.state_at(float(t))[2] for t in times_s])
+    u = np.array([result.thrust_at(float(t)) for t in times_s])
+    out = np.zeros((len(times_s), 6))
+    out[:, list(SAGITTAL_ROWS)] = wrench_world_to_body(u, pitch)
+    return out
+
+
 def edf_min_norm_load(result: CollocationResult) -> float:
     """Largest per-EDF thrust over its maximum when every knot's wrench is split among the four
-    EDFs by the minimum-norm allocation (<= 1 means the wrench is realisable)."""
-    p = result.params
-    r = p.edf_positions_from_com_m()
-    a_mat = np.zeros((6, 12))
-    for i in range(4):
-        a_mat[0:3, 3 * i : 3 * i + 3] = np.eye(3)
-        rx, ry, rz = r[i]
-        a_mat[3:6, 3 * i : 3 * i + 3] = np.array([[0, -rz, ry], [rz, 0, -rx], [-ry, rx, 0]])
-    pinv = np.linalg.pinv(a_mat)
-    body = wrench_world_to_body(result.thrust_wrench, result.states[:, 2])
-    worst = 0.0
-    for fx, fz, my in body:
-        f = (pinv @ np.array([fx, 0.0, fz, 0.0, my, 0.0])).reshape(4, 3)
-        worst = max(worst, float(np.max(np.linalg.norm(f, axis=1))) / p.max_thrust_per_edf_N)
-    return worst
+    EDFs by the minimum-norm allocation (<= 1 means that split is realisable)."""
+    alloc = ThrustAllocator(result.params)
+    body = np.zeros((result.n_intervals + 1, 6))
+    body[:, list(SAGITTAL_ROWS)] = wrench_world_to_body(result.thrust_wrench, result.states[:, 2])
+    f = (body @ alloc.pseudo_inverse.T).reshape(-1, len(EDF_NAMES), 3)
+    return float(np.linalg.norm(f, axis=2).max() / result.params.max_thrust_per_edf_N)
+
+
+@dataclass(frozen=True)
+class EdfCommands:
+    """What the four EDFs are asked for along a plan (see :func:`edf_commands`)."""
+
+    times_s: np.ndarray
+    """(T,) the knots and every interval's midpoint."""
+    fraction_of_limit: np.ndarray
+    """(T, 4) each EDF's thrust norm over its limit, EDF_NAMES order."""
+    wrench_error: np.ndarray
+    """(T,) largest component of |achieved - planned wrench| (N, N m)."""
+
+
+def edf_commands(result: CollocationResult) -> EdfCommands:
+    """The EDF thrusts the controllers would command along the plan, at its knots and interval
+    midpoints: :meth:`~wair_gym.model.thrusters.ThrustAllocator.allocate_within_limits` of the
+    planned wrench in body axes at the planned pitch. Its wrench error is where the plan asks
+    more than the EDFs make."""
+    t = result.times_s
+    times = np.sort(np.concatenate([t, 0.5 * (t[:-1] + t[1:])]))
+    alloc = ThrustAllocator(result.params)
+    allocations = [alloc.allocate_within_limits(w) for w in _plan_body_wrenches(result, times)]
+    return EdfCommands(
+        times,
+        np.stack([a.command_fraction(alloc.max_thrust_N) for a in allocations]),
+        np.array([np.max(np.abs(a.wrench_error)) for a in allocations]),
+    )
 
 
 def alternation_run(values: np.ndarray, threshold: float) -> int:
@@ -422,6 +451,7 @@ def summarize(result: CollocationResult) -> dict[str, Any]:
 
     samples = stance_samples(result)
     usage = friction_usage(samples.grf_N, samples.normal)
+    edf = edf_commands(result)
     flat_ks = _window_intervals(result, incline=False)
     slope_ks = _window_intervals(result, incline=True)
     _, flat_mean_norm, _ = _window_means(result, flat_ks)
@@ -524,6 +554,19 @@ def summarize(result: CollocationResult) -> dict[str, Any]:
         "moment_bound_note": "|m_y| <= sum_i |r_i| F_i (necessary); realisability checked by the "
         "minimum-norm allocation to the four EDFs (edf_min_norm_max_load_fraction <= 1)",
         "edf_min_norm_max_load_fraction": edf_min_norm_load(result),
+        "edf_limits": bool(cfg.edf_limits),
+        "edf_peak_command_fraction": dict(
+            zip(EDF_NAMES, edf.fraction_of_limit.max(axis=0).tolist(), strict=True)
+        ),
+        "edf_max_wrench_error": float(edf.wrench_error.max()),
+        "edf_note": "each EDF's largest thrust over its limit at the knots and interval "
+        "midpoints, allocated within the limits as the controllers do; edf_max_wrench_error is "
+        "what the EDFs then miss (N, N m); edf_plan_peak_fraction: the plan's own EDF thrusts "
+        "(with edf_limits; linear between knots)",
+        "edf_plan_peak_fraction": None if result.edf_thrust_N is None else dict(
+            zip(EDF_NAMES, (np.linalg.norm(result.edf_thrust_N, axis=2).max(axis=0)
+                            / p.max_thrust_per_edf_N).tolist(), strict=True)
+        ),
         "grf_max_second_difference_N": grf_second_difference_N(result),
         "grf_max_alternation_run": grf_max_alternation_run(result, ZIGZAG_THRESHOLD_N),
         "thrust_max_alternation_run": thrust_max_alternation_run(

@@ -47,6 +47,9 @@ class CollocationConfig:
     """Smallest admissible normal force of every stance foot, N."""
     thrust_to_weight: float | None = None
     """Total EDF thrust over weight; None keeps ``HuskyParams.thrust_to_weight``."""
+    edf_limits: bool = False
+    """Plan with the four EDFs' thrusts as decision variables, each within its limit, the wrench
+    the one they make (off: only the total-thrust and moment bounds, the plan as published)."""
     cycle_period_s: float = 0.5
     """Full trot cycle, s (each diagonal pair is in stance for half of it)."""
     swing_height_m: float = 0.06

@@ -29,6 +29,12 @@ Constraints:
 * |f_t| <= params.max_total_thrust_N; |m_y| <= sum_i |r_i| F_i, the largest moment the four EDFs can
   make about the COM with each EDF at its maximum thrust F_i and lever r_i (a necessary bound, the
   exact per-EDF allocation is checked after the solve in the summary);
+* with ``config.edf_limits``: the four EDFs' thrust vectors (body axes) are decision variables at
+  every knot, the wrench equals what they make (in body axes, all six components, so the
+  out-of-plane ones are zero) and each stays within its limit |f_i| <= F_i
+  (:func:`_edf_limit_block`): the plan's wrench is one the fans can produce, not a clip
+  afterwards. Being linear between knots like the wrench, the fan thrusts stay within the limits
+  between knots too (the norm ball is convex);
 * leg reach: the distance from each hip *sagittal* joint (HF at zero, the point HuskyParams measures
   leg length from) to the foot centre (contact point + foot radius along the normal) stays in
   [params.min_leg_length_m, params.max_leg_length_m] at knots and midpoints, for stance feet and,
@@ -71,9 +77,10 @@ from wair_gym.collocation.hermite_simpson import (
     simpson_quadrature,
 )
 from wair_gym.gait import GaitPlan, TrotConfig, TrotGait
-from wair_gym.hrom.dynamics import N_LEGS, HromSagittal
+from wair_gym.hrom.dynamics import N_LEGS, HromSagittal, wrench_world_to_body
 from wair_gym.hrom.kinematics import sagittal_hip_from_com_m
-from wair_gym.params import GRAVITY_MPS2, HuskyParams
+from wair_gym.model.thrusters import ThrustAllocator
+from wair_gym.params import EDF_NAMES, GRAVITY_MPS2, HuskyParams
 from wair_gym.statics import friction_shortfall_N, minimum_static_thrust
 from wair_gym.terrain import RampConfig
 
@@ -88,6 +95,12 @@ STATE_NAMES = ("x_m", "z_m", "pitch_rad", "vx_mps", "vz_mps", "pitch_rate_radps"
 _SWITCH_EPS_S = 1e-9
 N_WEIGHTS = 7
 """w_force, w_moment, w_track_pos, w_track_pitch, w_track_vel, w_grf_rate, w_thrust_rate."""
+NF = 3 * len(EDF_NAMES)
+"""The EDFs' thrust vectors at a knot (``config.edf_limits``), body axes, EDF_NAMES order, N."""
+_EDF_REGULARISATION = 1e-6
+"""Weight of 1/2 |f_edf|^2 per knot, 1/N^2: the wrench leaves the split among the EDFs free,
+this picks the least-norm one (a ten-thousandth of the thrust cost's size, so it does not move
+the plan)."""
 
 
 class InfeasibleScenarioError(ValueError):
@@ -336,6 +349,8 @@ class _Nlp:
     """Exact grad_f, jac_g and hess_lag assembled from the blocks (nlpsol options)."""
     solvers: dict[tuple[Any, ...], ca.Function] = field(default_factory=dict)
     build_time_s: float = 0.0
+    edf_idx: np.ndarray | None = None
+    """(N + 1, NF) indices of the EDF thrust vectors in z (``config.edf_limits``), else None."""
 
 
 _NLP_CACHE: dict[tuple[Any, ...], _Nlp] = {}
@@ -352,6 +367,8 @@ def _structure_key(
         bool(config.free_final_time),
         bool(config.terminal_constraint),
         bool(config.reach_swing_legs),
+        bool(config.edf_limits),
+        tuple(np.round(params.edf_positions_from_com_m(), 12).ravel()) if config.edf_limits else (),
         params.hrom_mass_kg,
         tuple(params.body_inertia_kgm2),
         tuple(np.round(sagittal_hip_from_com_m(params), 12).ravel()),
@@ -523,6 +540,37 @@ def _cone_block_function() -> ca.Function:
                                         ca.SX(0.0)])
 
 
+def _edf_limit_block(
+    x_idx: np.ndarray, u_idx: np.ndarray, edf_idx: np.ndarray, params: HuskyParams,
+    knot_times_s: list[float],
+) -> _Block:
+    """The EDF limits at every knot: rows ``R(pitch)^T u - A f`` (6, kind "edf_wrench", zero) and
+    ``|f_i|^2`` (4, kind "edf_limit", at most F_i^2), with A the EDFs' allocation matrix
+    (:class:`~wair_gym.model.thrusters.ThrustAllocator`) and f their body-frame thrusts.
+    v = [pitch, u (3), f (NF)], no parameters (the EDF levers are part of the structure)."""
+    pitch, u, f = ca.SX.sym("pitch"), ca.SX.sym("u", NU), ca.SX.sym("f", NF)
+    c, s = ca.cos(pitch), ca.sin(pitch)
+    # World to body axes: R_y(pitch)^T, as hrom.dynamics.wrench_world_to_body.
+    body = ca.vertcat(c * u[0] - s * u[1], 0.0, s * u[0] + c * u[1], 0.0, u[2], 0.0)
+    made = ca.mtimes(ca.DM(ThrustAllocator(params).allocation_matrix), f)
+    norms_sq = [ca.sumsqr(f[3 * e : 3 * e + 3]) for e in range(len(EDF_NAMES))]
+    fun = ca.Function(
+        "edf_limits", [ca.vertcat(pitch, u, f), ca.SX.sym("p", 0)],
+        [ca.vertcat(body - made, *norms_sq), 0.5 * _EDF_REGULARISATION * ca.sumsqr(f)],
+    )
+    n = x_idx.shape[0]
+    kinds = (("edf_wrench",) * 6 + ("edf_limit",) * len(EDF_NAMES)) * n
+    labels = tuple(
+        lab for t in knot_times_s
+        for lab in [("edf_wrench", t, c) for c in range(6)]
+        + [("edf_limit", t, e) for e in range(len(EDF_NAMES))]
+    )
+    return _Block(
+        fun, np.hstack([x_idx[:, 2:3], u_idx, edf_idx]), np.zeros((n, 0), dtype=int), kinds,
+        labels,
+    )
+
+
 def _terminal_block_function() -> ca.Function:
     """Final velocities of a re-timed horizon: v = [vel_N (3), scale], p = nominal ref vel (3)."""
     v, p = ca.SX.sym("v", 4), ca.SX.sym("p", 3)
@@ -559,6 +607,7 @@ def _build_nlp(
                     lam_interval[(j, int(leg))] = k
     # The time scale (horizon / nominal horizon) of the paper's optional free t_f.
     t_idx = int(take(1)[0]) if free_time else None
+    edf_idx = np.stack([take(NF) for _ in range(n + 1)]) if config.edf_limits else None
     lam_order = sorted(lam_idx)
     n_z = counter
 
@@ -578,6 +627,10 @@ def _build_nlp(
             z_labels[idx[c]] = ("grf", tk(j), leg, side, c)
     if t_idx is not None:
         z_labels[t_idx] = ("time_scale",)
+    if edf_idx is not None:
+        for j in range(n + 1):
+            for c in range(NF):
+                z_labels[edf_idx[j, c]] = ("edf", tk(j), c)
 
     pp = _Params(
         {
@@ -678,6 +731,10 @@ def _build_nlp(
                 ),
             )
         )
+    if edf_idx is not None:
+        blocks.append(
+            _edf_limit_block(x_idx, u_idx, edf_idx, params, [tk(j) for j in range(n + 1)])
+        )
     if config.terminal_constraint and t_idx is not None:
         # Position and pitch are pinned through bounds; velocities re-time with the horizon.
         blocks.append(
@@ -765,6 +822,7 @@ def _build_nlp(
         f_fun=ca.Function("f", [z, psym], [cost]),
         nlp=nlp,
         derivatives=derivatives,
+        edf_idx=edf_idx,
     )
     built.build_time_s = time.perf_counter() - t_start
     return built
@@ -843,6 +901,9 @@ class CollocationResult:
     z_labels: list[tuple[Any, ...]]
     g_labels: list[tuple[Any, ...]]
     message: str = ""
+    edf_thrust_N: np.ndarray | None = None
+    """(N + 1, 4, 3) the EDFs' thrust vectors at the knots, body axes, EDF_NAMES order (linear
+    between knots), when the plan was solved with ``config.edf_limits``; else None."""
     _model: HromSagittal | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
@@ -970,6 +1031,19 @@ def _reference_guess(
         z0[idx] = 0.5 * (np.array([0.0, m * GRAVITY_MPS2]) - u[:2])
     if nlp.t_idx is not None:
         z0[nlp.t_idx] = 1.0
+    return _with_edf_guess(nlp, z0, params)
+
+
+def _with_edf_guess(nlp: _Nlp, z0: np.ndarray, params: HuskyParams) -> np.ndarray:
+    """``z0`` with the EDF thrusts (if the NLP has them) set to the least-norm split of its
+    wrench at its pitch, so the guess meets the wrench rows."""
+    if nlp.edf_idx is None:
+        return z0
+    alloc = ThrustAllocator(params)
+    body = wrench_world_to_body(z0[nlp.u_idx], z0[nlp.x_idx[:, 2]])
+    six = np.zeros((body.shape[0], 6))
+    six[:, [0, 2, 4]] = body
+    z0[nlp.edf_idx] = six @ alloc.pseudo_inverse.T
     return z0
 
 
@@ -996,7 +1070,7 @@ def _warm_guess(
     if nlp.t_idx is not None:
         prev_nominal = previous.data.grid.times_s[-1] - previous.data.grid.times_s[0]
         z0[nlp.t_idx] = (previous.final_time_s - previous.times_s[0]) / prev_nominal
-    return z0
+    return _with_edf_guess(nlp, z0, previous.params)
 
 
 def _mapped_multipliers(
@@ -1061,6 +1135,8 @@ def _bounds(
         "reach": params.min_leg_length_m**2,
         "free": -np.inf,
         "terminal": 0.0,
+        "edf_wrench": 0.0,
+        "edf_limit": -np.inf,
     }
     hi = {
         "defect": 0.0,
@@ -1070,6 +1146,8 @@ def _bounds(
         "reach": params.max_leg_length_m**2,
         "free": np.inf,
         "terminal": 0.0,
+        "edf_wrench": 0.0,
+        "edf_limit": params.max_thrust_per_edf_N**2,
     }
     lbg = np.array([lo[k] for k in nlp.g_kind])
     ubg = np.array([hi[k] for k in nlp.g_kind])
@@ -1365,4 +1443,7 @@ def _assemble(
         z_labels=nlp.z_labels,
         g_labels=nlp.g_labels,
         message=message,
+        edf_thrust_N=(
+            None if nlp.edf_idx is None else zs[nlp.edf_idx].reshape(n + 1, len(EDF_NAMES), 3)
+        ),
     )

@@ -2,17 +2,34 @@
 
 The paper treats the thrusters as one wrench ``u_e = [f_t; m_t]`` acting at the body COM. The
 MuJoCo robot has four vectored EDFs (see :mod:`wair_gym.model.builder`; gimballing is an estimate).
-:class:`ThrustAllocator` maps a body-frame wrench to per-EDF thrust vectors with the least-norm
-allocation, then scales each EDF's vector into its norm limit, reporting whether that happened and
-the wrench the limited vectors achieve. :func:`applied_wrench` reads back the wrench MuJoCo
-really applies, from ``data.actuator_force`` and the EDF site frames.
+:class:`ThrustAllocator` maps a body-frame wrench to per-EDF thrust vectors by one of two rules:
+
+* :meth:`ThrustAllocator.allocate` (the wrench environments' compiled step): the least-norm
+  allocation ``pinv(A) w``, then each EDF's vector scaled into its norm limit. Cheap, but once
+  one EDF is scaled the achieved wrench loses its direction even when other EDFs could make up.
+* :meth:`ThrustAllocator.allocate_within_limits` (the planners' controllers in the per-EDF action
+  mode): the least-norm thrusts among those that produce the wrench *exactly* with every EDF
+  inside its limit, a small convex program (second-order cone limits |f_i| <= F_i) solved by
+  IPOPT; when no such thrusts exist, the thrusts within the limits whose wrench is closest to the
+  request. When the least-norm allocation is already within the limits both rules return it.
+
+Both report which EDFs are at their limit and the wrench the limited vectors achieve.
+:func:`applied_wrench` reads back the wrench MuJoCo really applies, from ``data.actuator_force``
+and the EDF site frames.
+
+The EDFs' spool-up lag (first order, ``HuskyParams.edf_time_constant_s``) needs no limit of its
+own: the thrust a lagging EDF makes is a weighted mean of its past commands, which lies inside
+the (convex) norm ball when every command does. What the lag costs is delay, which the
+controllers account for by sampling their plans one time constant ahead.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
+import casadi as ca
 import mujoco
 import numpy as np
 
@@ -22,6 +39,18 @@ from wair_gym.params import EDF_NAMES, HuskyParams
 
 SAGITTAL_ROWS: tuple[int, int, int] = (0, 2, 4)
 """Rows of the 6-D wrench [fx, fy, fz, mx, my, mz] that form the sagittal wrench [fx, fz, my]."""
+
+EXACT_WRENCH_TOL = 1e-6
+"""Largest component of |achieved - requested wrench| (N, N m) that still counts as exact; the
+allocation programs are solved to 1e-10, so a feasible wrench is met well inside it."""
+
+_LIMIT_ACTIVE_TOL = 1e-6
+"""Relative distance to its limit within which an EDF counts as at its limit."""
+
+_REGULARISATION = 1e-9
+"""Weight of 1/2 |f|^2 in the closest-wrench program (N^-2 against the unit-weight wrench
+error): it picks the least-norm thrusts among the equally close ones without moving the wrench
+measurably."""
 
 
 @kernel
@@ -139,14 +168,31 @@ class ThrustAllocation:
     edf_thrust_N: np.ndarray
     """(4, 3) per-EDF thrust vectors after the norm limits, EDF_NAMES order."""
     saturated_edfs: np.ndarray
-    """(4,) True where an EDF's least-norm vector exceeded its limit and was scaled down."""
+    """(4,) True where an EDF is held at its limit: by :meth:`ThrustAllocator.allocate`, its
+    least-norm vector exceeded the limit and was scaled down; by
+    :meth:`ThrustAllocator.allocate_within_limits`, its norm limit is active."""
     achieved_wrench: np.ndarray
     """(6,) the COM wrench the limited vectors produce."""
 
     @property
     def saturated(self) -> bool:
-        """True if any EDF hit its limit, i.e. ``achieved_wrench`` may differ from the request."""
+        """True if any EDF is at its limit (with ``allocate``, ``achieved_wrench`` may then
+        differ from the request; ``allocate_within_limits`` may still be exact, see ``exact``)."""
         return bool(np.any(self.saturated_edfs))
+
+    @property
+    def wrench_error(self) -> np.ndarray:
+        """(6,) achieved minus requested wrench (N, N m)."""
+        return self.achieved_wrench - self.requested_wrench
+
+    @property
+    def exact(self) -> bool:
+        """True if the EDFs produce the requested wrench (to :data:`EXACT_WRENCH_TOL`)."""
+        return bool(np.max(np.abs(self.wrench_error)) <= EXACT_WRENCH_TOL)
+
+    def command_fraction(self, max_thrust_N: float) -> np.ndarray:
+        """(4,) each EDF's thrust norm over its limit ``max_thrust_N``."""
+        return np.linalg.norm(self.edf_thrust_N, axis=1) / max_thrust_N
 
     @property
     def ctrl(self) -> np.ndarray:
@@ -173,6 +219,11 @@ class ThrustAllocator:
         """Largest pure force along any body axis that needs no EDF beyond its limit."""
         self.max_moment_Nm = self._largest_unsaturated(slice(3, 6))
         """Largest pure moment about any body axis that needs no EDF beyond its limit."""
+        self.moment_lever_m = float(np.sqrt(np.mean(np.sum(self.lever_m**2, axis=1))))
+        """RMS distance of the EDFs from the COM: a moment error of M counts as much as a force
+        error of M / lever in the closest-wrench program (the force at the EDFs' lever that
+        makes that moment)."""
+        self._programs: dict[str, Any] | None = None
 
     def _largest_unsaturated(self, rows: slice) -> float:
         # Allocations are linear in the wrench: a unit wrench along axis e needs EDF vectors
@@ -200,6 +251,93 @@ class ThrustAllocator:
         f, saturated = allocate_kernel(self.pseudo_inverse, w, self.max_thrust_N)
         achieved = wrench_of_kernel(self.allocation_matrix, f.ravel())
         return ThrustAllocation(w, f, saturated, achieved)
+
+    def allocate_within_limits(self, wrench: np.ndarray) -> ThrustAllocation:
+        """Per-EDF thrust vectors for a 6-D body-frame wrench that respect every EDF's limit.
+
+        The rule, in order:
+
+        1. the least-norm allocation ``pinv(A) w`` if every EDF is within its limit (then it is
+           the answer of 2 as well, found without solving);
+        2. else the least-norm thrusts with ``A f = w`` and ``|f_i| <= F_i`` if any exist;
+        3. else the thrusts within the limits whose wrench minimises
+           ``|f_err|^2 + |m_err / moment_lever_m|^2`` (the least-norm ones among equally close).
+
+        2 and 3 are convex programs (second-order cone limits) solved by IPOPT: step 3 is solved
+        first, and if it meets the wrench (to :data:`EXACT_WRENCH_TOL`) step 2 refines it.
+        ``exact`` on the result says whether the request was met, ``wrench_error`` by how much
+        it was missed.
+        """
+        w = np.asarray(wrench, dtype=float)
+        if w.shape != (6,) or not np.all(np.isfinite(w)):
+            raise ValueError(f"wrench must be a finite array of shape (6,), got {wrench!r}")
+        w = w.copy()
+        f, saturated = allocate_kernel(self.pseudo_inverse, w, self.max_thrust_N)
+        if not saturated.any():
+            return ThrustAllocation(w, f, saturated, self.wrench_of(f))
+        programs = self._limit_programs()
+        f0 = f.ravel()
+        closest = programs["closest"](x0=f0, p=w, lbg=-np.inf, ubg=self.max_thrust_N**2)
+        f_best = np.asarray(closest["x"]).ravel()
+        if np.max(np.abs(self.allocation_matrix @ f_best - w)) <= EXACT_WRENCH_TOL:
+            exact = programs["least_norm"](
+                x0=f_best, p=w, lbg=np.r_[np.zeros(6), np.full(4, -np.inf)],
+                ubg=np.r_[np.zeros(6), np.full(4, self.max_thrust_N**2)],
+            )
+            f_exact = np.asarray(exact["x"]).ravel()
+            # A wrench on the edge of the feasible set leaves the equality program degenerate;
+            # then the closest-wrench thrusts (exact already) are kept.
+            if programs["least_norm"].stats()["success"] and self._within(f_exact, w):
+                f_best = f_exact
+        f_best = f_best.reshape(len(EDF_NAMES), 3)
+        # The solvers meet the limits to their tolerance; a hair beyond it is put back inside.
+        norms = np.linalg.norm(f_best, axis=1)
+        f_best *= np.minimum(1.0, self.max_thrust_N / np.maximum(norms, 1e-300))[:, None]
+        at_limit = np.linalg.norm(f_best, axis=1) >= self.max_thrust_N * (1.0 - _LIMIT_ACTIVE_TOL)
+        return ThrustAllocation(w, f_best, at_limit, self.wrench_of(f_best))
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The compiled programs do not pickle; a copy builds its own on first use.
+        state = self.__dict__.copy()
+        state["_programs"] = None
+        return state
+
+    def _within(self, f: np.ndarray, w: np.ndarray) -> bool:
+        norms = np.linalg.norm(f.reshape(len(EDF_NAMES), 3), axis=1)
+        return bool(
+            np.all(norms <= self.max_thrust_N * (1.0 + _LIMIT_ACTIVE_TOL))
+            and np.max(np.abs(self.allocation_matrix @ f - w)) <= EXACT_WRENCH_TOL
+        )
+
+    def _limit_programs(self) -> dict[str, Any]:
+        """The two IPOPT programs of :meth:`allocate_within_limits`, built on first use (the
+        wrench is their parameter)."""
+        if self._programs is None:
+            n = 3 * len(EDF_NAMES)
+            f = ca.SX.sym("f", n)
+            w = ca.SX.sym("w", 6)
+            a = ca.DM(self.allocation_matrix)
+            norms_sq = ca.vertcat(*[ca.sumsqr(f[3 * e : 3 * e + 3]) for e in range(len(EDF_NAMES))])
+            err = ca.mtimes(a, f) - w
+            scaled = ca.vertcat(err[0:3], err[3:6] / self.moment_lever_m)
+            opts = {
+                "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 200,
+            }
+            self._programs = {
+                "closest": ca.nlpsol(
+                    "edf_closest", "ipopt",
+                    {"x": f, "p": w, "f": 0.5 * ca.sumsqr(scaled) + 0.5 * _REGULARISATION
+                     * ca.sumsqr(f), "g": norms_sq},
+                    opts,
+                ),
+                "least_norm": ca.nlpsol(
+                    "edf_least_norm", "ipopt",
+                    {"x": f, "p": w, "f": 0.5 * ca.sumsqr(f), "g": ca.vertcat(err, norms_sq)},
+                    opts,
+                ),
+            }
+        return self._programs
 
     def allocate_sagittal(self, wrench_sagittal: np.ndarray) -> ThrustAllocation:
         """Allocation of the sagittal wrench [fx_N, fz_N, my_Nm] (the paper's 2-D wrench)."""
