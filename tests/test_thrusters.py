@@ -211,3 +211,122 @@ def test_applied_wrench_matches_mujocos_transmission_in_random_states(body_mode:
                           data.xipos[idx.torso_body].copy(), idx.torso_body, expected)
         np.testing.assert_allclose(data.qfrc_actuator, expected, rtol=1e-10, atol=1e-10)
         assert np.abs(w).max() > 1.0
+
+
+def _wrench_from_geometry(edf_thrust_N: np.ndarray) -> np.ndarray:
+    """COM wrench of body-frame EDF vectors recomputed from the EDF positions: sum of forces and
+    of r_i x f_i (independent of the allocator's matrix)."""
+    r = np.asarray(PARAMS.edf_positions_m) - np.asarray(PARAMS.com_offset_m)
+    return np.concatenate([edf_thrust_N.sum(axis=0), np.cross(r, edf_thrust_N).sum(axis=0)])
+
+
+def _least_norm_oracle(wrench: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """SciPy's SLSQP on min |f|^2 s.t. the wrench and the norm limits (an independent solver)."""
+    from scipy.optimize import minimize
+
+    limit = PARAMS.max_thrust_per_edf_N
+    res = minimize(
+        lambda f: 0.5 * f @ f, start, jac=lambda f: f, method="SLSQP",
+        constraints=[
+            {"type": "eq", "fun": lambda f: _wrench_from_geometry(f.reshape(4, 3)) - wrench},
+            {"type": "ineq", "fun": lambda f: limit**2 - (f.reshape(4, 3) ** 2).sum(axis=1)},
+        ],
+        options={"ftol": 1e-12, "maxiter": 500},
+    )
+    assert res.success, res.message
+    return res.x.reshape(4, 3)
+
+
+def test_within_limits_meets_every_feasible_wrench_exactly_with_the_least_norm() -> None:
+    # Wrenches the EDFs can make by construction: vectors inside the limits, all four near one
+    # random direction and near their limit, where the least-norm split mostly asks one EDF
+    # for more than it has (and then loses the wrench).
+    rng = np.random.default_rng(5)
+    limit = PARAMS.max_thrust_per_edf_N
+    pinv_lost = 0
+    for _ in range(40):
+        directions = rng.standard_normal(3) + 0.3 * rng.standard_normal((4, 3))
+        directions /= np.linalg.norm(directions, axis=1)[:, None]
+        f_true = directions * limit * rng.uniform(0.97, 1.0, 4)[:, None]
+        wrench = _wrench_from_geometry(f_true)
+        alloc = ALLOC.allocate_within_limits(wrench)
+        assert alloc.exact
+        np.testing.assert_allclose(_wrench_from_geometry(alloc.edf_thrust_N), wrench, atol=1e-6)
+        assert np.all(np.linalg.norm(alloc.edf_thrust_N, axis=1) <= limit * (1 + 1e-12))
+        assert np.linalg.norm(alloc.edf_thrust_N) <= np.linalg.norm(f_true) + 1e-9
+        if ALLOC.allocate(wrench).saturated:
+            pinv_lost += 1
+            oracle = _least_norm_oracle(wrench, f_true.ravel())
+            assert np.linalg.norm(alloc.edf_thrust_N) == pytest.approx(
+                np.linalg.norm(oracle), rel=1e-5
+            )
+            # At least one EDF's limit is what makes the least-norm split infeasible.
+            assert alloc.saturated
+    assert pinv_lost >= 20
+
+
+def test_within_limits_is_the_least_norm_allocation_when_that_fits() -> None:
+    rng = np.random.default_rng(6)
+    for _ in range(20):
+        wrench = rng.uniform(-1.0, 1.0, 6) * np.array([5, 5, 5, 0.5, 0.5, 0.5])
+        a, b = ALLOC.allocate_within_limits(wrench), ALLOC.allocate(wrench)
+        assert not b.saturated and not a.saturated and a.exact
+        np.testing.assert_array_equal(a.edf_thrust_N, b.edf_thrust_N)
+
+
+def test_within_limits_reports_a_wrench_beyond_the_edfs_and_comes_closest() -> None:
+    from scipy.optimize import minimize
+
+    limit = PARAMS.max_thrust_per_edf_N
+    lever = ALLOC.moment_lever_m
+    rng = np.random.default_rng(8)
+    for wrench in (np.array([70.0, 0.0, 10.0, 0.0, 1.0, 0.0]),
+                   np.array([0.0, 0.0, 20.0, 0.0, 6.0, 0.0]),
+                   rng.uniform(-1, 1, 6) * np.array([60, 60, 60, 8, 8, 8])):
+        alloc = ALLOC.allocate_within_limits(wrench)
+        assert not alloc.exact and alloc.saturated
+        np.testing.assert_allclose(alloc.wrench_error, alloc.achieved_wrench - wrench)
+        np.testing.assert_allclose(alloc.achieved_wrench, _wrench_from_geometry(alloc.edf_thrust_N),
+                                   atol=1e-9)
+        assert np.all(np.linalg.norm(alloc.edf_thrust_N, axis=1) <= limit * (1 + 1e-12))
+
+        def miss(f: np.ndarray, wrench: np.ndarray = wrench) -> float:
+            e = _wrench_from_geometry(f.reshape(4, 3)) - wrench
+            return 0.5 * float(e[:3] @ e[:3] + e[3:] @ e[3:] / lever**2)
+
+        # No point of an independent solver's search comes closer than the allocation.
+        best = minimize(
+            miss, np.zeros(12), method="SLSQP",
+            constraints=[{"type": "ineq",
+                          "fun": lambda f: limit**2 - (f.reshape(4, 3) ** 2).sum(axis=1)}],
+            options={"ftol": 1e-12, "maxiter": 500},
+        )
+        assert miss(alloc.edf_thrust_N.ravel()) <= best.fun + 1e-6
+
+
+def test_a_lagging_edf_never_exceeds_its_limit() -> None:
+    # Commands at the limit that swing through opposite directions: the first-order lag mixes
+    # them, and the norm ball is convex, so what the EDF makes stays inside it.
+    model = build_model(PARAMS, RampConfig(slope_deg=0.0, mu=0.35), "sagittal")
+    data = mujoco.MjData(model)
+    idx = ModelIndex.from_model(model)
+    limit = PARAMS.max_thrust_per_edf_N
+    acts = model.actuator_actadr[idx.thrust_actuators]
+    peak = 0.0
+    for angle in np.linspace(0.0, 3.0 * math.pi, 40):
+        command = limit * np.array([math.cos(angle), 0.0, math.sin(angle)])
+        data.ctrl[idx.thrust_actuators] = -command if int(angle) % 2 else command
+        for _ in range(5):
+            mujoco.mj_step(model, data)
+            peak = max(peak, float(np.linalg.norm(data.act[acts], axis=1).max()))
+    assert 0.5 * limit < peak <= limit * (1 + 1e-12)
+
+
+def test_allocator_pickles_after_building_its_programs() -> None:
+    import pickle
+
+    alloc = ThrustAllocator(PARAMS)
+    big = np.array([70.0, 0.0, 10.0, 0.0, 1.0, 0.0])
+    first = alloc.allocate_within_limits(big)
+    copy = pickle.loads(pickle.dumps(alloc))
+    np.testing.assert_allclose(copy.allocate_within_limits(big).edf_thrust_N, first.edf_thrust_N)

@@ -13,7 +13,7 @@ from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.problem import STATE_NAMES, CollocationResult
 from wair_gym.gait import TrotGait
 from wair_gym.hrom.dynamics import N_LEGS, wrench_world_to_body
-from wair_gym.params import LEG_NAMES, HuskyParams
+from wair_gym.params import EDF_NAMES, LEG_NAMES, HuskyParams
 
 
 def solution_arrays(result: CollocationResult) -> dict[str, np.ndarray]:
@@ -41,6 +41,9 @@ def solution_arrays(result: CollocationResult) -> dict[str, np.ndarray]:
         "no_thrust_grf_N": nt.grf_N,
         "no_thrust_normal": nt.normal,
     }
+    if result.edf_thrust_N is not None:
+        arrays["edf_thrust_body_N"] = result.edf_thrust_N
+        arrays["edf_names"] = np.array(EDF_NAMES)
     for leg in range(N_LEGS):
         arrays[f"footholds_{LEG_NAMES[leg]}_m"] = gait.footholds(leg)
     arrays.update(result.data.plan_knots.to_npz_dict(prefix="gait_"))

@@ -16,7 +16,7 @@ from wair_gym._validation import check_range
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.problem import CollocationResult, solve_collocation
 from wair_gym.config_hash import config_hash
-from wair_gym.controllers.base import wrench_to_action
+from wair_gym.controllers.base import thrust_action
 from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
 from wair_gym.hrom.dynamics import wrench_world_to_body
 from wair_gym.model.thrusters import sagittal_to_wrench
@@ -95,20 +95,31 @@ class CollocationController:
         the first-order lag would otherwise add as delay.
     :param friction_margin: fraction of the friction coefficient the plan leaves unused (see
         :data:`PLAN_FRICTION_MARGIN`); 0 plans with the ground's own mu, as the paper does.
+    :param edf_limits: plan with each EDF's thrust within its limit
+        (:attr:`CollocationConfig.edf_limits`); off, the plan is the wrench environments' one.
+
+    In the per-EDF action mode the planned wrench reaches the EDFs through
+    :meth:`~wair_gym.model.thrusters.ThrustAllocator.allocate_within_limits`.
     """
 
     name = "collocation"
 
     def __init__(
-        self, lookahead_s: float | None = None, friction_margin: float = PLAN_FRICTION_MARGIN
+        self,
+        lookahead_s: float | None = None,
+        friction_margin: float = PLAN_FRICTION_MARGIN,
+        edf_limits: bool = False,
     ) -> None:
         check_range("friction_margin", friction_margin, 0.0, 1.0, high_inclusive=False)
         self.lookahead_s = lookahead_s
         self.friction_margin = float(friction_margin)
+        self.edf_limits = bool(edf_limits)
         self.plan: CollocationResult | None = None
 
     def reset(self, env: WairHuskyEnv) -> None:
-        self.plan = plan_for(env, collocation_config_for(env, self.friction_margin))
+        self.plan = plan_for(
+            env, collocation_config_for(env, self.friction_margin, edf_limits=self.edf_limits)
+        )
         self._lookahead = (
             self.lookahead_s
             if self.lookahead_s is not None
@@ -125,4 +136,4 @@ class CollocationController:
     def act(self, obs: np.ndarray, env: WairHuskyEnv) -> np.ndarray:
         w_world = self.planned_world_wrench(env.time_s + self._lookahead)
         pitch = env.body_pitch_rad()
-        return wrench_to_action(env, sagittal_to_wrench(wrench_world_to_body(w_world, pitch)))
+        return thrust_action(env, sagittal_to_wrench(wrench_world_to_body(w_world, pitch)))

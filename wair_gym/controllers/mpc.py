@@ -18,7 +18,7 @@ import numpy as np
 
 from wair_gym._validation import check_range
 from wair_gym.collocation.problem import CollocationResult, solve_collocation
-from wair_gym.controllers.base import wrench_to_action
+from wair_gym.controllers.base import thrust_action
 from wair_gym.controllers.collocation import (
     PLAN_FRICTION_MARGIN,
     collocation_config_for,
@@ -51,6 +51,10 @@ class MPCConfig:
     friction_margin: float = PLAN_FRICTION_MARGIN
     """Fraction of the friction coefficient the plans leave unused, as for the open-loop
     baseline (see :data:`wair_gym.controllers.collocation.PLAN_FRICTION_MARGIN`)."""
+    edf_limits: bool = False
+    """Plan with each EDF's thrust within its limit (``CollocationConfig.edf_limits``; off: the
+    wrench environments' plans). In the per-EDF action mode the wrench reaches the EDFs through
+    ``ThrustAllocator.allocate_within_limits`` either way."""
 
     def __post_init__(self) -> None:
         check_range("horizon_s", self.horizon_s, 0.1, 10.0)
@@ -107,7 +111,9 @@ class MPCController:
         self.plan: CollocationResult | None = None
 
     def reset(self, env: WairHuskyEnv) -> None:
-        self._base = collocation_config_for(env, self.config.friction_margin)
+        self._base = collocation_config_for(
+            env, self.config.friction_margin, edf_limits=self.config.edf_limits
+        )
         # The full open-loop plan is the fall-back and the first warm start.
         self.plan = plan_for(env, self._base)
         self._next_replan_s = 0.0
@@ -151,4 +157,4 @@ class MPCController:
         tq = min(max(t + self._lookahead, float(ts[0])), float(ts[-1]))
         w_world = np.array([np.interp(tq, ts, u[:, i]) for i in range(3)])
         pitch = env.body_pitch_rad()
-        return wrench_to_action(env, sagittal_to_wrench(wrench_world_to_body(w_world, pitch)))
+        return thrust_action(env, sagittal_to_wrench(wrench_world_to_body(w_world, pitch)))

@@ -145,7 +145,8 @@ class WairHuskyEnv(gym.Env):
     ## Info
     ``reward_terms``, ``distance_along_slope_m``, ``foot_slip_m`` (cumulative stance slip),
     ``mu_eff`` (4,), ``normal_force_N`` (4,), ``thrust_wrench`` (applied, body frame, 6-D:
-    N and N m), ``thrust_saturated``, ``physics_error``, ``is_success``, ``fell``, ``time_s``.
+    N and N m), ``thrust_saturated``, ``edf_command_fraction`` (4,: each EDF's commanded thrust
+    norm over its limit, FR, HR, FL, HL), ``physics_error``, ``is_success``, ``fell``, ``time_s``.
 
     ## Arguments
     ``slope_deg`` (30), ``mu`` (0.35), ``slope_start_m`` (1.0), ``slope_length_m`` (3.0),
@@ -646,6 +647,11 @@ class WairHuskyEnv(gym.Env):
         for name in STEP_CONSTANTS.names:  # a field without a value is a KeyError here
             c[name] = values[name]
 
+    def _edf_command_fraction(self) -> np.ndarray:
+        """(4,) each EDF's commanded thrust norm (``data.ctrl``) over its limit."""
+        f = self.data.ctrl[self._thrust_ctrl].reshape(-1, 3)
+        return np.linalg.norm(f, axis=1) / self._max_thrust_per_edf_N
+
     def _push(self) -> None:
         """Domain randomisation's pushes: maybe start one, and apply the current one (or none)
         to the torso for this step."""
@@ -685,6 +691,7 @@ class WairHuskyEnv(gym.Env):
             "normal_force_N": normal,
             "thrust_wrench": wrench,
             "thrust_saturated": bool(saturated),
+            "edf_command_fraction": self._edf_command_fraction(),
             "physics_error": bool(physics_error),
             "is_success": bool(success),
             "stance_feet": stance,

@@ -20,6 +20,8 @@ METRIC_NAMES: tuple[str, ...] = (
     "cone_saturation_frac",
     "min_normal_force_N",
     "thrust_energy",
+    "edf_peak_command_frac",
+    "thrust_saturation_frac",
     "falls",
 )
 """Keys of every controller's entry in ``metrics.json``."""
@@ -35,6 +37,10 @@ class BatchEpisodeMetrics:
     - ``thrust_energy``: integral of |f_t|^2 dt over the episode, N^2 s (the paper's force cost).
     - ``max_mu_eff``, ``min_normal_force_N``, ``cone_saturation_frac``: over the stance feet of
       every step (saturating: mu_eff above ``CONE_SATURATION_LEVEL`` mu).
+    - ``edf_peak_command_frac``: the largest thrust any EDF was commanded, over its limit (1: an
+      EDF ran at its limit).
+    - ``thrust_saturation_frac``: fraction of the steps whose thrust command the EDFs could not
+      follow (``info["thrust_saturated"]``: an EDF's command beyond its limit was cut to it).
     - ``reward_terms``: each weighted reward term summed over the episode (they sum to its return).
     After a physics error a robot's episode takes no further steps into account.
     """
@@ -44,6 +50,8 @@ class BatchEpisodeMetrics:
         self.success, self.fell, self.physics_error = (np.zeros(n, bool) for _ in range(3))
         self.distance_m, self.start_distance_m = np.full(n, np.nan), np.full(n, np.nan)
         self.foot_slip_m, self.max_mu_eff, self.thrust_energy = (np.zeros(n) for _ in range(3))
+        self.edf_peak_command_frac = np.zeros(n)
+        self.saturated_steps = np.zeros(n, np.int64)
         self.min_normal_force_N = np.full(n, np.inf)
         self.stance_foot_steps, self.saturated_foot_steps, self.steps = (
             np.zeros(n, np.int64) for _ in range(3)
@@ -56,7 +64,8 @@ class BatchEpisodeMetrics:
         for arr in (self.success, self.fell, self.physics_error):
             arr[rows] = False
         for arr in (self.foot_slip_m, self.max_mu_eff, self.thrust_energy,
-                    self.stance_foot_steps, self.saturated_foot_steps, self.steps):
+                    self.stance_foot_steps, self.saturated_foot_steps, self.steps,
+                    self.edf_peak_command_frac, self.saturated_steps):
             arr[rows] = 0
         self.min_normal_force_N[rows] = np.inf
         for sums in self.term_sums.values():
@@ -87,6 +96,9 @@ class BatchEpisodeMetrics:
         )
         f_t = np.asarray(infos["thrust_wrench"], float)[:, :3]
         self.thrust_energy[ok] += np.einsum("ij,ij->i", f_t, f_t)[ok] * self.dt_s
+        edf = np.asarray(infos["edf_command_fraction"], float).max(axis=1)
+        self.edf_peak_command_frac[ok] = np.maximum(self.edf_peak_command_frac, edf)[ok]
+        self.saturated_steps += ok & np.asarray(infos["thrust_saturated"], bool)
         self.success |= ok & np.asarray(infos["is_success"], bool)
         self.fell |= ok & np.asarray(infos["fell"], bool)
         for name, values in infos.get("reward_terms", {}).items():
@@ -109,6 +121,10 @@ class BatchEpisodeMetrics:
             "cone_saturation_frac": float(frac),
             "min_normal_force_N": float(min_fn) if np.isfinite(min_fn) else 0.0,
             "thrust_energy": float(self.thrust_energy[i]),
+            "edf_peak_command_frac": float(self.edf_peak_command_frac[i]),
+            "thrust_saturation_frac": (
+                float(self.saturated_steps[i] / self.steps[i]) if self.steps[i] else 0.0
+            ),
             "falls": float(self.fell[i]),
         }
         if self.term_sums:
