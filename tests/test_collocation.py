@@ -392,10 +392,12 @@ def test_knots_on_every_contact_switch_from_any_start() -> None:
     assert abs(grid.n_intervals - 40) <= 8
 
 
-def test_assembled_derivatives_equal_automatic_ones() -> None:
+@pytest.mark.parametrize("edf_limits", [False, True])
+def test_assembled_derivatives_equal_automatic_ones(edf_limits: bool) -> None:
     """The NLP's block-assembled gradient, Jacobian and Lagrangian Hessian are exact."""
     cfg = CollocationConfig(
-        start_time_s=1.5, horizon_s=1.0, n_intervals=12, free_final_time=True
+        start_time_s=1.5, horizon_s=1.0, n_intervals=12, free_final_time=True,
+        edf_limits=edf_limits,
     )
     prob = build_problem(cfg)
     nlp = prob.nlp

@@ -348,7 +348,8 @@ def test_info_keys_and_types() -> None:
     types = {
         "reward_terms": dict, "distance_along_slope_m": float, "foot_slip_m": float,
         "mu_eff": np.ndarray, "normal_force_N": np.ndarray, "thrust_wrench": np.ndarray,
-        "thrust_saturated": bool, "physics_error": bool, "is_success": bool,
+        "thrust_saturated": bool, "edf_command_fraction": np.ndarray, "physics_error": bool,
+        "is_success": bool,
         "stance_feet": np.ndarray, "mu": float, "fell": bool, "time_s": float,
     }
     for i in (info0, info):
@@ -416,6 +417,8 @@ def test_thrust_commands_follow_the_action(env_id: str) -> None:
             f, want_sat = alloc.edf_thrust_N, alloc.saturated
         np.testing.assert_allclose(env.data.ctrl[ctrl], f, rtol=1e-12, atol=1e-12)
         assert info["thrust_saturated"] == want_sat
+        np.testing.assert_allclose(info["edf_command_fraction"],
+                                   np.linalg.norm(f, axis=1) / limit, rtol=1e-12)
         saturated += want_sat
         if info["fell"] or info["is_success"]:
             env.reset(seed=1)

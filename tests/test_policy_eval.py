@@ -57,9 +57,13 @@ def test_batch_metrics_from_first_principles() -> None:
         "is_success": np.array([False, True]),
         "fell": np.array([False, False]),
         "reward_terms": {"progress": np.array([2.0, 1.0]), "_progress": np.ones(2, bool)},
+        "thrust_saturated": np.array([True, False]),
+        "edf_command_fraction": np.array([[0.2, 0.7, 0.1, 0.0], [0.3, 0.3, 0.3, 0.3]]),
     }
     m.update(step, np.array([True, True]))
-    m.update(step, np.array([True, False]))
+    later = dict(step, thrust_saturated=np.array([False, True]),
+                 edf_command_fraction=np.array([[0.5, 0.5, 0.5, 0.5], [1.0, 1.0, 1.0, 1.0]]))
+    m.update(later, np.array([True, False]))
     s0, s1 = m.summary(0), m.summary(1)
     assert s0["thrust_energy"] == pytest.approx(2 * 25.0 * 0.5)  # |(3, 0, 4)|^2 dt, twice
     assert s1["thrust_energy"] == pytest.approx(0.5)
@@ -69,6 +73,9 @@ def test_batch_metrics_from_first_principles() -> None:
     assert s1["success_rate"] == 1.0 and s0["success_rate"] == 0.0
     assert s0["return"] == 4.0 and s1["reward/progress"] == 1.0
     assert s1["min_normal_force_N"] == 0.0  # no stance foot seen: reported as 0
+    assert s0["edf_peak_command_frac"] == 0.7  # the largest EDF of any step
+    assert s1["edf_peak_command_frac"] == 0.3  # robot 1 did not take the second step
+    assert s0["thrust_saturation_frac"] == 0.5 and s1["thrust_saturation_frac"] == 0.0
 
 
 def test_a_reused_vector_env_gives_the_same_episodes_again() -> None:
