@@ -93,8 +93,8 @@ def test_cli_reports_each_edfs_peak_command(tmp_path: Path) -> None:
     cmd = [str(script)] if script.exists() else [sys.executable, "-m", "wair_gym.collocation.cli"]
     out = tmp_path / "run"
     proc = subprocess.run(
-        cmd + ["--edf-limits", "--thrust-to-weight", "0.3", "--mu", "0.28", "--n-intervals", "60",
-               "--no-figures", "--print-level", "0", "--out", str(out)],
+        [*cmd, "--edf-limits", "--thrust-to-weight", "0.3", "--mu", "0.28", "--n-intervals", "60",
+         "--no-figures", "--print-level", "0", "--out", str(out)],
         capture_output=True, text=True, timeout=300, env=dict(os.environ, MPLBACKEND="Agg"),
         check=False,
     )
@@ -140,7 +140,7 @@ def test_collocation_in_the_edf_env_gives_the_wrench_envs_episode() -> None:
 
 def test_mpc_drives_the_edf_env() -> None:
     ctl = MPCController()
-    env, _, infos = _run(ctl, 60, action_mode="edf")
+    _, _, infos = _run(ctl, 60, action_mode="edf")
     assert len(infos) == 60 and not infos[-1]["fell"]
     assert len(ctl.stats.solve_times_s) >= 5 and ctl.stats.failures == 0
     assert max(float(i["edf_command_fraction"].max()) for i in infos) > 0.0
@@ -149,7 +149,7 @@ def test_mpc_drives_the_edf_env() -> None:
 def test_edf_actions_stay_within_the_limits_when_the_plan_asks_more() -> None:
     # Weak EDFs and a plan without their limits: the allocation keeps every EDF at or inside
     # its limit, so the env never has to cut a command.
-    env, _, infos = _run(CollocationController(), 400, action_mode="edf", thrust_to_weight=0.3)
+    _, _, infos = _run(CollocationController(), 400, action_mode="edf", thrust_to_weight=0.3)
     fractions = np.array([i["edf_command_fraction"] for i in infos])
     assert fractions.max() <= 1.0 + 1e-6 and fractions.max() > 0.999
     assert not any(i["thrust_saturated"] for i in infos)

@@ -278,7 +278,7 @@ def test_within_limits_reports_a_wrench_beyond_the_edfs_and_comes_closest() -> N
     from scipy.optimize import minimize
 
     limit = PARAMS.max_thrust_per_edf_N
-    lever = ALLOC.moment_lever_m
+    lever = ALLOC.moment_error_lever_m
     rng = np.random.default_rng(8)
     for wrench in (np.array([70.0, 0.0, 10.0, 0.0, 1.0, 0.0]),
                    np.array([0.0, 0.0, 20.0, 0.0, 6.0, 0.0]),
@@ -330,3 +330,8 @@ def test_allocator_pickles_after_building_its_programs() -> None:
     first = alloc.allocate_within_limits(big)
     copy = pickle.loads(pickle.dumps(alloc))
     np.testing.assert_allclose(copy.allocate_within_limits(big).edf_thrust_N, first.edf_thrust_N)
+
+
+def test_moment_error_lever_is_validated() -> None:
+    with pytest.raises(ValueError, match=r"moment_error_lever_m must be in \(0, inf\), got 0.0"):
+        ThrustAllocator(PARAMS, moment_error_lever_m=0.0)

@@ -80,7 +80,10 @@ class WairHuskyEnv(gym.Env):
     | 3d | 0-5 | f_x, f_y, f_z (N), m_x, m_y, m_z (N m) | ``force_limit_N`` x3, ``moment_limit_Nm`` x3 |
 
     ``action_mode="edf"``: every EDF's thrust vector in body axes, 3 entries per EDF in the order
-    FR, HR, FL, HL, each scaled by the EDF's maximum thrust and clipped to that norm.
+    FR, HR, FL, HL, each scaled by the EDF's maximum thrust and clipped to that norm
+    (``info["thrust_saturated"]`` when one was). The planners' controllers reach it through
+    ``ThrustAllocator.allocate_within_limits`` (:func:`wair_gym.controllers.base.thrust_action`),
+    which keeps every EDF inside its limit.
 
     ``leg_mode="trot_residual"`` appends joint-target offsets, each scaled by
     ``residual_limit_rad``: HS and K of every leg in the sagittal body mode (8), HF, HS and K in

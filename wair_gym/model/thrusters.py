@@ -34,6 +34,7 @@ import mujoco
 import numpy as np
 
 from wair_gym._jit import kernel
+from wair_gym._validation import check_positive
 from wair_gym.model.names import ModelIndex
 from wair_gym.params import EDF_NAMES, HuskyParams
 
@@ -46,6 +47,14 @@ allocation programs are solved to 1e-10, so a feasible wrench is met well inside
 
 _LIMIT_ACTIVE_TOL = 1e-6
 """Relative distance to its limit within which an EDF counts as at its limit."""
+
+MOMENT_ERROR_LEVER_M = 1.0
+"""When the EDFs cannot make a wrench, the closest-wrench program counts a moment error of M
+(N m) as much as a force error of M / lever (N). With 1 m the net force comes first: the stance
+feet's friction cones need it and nothing else can supply it, while a moment error is taken up
+by the stance feet's normal forces over their 0.4 m spacing. At the EDFs' own lever (0.17 m
+RMS) the program gave up force for moment, and both planners' per-EDF episodes at thrust-to-
+weight 0.25 slid back (measured, see the README)."""
 
 _REGULARISATION = 1e-9
 """Weight of 1/2 |f|^2 in the closest-wrench program (N^-2 against the unit-weight wrench
@@ -201,13 +210,19 @@ class ThrustAllocation:
 
 
 class ThrustAllocator:
-    """Least-norm allocation of a body-frame COM wrench to four vectored EDFs.
+    """Allocation of a body-frame COM wrench to four vectored EDFs (see the module for the rules).
 
     :param params: robot parameters (EDF positions, COM offset, per-EDF thrust limit).
+    :param moment_error_lever_m: how :meth:`allocate_within_limits` weighs a moment error against
+        a force error when the EDFs cannot make the wrench (:data:`MOMENT_ERROR_LEVER_M`).
     """
 
-    def __init__(self, params: HuskyParams) -> None:
+    def __init__(
+        self, params: HuskyParams, moment_error_lever_m: float = MOMENT_ERROR_LEVER_M
+    ) -> None:
+        check_positive("moment_error_lever_m", moment_error_lever_m)
         self.params = params
+        self.moment_error_lever_m = float(moment_error_lever_m)
         self.max_thrust_N = float(params.max_thrust_per_edf_N)
         self.lever_m = params.edf_positions_from_com_m()
         # wrench = A @ stacked thrusts: forces add up, moments are r_i x f_i about the COM.
@@ -219,10 +234,6 @@ class ThrustAllocator:
         """Largest pure force along any body axis that needs no EDF beyond its limit."""
         self.max_moment_Nm = self._largest_unsaturated(slice(3, 6))
         """Largest pure moment about any body axis that needs no EDF beyond its limit."""
-        self.moment_lever_m = float(np.sqrt(np.mean(np.sum(self.lever_m**2, axis=1))))
-        """RMS distance of the EDFs from the COM: a moment error of M counts as much as a force
-        error of M / lever in the closest-wrench program (the force at the EDFs' lever that
-        makes that moment)."""
         self._programs: dict[str, Any] | None = None
 
     def _largest_unsaturated(self, rows: slice) -> float:
@@ -261,7 +272,8 @@ class ThrustAllocator:
            the answer of 2 as well, found without solving);
         2. else the least-norm thrusts with ``A f = w`` and ``|f_i| <= F_i`` if any exist;
         3. else the thrusts within the limits whose wrench minimises
-           ``|f_err|^2 + |m_err / moment_lever_m|^2`` (the least-norm ones among equally close).
+           ``|f_err|^2 + |m_err / moment_error_lever_m|^2`` (force first by default; the
+           least-norm ones among equally close).
 
         2 and 3 are convex programs (second-order cone limits) solved by IPOPT: step 3 is solved
         first, and if it meets the wrench (to :data:`EXACT_WRENCH_TOL`) step 2 refines it.
@@ -319,7 +331,7 @@ class ThrustAllocator:
             a = ca.DM(self.allocation_matrix)
             norms_sq = ca.vertcat(*[ca.sumsqr(f[3 * e : 3 * e + 3]) for e in range(len(EDF_NAMES))])
             err = ca.mtimes(a, f) - w
-            scaled = ca.vertcat(err[0:3], err[3:6] / self.moment_lever_m)
+            scaled = ca.vertcat(err[0:3], err[3:6] / self.moment_error_lever_m)
             opts = {
                 "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
                 "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 200,
