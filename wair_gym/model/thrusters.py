@@ -45,6 +45,9 @@ EXACT_WRENCH_TOL = 1e-6
 """Largest component of |achieved - requested wrench| (N, N m) that still counts as exact; the
 allocation programs are solved to 1e-10, so a feasible wrench is met well inside it."""
 
+_EXACT_PROBE_TOL = 1e-3
+"""Closest-wrench error (N, N m) below which the exact least-norm program is tried."""
+
 _LIMIT_ACTIVE_TOL = 1e-6
 """Relative distance to its limit within which an EDF counts as at its limit."""
 
@@ -276,7 +279,8 @@ class ThrustAllocator:
            least-norm ones among equally close).
 
         2 and 3 are convex programs (second-order cone limits) solved by IPOPT: step 3 is solved
-        first, and if it meets the wrench (to :data:`EXACT_WRENCH_TOL`) step 2 refines it.
+        first, and if it comes within 1e-3 of the wrench step 2 is tried from there (kept if it
+        meets the wrench to :data:`EXACT_WRENCH_TOL` within the limits).
         ``exact`` on the result says whether the request was met, ``wrench_error`` by how much
         it was missed.
         """
@@ -291,7 +295,9 @@ class ThrustAllocator:
         f0 = f.ravel()
         closest = programs["closest"](x0=f0, p=w, lbg=-np.inf, ubg=self.max_thrust_N**2)
         f_best = np.asarray(closest["x"]).ravel()
-        if np.max(np.abs(self.allocation_matrix @ f_best - w)) <= EXACT_WRENCH_TOL:
+        # A wrench on the edge of what the EDFs make is met by the closest-wrench program only
+        # to its barrier's accuracy (about 1e-5 here); the exact program then settles it.
+        if np.max(np.abs(self.allocation_matrix @ f_best - w)) <= _EXACT_PROBE_TOL:
             exact = programs["least_norm"](
                 x0=f_best, p=w, lbg=np.r_[np.zeros(6), np.full(4, -np.inf)],
                 ubg=np.r_[np.zeros(6), np.full(4, self.max_thrust_N**2)],
