@@ -4,12 +4,16 @@ Runs the MPC controller through WairHusky-v0 episodes at its default horizon and
 the median and 95th-percentile re-solve time, the period, and their ratio. Target: the median
 re-solve takes at most half the period (so the controller could run in real time).
 
-    python benchmarks/bench_mpc.py [--slope-deg 30] [--mu 0.35] [--episodes 2]
+    python benchmarks/bench_mpc.py [--slope-deg 30] [--mu 0.35] [--episodes 2] [--edf-limits]
+
+``--edf-limits`` plans with every EDF within its limit (``MPCConfig.edf_limits``) and drives
+the per-EDF action mode.
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 
@@ -22,13 +26,16 @@ def main() -> None:
     ap.add_argument("--slope-deg", type=float, default=30.0)
     ap.add_argument("--mu", type=float, default=0.35)
     ap.add_argument("--episodes", type=int, default=2)
+    ap.add_argument("--edf-limits", action="store_true",
+                    help="plan within the EDF limits, per-EDF actions")
     args = ap.parse_args()
-    cfg = MPCConfig()
+    cfg = replace(MPCConfig(), edf_limits=args.edf_limits)
     times: list[float] = []
     iters: list[int] = []
     failures = 0
     for ep in range(args.episodes):
-        env = WairHuskyEnv(slope_deg=args.slope_deg, mu=args.mu)
+        env = WairHuskyEnv(slope_deg=args.slope_deg, mu=args.mu,
+                           action_mode="edf" if args.edf_limits else "wrench")
         obs, _ = env.reset(seed=ep)
         ctl = MPCController(cfg)
         ctl.reset(env)
