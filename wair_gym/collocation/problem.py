@@ -32,9 +32,11 @@ Constraints:
 * with ``config.edf_limits``: the four EDFs' thrust vectors (body axes) are decision variables at
   every knot, the wrench equals what they make (in body axes, all six components, so the
   out-of-plane ones are zero) and each stays within its limit |f_i| <= F_i
-  (:func:`_edf_limit_block`): the plan's wrench is one the fans can produce, not a clip
-  afterwards. Being linear between knots like the wrench, the fan thrusts stay within the limits
-  between knots too (the norm ball is convex);
+  (:func:`_edf_limit_block`): the plan's wrench is one the EDFs can produce, not a clip
+  afterwards. Linear between knots like the wrench, the EDF thrusts stay within their limits
+  between knots too (the norm ball is convex); their wrench equals the planned one at the knots
+  (between them the pitch turns the body axes slightly), and the tests check that the EDFs make
+  the planned wrench between knots as well;
 * leg reach: the distance from each hip *sagittal* joint (HF at zero, the point HuskyParams measures
   leg length from) to the foot centre (contact point + foot radius along the normal) stays in
   [params.min_leg_length_m, params.max_leg_length_m] at knots and midpoints, for stance feet and,
