@@ -84,6 +84,21 @@ def test_collocation_on_a_3d_env_replays_the_3d_plan_in_the_torso_frame() -> Non
     rot = env.data.xmat[env.index.torso_body].reshape(3, 3)
     np.testing.assert_allclose(action[:3] * env.force_limit_N, rot.T @ w[:3], atol=1e-5)
     np.testing.assert_allclose(action[3:] * env.moment_limit_Nm, rot.T @ w[3:], atol=1e-5)
+    # Per-EDF actions on the 3-D env: the four EDFs' vectors make that torso-frame wrench
+    # (forces add up, moments r_i x f_i about the COM).
+    edf_env = WairHuskyEnv(body_mode="3d", action_mode="edf")
+    obs, _ = edf_env.reset(seed=0)
+    edf_ctl = CollocationController()
+    edf_ctl.reset(edf_env)
+    for _ in range(30):
+        obs, *_ = edf_env.step(edf_ctl.act(obs, edf_env))
+    p = edf_env.params
+    f = edf_ctl.act(obs, edf_env)[:12].reshape(4, 3).astype(float) * p.max_thrust_per_edf_N
+    r = np.asarray(p.edf_positions_m) - np.asarray(p.com_offset_m)
+    w = edf_ctl.plan.thrust_at(edf_env.time_s + edf_ctl._lookahead)
+    rot = edf_env.data.xmat[edf_env.index.torso_body].reshape(3, 3)
+    np.testing.assert_allclose(f.sum(axis=0), rot.T @ w[:3], atol=1e-4)
+    np.testing.assert_allclose(np.cross(r, f).sum(axis=0), rot.T @ w[3:], atol=1e-4)
     # The sagittal plan can still be asked for there; a 3-D plan needs a 3-D environment.
     sag = CollocationController(body="sagittal")
     sag.reset(env)

@@ -34,6 +34,15 @@ Constraints:
 * |f_t| <= params.max_total_thrust_N; each |m_i| <= sum_i |r_i| F_i, the largest moment the four
   EDFs can make about the COM with each EDF at its maximum thrust F_i and lever r_i (a necessary
   bound, the exact per-EDF allocation is checked after the solve in the summary);
+* with ``config.edf_limits``: the four EDFs' thrust vectors (body axes) are decision variables at
+  every knot, the wrench equals what they make (in body axes, all six components: in the
+  sagittal form the out-of-plane ones are zero, in 3-D the 6-D wrench is rotated by the body's
+  roll, pitch and yaw, :meth:`BodyForm.wrench_body_sx`) and each stays within its limit
+  |f_i| <= F_i (:func:`_edf_limit_block`): the plan's wrench is one the EDFs can produce, not a
+  clip afterwards. Linear between knots like the wrench, the EDF thrusts stay within their limits
+  between knots too (the norm ball is convex); their wrench equals the planned one at the knots
+  (between them the body's rotation turns the body axes slightly), and the tests check that the
+  EDFs make the planned wrench between knots as well;
 * leg reach: the distance from each hip *sagittal* joint (HF at zero, the point HuskyParams measures
   leg length from) to the foot centre (contact point + foot radius along the normal) stays in
   [params.min_leg_length_m, params.max_leg_length_m] at knots and midpoints, for stance feet and,
@@ -91,7 +100,8 @@ from wair_gym.collocation.hermite_simpson import (
 from wair_gym.gait import GaitPlan, TrotConfig, TrotGait
 from wair_gym.hrom.dynamics import N_LEGS
 from wair_gym.hrom.kinematics import rotation_matrix, sagittal_hip_from_com_m
-from wair_gym.params import GRAVITY_MPS2, HuskyParams
+from wair_gym.model.thrusters import ThrustAllocator
+from wair_gym.params import EDF_NAMES, GRAVITY_MPS2, HuskyParams
 from wair_gym.statics import friction_shortfall_N, minimum_static_thrust
 from wair_gym.terrain import RampConfig, YawedRamp
 
@@ -107,6 +117,12 @@ STATE_NAMES = SAGITTAL.state_names
 _SWITCH_EPS_S = 1e-9
 N_WEIGHTS = 7
 """w_force, w_moment, w_track_pos, w_track_pitch, w_track_vel, w_grf_rate, w_thrust_rate."""
+NF = 3 * len(EDF_NAMES)
+"""The EDFs' thrust vectors at a knot (``config.edf_limits``), body axes, EDF_NAMES order, N."""
+_EDF_REGULARISATION = 1e-6
+"""Weight of 1/2 |f_edf|^2 per knot, 1/N^2: the wrench leaves the split among the EDFs free,
+this picks the least-norm one (a ten-thousandth of the thrust cost's size, so it does not move
+the plan)."""
 
 
 class InfeasibleScenarioError(ValueError):
@@ -409,6 +425,8 @@ class _Nlp:
     """Exact grad_f, jac_g and hess_lag assembled from the blocks (nlpsol options)."""
     solvers: dict[tuple[Any, ...], ca.Function] = field(default_factory=dict)
     build_time_s: float = 0.0
+    edf_idx: np.ndarray | None = None
+    """(N + 1, NF) indices of the EDF thrust vectors in z (``config.edf_limits``), else None."""
 
 
 _NLP_CACHE: dict[tuple[Any, ...], _Nlp] = {}
@@ -426,6 +444,8 @@ def _structure_key(
         bool(config.free_final_time),
         bool(config.terminal_constraint),
         bool(config.reach_swing_legs),
+        bool(config.edf_limits),
+        tuple(np.round(params.edf_positions_from_com_m(), 12).ravel()) if config.edf_limits else (),
         params.hrom_mass_kg,
         tuple(params.body_inertia_kgm2),
         tuple(np.round(sagittal_hip_from_com_m(params), 12).ravel()),
@@ -636,6 +656,38 @@ def _cone_block_function(body: BodyForm) -> ca.Function:
     return ca.Function("cone", [f, p], [body.cone(f, p[: body.ng], p[body.ng]), ca.SX(0.0)])
 
 
+def _edf_limit_block(
+    body: BodyForm, x_idx: np.ndarray, u_idx: np.ndarray, edf_idx: np.ndarray,
+    params: HuskyParams, knot_times_s: list[float],
+) -> _Block:
+    """The EDF limits at every knot: rows ``w_body - A f`` (6, kind "edf_wrench", zero) and
+    ``|f_i|^2`` (4, kind "edf_limit", at most F_i^2), with ``w_body`` the wrench in body axes
+    (:meth:`BodyForm.wrench_body_sx`), A the EDFs' allocation matrix
+    (:class:`~wair_gym.model.thrusters.ThrustAllocator`) and f their body-frame thrusts.
+    v = [orientation (pitch; or roll, pitch, yaw), u (nu), f (NF)], no parameters (the EDF
+    levers are part of the structure)."""
+    na = len(body.angle_idx)
+    angles, u, f = ca.SX.sym("angles", na), ca.SX.sym("u", body.nu), ca.SX.sym("f", NF)
+    made = ca.mtimes(ca.DM(ThrustAllocator(params).allocation_matrix), f)
+    norms_sq = [ca.sumsqr(f[3 * e : 3 * e + 3]) for e in range(len(EDF_NAMES))]
+    fun = ca.Function(
+        "edf_limits", [ca.vertcat(angles, u, f), ca.SX.sym("p", 0)],
+        [ca.vertcat(body.wrench_body_sx(angles, u) - made, *norms_sq),
+         0.5 * _EDF_REGULARISATION * ca.sumsqr(f)],
+    )
+    n = x_idx.shape[0]
+    kinds = (("edf_wrench",) * 6 + ("edf_limit",) * len(EDF_NAMES)) * n
+    labels = tuple(
+        lab for t in knot_times_s
+        for lab in [("edf_wrench", t, c) for c in range(6)]
+        + [("edf_limit", t, e) for e in range(len(EDF_NAMES))]
+    )
+    return _Block(
+        fun, np.hstack([x_idx[:, list(body.angle_idx)], u_idx, edf_idx]),
+        np.zeros((n, 0), dtype=int), kinds, labels,
+    )
+
+
 def _terminal_block_function(body: BodyForm) -> ca.Function:
     """Final velocities of a re-timed horizon: v = [vel_N (nq), scale], p = nominal ref vel."""
     nq = body.nq
@@ -675,6 +727,9 @@ def _build_nlp(
                     lam_interval[(j, int(leg))] = k
     # The time scale (horizon / nominal horizon) of the paper's optional free t_f.
     t_idx = int(take(1)[0]) if free_time else None
+    edf_idx = np.stack([take(NF) for _ in range(n + 1)]) if config.edf_limits else None
+    # The lateral shift slots come last: a 3-D solve with movable footholds starts from the
+    # planned footholds' solution, whose variables are then this problem's first ones.
     lateral = _lateral(config)
     lf = lateral_footholds(grid.times_s, stance) if lateral else None
     dy_idx = take(lf.n_slots) if lf is not None else None
@@ -697,6 +752,10 @@ def _build_nlp(
             z_labels[idx[c]] = ("grf", tk(j), leg, side, c)
     if t_idx is not None:
         z_labels[t_idx] = ("time_scale",)
+    if edf_idx is not None:
+        for j in range(n + 1):
+            for c in range(NF):
+                z_labels[edf_idx[j, c]] = ("edf", tk(j), c)
     if lf is not None and dy_idx is not None:
         for r, (leg, first, _) in enumerate(lf.runs):
             z_labels[dy_idx[r]] = ("foothold_dy", leg, tk(first))
@@ -838,6 +897,10 @@ def _build_nlp(
                 ),
             )
         )
+    if edf_idx is not None:
+        blocks.append(
+            _edf_limit_block(body, x_idx, u_idx, edf_idx, params, [tk(j) for j in range(n + 1)])
+        )
     if config.terminal_constraint and t_idx is not None:
         # Position and pitch are pinned through bounds; velocities re-time with the horizon.
         blocks.append(
@@ -927,6 +990,7 @@ def _build_nlp(
         f_fun=ca.Function("f", [z, psym], [cost]),
         nlp=nlp,
         derivatives=derivatives,
+        edf_idx=edf_idx,
     )
     built.build_time_s = time.perf_counter() - t_start
     return built
@@ -1017,6 +1081,9 @@ class CollocationResult:
     """The stances whose footholds were decision variables (lateral_foothold_range_m > 0)."""
     foothold_shifts_m: np.ndarray | None = None
     """(runs,) how far each of those stances moved its foot across the walk, m."""
+    edf_thrust_N: np.ndarray | None = None
+    """(N + 1, 4, 3) the EDFs' thrust vectors at the knots, body axes, EDF_NAMES order (linear
+    between knots), when the plan was solved with ``config.edf_limits``; else None."""
     _model: Hrom | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
@@ -1160,6 +1227,21 @@ def _reference_guess(
         z0[idx] = 0.5 * (weight - u[list(body.force_idx)])
     if nlp.t_idx is not None:
         z0[nlp.t_idx] = 1.0
+    return _with_edf_guess(nlp, z0, params, body)
+
+
+def _with_edf_guess(
+    nlp: _Nlp, z0: np.ndarray, params: HuskyParams, body: BodyForm
+) -> np.ndarray:
+    """``z0`` with the EDF thrusts (if the NLP has them) set to the least-norm split of its
+    wrench in the body axes of its state, so the guess meets the wrench rows."""
+    if nlp.edf_idx is None:
+        return z0
+    alloc = ThrustAllocator(params)
+    six = np.array(
+        [body.wrench_body(x, u) for x, u in zip(z0[nlp.x_idx], z0[nlp.u_idx], strict=True)]
+    )
+    z0[nlp.edf_idx] = six @ alloc.pseudo_inverse.T
     return z0
 
 
@@ -1186,7 +1268,7 @@ def _warm_guess(
     if nlp.t_idx is not None:
         prev_nominal = previous.data.grid.times_s[-1] - previous.data.grid.times_s[0]
         z0[nlp.t_idx] = (previous.final_time_s - previous.times_s[0]) / prev_nominal
-    return z0
+    return _with_edf_guess(nlp, z0, previous.params, previous.body)
 
 
 def _mapped_multipliers(
@@ -1261,6 +1343,8 @@ def _bounds(
         "free": -np.inf,
         "terminal": 0.0,
         "hip_frontal": math.radians(params.hip_frontal_range_deg[0]),
+        "edf_wrench": 0.0,
+        "edf_limit": -np.inf,
     }
     hi = {
         "defect": 0.0,
@@ -1271,6 +1355,8 @@ def _bounds(
         "free": np.inf,
         "terminal": 0.0,
         "hip_frontal": math.radians(params.hip_frontal_range_deg[1]),
+        "edf_wrench": 0.0,
+        "edf_limit": params.max_thrust_per_edf_N**2,
     }
     lbg = np.array([lo[k] for k in nlp.g_kind])
     ubg = np.array([hi[k] for k in nlp.g_kind])
@@ -1629,4 +1715,7 @@ def _assemble(
         message=message,
         footholds=lf,
         foothold_shifts_m=shifts,
+        edf_thrust_N=(
+            None if nlp.edf_idx is None else zs[nlp.edf_idx].reshape(n + 1, len(EDF_NAMES), 3)
+        ),
     )

@@ -21,7 +21,7 @@ from wair_gym.collocation.body import BODIES
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.problem import CollocationResult, solve_collocation
 from wair_gym.config_hash import config_hash
-from wair_gym.controllers.base import wrench_to_action
+from wair_gym.controllers.base import thrust_action
 from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
 from wair_gym.hrom.dynamics import wrench_world_to_body
 from wair_gym.model.thrusters import sagittal_to_wrench
@@ -104,6 +104,11 @@ class CollocationController:
         :data:`PLAN_FRICTION_MARGIN`); 0 plans with the ground's own mu, as the paper does.
     :param body: HROM form of the plan; None follows the environment's ``body_mode``. A 3-D
         plan needs a 3-D environment; a sagittal plan runs on either.
+    :param edf_limits: plan with each EDF's thrust within its limit
+        (:attr:`CollocationConfig.edf_limits`); off, the plan is the wrench environments' one.
+
+    In the per-EDF action mode the planned wrench reaches the EDFs through
+    :meth:`~wair_gym.model.thrusters.ThrustAllocator.allocate_within_limits`.
     """
 
     name = "collocation"
@@ -113,6 +118,7 @@ class CollocationController:
         lookahead_s: float | None = None,
         friction_margin: float = PLAN_FRICTION_MARGIN,
         body: str | None = None,
+        edf_limits: bool = False,
     ) -> None:
         check_range("friction_margin", friction_margin, 0.0, 1.0, high_inclusive=False)
         if body is not None:
@@ -120,16 +126,22 @@ class CollocationController:
         self.lookahead_s = lookahead_s
         self.friction_margin = float(friction_margin)
         self.body = body
+        self.edf_limits = bool(edf_limits)
         self.plan: CollocationResult | None = None
 
     def reset(self, env: WairHuskyEnv) -> None:
-        overrides = {} if self.body is None else {"body": self.body}
+        overrides: dict[str, Any] = {} if self.body is None else {"body": self.body}
         if overrides.get("body") == "3d" and env.body_mode != "3d":
             raise ValueError(
                 f"a 3-D collocation plan needs an environment with body_mode '3d', got "
                 f"{env.body_mode!r}"
             )
-        self.plan = plan_for(env, collocation_config_for(env, self.friction_margin, **overrides))
+        self.plan = plan_for(
+            env,
+            collocation_config_for(
+                env, self.friction_margin, edf_limits=self.edf_limits, **overrides
+            ),
+        )
         self._lookahead = (
             self.lookahead_s
             if self.lookahead_s is not None
@@ -149,6 +161,6 @@ class CollocationController:
         if self.plan.body.name == "3d":
             # The EDFs turn with the torso: the world wrench in its measured frame.
             rot = np.asarray(env.data.xmat[env.index.torso_body], dtype=float).reshape(3, 3)
-            return wrench_to_action(env, np.concatenate([rot.T @ w_world[:3], rot.T @ w_world[3:]]))
+            return thrust_action(env, np.concatenate([rot.T @ w_world[:3], rot.T @ w_world[3:]]))
         pitch = env.body_pitch_rad()
-        return wrench_to_action(env, sagittal_to_wrench(wrench_world_to_body(w_world, pitch)))
+        return thrust_action(env, sagittal_to_wrench(wrench_world_to_body(w_world, pitch)))

@@ -80,7 +80,10 @@ class WairHuskyEnv(gym.Env):
     | 3d | 0-5 | f_x, f_y, f_z (N), m_x, m_y, m_z (N m) | ``force_limit_N`` x3, ``moment_limit_Nm`` x3 |
 
     ``action_mode="edf"``: every EDF's thrust vector in body axes, 3 entries per EDF in the order
-    FR, HR, FL, HL, each scaled by the EDF's maximum thrust and clipped to that norm.
+    FR, HR, FL, HL, each scaled by the EDF's maximum thrust and clipped to that norm
+    (``info["thrust_saturated"]`` when one was). The planners' controllers reach it through
+    ``ThrustAllocator.allocate_within_limits`` (:func:`wair_gym.controllers.base.thrust_action`),
+    which keeps every EDF inside its limit.
 
     ``leg_mode="trot_residual"`` appends joint-target offsets, each scaled by
     ``residual_limit_rad``: HS and K of every leg in the sagittal body mode (8), HF, HS and K in
@@ -145,7 +148,8 @@ class WairHuskyEnv(gym.Env):
     ## Info
     ``reward_terms``, ``distance_along_slope_m``, ``foot_slip_m`` (cumulative stance slip),
     ``mu_eff`` (4,), ``normal_force_N`` (4,), ``thrust_wrench`` (applied, body frame, 6-D:
-    N and N m), ``thrust_saturated``, ``physics_error``, ``is_success``, ``fell``, ``time_s``.
+    N and N m), ``thrust_saturated``, ``edf_command_fraction`` (4,: each EDF's commanded thrust
+    norm over its limit, FR, HR, FL, HL), ``physics_error``, ``is_success``, ``fell``, ``time_s``.
 
     ## Arguments
     ``slope_deg`` (30), ``mu`` (0.35), ``slope_start_m`` (1.0), ``slope_length_m`` (3.0),
@@ -646,6 +650,11 @@ class WairHuskyEnv(gym.Env):
         for name in STEP_CONSTANTS.names:  # a field without a value is a KeyError here
             c[name] = values[name]
 
+    def _edf_command_fraction(self) -> np.ndarray:
+        """(4,) each EDF's commanded thrust norm (``data.ctrl``) over its limit."""
+        f = self.data.ctrl[self._thrust_ctrl].reshape(-1, 3)
+        return np.linalg.norm(f, axis=1) / self._max_thrust_per_edf_N
+
     def _push(self) -> None:
         """Domain randomisation's pushes: maybe start one, and apply the current one (or none)
         to the torso for this step."""
@@ -685,6 +694,7 @@ class WairHuskyEnv(gym.Env):
             "normal_force_N": normal,
             "thrust_wrench": wrench,
             "thrust_saturated": bool(saturated),
+            "edf_command_fraction": self._edf_command_fraction(),
             "physics_error": bool(physics_error),
             "is_success": bool(success),
             "stance_feet": stance,
