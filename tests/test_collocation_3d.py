@@ -342,11 +342,11 @@ def test_closed_form_accelerations_equal_the_euler_lagrange_ones() -> None:
         assert np.allclose(model.accelerations(q, v, u, contacts, grfs), vdot_el, atol=1e-9)
 
 
-@pytest.mark.parametrize("lateral_m", [0.0, 0.02])
-def test_assembled_derivatives_equal_automatic_ones_3d(lateral_m: float) -> None:
+@pytest.mark.parametrize(("lateral_m", "edf_limits"), [(0.0, False), (0.02, False), (0.02, True)])
+def test_assembled_derivatives_equal_automatic_ones_3d(lateral_m: float, edf_limits: bool) -> None:
     cfg = CollocationConfig(
         body="3d", start_time_s=1.5, horizon_s=1.0, n_intervals=10, free_final_time=True,
-        ramp_yaw_deg=15.0, lateral_foothold_range_m=lateral_m,
+        ramp_yaw_deg=15.0, lateral_foothold_range_m=lateral_m, edf_limits=edf_limits,
     )
     prob = build_problem(cfg)
     nlp = prob.nlp

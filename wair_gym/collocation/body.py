@@ -130,6 +130,13 @@ class BodyForm:
             return np.array([u[0], 0.0, u[1]]), np.array([0.0, u[2], 0.0])
         return u[0:3].copy(), u[3:6].copy()
 
+    def wrench_body(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """A world wrench ``u`` as [force (3,), moment (3,)] in the body axes of state ``x``,
+        (6,): the EDFs are fixed to the torso, so this is what they must make."""
+        rot = self.rotation(x)
+        f, m = self.wrench_world_3d(u)
+        return np.concatenate([rot.T @ f, rot.T @ m])
+
     def vector_3d(self, v: np.ndarray) -> np.ndarray:
         """A contact point, normal or GRF (..., ng) as world 3-vectors (..., 3)."""
         a = np.asarray(v, float)
@@ -178,6 +185,16 @@ class BodyForm:
         f_n = ca.dot(n, f)
         f_tan = f - f_n * n
         return ca.vertcat(mu**2 * f_n**2 - ca.dot(f_tan, f_tan), f_n)
+
+    def wrench_body_sx(self, angles: ca.SX, u: ca.SX) -> ca.SX:
+        """Symbolic :meth:`wrench_body` (6,) from the state's orientation entries ``angles``
+        (:attr:`angle_idx`) and the world wrench ``u``."""
+        if self.name == "sagittal":
+            # R_y(pitch)^T, as hrom.dynamics.wrench_world_to_body; no out-of-plane components.
+            c, s = ca.cos(angles[0]), ca.sin(angles[0])
+            return ca.vertcat(c * u[0] - s * u[1], 0.0, s * u[0] + c * u[1], 0.0, u[2], 0.0)
+        rot_t = rotation_matrix_sx(angles[0:3]).T
+        return ca.vertcat(rot_t @ u[0:3], rot_t @ u[3:6])
 
     def thrust_force_sq(self, u: ca.SX) -> ca.SX:
         """|f_t|^2 of a wrench."""
