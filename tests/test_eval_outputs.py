@@ -238,3 +238,10 @@ def test_each_scenario_reaches_its_own_ramp(tmp_path: Path) -> None:
         holds = np.tan(np.radians(slope_deg)) < mu
         assert metrics[name]["none"]["success_rate"]["mean"] == float(holds), name
         assert metrics[name]["none"]["max_mu_eff"]["max"] <= mu + 1e-6, name  # inside the cone
+
+
+def test_every_metric_has_a_table_column() -> None:
+    from wair_gym.evaluation.metrics import METRIC_NAMES
+    from wair_gym.evaluation.reports import COLUMNS
+
+    assert set(COLUMNS) == {*METRIC_NAMES, "return"}

@@ -25,6 +25,8 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "cone_saturation_frac": ("cone saturation", ".3f"),
     "min_normal_force_N": ("min normal force [N]", ".2f"),
     "thrust_energy": ("thrust energy [N^2 s]", ".0f"),
+    "edf_peak_command_frac": ("peak EDF command / limit", ".2f"),
+    "thrust_saturation_frac": ("thrust saturation", ".3f"),
     "falls": ("falls", "count"),
     "return": ("return", ".1f"),
 }
