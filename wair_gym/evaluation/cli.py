@@ -40,7 +40,8 @@ from typing import Any
 
 from wair_gym._validation import check_choice
 from wair_gym.atomic import atomic_write_json, atomic_write_text
-from wair_gym.controllers.base import Controller, NoThrustController
+from wair_gym.controllers import BASELINES, make_baseline
+from wair_gym.controllers.base import Controller
 from wair_gym.envs.randomization import TASKS
 from wair_gym.envs.registration import ENV_IDS
 from wair_gym.evaluation.policy_files import (
@@ -56,7 +57,6 @@ from wair_gym.field_docs import field_docs
 from wair_gym.output_dir import OutputDir
 from wair_gym.training.config import POLICY_KINDS
 
-BASELINES: tuple[str, ...] = ("none", "collocation", "mpc")
 CONTROLLERS: tuple[str, ...] = (*BASELINES, "policy")
 """Names --controller takes; ``policy`` marks where the --policy ones run."""
 
@@ -115,21 +115,6 @@ class EvalConfig:
         return out
 
 
-def make_controller(name: str) -> Controller:
-    """A baseline by name (the model-based ones plan for the nominal robot and ramp)."""
-    if name == "none":
-        return NoThrustController()
-    if name == "collocation":
-        from wair_gym.controllers.collocation import CollocationController
-
-        return CollocationController()
-    if name == "mpc":
-        from wair_gym.controllers.mpc import MPCController
-
-        return MPCController()
-    raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(BASELINES)}")
-
-
 def load_policy_controller(spec: PolicySpec, env_id: str, trust_pickle: bool) -> Controller:
     """The policy's controller; ValueError naming the argument and the file when it cannot be
     loaded (missing, corrupt, not a policy, trained on another env, or only pickles without
@@ -175,7 +160,7 @@ def build_controllers(cfg: EvalConfig) -> dict[str, Controller]:
     """Every controller of ``cfg`` by output name; policies are loaded here, so a bad one fails
     before any folder is written or any episode runs."""
     return {
-        name: make_controller(name) if spec is None
+        name: make_baseline(name) if spec is None
         else load_policy_controller(spec, cfg.env_id, cfg.trust_pickle)
         for name, spec in cfg.runs()
     }

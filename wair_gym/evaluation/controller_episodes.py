@@ -6,12 +6,13 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING, Any
 
+from wair_gym.controllers import BASELINES, make_baseline
 from wair_gym.evaluation.metrics import METRIC_NAMES
 
 if TYPE_CHECKING:
     from wair_gym.controllers.base import Controller
 
-CONTROLLER_NAMES: tuple[str, ...] = ("none", "collocation", "mpc", "policy")
+CONTROLLER_NAMES: tuple[str, ...] = (*BASELINES, "policy")
 """Controllers by name: the trot alone, the open-loop plan, the MPC, a trained policy."""
 
 
@@ -21,18 +22,8 @@ def build_controller(
 ) -> Controller:
     """The controller ``name``; the planners plan for the episode's nominal ramp and robot. A
     policy is ``policy`` if given, else loaded from ``policy_dir``."""
-    if name == "none":
-        from wair_gym.controllers.base import NoThrustController
-
-        return NoThrustController()
-    if name == "collocation":
-        from wair_gym.controllers.collocation import CollocationController
-
-        return CollocationController()
-    if name == "mpc":
-        from wair_gym.controllers.mpc import MPCController
-
-        return MPCController()
+    if name in BASELINES:
+        return make_baseline(name)
     if name == "policy":
         if policy is not None:
             return policy

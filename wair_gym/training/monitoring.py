@@ -262,12 +262,12 @@ def reference_metrics(
     controllers: Sequence[str] = REFERENCE_CONTROLLERS,
 ) -> dict[str, dict[str, float]]:
     """Mean metrics of the model-based controllers on the seeded episodes ``seed + i``."""
-    from wair_gym.evaluation.cli import make_controller
+    from wair_gym.controllers import make_baseline
     from wair_gym.evaluation.runner import run_episodes
 
     out: dict[str, dict[str, float]] = {}
     for name in controllers:
-        controller = make_controller(name)
+        controller = make_baseline(name)
         result = run_episodes(controller, env_id, env_kwargs, episodes, seed, progress=False)
         out[name] = {k: v["mean"] for k, v in aggregate(result.episodes).items() if k != "episodes"}
     return out
