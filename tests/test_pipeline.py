@@ -272,3 +272,13 @@ def test_a_broken_stages_file_is_refused(
 def test_bad_flags_are_refused(capsys: pytest.CaptureFixture) -> None:
     assert main(["--eval-episodes", "0"]) == 2
     assert "--eval-episodes" in capsys.readouterr().err
+
+
+def test_too_few_expert_episodes_for_cloning_are_refused_before_any_stage(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    out = tmp_path / "pipe"
+    assert main(["--expert-episodes", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--expert-episodes must be at least 2" in err and len(err.splitlines()) == 1
+    assert not out.exists()

@@ -342,3 +342,18 @@ def test_help_lists_every_field_with_its_docstring(capsys: pytest.CaptureFixture
             if (prefix, name) != ("--ppo-", "total_timesteps"):
                 assert prefix + name.replace("_", "-") in text
     assert "--ppo-timesteps" in text and "--bc-epochs" in text
+
+
+def test_cuda_without_a_cuda_device_is_refused(
+    experts_path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a CUDA device")
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as exc:
+        main(["--experts", str(experts_path), "--out", str(out), "--ppo-device", "cuda"])
+    assert exc.value.code == 2
+    assert "'cuda' but this torch sees no CUDA device" in capsys.readouterr().err
+    assert not out.exists()

@@ -98,6 +98,14 @@ class PipelineConfig:
             v = getattr(self, name)
             if int(v) != v or v < 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 0, got {v!r}")
+        from wair_gym.experts.dataset import MIN_SPLIT_EPISODES
+
+        if self.bc_epochs > 0 and self.expert_episodes < MIN_SPLIT_EPISODES:
+            # Cloning splits the dataset by episodes; refused here, not after the experts ran.
+            raise ValueError(
+                f"--expert-episodes must be at least {MIN_SPLIT_EPISODES} for behaviour cloning "
+                f"(training and validation episodes), got {self.expert_episodes}"
+            )
 
 
 def _flag(key: str) -> str:

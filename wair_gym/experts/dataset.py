@@ -24,6 +24,8 @@ from wair_gym.atomic import atomic_write
 from wair_gym.config_hash import env_config_hash, to_jsonable
 
 SCHEMA_VERSION = 1
+MIN_SPLIT_EPISODES = 2
+"""Episodes a dataset needs to be split into training and validation (one in each part)."""
 _ARRAYS = ("observations", "actions", "rewards", "episode_starts")
 
 
@@ -134,8 +136,10 @@ class ExpertDataset:
         check_range("val_fraction", val_fraction, 0.0, 1.0, low_inclusive=False,
                     high_inclusive=False)
         n = self.n_episodes
-        if n < 2:
-            raise ValueError(f"split needs at least 2 episodes, the dataset has {n}")
+        if n < MIN_SPLIT_EPISODES:
+            raise ValueError(
+                f"split needs at least {MIN_SPLIT_EPISODES} episodes, the dataset has {n}"
+            )
         order = np.random.default_rng(seed).permutation(n)
         n_val = min(n - 1, max(1, round(val_fraction * n)))
         return self.select_episodes(np.sort(order[n_val:])), self.select_episodes(

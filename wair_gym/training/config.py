@@ -259,6 +259,13 @@ class PPOConfig:
 
     def __post_init__(self) -> None:
         _check_fields(self)
+        if self.device == "cuda":
+            import torch
+
+            # Torch would fail only at the first update, or a run recorded as CUDA run on the CPU.
+            if not torch.cuda.is_available():
+                raise ValueError("ppo.device is 'cuda' but this torch sees no CUDA device; "
+                                 "allowed here: cpu, auto")
         rollout = self.n_steps * self.n_envs
         if self.batch_size > rollout:
             raise ValueError(
