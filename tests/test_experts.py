@@ -70,10 +70,14 @@ def test_behaviour_cloning_reproduces_expert_actions(
     out = tmp_path / "run"
     rc = train_main([
         "--env", "WairHusky-v1", "--experts", str(path), "--out", str(out), "--seed", "0",
-        "--bc-epochs", "60", "--ppo-timesteps", "0", "--bc-eval-episodes", "0", "--quiet",
+        "--bc-epochs", "60", "--ppo-timesteps", "0", "--bc-eval-episodes", "0",
+        # The cloned actions are the subject here, not their episodes against the references.
+        "--ppo-eval-episodes", "0", "--ppo-reference-controllers", "--quiet",
     ])
     assert rc == 0
-    bc = json.loads((out / "train_summary.json").read_text())["bc"]
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert summary["exploration"] is None  # no PPO steps: no noise to choose
+    bc = summary["bc"]
     with capsys.disabled():
         print(f"\nBC held-out action MSE {bc['final_val_action_mse']:.2e}, mean-action baseline "
               f"{bc['mean_action_val_mse']:.2e}")

@@ -467,7 +467,9 @@ def _start_of_ppo(
         if config.ppo.eval_episodes > 0 else None
     )
     exploration: dict[str, Any] | None = None
-    if cloned and config.bc.final_log_std is None and evaluator.native and evaluation is not None:
+    # The noise is PPO's: without PPO steps there is nothing to choose it for.
+    if (cloned and config.bc.final_log_std is None and evaluator.native and evaluation is not None
+            and config.ppo.total_timesteps > 0):
         choice = choose_log_std(
             model, normalizer, config.env_id, config.env_kwargs,
             deterministic_success=evaluation["success_rate"],
