@@ -10,7 +10,7 @@ what each quantity means; it hands them over as two view tables
 (:class:`~wair_gym._views.ViewTable`, laid out by :func:`pre_step_views` and
 :func:`post_step_views`), since about a hundred separate arguments cost more to pass than the
 arithmetic done with them. Where MuJoCo's C step can be called from compiled code
-(:mod:`wair_gym._mjnative`), :func:`native_step_kernel` makes the two calls and the physics
+(:mod:`wair_gym._mjnative`), :func:`batch_step_kernel` makes the two calls and the physics
 between them in one, otherwise the environment calls ``mujoco.mj_step`` between them.
 """
 
@@ -511,32 +511,6 @@ def post_step_kernel(
 
 
 @kernel
-def native_step_kernel(
-    pre: np.ndarray,
-    post: np.ndarray,
-    layout: np.ndarray,
-    action: np.ndarray,
-    time_s: float,
-    distance_before_m: float,
-    c: np.void,
-) -> tuple[int, tuple[int, np.ndarray, float]]:
-    """A whole step in one call: :func:`pre_step_kernel`, ``c.frame_skip`` MuJoCo steps through
-    the C library (:mod:`wair_gym._mjnative`; ``layout`` is its layout vector) and
-    :func:`post_step_kernel` at ``time_s + c.dt_s``. Returns (thrust status, the post-step
-    outputs); after a non-finite action nothing is stepped and the outputs are empty."""
-    status = pre_step_kernel(pre, action, time_s, native_contact_geoms(layout), c)
-    if status == THRUST_NOT_FINITE:
-        return status, (STEP_OK, np.zeros(0, dtype=np.float32), distance_before_m)
-    native_mj_step(layout, c.frame_skip)
-    _, geom1, geom2, efc_address, dim, frame, pos = native_contacts(layout)
-    warnings = native_warning_numbers(layout, N_WARNINGS)
-    return status, post_step_kernel(
-        post, warnings, geom1, geom2, efc_address, dim, frame, pos, native_efc_force(layout),
-        time_s + c.dt_s, distance_before_m, c,
-    )
-
-
-@kernel
 def batch_step_kernel(
     pre: np.ndarray,
     post: np.ndarray,
@@ -553,18 +527,29 @@ def batch_step_kernel(
     obs: np.ndarray,
     distance_after_m: np.ndarray,
 ) -> None:
-    """:func:`native_step_kernel` for the active robots among rows ``lo`` to ``hi - 1`` of a
-    batch: the inputs are stacked per robot (view tables (N, rows, ROW_SIZE), layout vectors
+    """A whole step of the active robots among rows ``lo`` to ``hi - 1`` of a batch:
+    :func:`pre_step_kernel`, ``frame_skip`` MuJoCo steps through the C library
+    (:mod:`wair_gym._mjnative`) and :func:`post_step_kernel`. The layers are one function, not
+    three, because numba optimises and generates a callee's code again inside every caller
+    (measured: a separate whole-step layer cost 7 % of the first compile). The inputs are stacked per robot (view tables (N, rows, ROW_SIZE), layout vectors
     (N, LAYOUT_SIZE), actions (N, n), times, distances, :data:`STEP_CONSTANTS` records), the
     outputs are written into their rows (status codes, observation, distance). The
     kernel holds no lock, so threads can step disjoint row ranges of one batch at once."""
     for i in range(lo, hi):
         if not active[i]:
             continue
-        ts, out = native_step_kernel(
-            pre[i], post[i], layout[i], action[i], time_s[i], distance_m[i], constants[i]
-        )
+        c, lay = constants[i], layout[i]
+        ts = pre_step_kernel(pre[i], action[i], time_s[i], native_contact_geoms(lay), c)
         thrust_status[i] = ts
-        status[i], o, distance_after_m[i] = out
+        if ts == THRUST_NOT_FINITE:  # nothing was written, nothing is stepped
+            status[i], distance_after_m[i] = STEP_OK, distance_m[i]
+            continue
+        native_mj_step(lay, c.frame_skip)
+        _, geom1, geom2, efc_address, dim, frame, pos = native_contacts(lay)
+        warnings = native_warning_numbers(lay, N_WARNINGS)
+        status[i], o, distance_after_m[i] = post_step_kernel(
+            post[i], warnings, geom1, geom2, efc_address, dim, frame, pos, native_efc_force(lay),
+            time_s[i] + c.dt_s, distance_m[i], c,
+        )
         if o.shape[0] == obs.shape[1]:
             obs[i, :] = o
