@@ -56,7 +56,8 @@ def test_files_in_a_run_folder_resolve_to_the_run_and_kind(tmp_path: Path) -> No
         (run / name).write_bytes(b"")
     stem = "ppo_0000000128_steps"
     for name in (f"{stem}.zip", f"{stem}_vecnormalize.pkl", f"{stem}.json",
-                 "ppo_0000000064_steps.zip"):
+                 "ppo_0000000064_steps.zip", "ppo_0000000064_steps_policy.safetensors",
+                 "ppo_0000000064_steps_notes.txt"):
         (run / "checkpoints" / name).write_bytes(b"")
     (run / "checkpoints" / "latest.json").write_text(json.dumps(
         {"num_timesteps": 128, "model": f"{stem}.zip", "vecnormalize": f"{stem}_vecnormalize.pkl"}))
@@ -65,13 +66,20 @@ def test_files_in_a_run_folder_resolve_to_the_run_and_kind(tmp_path: Path) -> No
         "bc_policy.zip": "bc", "bc_vecnormalize.pkl": "bc", "dagger_policy.zip": "dagger",
         "dagger_vecnormalize.pkl": "dagger", "checkpoints/latest.json": "latest",
         f"checkpoints/{stem}.zip": "latest", f"checkpoints/{stem}.json": "latest",
+        # An earlier checkpoint is named by the steps of its weights.
+        "checkpoints/ppo_0000000064_steps.zip": "ckpt_64",
+        "checkpoints/ppo_0000000064_steps_policy.safetensors": "ckpt_64",
     }
     for rel, kind in cases.items():
         spec = resolve_policy(str(run / rel) if rel else str(run), "final")
         assert (spec.run_dir, spec.kind) == (str(run.resolve()), kind), rel
     assert resolve_policy(str(run), "bc").kind == "bc"  # a folder takes --policy-kind
-    with pytest.raises(ValueError, match="is not the run's latest checkpoint"):
-        resolve_policy(str(run / "checkpoints" / "ppo_0000000064_steps.zip"), "final")
+    assert resolve_policy(str(run), "ckpt_64").kind == "ckpt_64"
+    for bad in ("ckpt_", "ckpt_-1", "checkpoint", "Final"):
+        with pytest.raises(ValueError, match=rf"--policy-kind must be one of .* got '{bad}'"):
+            resolve_policy(str(run), bad)
+    with pytest.raises(ValueError, match="is not a training run folder nor one of its policy"):
+        resolve_policy(str(run / "checkpoints" / "ppo_0000000064_steps_notes.txt"), "final")
     with pytest.raises(ValueError, match="is not a training run folder nor one of its policy"):
         resolve_policy(str(run / "notes.txt"), "final")
     with pytest.raises(ValueError, match="does not exist"):
@@ -112,6 +120,26 @@ def test_several_policies_in_one_call_each_under_its_name(
     assert "return" in metrics["policy:b/run:final"]
     md = (out / "metrics.md").read_text()
     assert "| policy:b/run:final |" in md
+
+
+def test_an_earlier_checkpoint_is_evaluated_with_its_own_weights(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    assert train([*TINY_RUN, "--ppo-timesteps", "256", "--out", str(run)]) == 0
+    first = run / "checkpoints" / "ppo_0000000128_steps_policy.json"
+    assert first.is_file() and (run / "checkpoints" / "ppo_0000000256_steps_policy.json").is_file()
+    out = tmp_path / "out"
+    assert main(["--controller", "policy", "--policy", str(first), str(run),
+                 "--policy-kind", "latest", "--slope-deg", "10", "--episodes", "1", "--seed", "4",
+                 "--out", str(out), "--quiet"]) == 0
+    episodes = json.loads((out / "episodes.json").read_text())
+    assert set(episodes) == {"policy:run:ckpt_128", "policy:run:latest"}
+    alone = run_episodes(PolicyController(run, which="ckpt_128"), "WairHusky-v1",
+                         {"slope_deg": 10.0, "mu": 0.35}, 1, 4, progress=False)
+    assert episodes["policy:run:ckpt_128"] == alone.episodes
+    # 128 more PPO steps changed the weights, so the two checkpoints act differently.
+    assert episodes["policy:run:ckpt_128"] != episodes["policy:run:latest"]
+    with pytest.raises(FileNotFoundError, match="has no checkpoint of 192 steps"):
+        PolicyController(run, which="ckpt_192")
 
 
 @pytest.mark.parametrize(

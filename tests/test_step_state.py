@@ -139,7 +139,7 @@ def test_every_named_pre_step_row_holds_the_array_of_its_name() -> None:
         "pseudo_inverse": env._pseudo_inverse, "ctrl": env.data.ctrl,
         "thrust_ctrl": env._thrust_ctrl, "applied_wrench": env._applied_wrench,
         "residual_joints": env._residual_joints, "leg_ctrl": env._leg_ctrl,
-        "prev_action": env._prev_action,
+        "prev_action": env._prev_action, "edf_command_fraction": env._edf_command_fraction,
     }
     assert set(expected) == set(PRE_FIELDS)
     for name in PRE_FIELDS:

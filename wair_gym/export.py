@@ -34,7 +34,7 @@ import numpy as np
 from wair_gym._validation import check_choice
 from wair_gym.atomic import atomic_write
 from wair_gym.field_docs import field_docs
-from wair_gym.training.config import POLICY_KINDS
+from wair_gym.training.config import check_policy_kind
 
 if TYPE_CHECKING:
     from wair_gym.policy_artefact import PolicyArtefact
@@ -65,7 +65,7 @@ class ExportConfig:
 
     def __post_init__(self) -> None:
         check_choice("--format", self.format, FORMATS)
-        check_choice("--policy-kind", self.policy_kind, POLICY_KINDS)
+        check_policy_kind("--policy-kind", self.policy_kind)
         if not Path(self.run_dir).is_dir():
             raise ValueError(f"RUN {self.run_dir!r} is not a folder")
         if self.format != "safe" and not self.out:

@@ -42,6 +42,7 @@ ROW_ARRAYS: tuple[str, ...] = (
     "_constants",
     "_prev_action",
     "_applied_wrench",
+    "_edf_command_fraction",
     "_warnings_seen",
     "_in_contact",
     "_normal_force_N",

@@ -111,10 +111,12 @@ def thrust_command_kernel(
     pseudo_inverse: np.ndarray,
     ctrl: np.ndarray,
     thrust_ctrl: np.ndarray,
+    edf_command_fraction: np.ndarray,
 ) -> tuple[np.ndarray, int]:
     """Clip an action to [-1, 1] and write its EDF commands into ``ctrl`` at ``thrust_ctrl``
-    ((n_edf * 3,) actuator ids); returns (clipped action, status). A non-finite action writes
-    nothing and returns THRUST_NOT_FINITE."""
+    ((n_edf * 3,) actuator ids) and each EDF's commanded thrust norm over its limit into
+    ``edf_command_fraction`` (n_edf,); returns (clipped action, status). A non-finite action
+    writes nothing and returns THRUST_NOT_FINITE."""
     n = action.shape[0]
     for i in range(n):
         if not math.isfinite(action[i]):
@@ -151,6 +153,8 @@ def thrust_command_kernel(
     for e in range(edf.shape[0]):
         for j in range(3):
             ctrl[thrust_ctrl[3 * e + j]] = edf[e, j]
+        norm_sq = edf[e, 0] * edf[e, 0] + edf[e, 1] * edf[e, 1] + edf[e, 2] * edf[e, 2]
+        edf_command_fraction[e] = math.sqrt(norm_sq) / max_thrust_per_edf_N
     return a, THRUST_SATURATED if saturated else THRUST_OK
 
 
@@ -274,11 +278,12 @@ PRE_MJ = PRE_STATE + tk.TROT_STATE_LEN
 PRE_MJ_LEN = tk.TROT_MJ_LEN
 PRE_FIELDS: tuple[str, ...] = (
     "pseudo_inverse", "ctrl", "thrust_ctrl", "applied_wrench", "residual_joints", "leg_ctrl",
-    "prev_action",
+    "prev_action", "edf_command_fraction",
 )
 """The pre-step table's rows after the trot's MuJoCo arrays, by name: the thrust allocator's
 pseudo-inverse, MjData's ctrl, the thrust actuators' ids, the applied thrust wrench, the joint
-kinds the residuals act on, the leg actuators' ids and the previous action (float32)."""
+kinds the residuals act on, the leg actuators' ids, the previous action (float32) and each
+EDF's commanded thrust over its limit."""
 Pre = IntEnum("Pre", [(name.upper(), PRE_MJ + PRE_MJ_LEN + k) for k, name in enumerate(PRE_FIELDS)])
 """Row of each of PRE_FIELDS in the pre-step table (``Pre.CTRL``)."""
 
@@ -324,6 +329,7 @@ def pre_step_kernel(
     a, status = thrust_command_kernel(
         action, c.n_thrust, c.edf_mode, c.sagittal, c.force_limit_N, c.moment_limit_Nm,
         c.max_thrust_per_edf_N, f8_2(pre, Pre.PSEUDO_INVERSE), ctrl, i8_1(pre, Pre.THRUST_CTRL),
+        f8_1(pre, Pre.EDF_COMMAND_FRACTION),
     )
     if status == THRUST_NOT_FINITE:
         return status

@@ -275,7 +275,7 @@ class WairHuskyVectorEnv(VectorEnv):
             "normal_force_N": b["_normal_force_N"].copy(),
             "thrust_wrench": wrench,
             "thrust_saturated": saturated.copy(),
-            "edf_command_fraction": np.stack([r._edf_command_fraction() for r in robots]),
+            "edf_command_fraction": b["_edf_command_fraction"].copy(),
             "physics_error": error.copy(),
             "is_success": success.copy(),
             "stance_feet": b["_stance"].copy(),

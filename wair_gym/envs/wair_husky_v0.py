@@ -317,6 +317,8 @@ class WairHuskyEnv(gym.Env):
         self._viewer: Any = None
         self._prev_action = np.zeros(self.action_space.shape, dtype=np.float32)
         self._applied_wrench = np.zeros(6)
+        # Each EDF's commanded thrust over its limit (the step's thrust command writes it).
+        self._edf_command_fraction = np.zeros(len(self.index.thrust_actuators))
         self._warnings_seen = np.zeros(len(PHYSICS_WARNINGS), dtype=np.int64)
         n_legs = len(self.index.foot_geoms)
         # What the post-step kernel writes (FootContacts' fields, stance feet, reward terms).
@@ -440,6 +442,7 @@ class WairHuskyEnv(gym.Env):
             pseudo_inverse=self._pseudo_inverse, ctrl=d.ctrl, thrust_ctrl=self._thrust_ctrl,
             applied_wrench=self._applied_wrench, residual_joints=self._residual_joints,
             leg_ctrl=self._leg_ctrl, prev_action=self._prev_action,
+            edf_command_fraction=self._edf_command_fraction,
         )
         self._post_views = post_step_views(
             gait, m, d, leg_of_geom=sensor.leg_of_geom, is_ground=sensor.is_ground,
@@ -484,6 +487,7 @@ class WairHuskyEnv(gym.Env):
         # Arrays the step's view tables hold are reset in place (made once, in __init__).
         self._prev_action[:] = 0.0
         self._applied_wrench[:] = 0.0
+        self._edf_command_fraction[:] = 0.0  # MjData's reset clears every EDF command
         self._time_s = 0.0
         self._foot_slip_m = 0.0
         self._last_obs = np.zeros(self._obs_size, dtype=np.float32)
@@ -650,11 +654,6 @@ class WairHuskyEnv(gym.Env):
         for name in STEP_CONSTANTS.names:  # a field without a value is a KeyError here
             c[name] = values[name]
 
-    def _edf_command_fraction(self) -> np.ndarray:
-        """(4,) each EDF's commanded thrust norm (``data.ctrl``) over its limit."""
-        f = self.data.ctrl[self._thrust_ctrl].reshape(-1, 3)
-        return np.linalg.norm(f, axis=1) / self._max_thrust_per_edf_N
-
     def _push(self) -> None:
         """Domain randomisation's pushes: maybe start one, and apply the current one (or none)
         to the torso for this step."""
@@ -694,7 +693,7 @@ class WairHuskyEnv(gym.Env):
             "normal_force_N": normal,
             "thrust_wrench": wrench,
             "thrust_saturated": bool(saturated),
-            "edf_command_fraction": self._edf_command_fraction(),
+            "edf_command_fraction": self._edf_command_fraction.copy(),
             "physics_error": bool(physics_error),
             "is_success": bool(success),
             "stance_feet": stance,

@@ -38,7 +38,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from wair_gym._validation import check_choice
 from wair_gym.atomic import atomic_write_json, atomic_write_text
 from wair_gym.controllers import BASELINES, make_baseline
 from wair_gym.controllers.base import Controller
@@ -55,7 +54,7 @@ from wair_gym.evaluation.runner import ControllerResult, run_episodes
 from wair_gym.evaluation.suites import SUITES, Scenario, Suite, load_suite
 from wair_gym.field_docs import field_docs
 from wair_gym.output_dir import OutputDir
-from wair_gym.training.config import POLICY_KINDS
+from wair_gym.training.config import POLICY_KINDS, check_policy_kind
 
 CONTROLLERS: tuple[str, ...] = (*BASELINES, "policy")
 """Names --controller takes; ``policy`` marks where the --policy ones run."""
@@ -249,9 +248,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help=_help(EvalConfig, "controllers", defaults.controllers))
     ap.add_argument("--policy", nargs="+", default=[], metavar="RUN_OR_FILE",
                     help=_help(EvalConfig, "policies", None))
-    ap.add_argument("--policy-kind", default="final", metavar="{" + ",".join(POLICY_KINDS) + "}",
+    ap.add_argument("--policy-kind", default="final",
+                    metavar="{" + ",".join(POLICY_KINDS) + ",ckpt_<steps>}",
                     help="which policy of a run folder given to --policy: final (after PPO), bc "
-                    "(cloned), dagger or latest (the last checkpoint) (default: final)")
+                    "(cloned), dagger, latest (the last checkpoint) or ckpt_<steps> (the "
+                    "checkpoint trained on that many steps) (default: final)")
     ap.add_argument("--trust-pickle", action="store_true",
                     help=_help(EvalConfig, "trust_pickle", defaults.trust_pickle))
     ap.add_argument("--env", default=defaults.env_id, metavar="ID",
@@ -291,7 +292,7 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
         suite = load_suite(args.suite).with_overrides(**values)
     else:
         suite = Suite(name="custom", scenarios=(Scenario(**values),))
-    check_choice("--policy-kind", args.policy_kind, POLICY_KINDS)
+    check_policy_kind("--policy-kind", args.policy_kind)
     specs = [resolve_policy(p, args.policy_kind) for p in args.policy]
     return EvalConfig(
         controllers=tuple(args.controller), policies=tuple(name_policies(specs)),

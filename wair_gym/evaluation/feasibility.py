@@ -92,7 +92,7 @@ class FeasibilityConfig:
 
     def __post_init__(self) -> None:
         from wair_gym.envs.registration import ENV_IDS
-        from wair_gym.training.config import POLICY_KINDS
+        from wair_gym.training.config import check_policy_kind
 
         check_range("slope_min_deg", self.slope_min_deg, *SLOPE_RANGE_DEG)
         check_range("slope_max_deg", self.slope_max_deg, self.slope_min_deg, SLOPE_RANGE_DEG[1])
@@ -124,7 +124,7 @@ class FeasibilityConfig:
         if int(self.seed) != self.seed or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         check_choice("env_id", self.env_id, ENV_IDS)
-        check_choice("policy_kind", self.policy_kind, POLICY_KINDS)
+        check_policy_kind("policy_kind", self.policy_kind)
         if self.policy_dir is not None and not Path(self.policy_dir).is_dir():
             raise ValueError(f"policy_dir {self.policy_dir!r} is not a folder")
 

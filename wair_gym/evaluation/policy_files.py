@@ -1,8 +1,8 @@
 """Which trained policy a ``wair-eval --policy`` argument names, and its name in the results.
 
 An argument is a training run folder (its policy of ``--policy-kind``) or a file in one: the
-policy or normalisation file of the final, cloned or DAgger policy, ``checkpoints/latest.json``,
-or the checkpoint it names. :func:`resolve_policy` turns it into ``(run_dir, kind)``, the
+policy or normalisation file of the final, cloned or DAgger policy, ``checkpoints/latest.json``
+(the latest checkpoint), or a file of any checkpoint (kind ``ckpt_<steps>``). :func:`resolve_policy` turns it into ``(run_dir, kind)``, the
 arguments of :class:`wair_gym.controllers.policy.PolicyController`, which does the loading.
 Each policy is named ``policy:<run>:<kind>`` in every output, ``<run>`` being the run folder's
 name, with as many parent folders as it takes to tell two runs apart.
@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from wair_gym.training.config import POLICY_KINDS
+from wair_gym.training.config import check_policy_kind, checkpoint_kind
 
 
 @dataclass(frozen=True)
@@ -25,7 +25,7 @@ class PolicySpec:
     run_dir: str
     """Its training run folder (absolute)."""
     kind: str
-    """Which of the run's policies (wair_gym.training.config.POLICY_KINDS)."""
+    """Which of the run's policies (wair_gym.training.config.check_policy_kind)."""
     name: str = ""
     """Its name in every output (set by :func:`name_policies`)."""
 
@@ -53,12 +53,14 @@ def resolve_policy(given: str, default_kind: str) -> PolicySpec:
         raise ValueError(f"--policy {given!r} does not exist")
     path = path.resolve()
     if path.is_dir():
-        if default_kind not in POLICY_KINDS:
-            raise ValueError(
-                f"--policy-kind must be one of {', '.join(POLICY_KINDS)}; got {default_kind!r}"
-            )
-        return PolicySpec(given, str(path), default_kind)
-    from wair_gym.training.ppo import CHECKPOINT_DIR, LATEST, artefact_path, latest_checkpoint
+        return PolicySpec(given, str(path), check_policy_kind("--policy-kind", default_kind))
+    from wair_gym.training.ppo import (
+        CHECKPOINT_DIR,
+        LATEST,
+        artefact_path,
+        checkpoint_steps_of,
+        latest_checkpoint,
+    )
 
     files = _run_files(path.parent)
     for kind, names in files.items():
@@ -76,16 +78,13 @@ def resolve_policy(given: str, default_kind: str) -> PolicySpec:
             latest.model_path.with_suffix(".json"), artefact, artefact.with_suffix(".safetensors"),
         ):
             return PolicySpec(given, str(run), "latest")
-        if path.name.startswith("ppo_"):
-            named = "no checkpoint" if latest is None else latest.model_path.name
-            raise ValueError(
-                f"--policy {given!r} is not the run's latest checkpoint ({LATEST} names "
-                f"{named}); only a run's latest checkpoint can be evaluated"
-            )
+        steps = checkpoint_steps_of(path)
+        if steps is not None:
+            return PolicySpec(given, str(run), checkpoint_kind(steps))
     allowed = sorted({n for names in files.values() for n in names})
     raise ValueError(
         f"--policy {given!r} is not a training run folder nor one of its policy files "
-        f"({', '.join(allowed)}, {CHECKPOINT_DIR}/{LATEST} or the checkpoint it names)"
+        f"({', '.join(allowed)}, {CHECKPOINT_DIR}/{LATEST} or a checkpoint's file)"
     )
 
 

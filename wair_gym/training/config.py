@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +37,31 @@ VEC_ENV_KINDS: tuple[str, ...] = ("batched", "dummy", "subproc")
 ACTIVATIONS: tuple[str, ...] = ("tanh", "relu")
 DEVICES: tuple[str, ...] = ("cpu", "cuda", "auto")
 POLICY_KINDS: tuple[str, ...] = ("final", "bc", "dagger", "latest")
-"""The policies a run folder holds: after PPO, after cloning, after DAgger, the last checkpoint."""
+"""The policies a run folder holds: after PPO, after cloning, after DAgger, the last checkpoint;
+any checkpoint is also named by the steps its weights were trained on (:func:`checkpoint_kind`)."""
+_CHECKPOINT_KIND = re.compile(r"ckpt_(\d+)")
+
+
+def checkpoint_kind(steps: int) -> str:
+    """The policy kind of the checkpoint whose weights were trained on ``steps`` env steps."""
+    return f"ckpt_{int(steps)}"
+
+
+def checkpoint_steps(kind: str) -> int | None:
+    """The steps of a :func:`checkpoint_kind` (None for the named kinds)."""
+    found = _CHECKPOINT_KIND.fullmatch(kind) if isinstance(kind, str) else None
+    return None if found is None else int(found.group(1))
+
+
+def check_policy_kind(name: str, value: Any) -> str:
+    """``value`` if it names a policy of a run folder (one of POLICY_KINDS or ``ckpt_<steps>``),
+    else a one-line ValueError naming ``name``."""
+    if value in POLICY_KINDS or checkpoint_steps(value) is not None:
+        return value
+    raise ValueError(
+        f"{name} must be one of {', '.join(POLICY_KINDS)} or ckpt_<steps> (a checkpoint); "
+        f"got {value!r}"
+    )
 DAGGER_EXPERTS: tuple[str, ...] = ("mpc", "collocation")
 
 _MAX_SEED = 2**31 - 1

@@ -65,14 +65,14 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from wair_gym._validation import check_choice
 from wair_gym.atomic import atomic_write_json
 from wair_gym.config_hash import to_jsonable
 from wair_gym.experts.dataset import ExpertDataset
 from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone
 from wair_gym.training.config import (
-    POLICY_KINDS,
     TrainConfig,
+    check_policy_kind,
+    checkpoint_steps,
     config_differences,
     load_config,
     save_config,
@@ -108,6 +108,7 @@ from wair_gym.training.ppo import (
     CHECKPOINT_DIR,
     artefact_path,
     build_ppo,
+    checkpoint_files,
     finetune,
     latest_checkpoint,
     log_hyperparameters,
@@ -546,12 +547,19 @@ class PolicyFiles:
 
 def policy_files(run_dir: str | Path, which: str = "final") -> PolicyFiles:
     """Where a run keeps its ``which`` policy: 'final' (after PPO), 'bc' (after cloning),
-    'dagger' (after DAgger) or 'latest' (last checkpoint); nothing is loaded."""
-    check_choice("which", which, POLICY_KINDS)
+    'dagger' (after DAgger), 'latest' (last checkpoint) or 'ckpt_<steps>' (the checkpoint
+    trained on that many steps); nothing is loaded."""
+    check_policy_kind("which", which)
     run = Path(run_dir)
     if not run.is_dir():
         raise ValueError(f"run_dir {str(run)!r} is not a folder")
-    if which == "latest":
+    steps = checkpoint_steps(which)
+    if steps is not None:
+        model_path, norm_path, _ = checkpoint_files(run, steps)
+        if not model_path.is_file() and not artefact_path(model_path).is_file():
+            raise FileNotFoundError(f"run {str(run)!r} has no checkpoint of {steps} steps "
+                                    f"({model_path.name})")
+    elif which == "latest":
         ckpt = latest_checkpoint(run)
         if ckpt is None:
             raise FileNotFoundError(f"run {str(run)!r} has no checkpoint")

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import time
 from collections import deque
 from collections.abc import Iterator, Mapping, Sequence
@@ -230,6 +231,28 @@ def _as_of(model: PPO, normalizer: VecNormalize, state: TrainingState | None) ->
         model.ep_info_buffer = now.ep_info_buffer
 
 
+def checkpoint_files(run_dir: str | Path, steps: int) -> tuple[Path, Path, Path]:
+    """The model zip, normalisation pickle and manifest of a run's checkpoint whose weights were
+    trained on ``steps`` environment steps (whether or not they exist)."""
+    stem = Path(run_dir) / CHECKPOINT_DIR / f"ppo_{int(steps):010d}_steps"
+    return (stem.with_name(f"{stem.name}.zip"), stem.with_name(f"{stem.name}_vecnormalize.pkl"),
+            stem.with_name(f"{stem.name}.json"))
+
+
+def checkpoint_steps_of(path: str | Path) -> int | None:
+    """The steps of the checkpoint ``path`` is one of the files of (:func:`checkpoint_files` and
+    its safe artefact), or None."""
+    p = Path(path)
+    found = re.match(r"ppo_(\d+)_steps", p.name)
+    if found is None:
+        return None
+    steps = int(found.group(1))
+    model_path, norm_path, manifest_path = checkpoint_files(p.parent.parent, steps)
+    artefact = artefact_path(model_path)
+    files = (model_path, norm_path, manifest_path, artefact, artefact.with_suffix(".safetensors"))
+    return steps if p in files else None
+
+
 def save_checkpoint(
     model: PPO,
     normalizer: VecNormalize,
@@ -245,8 +268,7 @@ def save_checkpoint(
     ckpt_dir = Path(run_dir) / CHECKPOINT_DIR
     with _as_of(model, normalizer, state):
         steps = int(model.num_timesteps)
-        stem = f"ppo_{steps:010d}_steps"
-        model_path, norm_path = ckpt_dir / f"{stem}.zip", ckpt_dir / f"{stem}_vecnormalize.pkl"
+        model_path, norm_path, manifest_file = checkpoint_files(run_dir, steps)
         save_policy(model, normalizer, model_path, norm_path, config)
     manifest = {
         "num_timesteps": steps,
@@ -255,7 +277,7 @@ def save_checkpoint(
         "saved_unix_s": time.time(),
         "config": config.to_dict(),
     }
-    manifest_path = atomic_write_json(ckpt_dir / f"{stem}.json", manifest)
+    manifest_path = atomic_write_json(manifest_file, manifest)
     # The YAML form too, so the checkpoint folder alone says how its weights were trained.
     save_config(config, ckpt_dir / "config.yaml")
     atomic_write_json(ckpt_dir / LATEST, manifest)
