@@ -65,8 +65,8 @@ def test_ground_mu_is_hidden_from_the_planners() -> None:
 
 def test_policy_kind_is_checked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--policy-kind", "best", "--out", str(tmp_path)]) == 2
-    assert "--policy-kind must be one of 'final', 'bc', 'dagger', 'latest'; got 'best'" in (
-        capsys.readouterr().err)
+    assert ("--policy-kind must be one of final, bc, dagger, latest or ckpt_<steps> (a "
+            "checkpoint); got 'best'") in capsys.readouterr().err
 
 
 def test_task_robust_randomises_every_controllers_episodes_alike(

@@ -134,20 +134,31 @@ def mark_compiled() -> None:
         print(f"wair-gym: kernels compiled and cached ({elapsed:.0f} s)", file=sys.stderr, flush=True)
 
 
-def kernel(fn: F | None = None, *, signature: str | None = None) -> Any:
+def kernel(
+    fn: F | None = None, *, signature: str | None = None, inline: bool = False
+) -> Any:
     """Compile ``fn`` with numba (nopython mode, ``_OPTIONS``, cached in :func:`cache_dir`, no
     fast-math so that results equal the IEEE arithmetic of the NumPy code they
     replace). Use as ``@kernel``, or as ``@kernel(signature="...")`` to compile one signature
     only: for small helpers that callers pass constants to, which numba would otherwise compile
-    once per constant value."""
+    once per constant value.
+
+    ``@kernel(inline=True)`` is for the large layers of the step that one kernel calls: numba
+    optimises and generates machine code for a callee's whole call tree again inside each
+    caller, so every layer between the step and its leaves costs the first compile that tree
+    once more; inlined (numba's ``inline="always"``), a layer is compiled as part of its
+    caller (measured with ``benchmarks/bench_cold_start.py``: the five inlined layers take about
+    a fifth off the first compile). Inlining a helper called from many places costs more than it
+    saves, so only single-call-site layers are inlined."""
     if fn is None:
-        return functools.partial(kernel, signature=signature)
+        return functools.partial(kernel, signature=signature, inline=inline)
+    options = {**_OPTIONS, "inline": "always" if inline else "never"}
     path = _writable_cache_dir(fn.__globals__.get("KERNEL_GROUP", STEP_GROUP))
     if path is None:
-        dispatcher = njit(**_OPTIONS)(fn)
+        dispatcher = njit(**options)(fn)
     else:
         with _numba_cache_dir(path):
-            dispatcher = njit(cache=True, **_OPTIONS)(fn)
+            dispatcher = njit(cache=True, **options)(fn)
     if signature is not None:
         dispatcher.compile(signature)  # from the cache when it is there
         dispatcher.disable_compile()  # callers' arguments convert to it

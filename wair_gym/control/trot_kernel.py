@@ -497,7 +497,7 @@ def _lateral_target_m(
     )
 
 
-@kernel
+@kernel(inline=True)
 def _start_swing(
     g: gk.GaitArrays,
     a: TrotArrays,
@@ -628,7 +628,7 @@ def _body_wrench_request(
     return wrench, com
 
 
-@kernel
+@kernel(inline=True)
 def _stance_force_targets(
     g: gk.GaitArrays,
     a: TrotArrays,
@@ -703,7 +703,7 @@ def _stance_force_targets(
 
 
 # --- the control step ---
-@kernel
+@kernel(inline=True)
 def trot_targets(
     g: gk.GaitArrays,
     a: TrotArrays,

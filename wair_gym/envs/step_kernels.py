@@ -312,7 +312,7 @@ def pre_step_views(
     ])
 
 
-@kernel
+@kernel(inline=True)
 def pre_step_kernel(
     pre: np.ndarray,
     action: np.ndarray,
@@ -398,7 +398,7 @@ def post_step_views(
     return ViewTable([*gait, *(named[name] for name in POST_FIELDS)])
 
 
-@kernel
+@kernel(inline=True)
 def post_step_kernel(
     post: np.ndarray,
     warning_number: np.ndarray,
