@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from wair_gym.collocation.cli import EXIT_BAD_INPUT, EXIT_REFUSED, EXIT_SOLVER_FAILED, main
+from wair_gym.output_dir import LOCK_FILE
 
 
 def _command() -> list[str]:
@@ -54,7 +55,7 @@ def test_cli_solves_a_small_scenario_and_writes_everything(tmp_path: Path) -> No
         assert sol["interval_stance"].shape == (n - 1, 4)
         assert "footholds_FR_m" in sol and "gait_stance" in sol
     # No temporary files are left behind by the atomic writes.
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != LOCK_FILE]
 
 
 def test_cli_refuses_a_statically_impossible_slope(tmp_path: Path) -> None:
@@ -144,7 +145,7 @@ def test_cli_3d_on_a_yawed_ramp_writes_the_frontal_plane(tmp_path: Path) -> None
 @pytest.mark.parametrize(
     ("args", "expected"),
     [
-        (["--body", "2d"], "argument --body: invalid choice: '2d'"),
+        (["--body", "2d"], "--body must be one of 'sagittal', '3d'; got '2d'"),
         (["--ramp-yaw-deg", "20"], "--ramp-yaw-deg must be 0 with body 'sagittal'"),
         (["--body", "3d", "--ramp-yaw-deg", "50"], "--ramp-yaw-deg must be in [-45, 45]"),
         (["--lateral-foothold-range-m", "0.02"],

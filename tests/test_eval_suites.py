@@ -61,7 +61,7 @@ def test_a_yaml_suite_loads_with_defaults_under_each_scenario(tmp_path: Path) ->
     ("text", "message"),
     [
         ("scenarios:\n  - {slop_deg: 10}\n", "scenarios[0] has unknown key 'slop_deg'"),
-        ("scenarios:\n  - {slope_deg: 95}\n", "scenarios[0].slope_deg must be in [0, 90), got 95"),
+        ("scenarios:\n  - {slope_deg: 95}\n", "scenarios[0].slope_deg must be in [0, 80], got 95"),
         ("scenarios:\n  - {}\n  - {episodes: 0}\n",
          "scenarios[1].episodes must be an integer in [1, 100000], got 0"),
         ("scenarios:\n  - {seed: -3}\n", "scenarios[0].seed must be an integer in [0, "),
@@ -71,7 +71,7 @@ def test_a_yaml_suite_loads_with_defaults_under_each_scenario(tmp_path: Path) ->
         ("scenarios: []\n", "scenarios must be a non-empty list"),
         ("scenarios:\n  - {name: a}\n  - {name: a}\n", "names scenario 'a' twice"),
         ("scenarios:\n  - {name: ../up}\n", "scenarios[0].name must be a name of letters"),
-        ("defaults: {mu: 0}\nscenarios:\n  - {}\n", "defaults.mu must be in (0, inf)"),
+        ("defaults: {mu: 0}\nscenarios:\n  - {}\n", "defaults.mu must be in (0, 2]"),
         ("scenarios:\n  - {env_kwargs: {gravity: 3}}\n",
          "scenario 'scenario0'.env_kwargs has unknown key 'gravity'"),
         ("scenarios:\n  - {env_kwargs: {domain_randomization: {friction: [0.2, 0.3]}}}\n",
@@ -124,4 +124,4 @@ def test_every_flag_has_help_with_its_default(capsys: pytest.CaptureFixture[str]
         assert "``" not in action.help and ":data:" not in action.help, action.option_strings
     assert main(["--help"]) == 0
     text = capsys.readouterr().out
-    assert "--suite" in text and "(default: 30.0)" in text and "(default: --no-video)" in text
+    assert "--suite" in text and "(default: 30.0)" in text and "(default: false)" in text

@@ -98,8 +98,8 @@ def test_scenario_draws_are_reproducible_and_cover_the_ranges() -> None:
 @pytest.mark.parametrize(
     ("argv", "name"),
     [(["--episodes", "0"], "episodes"), (["--experts", "oracle"], "oracle"),
-     (["--slope-range", "10", "5"], "slope_deg_range"), (["--out", "x.csv"], "out"),
-     (["--mu-range", "0", "0.3"], "mu_range")],
+     (["--slope-range", "10", "5"], "--slope-deg-range"), (["--out", "x.csv"], "out"),
+     (["--mu-range", "0", "0.3"], "--mu-range")],
 )
 def test_bad_flags_exit_2_naming_the_value(argv: list[str], name: str,
                                            capsys: pytest.CaptureFixture[str]) -> None:

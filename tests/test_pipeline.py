@@ -206,7 +206,8 @@ def test_interrupted_stage_is_not_done_and_training_resumes(
 
 # Each PipelineConfig field but out and force, with a valid value other than the default.
 CHANGED = {"slope_deg": 31.0, "mu": 0.4, "expert_episodes": 7, "bc_epochs": 31,
-           "ppo_timesteps": 4097, "eval_episodes": 4, "seed": 1, "env_id": "WairHusky-v0"}
+           "ppo_timesteps": 4097, "eval_episodes": 4, "seed": 1, "env_id": "WairHusky-v0",
+           "env_kwargs": {"frame_skip": 20}}
 
 
 def test_every_config_field_reaches_a_stage_hash() -> None:

@@ -33,6 +33,7 @@ import numpy as np
 
 from wair_gym._validation import check_choice
 from wair_gym.atomic import atomic_write
+from wair_gym.cli_args import Flags, add_flag, plain_help, plain_text
 from wair_gym.field_docs import field_docs
 from wair_gym.training.config import POLICY_KINDS
 
@@ -220,25 +221,26 @@ def export(cfg: ExportConfig, progress: bool = True) -> tuple[Path, float | None
     return out, diff
 
 
+FLAGS = Flags(ExportConfig, skip=frozenset({"run_dir"}),
+              choices={"format": FORMATS, "policy_kind": POLICY_KINDS},
+              metavars={"out": "FILE|none"})
+"""The config's flags besides the positional RUN (``policy_kind`` -> ``--policy-kind``)."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     docs = field_docs(ExportConfig)
-    ap = argparse.ArgumentParser(prog="wair-export", description=__doc__,
+    ap = argparse.ArgumentParser(prog="wair-export", description=plain_text(__doc__ or ""),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("run_dir", metavar="RUN", help=docs["run_dir"])
-    ap.add_argument("--format", default=ExportConfig.format, help=f"{docs['format']} (default: onnx)")
-    ap.add_argument("--policy-kind", default=ExportConfig.policy_kind,
-                    help=f"{docs['policy_kind']} (default: final)")
-    ap.add_argument("--out", default=None, metavar="FILE", help=docs["out"])
-    ap.add_argument("--trust-pickle", action="store_true", help=docs["trust_pickle"])
-    ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("run_dir", metavar="RUN", help=plain_help(docs["run_dir"]))
+    FLAGS.add_to(ap)
+    add_flag(ap, "--quiet", action="store_true", default=False, help="no progress lines")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        cfg = ExportConfig(run_dir=args.run_dir, format=args.format, policy_kind=args.policy_kind,
-                           out=args.out, trust_pickle=args.trust_pickle)
+        cfg = FLAGS.build(args, run_dir=args.run_dir)
         path, diff = export(cfg, progress=not args.quiet)
     except (ValueError, FileNotFoundError) as exc:
         print(f"wair-export: error: {exc}", file=sys.stderr)

@@ -6,13 +6,15 @@ from __future__ import annotations
 import ast
 import inspect
 import itertools
+import textwrap
 from functools import cache
 
 
 @cache
 def field_docs(cls: type) -> dict[str, str]:
     """The one-line docstrings under each field of a dataclass, read from its source."""
-    tree = ast.parse(inspect.getsource(cls))
+    # Dedented: a class defined inside a function or another class is indented.
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body  # type: ignore[attr-defined]
     docs: dict[str, str] = {}
     for stmt, nxt in itertools.pairwise(body):

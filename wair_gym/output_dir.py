@@ -60,6 +60,78 @@ def _first_difference(old: Any, new: Any, path: str = "") -> str | None:
     return None
 
 
+def take_lock(lock: Path, where: str) -> int:
+    """Open ``lock`` and hold an exclusive ``flock`` on it (the file names the holder's pid);
+    OutputDirError naming ``where`` when it cannot be written or another process holds it."""
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise OutputDirError(f"{where} is not writable: {exc.strerror or exc}") from exc
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise OutputDirError(
+            f"{where} is in use by another process (pid {holder}); wait for it or choose "
+            "another folder"
+        ) from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    return fd
+
+
+def release_lock(fd: int) -> None:
+    fcntl.flock(fd, fcntl.LOCK_UN)
+    os.close(fd)
+
+
+class OutputFile:
+    """The output file of one run (a dataset): checked before any work and locked while the run
+    writes it; a context manager. The file itself is written atomically by the run.
+
+    The lock is ``.<name>.lock`` beside the file, so that two runs never write one file at once.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], flag: str = "--out") -> None:
+        self.path = Path(path)
+        self.flag = flag
+        self._lock_fd: int | None = None
+
+    def open(self) -> OutputFile:
+        """Check the place and take the lock; OutputDirError when either fails."""
+        where = f"{self.flag} {str(self.path)!r}"
+        if self.path.is_dir():
+            raise OutputDirError(f"{where} is a folder, not a file")
+        parent = self.path.parent
+        if parent.exists() and not parent.is_dir():
+            raise OutputDirError(f"{where} cannot be created: {str(parent)!r} is a file")
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputDirError(f"{where} cannot be created: {exc.strerror or exc}") from exc
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise OutputDirError(f"{where} is not writable: {str(parent)!r} does not allow it")
+        self._lock_fd = take_lock(parent / f".{self.path.name}.lock", where)
+        return self
+
+    def close(self) -> None:
+        if self._lock_fd is not None:
+            release_lock(self._lock_fd)
+            self._lock_fd = None
+
+    def __enter__(self) -> OutputFile:
+        return self if self._lock_fd is not None else self.open()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
 class OutputDir:
     """The output folder of one run (see the module docstring); a context manager.
 
@@ -86,23 +158,7 @@ class OutputDir:
             self.path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise OutputDirError(f"{where} cannot be created: {exc.strerror or exc}") from exc
-        lock = self.path / LOCK_FILE
-        try:
-            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as exc:
-            raise OutputDirError(f"{where} is not writable: {exc.strerror or exc}") from exc
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
-            os.close(fd)
-            raise OutputDirError(
-                f"{where} is in use by another process (pid {holder}); wait for it or choose "
-                "another folder"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        self._lock_fd = fd
+        self._lock_fd = take_lock(self.path / LOCK_FILE, where)
         try:
             # Left by a run that was killed; what it held never reached the folder proper.
             shutil.rmtree(self.staging, ignore_errors=True)
@@ -119,8 +175,7 @@ class OutputDir:
         """Remove an uncommitted staging folder and release the lock."""
         shutil.rmtree(self.staging, ignore_errors=True)
         if self._lock_fd is not None:
-            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
-            os.close(self._lock_fd)
+            release_lock(self._lock_fd)
             self._lock_fd = None
 
     def __enter__(self) -> OutputDir:

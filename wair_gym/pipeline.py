@@ -40,9 +40,23 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal, get_args
 
-from wair_gym._validation import check_range
+from wair_gym._validation import integer_rule
 from wair_gym.atomic import atomic_write_json
+from wair_gym.cli_args import Flags, argv_tokens, plain_text, report
+from wair_gym.collocation import cli as collocation_cli
 from wair_gym.config_hash import config_hash, to_jsonable
+from wair_gym.evaluation import cli as eval_cli
+from wair_gym.experts import generate
+from wair_gym.output_dir import OutputDir
+from wair_gym.quantities import (
+    env_kwargs_rule,
+    episodes_rule,
+    mu_rule,
+    seed_rule,
+    slope_deg_rule,
+    wair_env_id_rule,
+)
+from wair_gym.training import cli as train_cli
 
 STAGES_FILE = "stages.json"
 """Per-stage records, in ``--out``."""
@@ -66,6 +80,8 @@ class PipelineConfig:
     """Output folder (one sub-folder per stage)."""
     env_id: str = "WairHusky-v1"
     """Environment id of the experts, the training and the evaluation."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Environment keyword arguments of the experts, the training and the evaluation."""
     slope_deg: float = 30.0
     """Evaluation incline, degrees (the paper's headline)."""
     mu: float = 0.35
@@ -84,20 +100,20 @@ class PipelineConfig:
     """Redo every stage, whatever its record says."""
 
     def __post_init__(self) -> None:
-        from wair_gym.envs.registration import ENV_IDS
-
-        if self.env_id not in ENV_IDS:
-            raise ValueError(f"--env must be one of {', '.join(ENV_IDS)}; got {self.env_id!r}")
-        check_range("--slope-deg", self.slope_deg, 0.0, 80.0)
-        check_range("--mu", self.mu, 0.0, 2.0, low_inclusive=False)
-        for name in ("expert_episodes", "eval_episodes"):
-            v = getattr(self, name)
-            if int(v) != v or v < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be a positive integer, got {v!r}")
-        for name in ("bc_epochs", "ppo_timesteps"):
-            v = getattr(self, name)
-            if int(v) != v or v < 0:
-                raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 0, got {v!r}")
+        wair_env_id_rule("env_id", self.env_id)
+        env_kwargs_rule("env_kwargs", self.env_kwargs)
+        slope_deg_rule("slope_deg", self.slope_deg)
+        mu_rule("mu", self.mu)
+        for key in ("slope_deg", "mu"):
+            if key in self.env_kwargs:
+                # The evaluation's scenario sets them; the experts and training draw their own.
+                raise ValueError(f"env_kwargs may not set {key!r}: use --{key.replace('_', '-')}")
+        episodes_rule("expert_episodes", self.expert_episodes)
+        episodes_rule("eval_episodes", self.eval_episodes)
+        # The bounds of wair-train's bc.epochs and ppo.total_timesteps.
+        integer_rule(0, 1_000_000)("bc_epochs", self.bc_epochs)
+        integer_rule(0, 10**10)("ppo_timesteps", self.ppo_timesteps)
+        seed_rule("seed", self.seed)
         from wair_gym.experts.dataset import MIN_SPLIT_EPISODES
 
         if self.bc_epochs > 0 and self.expert_episodes < MIN_SPLIT_EPISODES:
@@ -106,10 +122,6 @@ class PipelineConfig:
                 f"--expert-episodes must be at least {MIN_SPLIT_EPISODES} for behaviour cloning "
                 f"(training and validation episodes), got {self.expert_episodes}"
             )
-
-
-def _flag(key: str) -> str:
-    return "--" + key.replace("_", "-")
 
 
 @dataclass(frozen=True)
@@ -146,15 +158,30 @@ class Stage:
         return config_hash(self.settings)
 
     def argv(self, resume: bool = False) -> list[str]:
-        """The command line: every path and setting as ``--flag value``."""
+        """The command line: every path and setting as ``--flag value`` (keys are the entry
+        point's flags, see :func:`_stage_args`)."""
         argv: list[str] = []
-        for key, value in self.paths.items():
-            argv += [_flag(key), str(value)]
-        for key, value in self.args.items():
-            argv += [_flag(key), *(map(str, value) if isinstance(value, tuple) else [str(value)])]
+        for key, value in [*self.paths.items(), *self.args.items()]:
+            argv += argv_tokens("--" + key.replace("_", "-"), value)
         if resume:
             argv.append("--resume")
         return argv
+
+
+def _stage_args(flags: Mapping[str, Flags], values: Mapping[str, Any]) -> dict[str, Any]:
+    """The entry point's flags (without ``--``, ``_`` for ``-``) of config fields (``field`` or
+    ``section.field``) and their values: the stage's arguments, named as its command line names
+    them, so that the settings and their hash stay those of the command line."""
+    out: dict[str, Any] = {}
+    for name, value in values.items():
+        section, _, field_name = name.rpartition(".")
+        out[flags[section].flag(field_name)[2:].replace("-", "_")] = value
+    return out
+
+
+def _env_kwargs(cfg: PipelineConfig) -> dict[str, Any]:
+    # Only when given, so the settings of a run without them are those of earlier releases.
+    return {"env_kwargs": dict(cfg.env_kwargs)} if cfg.env_kwargs else {}
 
 
 def plan(cfg: PipelineConfig) -> list[Stage]:
@@ -175,25 +202,29 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
         stage(
             "collocation", (), title="the paper's optimal thrust wrench",
             cli="wair_gym.collocation.cli",
-            args={"slope_deg": float(cfg.slope_deg), "mu": float(cfg.mu)},
+            args=_stage_args({"": collocation_cli.FLAGS},
+                             {"slope_deg": float(cfg.slope_deg), "mu": float(cfg.mu)}),
             paths={"out": coll_dir}, result=coll_dir / "summary.json", outputs=(coll_dir,),
         ),
         stage(
             "experts", (), title="expert dataset (collocation and MPC rollouts)",
             cli="wair_gym.experts.generate",
-            args={"env": cfg.env_id, "episodes": int(cfg.expert_episodes), "seed": int(cfg.seed)},
+            args=_stage_args({"": generate.FLAGS}, {
+                "env_id": cfg.env_id, **_env_kwargs(cfg), "episodes": int(cfg.expert_episodes),
+                "seed": int(cfg.seed)}),
             paths={"out": experts}, result=experts,
             outputs=(experts, experts.with_suffix(".summary.json")),
         ),
         stage(
             "train", ("experts",), title="behaviour cloning, then PPO fine-tuning",
             cli="wair_gym.training.cli",
-            args={"env": cfg.env_id, "seed": int(cfg.seed), "bc_epochs": int(cfg.bc_epochs),
-                  "ppo_timesteps": int(cfg.ppo_timesteps),
-                  # The run's own evaluations (cloned, during PPO, final, references) meet as
-                  # many seeded episodes as the evaluation stage's.
-                  "bc_eval_episodes": int(cfg.eval_episodes),
-                  "ppo_eval_episodes": int(cfg.eval_episodes)},
+            args=_stage_args(train_cli.FLAGS, {
+                "env_id": cfg.env_id, **_env_kwargs(cfg), "seed": int(cfg.seed),
+                "bc.epochs": int(cfg.bc_epochs), "ppo.total_timesteps": int(cfg.ppo_timesteps),
+                # The run's own evaluations (cloned, during PPO, final, references) meet as
+                # many seeded episodes as the evaluation stage's.
+                "bc.eval_episodes": int(cfg.eval_episodes),
+                "ppo.eval_episodes": int(cfg.eval_episodes)}),
             paths={"experts": experts, "out": train_dir}, result=train_dir / "train_summary.json",
             outputs=(train_dir,), resumable=True,
         ),
@@ -202,9 +233,12 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
         stage(
             "eval", ("train",), title="evaluation against the baselines",
             cli="wair_gym.evaluation.cli",
-            args={"env": cfg.env_id, "controller": ("none", "collocation", "mpc", "policy"),
-                  "slope_deg": float(cfg.slope_deg), "mu": float(cfg.mu),
-                  "episodes": int(cfg.eval_episodes), "seed": int(cfg.seed) + EVAL_SEED_OFFSET},
+            args=_stage_args(eval_cli.FLAGS, {
+                "env_id": cfg.env_id, "controllers": ("none", "collocation", "mpc", "policy"),
+                "scenario.slope_deg": float(cfg.slope_deg), "scenario.mu": float(cfg.mu),
+                "scenario.episodes": int(cfg.eval_episodes),
+                "scenario.seed": int(cfg.seed) + EVAL_SEED_OFFSET,
+                **{"scenario." + k: v for k, v in _env_kwargs(cfg).items()}}),
             paths={"policy": train_dir, "out": eval_dir}, result=eval_dir / "metrics.json",
             outputs=(eval_dir,),
         ),
@@ -455,36 +489,33 @@ def run(cfg: PipelineConfig) -> int:
     return 0
 
 
+FLAGS = Flags(PipelineConfig, names={"env_id": "--env"},
+              metavars={"out": "DIR", "env_id": "ID"},
+              help_extra={"force": " Old results are moved to DIR/stale/."})
+"""The config's flags (``bc_epochs`` -> ``--bc-epochs``)."""
+
+
 def build_parser() -> argparse.ArgumentParser:
-    d = PipelineConfig()
-    ap = argparse.ArgumentParser(prog="wair-pipeline", description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=d.out)
-    ap.add_argument("--env", default=d.env_id, help="environment id")
-    ap.add_argument("--slope-deg", type=float, default=d.slope_deg)
-    ap.add_argument("--mu", type=float, default=d.mu)
-    ap.add_argument("--expert-episodes", type=int, default=d.expert_episodes)
-    ap.add_argument("--bc-epochs", type=int, default=d.bc_epochs)
-    ap.add_argument("--ppo-timesteps", type=int, default=d.ppo_timesteps)
-    ap.add_argument("--eval-episodes", type=int, default=d.eval_episodes)
-    ap.add_argument("--seed", type=int, default=d.seed)
-    ap.add_argument("--force", action="store_true",
-                    help="redo every stage (old results are moved to DIR/stale/)")
+    ap = argparse.ArgumentParser(
+        prog="wair-pipeline",
+        description=plain_text(__doc__.splitlines()[0]) + " --out is locked while a run writes it.",
+    )
+    FLAGS.add_to(ap)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     try:
-        cfg = PipelineConfig(
-            out=args.out, env_id=args.env, slope_deg=args.slope_deg, mu=args.mu,
-            expert_episodes=args.expert_episodes, bc_epochs=args.bc_epochs,
-            ppo_timesteps=args.ppo_timesteps, eval_episodes=args.eval_episodes,
-            seed=args.seed, force=args.force,
-        )
-    except ValueError as exc:
-        print(f"wair-pipeline: error: {exc}", file=sys.stderr)
-        return 2
-    return run(cfg)
+        cfg: PipelineConfig = FLAGS.build(args)
+        # The stages' own folders are locked by the stages; this keeps a second pipeline from
+        # interleaving its stage records and stale moves with this one's.
+        lock = OutputDir(cfg.out).open()
+    except ValueError as exc:  # OutputDirError included
+        return report(parser.prog, str(exc))
+    with lock:
+        return run(cfg)
 
 
 if __name__ == "__main__":

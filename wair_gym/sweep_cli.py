@@ -23,7 +23,16 @@ from typing import Any
 
 import yaml
 
+from wair_gym.cli_args import check_seeds, fail, plain_text
 from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
+from wair_gym.output_dir import OutputDir
+from wair_gym.quantities import (
+    env_kwargs_rule,
+    episodes_rule,
+    mu_rule,
+    slope_deg_rule,
+    wair_env_id_rule,
+)
 from wair_gym.sweeps import (
     BACKENDS,
     eval_jobs,
@@ -37,19 +46,22 @@ from wair_gym.sweeps import (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="wair-sweep", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="wair-sweep",
+                                 description=plain_text(__doc__.splitlines()[0]))
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--out", required=True, type=Path, help="output folder (created)")
+    common.add_argument("--out", required=True, type=Path, metavar="DIR",
+                        help="output folder, created; locked while a run writes it (required)")
     common.add_argument("--seeds", type=int, nargs="+", default=[0],
                         help="seeds: first episode seeds (eval) or training seeds (default: 0)")
     common.add_argument("--backend", choices=BACKENDS, default="local",
                         help="local: one by one in this process; ray: one Ray task per job "
                              "(default: local)")
     common.add_argument("--address", default=None,
-                        help="Ray cluster address (ray backend); default: start a local Ray")
+                        help="Ray cluster address (ray backend) (default: none, start a local "
+                             "Ray)")
     common.add_argument("--num-cpus", type=int, default=None,
-                        help="CPUs of a local Ray (default: this machine's)")
-    common.add_argument("--quiet", action="store_true", help="no progress bar")
+                        help="CPUs of a local Ray (default: none, this machine's)")
+    common.add_argument("--quiet", action="store_true", help="no progress bar (default: off)")
     sub = ap.add_subparsers(dest="kind", required=True)
 
     ev = sub.add_parser("eval", parents=[common], help="scenarios x controllers x seeds")
@@ -65,31 +77,40 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--task", default="nominal",
                     help="named domain randomisation of wair_gym.envs.randomization.TASKS "
                          "(default: nominal)")
-    ev.add_argument("--policy", default=None, help="training run folder (--controller policy)")
+    ev.add_argument("--env-kwargs", default="{}", metavar="JSON",
+                    help="extra environment keyword arguments of every scenario, as a JSON "
+                         "object (default: {})")
+    ev.add_argument("--policy", default=None,
+                    help="training run folder (--controller policy) (default: none)")
     ev.add_argument("--policy-kind", default="final",
                     help="final, bc, dagger or latest (default: final)")
 
     tr = sub.add_parser("train", parents=[common], help="training configs x seeds")
     tr.add_argument("--config", type=Path, action="append", default=[],
                     help="a TrainConfig YAML, one variant named by its file stem (repeat for "
-                         "more); none: the defaults, named 'default'")
+                         "more) (default: none, the defaults, named 'default')")
     tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override for every variant, dotted key and YAML value, e.g. "
-                         "ppo.total_timesteps=20480 (repeatable)")
+                         "ppo.total_timesteps=20480 (repeatable) (default: none)")
     return ap
 
 
 def _scenarios(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
-    from wair_gym._validation import check_choice, check_range
+    from wair_gym._validation import check_choice
     from wair_gym.envs.randomization import TASKS
 
     check_choice("--task", args.task, tuple(TASKS))
+    wair_env_id_rule("--env", args.env)
+    extra = env_kwargs_rule("--env-kwargs", args.env_kwargs)
+    for key in ("slope_deg", "mu"):
+        if key in extra:
+            raise ValueError(f"--env-kwargs may not set {key!r}: use --{key.replace('_', '-')}")
     out: dict[str, dict[str, Any]] = {}
     for slope in args.slope_deg:
-        check_range("--slope-deg", slope, 0.0, 80.0)
+        slope_deg_rule("--slope-deg", slope)
         for mu in args.mu:
-            check_range("--mu", mu, 0.0, 2.0, low_inclusive=False)
-            kwargs: dict[str, Any] = {"slope_deg": slope, "mu": mu}
+            mu_rule("--mu", mu)
+            kwargs: dict[str, Any] = {**extra, "slope_deg": slope, "mu": mu}
             if args.task != "nominal":
                 kwargs["domain_randomization"] = TASKS[args.task].as_dict()
             out[f"slope{slope:g}_mu{mu:g}"] = kwargs
@@ -139,9 +160,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.backend == "local" and args.address is not None:
             raise ValueError("--address is for --backend ray")
+        check_seeds("--seeds", args.seeds)
         if args.kind == "eval":
-            if args.episodes < 1:
-                raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
+            episodes_rule("--episodes", args.episodes)
             if "policy" in args.controller and args.policy is None:
                 raise ValueError("--controller policy needs --policy RUN")
             if args.policy is not None and not Path(args.policy).is_dir():
@@ -152,8 +173,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             jobs = train_jobs(_variants(args), args.seeds, args.out)
             work = run_train_job
-    except ValueError as exc:
-        parser.error(str(exc))
+        lock = OutputDir(args.out).open()
+    except ValueError as exc:  # OutputDirError included
+        fail(parser, str(exc))
+    with lock:
+        return _run(args, argv, jobs, work)
+
+
+def _run(args: argparse.Namespace, argv: Sequence[str] | None, jobs: list[Any], work: Any) -> int:
     print(f"wair-sweep: {len(jobs)} {args.kind} jobs on {args.backend}"
           f"{' at ' + args.address if args.address else ''}; results in {args.out}", flush=True)
     try:

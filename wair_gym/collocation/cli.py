@@ -7,7 +7,6 @@ Exit codes: 0 converged; 1 the solver failed (summary.json says why); 2 bad comm
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import traceback
 from collections.abc import Sequence
@@ -15,11 +14,12 @@ from pathlib import Path
 from typing import Any
 
 from wair_gym.atomic import atomic_write_report_json
+from wair_gym.cli_args import Flags, add_flag, fail
 from wair_gym.collocation.body import BODIES
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.output import config_document, save_result
 from wair_gym.collocation.problem import InfeasibleScenarioError, solve_collocation
-from wair_gym.field_docs import field_docs
+from wair_gym.output_dir import OutputDir, OutputDirError
 
 EXIT_OK = 0
 EXIT_SOLVER_FAILED = 1
@@ -31,8 +31,9 @@ _CLI_PRINT_LEVEL = 5
 """The command line prints IPOPT's iteration lines unless told otherwise."""
 
 
-def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
+FLAGS = Flags(CollocationConfig, defaults={"print_level": _CLI_PRINT_LEVEL},
+              choices={"body": BODIES}, metavars={"body": "{" + ",".join(BODIES) + "}"})
+"""The config's flags (``slope_deg`` -> ``--slope-deg``)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,64 +41,23 @@ def build_parser() -> argparse.ArgumentParser:
         prog="wair-collocate",
         description=(
             "Hermite-Simpson collocation of thruster-assisted incline walking on the sagittal "
-            "or the 3-D HROM (defaults: the paper's sagittal 30 deg, mu 0.35, 6 s scenario)."
+            "or the 3-D HROM (defaults: the paper's sagittal 30 deg, mu 0.35, 6 s scenario). "
+            "The output folder is locked while a run writes it, and its files appear there "
+            "together when the run ends."
         ),
     )
-    parser.add_argument("--out", required=True, type=Path, help="output folder (created)")
-    parser.add_argument(
-        "--no-figures", action="store_true", help="skip the matplotlib figures (faster)"
-    )
-    docs = field_docs(CollocationConfig)
-    defaults = CollocationConfig()
-    for f in dataclasses.fields(CollocationConfig):
-        help_text = docs.get(f.name, "")
-        default = getattr(defaults, f.name)
-        kind = str(f.type)
-        if f.name == "print_level":
-            default = _CLI_PRINT_LEVEL
-        if kind == "bool":
-            parser.add_argument(
-                _flag(f.name), action=argparse.BooleanOptionalAction, default=default,
-                help=help_text,
-            )
-        elif f.name == "body":
-            parser.add_argument(
-                _flag(f.name), choices=BODIES, default=default,
-                help=f"{help_text} (default: {default})",
-            )
-        elif kind.startswith("tuple"):
-            parser.add_argument(
-                _flag(f.name), type=float, nargs=2, default=default, metavar=("LOW", "HIGH"),
-                help=f"{help_text} (default: {default[0]:g} {default[1]:g})",
-            )
-        else:
-            conv = int if kind == "int" else float
-            shown = "none" if default is None else f"{default:g}"
-            parser.add_argument(
-                _flag(f.name), type=conv, default=default, help=f"{help_text} (default: {shown})"
-            )
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR",
+                        help="output folder, created (required)")
+    add_flag(parser, "--no-figures", action="store_true", default=False,
+             help="skip the matplotlib figures (faster)")
+    FLAGS.add_to(parser)
     return parser
 
 
 def config_from_args(args: argparse.Namespace) -> CollocationConfig:
     """The frozen config of parsed flags; a bad value raises ValueError naming its flag."""
-    values: dict[str, Any] = {}
-    for f in dataclasses.fields(CollocationConfig):
-        v = getattr(args, f.name)
-        values[f.name] = tuple(v) if isinstance(v, list) else v
-    try:
-        return CollocationConfig(**values)
-    except ValueError as exc:
-        raise ValueError(_name_flag(str(exc))) from exc
-
-
-def _name_flag(message: str) -> str:
-    """Say the flag, not the field: 'slope_deg must ...' -> '--slope-deg must ...'."""
-    names = sorted((f.name for f in dataclasses.fields(CollocationConfig)), key=len, reverse=True)
-    for name in names:
-        if message.startswith(name):
-            return _flag(name) + message[len(name) :]
-    return message
+    config: CollocationConfig = FLAGS.build(args)
+    return config
 
 
 def _failure_summary(config: CollocationConfig | None, reason: str, **extra: Any) -> dict[str, Any]:
@@ -121,17 +81,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         config = config_from_args(args)
-    except ValueError as exc:
-        parser.error(str(exc))
-    out: Path = args.out
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        parser.error(f"--out {out}: cannot create the folder ({exc})")
+        out = OutputDir(args.out).open()
+    except (ValueError, OutputDirError) as exc:
+        fail(parser, str(exc))
+    with out:
+        return _solve_and_write(config, out, figures=not args.no_figures)
 
+
+def _solve_and_write(config: CollocationConfig, out: OutputDir, figures: bool) -> int:
+    """Solve, stage the results in ``out`` and publish them (a failure's summary too)."""
     params = config.husky_params()
+    document = config_document(config, params)
+    staged = out.staging
     try:
-        atomic_write_report_json(out / "config.json", config_document(config, params))
         yawed = (
             f" (fall line {config.ramp_yaw_deg:g} deg from the walk)" if config.ramp_yaw_deg else ""
         )
@@ -144,15 +106,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         result = solve_collocation(config, params=params)
     except InfeasibleScenarioError as exc:
         print(f"wair-collocate: refused before solving: {exc}", file=sys.stderr)
-        atomic_write_report_json(out / "summary.json", _failure_summary(config, str(exc), refused=True))
+        atomic_write_report_json(staged / "summary.json",
+                                 _failure_summary(config, str(exc), refused=True))
+        out.commit(document)
         return EXIT_REFUSED
     except Exception as exc:  # report, never a bare traceback
         print(f"wair-collocate: error: {exc}", file=sys.stderr)
         atomic_write_report_json(
-            out / "summary.json",
+            staged / "summary.json",
             _failure_summary(config, f"{type(exc).__name__}: {exc}",
                              traceback=traceback.format_exc()),
         )
+        out.commit(document)
         return EXIT_ERROR
 
     sys.stdout.flush()
@@ -163,15 +128,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         flush=True,
     )
     try:
-        summary = save_result(result, out, figures=not args.no_figures)
+        summary = save_result(result, staged, figures=figures)
     except Exception as exc:
         print(f"wair-collocate: error while writing results: {exc}", file=sys.stderr)
+        for p in staged.iterdir():  # nothing half-written is published beside the summary
+            if p.is_file():
+                p.unlink()
         atomic_write_report_json(
-            out / "summary.json",
+            staged / "summary.json",
             _failure_summary(config, f"writing results failed: {type(exc).__name__}: {exc}",
                              solver_status=result.return_status),
         )
+        out.commit(document)
         return EXIT_ERROR
+    out.commit(document)
     if not result.converged:
         print(f"wair-collocate: solver failed: {result.message}", file=sys.stderr)
         return EXIT_SOLVER_FAILED
@@ -182,7 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{summary['min_normal_force_N']:.3f} N; thrust flat {summary['thrust_mean_flat_N']:.3f} N,"
         f" slope parallel {ts['parallel']:.3f} N into {ts['into_slope']:.3f} N{lateral} "
         f"({summary['thrust_slope_ratio_to_analytic_min'] or 0:.3f} x analytic minimum); "
-        f"results in {out}",
+        f"results in {out.path}",
         flush=True,
     )
     return EXIT_OK

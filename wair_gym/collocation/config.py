@@ -10,6 +10,7 @@ from wair_gym._validation import check_choice, check_range
 from wair_gym.collocation.body import BODIES
 from wair_gym.gait import TrotConfig
 from wair_gym.params import HuskyParams
+from wair_gym.quantities import mu_rule, slope_deg_rule
 from wair_gym.terrain import RampConfig, YawedRamp
 
 # Extra incline and flat ground beyond what the body travels, so the leading feet always land on
@@ -123,7 +124,7 @@ class CollocationConfig:
 
     def __post_init__(self) -> None:
         check_choice("body", self.body, BODIES)
-        check_range("slope_deg", self.slope_deg, 0.0, 80.0)
+        slope_deg_rule("slope_deg", self.slope_deg)
         check_range("ramp_yaw_deg", self.ramp_yaw_deg, -45.0, 45.0)
         check_range("lateral_foothold_range_m", self.lateral_foothold_range_m, 0.0, 0.1)
         if self.lateral_foothold_range_m != 0.0 and self.body != "3d":
@@ -136,7 +137,7 @@ class CollocationConfig:
                 f"ramp_yaw_deg must be 0 with body {self.body!r} (got {self.ramp_yaw_deg:g}); "
                 "a yawed ramp needs body '3d'"
             )
-        check_range("mu", self.mu, 0.0, 2.0, low_inclusive=False)
+        mu_rule("mu", self.mu)
         check_range("flat_duration_s", self.flat_duration_s, 0.0, 60.0)
         check_range("slope_duration_s", self.slope_duration_s, 0.0, 60.0, low_inclusive=False)
         check_range("slope_distance_m", self.slope_distance_m, 0.0, 20.0, low_inclusive=False)

@@ -36,14 +36,13 @@ import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from wair_gym._validation import check_choice
 from wair_gym.atomic import atomic_write_json, atomic_write_text
+from wair_gym.cli_args import Flags, add_flag, plain_help, plain_text
 from wair_gym.controllers import BASELINES, make_baseline
 from wair_gym.controllers.base import Controller
 from wair_gym.envs.randomization import TASKS
-from wair_gym.envs.registration import ENV_IDS
 from wair_gym.evaluation.policy_files import (
     PolicySpec,
     name_policies,
@@ -55,6 +54,7 @@ from wair_gym.evaluation.runner import ControllerResult, run_episodes
 from wair_gym.evaluation.suites import SUITES, Scenario, Suite, load_suite
 from wair_gym.field_docs import field_docs
 from wair_gym.output_dir import OutputDir
+from wair_gym.quantities import wair_env_id_rule
 from wair_gym.training.config import POLICY_KINDS
 
 CONTROLLERS: tuple[str, ...] = (*BASELINES, "policy")
@@ -96,8 +96,7 @@ class EvalConfig:
             seen.add(c)
         if "policy" in self.controllers and not self.policies:
             raise ValueError("--controller policy needs --policy RUN_OR_FILE")
-        if self.env_id not in ENV_IDS:
-            raise ValueError(f"--env must be one of {', '.join(ENV_IDS)}; got {self.env_id!r}")
+        wair_env_id_rule("--env", self.env_id)
         for s in self.suite.scenarios:
             s.check_env(self.env_id, f"scenario {s.name!r}")
 
@@ -213,74 +212,55 @@ def evaluate(
 _SCENARIO_FLAGS: dict[str, str] = {
     "task": "--task", "slope_deg": "--slope-deg", "mu": "--mu", "ground_mu": "--ground-mu",
     "body_mass_scale": "--mass-scale", "push_force_N": "--push-N", "episodes": "--episodes",
-    "seed": "--seed",
+    "seed": "--seed", "env_kwargs": "--env-kwargs",
 }
 """Scenario fields settable by flag (the short names of disturbances kept from earlier releases)."""
-_METAVARS: dict[str, str] = {"task": "{" + ",".join(TASKS) + "}", "ground_mu": "X|none",
-                             "episodes": "N", "seed": "N"}
 _SUITE_OVERRIDES = ("episodes", "seed")
 """Scenario flags that apply to every scenario of a --suite; the others only build one scenario."""
 
-
-def _help(cls: type, name: str, default: Any, extra: str = "") -> str:
-    shown = "none" if default is None else " ".join(map(str, default)) if isinstance(
-        default, tuple) else str(default)
-    return f"{field_docs(cls)[name]}{extra} (default: {shown})".replace("%", "%%")
-
-
-def _optional_float(text: str) -> float | None:
-    if text.lower() in ("none", "null"):
-        return None
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or none, got {text!r}") from None
+FLAGS: dict[str, Flags] = {
+    "": Flags(
+        EvalConfig,
+        names={"env_id": "--env", "controllers": "--controller"},
+        skip=frozenset({"policies", "suite"}),
+        choices={"controllers": CONTROLLERS},
+        metavars={"env_id": "ID", "out": "DIR"},
+    ),
+    "scenario": Flags(
+        Scenario,
+        names=_SCENARIO_FLAGS,
+        skip=frozenset({"name"}),
+        choices={"task": tuple(TASKS)},
+        help_extra={k: " With --suite: sets it in every scenario." for k in _SUITE_OVERRIDES},
+        title="scenario (without --suite; --episodes and --seed also set every scenario of a suite)",
+    ),
+}
+"""The flags of the run's fields (``--controller``, ``--env``) and of its one scenario's."""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="wair-eval", description=__doc__,
+    ap = argparse.ArgumentParser(prog="wair-eval", description=plain_text(__doc__ or ""),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    defaults = EvalConfig()
     ap.add_argument("--suite", default=None, metavar="NAME|PATH.yaml",
-                    help=f"{field_docs(EvalConfig)['suite']} Built-in: "
+                    help=plain_help(f"{field_docs(EvalConfig)['suite']} Built-in: "
                     + "; ".join(f"{n}: {s.description}" for n, s in SUITES.items())
-                    + " (default: none, the scenario flags)")
-    ap.add_argument("--controller", nargs="+", default=list(defaults.controllers), metavar="NAME",
-                    help=_help(EvalConfig, "controllers", defaults.controllers))
-    ap.add_argument("--policy", nargs="+", default=[], metavar="RUN_OR_FILE",
-                    help=_help(EvalConfig, "policies", None))
-    ap.add_argument("--policy-kind", default="final", metavar="{" + ",".join(POLICY_KINDS) + "}",
-                    help="which policy of a run folder given to --policy: final (after PPO), bc "
-                    "(cloned), dagger or latest (the last checkpoint) (default: final)")
-    ap.add_argument("--trust-pickle", action="store_true",
-                    help=_help(EvalConfig, "trust_pickle", defaults.trust_pickle))
-    ap.add_argument("--env", default=defaults.env_id, metavar="ID",
-                    help=_help(EvalConfig, "env_id", defaults.env_id))
-    group = ap.add_argument_group(
-        "scenario (without --suite; --episodes and --seed also set every scenario of a suite)")
-    base = Scenario()
-    for name, flag in _SCENARIO_FLAGS.items():
-        default = getattr(base, name)
-        kind: Any = {"task": str, "episodes": int, "seed": int, "ground_mu": _optional_float}.get(
-            name, float)
-        extra = ", or each scenario's with --suite" if name in _SUITE_OVERRIDES else ""
-        group.add_argument(flag, dest=name, type=kind, default=argparse.SUPPRESS,
-                           metavar=_METAVARS.get(name, "X"),
-                           help=_help(Scenario, name, default, extra))
-    ap.add_argument("--video", action=argparse.BooleanOptionalAction, default=defaults.video,
-                    help=_help(EvalConfig, "video", "--video" if defaults.video else "--no-video"))
-    ap.add_argument("--out", default=defaults.out, metavar="DIR",
-                    help=f"output folder (default: {defaults.out})")
-    ap.add_argument("--overwrite", action="store_true",
-                    help="replace a folder's results of another configuration (default: refuse)")
-    ap.add_argument("--quiet", action="store_true", help="no progress lines (default: off)")
+                    + " (default: none, the scenario flags)"))
+    add_flag(ap, "--policy", nargs="+", default=[], metavar="RUN_OR_FILE",
+             help=field_docs(EvalConfig)["policies"])
+    add_flag(ap, "--policy-kind", default="final", metavar="{" + ",".join(POLICY_KINDS) + "}",
+             help="which policy of a run folder given to --policy: final (after PPO), bc "
+             "(cloned), dagger or latest (the last checkpoint)")
+    FLAGS[""].add_to(ap)
+    FLAGS["scenario"].add_to(ap)
+    add_flag(ap, "--overwrite", action="store_true", default=False,
+             help="replace a folder's results of another configuration (otherwise refused)")
+    add_flag(ap, "--quiet", action="store_true", default=False, help="no progress lines")
     return ap
 
 
 def config_from_args(args: argparse.Namespace) -> EvalConfig:
     """The run's config; ValueError naming the flag (or the suite file's key) that is wrong."""
-    given = {k: getattr(args, k) for k in _SCENARIO_FLAGS if hasattr(args, k)}
-    values = {k: Scenario.RULES[k](_SCENARIO_FLAGS[k], v) for k, v in given.items()}
+    values = FLAGS["scenario"].given(args)
     if args.suite is not None:
         extra = sorted(set(values) - set(_SUITE_OVERRIDES))
         if extra:
@@ -290,13 +270,17 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
             )
         suite = load_suite(args.suite).with_overrides(**values)
     else:
-        suite = Suite(name="custom", scenarios=(Scenario(**values),))
+        try:
+            suite = Suite(name="custom", scenarios=(Scenario(**values),))
+        except ValueError as exc:
+            raise ValueError(FLAGS["scenario"].name_flags(str(exc))) from exc
     check_choice("--policy-kind", args.policy_kind, POLICY_KINDS)
     specs = [resolve_policy(p, args.policy_kind) for p in args.policy]
+    run = FLAGS[""].values(args)
     return EvalConfig(
-        controllers=tuple(args.controller), policies=tuple(name_policies(specs)),
-        env_id=args.env, suite=suite, trust_pickle=bool(args.trust_pickle),
-        video=bool(args.video), out=str(Path(args.out)),
+        controllers=tuple(run["controllers"]), policies=tuple(name_policies(specs)),
+        env_id=run["env_id"], suite=suite, trust_pickle=bool(run["trust_pickle"]),
+        video=bool(run["video"]), out=str(Path(run["out"])),
     )
 
 

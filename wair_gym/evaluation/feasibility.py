@@ -35,6 +35,14 @@ from wair_gym.atomic import atomic_write_json, atomic_write_text
 from wair_gym.config_hash import config_hash
 from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
 from wair_gym.params import HuskyParams
+from wair_gym.quantities import (
+    MU_RANGE,
+    SLOPE_RANGE_DEG,
+    episodes_rule,
+    mu_rule,
+    seed_rule,
+    wair_env_id_rule,
+)
 from wair_gym.statics import friction_shortfall_N, holds_without_thrust, minimum_static_thrust
 
 if TYPE_CHECKING:
@@ -48,10 +56,6 @@ CELL_FORMAT = 1
 cells."""
 
 CELLS_DIR = "cells"
-SLOPE_RANGE_DEG = (0.0, 80.0)
-"""Slopes a map may span (the collocation scenario's range)."""
-MU_RANGE = (0.01, 2.0)
-"""Friction coefficients a map may span."""
 
 
 @dataclass(frozen=True)
@@ -91,12 +95,12 @@ class FeasibilityConfig:
     """Output folder: cells/, feasibility.json, cells.csv, feasibility.png."""
 
     def __post_init__(self) -> None:
-        from wair_gym.envs.registration import ENV_IDS
         from wair_gym.training.config import POLICY_KINDS
 
         check_range("slope_min_deg", self.slope_min_deg, *SLOPE_RANGE_DEG)
         check_range("slope_max_deg", self.slope_max_deg, self.slope_min_deg, SLOPE_RANGE_DEG[1])
-        check_range("mu_min", self.mu_min, *MU_RANGE)
+        mu_rule("mu_min", self.mu_min)
+        mu_rule("mu_max", self.mu_max)
         check_range("mu_max", self.mu_max, self.mu_min, MU_RANGE[1])
         for name in ("slope_steps", "mu_steps"):
             value = getattr(self, name)
@@ -119,11 +123,9 @@ class FeasibilityConfig:
             raise ValueError(f"controllers must not repeat a name, got {list(self.controllers)}")
         if "policy" in self.controllers and self.policy_dir is None:
             raise ValueError("controllers 'policy' needs policy_dir (--policy RUN)")
-        if int(self.episodes) != self.episodes or not 1 <= self.episodes <= 1000:
-            raise ValueError(f"episodes must be an integer in [1, 1000], got {self.episodes!r}")
-        if int(self.seed) != self.seed or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        check_choice("env_id", self.env_id, ENV_IDS)
+        episodes_rule("episodes", self.episodes)
+        seed_rule("seed", self.seed)
+        wair_env_id_rule("env_id", self.env_id)
         check_choice("policy_kind", self.policy_kind, POLICY_KINDS)
         if self.policy_dir is not None and not Path(self.policy_dir).is_dir():
             raise ValueError(f"policy_dir {self.policy_dir!r} is not a folder")

@@ -14,66 +14,56 @@ collocation plan and the MPC in each) costs about 150 s of CPU.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
+from wair_gym.cli_args import Flags, add_flag, fail, plain_text
 from wair_gym.evaluation.feasibility import MAP_CONTROLLERS, FeasibilityConfig, run_map
-from wair_gym.field_docs import field_docs
+from wair_gym.output_dir import OutputDir
+from wair_gym.training.config import POLICY_KINDS
 
-_FLAGS: dict[str, str] = {"policy_dir": "--policy", "controllers": "--controller"}
-
-
-def _flag(name: str) -> str:
-    return _FLAGS.get(name, "--" + name.replace("_", "-"))
+FLAGS = Flags(
+    FeasibilityConfig,
+    names={"policy_dir": "--policy", "controllers": "--controller", "env_id": "--env"},
+    choices={"controllers": MAP_CONTROLLERS, "policy_kind": POLICY_KINDS},
+    metavars={"out": "DIR", "policy_dir": "RUN", "env_id": "ID"},
+)
+"""The config's flags (``slope_steps`` -> ``--slope-steps``)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="wair-feasibility", description=__doc__.splitlines()[0])
-    docs = field_docs(FeasibilityConfig)
-    defaults = FeasibilityConfig()
-    for f in dataclasses.fields(FeasibilityConfig):
-        default = getattr(defaults, f.name)
-        help_text = f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%")
-        kind = str(f.type)
-        if kind == "bool":
-            ap.add_argument(_flag(f.name), dest=f.name, action=argparse.BooleanOptionalAction,
-                            default=default, help=help_text)
-        elif f.name == "controllers":
-            ap.add_argument(_flag(f.name), dest=f.name, nargs="*", default=list(default), metavar="NAME",
-                            choices=MAP_CONTROLLERS, help=help_text)
-        else:
-            conv: Any = int if kind == "int" else float if "float" in kind else str
-            ap.add_argument(_flag(f.name), dest=f.name, type=conv, default=default, help=help_text)
-    ap.add_argument("--quiet", action="store_true", help="no progress bar or per-cell lines")
+    ap = argparse.ArgumentParser(
+        prog="wair-feasibility",
+        description=plain_text(__doc__.splitlines()[0]) + " The output folder is locked while a run writes it.",
+    )
+    FLAGS.add_to(ap)
+    add_flag(ap, "--quiet", action="store_true", default=False,
+             help="no progress bar or per-cell lines")
     return ap
 
 
 def config_from_args(args: argparse.Namespace) -> FeasibilityConfig:
-    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(FeasibilityConfig)}
-    values["controllers"] = tuple(values["controllers"])
-    try:
-        return FeasibilityConfig(**values)
-    except ValueError as exc:
-        message = str(exc)
-        for f in sorted(dataclasses.fields(FeasibilityConfig), key=lambda f: -len(f.name)):
-            if message.startswith(f.name):
-                message = _flag(f.name) + message[len(f.name):]
-                break
-        raise ValueError(message) from exc
+    config: FeasibilityConfig = FLAGS.build(args)
+    return config
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from wair_gym.training.interrupt import Interrupted, StopSignals
-
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         config = config_from_args(args)
-    except ValueError as exc:
-        parser.error(str(exc))
+        # Held for the whole run: the cells are shared by reruns, never by two runs at once.
+        lock = OutputDir(config.out).open()
+    except ValueError as exc:  # OutputDirError included
+        fail(parser, str(exc))
+    with lock:
+        return _run(config, args.quiet)
+
+
+def _run(config: FeasibilityConfig, quiet: bool) -> int:
+    from wair_gym.training.interrupt import Interrupted, StopSignals
+
     n = config.slope_steps * config.mu_steps
     print(f"wair-feasibility: {config.slope_steps} slopes x {config.mu_steps} frictions = {n} "
           f"cells, controllers {', '.join(config.run_controllers) or 'none (statics and plans)'}"
@@ -82,7 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     signals = StopSignals()
     try:
         with signals.installed(), signals.deferred():
-            res = run_map(config, progress=not args.quiet, should_stop=lambda: signals.requested)
+            res = run_map(config, progress=not quiet, should_stop=lambda: signals.requested)
     except Interrupted as exc:
         print(f"wair-feasibility: {exc}; the finished cells are kept, rerun to continue",
               file=sys.stderr)

@@ -35,15 +35,17 @@ import yaml
 from wair_gym._validation import (
     Rule,
     choice_rule,
-    integer_rule,
-    mapping_rule,
     optional_rule,
     real_rule,
 )
 from wair_gym.envs.randomization import TASKS, DomainRandomization
-
-MAX_SEED = 2**31 - 1
-"""Largest first seed (NumPy's seeds are unbounded, but a 32-bit range keeps seeds portable)."""
+from wair_gym.quantities import (
+    env_kwargs_rule,
+    episodes_rule,
+    mu_rule,
+    seed_rule,
+    slope_deg_rule,
+)
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
@@ -86,14 +88,14 @@ class Scenario:
     RULES: ClassVar[dict[str, Rule]] = {
         "name": _scenario_name,
         "task": choice_rule(tuple(TASKS)),
-        "slope_deg": real_rule(0.0, 90.0, high_inclusive=False),
-        "mu": real_rule(0.0, None, low_inclusive=False),
-        "ground_mu": optional_rule(real_rule(0.0, None, low_inclusive=False)),
+        "slope_deg": slope_deg_rule,
+        "mu": mu_rule,
+        "ground_mu": optional_rule(mu_rule),
         "body_mass_scale": real_rule(0.1, 10.0),
         "push_force_N": real_rule(0.0, 1000.0),
-        "episodes": integer_rule(1, 100_000),
-        "seed": integer_rule(0, MAX_SEED),
-        "env_kwargs": mapping_rule,
+        "episodes": episodes_rule,
+        "seed": seed_rule,
+        "env_kwargs": env_kwargs_rule,
     }
     """The rule of every field; callers that know a better name for a value (a flag, a key of
     a file) check it under that name first."""

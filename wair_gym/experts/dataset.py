@@ -24,6 +24,8 @@ from wair_gym.atomic import atomic_write
 from wair_gym.config_hash import env_config_hash, to_jsonable
 
 SCHEMA_VERSION = 1
+DEFAULT_EXPERTS_PATH = "results/experts.npz"
+"""Where wair-experts writes its dataset and wair-train reads it, unless told otherwise."""
 MIN_SPLIT_EPISODES = 2
 """Episodes a dataset needs to be split into training and validation (one in each part)."""
 _ARRAYS = ("observations", "actions", "rewards", "episode_starts")

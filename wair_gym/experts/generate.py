@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import multiprocessing as mp
 import sys
 import time
@@ -30,14 +29,23 @@ import numpy as np
 from tqdm import tqdm
 
 import wair_gym
-from wair_gym._validation import check_range
+from wair_gym._validation import check_choice, check_range, integer_rule
 from wair_gym.atomic import atomic_write_json
+from wair_gym.cli_args import Flags, add_flag, report
 from wair_gym.config_hash import config_hash
 from wair_gym.controllers.base import Controller
 from wair_gym.envs.randomization import TASKS
-from wair_gym.envs.registration import ENV_IDS
 from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
-from wair_gym.experts.dataset import ExpertDataset, dataset_metadata
+from wair_gym.experts.dataset import DEFAULT_EXPERTS_PATH, ExpertDataset, dataset_metadata
+from wair_gym.output_dir import OutputFile
+from wair_gym.quantities import (
+    env_kwargs_rule,
+    episodes_rule,
+    mu_rule,
+    seed_rule,
+    slope_deg_rule,
+    wair_env_id_rule,
+)
 
 EXPERTS: tuple[str, ...] = ("collocation", "mpc")
 T = TypeVar("T")
@@ -47,8 +55,8 @@ T = TypeVar("T")
 class ExpertGenConfig:
     """What to roll out and where to save it."""
 
-    out: str = "results/experts.npz"
-    """Dataset file (.npz), written atomically."""
+    out: str = DEFAULT_EXPERTS_PATH
+    """Dataset file (.npz), written atomically; wair-train reads this one by default."""
     env_id: str = "WairHusky-v1"
     """Environment id (the dataset is tied to its configuration hash)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
@@ -71,25 +79,27 @@ class ExpertGenConfig:
     """Parallel worker processes."""
 
     def __post_init__(self) -> None:
-        if self.env_id not in ENV_IDS:
-            raise ValueError(f"env_id must be one of {', '.join(ENV_IDS)}; got {self.env_id!r}")
-        if int(self.episodes) != self.episodes or self.episodes < 1:
-            raise ValueError(f"episodes must be a positive integer, got {self.episodes!r}")
-        for e in self.experts:
-            if e not in EXPERTS:
-                raise ValueError(f"expert {e!r} is not one of {', '.join(EXPERTS)}")
+        wair_env_id_rule("env_id", self.env_id)
+        env_kwargs_rule("env_kwargs", self.env_kwargs)
+        episodes_rule("episodes", self.episodes)
         if not self.experts:
             raise ValueError("experts needs at least one of " + ", ".join(EXPERTS))
+        for e in self.experts:
+            check_choice("experts", e, EXPERTS)
         lo, hi = self.slope_deg_range
-        check_range("slope_deg_range[0]", lo, 0.0, 80.0)
-        check_range("slope_deg_range[1]", hi, lo, 80.0)
+        slope_deg_rule("slope_deg_range[0]", lo)
+        slope_deg_rule("slope_deg_range[1]", hi)
+        if hi < lo:
+            raise ValueError(f"slope_deg_range must have low <= high, got {lo:g} {hi:g}")
         lo, hi = self.mu_range
-        check_range("mu_range[0]", lo, 0.0, 2.0, low_inclusive=False)
-        check_range("mu_range[1]", hi, lo, 2.0)
+        mu_rule("mu_range[0]", lo)
+        mu_rule("mu_range[1]", hi)
+        if hi < lo:
+            raise ValueError(f"mu_range must have low <= high, got {lo:g} {hi:g}")
         check_range("action_noise_std", self.action_noise_std, 0.0, 1.0)
         check_range("noisy_fraction", self.noisy_fraction, 0.0, 1.0)
-        if int(self.workers) != self.workers or self.workers < 1:
-            raise ValueError(f"workers must be a positive integer, got {self.workers!r}")
+        seed_rule("seed", self.seed)
+        integer_rule(1, 256)("workers", self.workers)
         if not str(self.out).endswith(".npz"):
             raise ValueError(f"out must be a .npz file, got {self.out!r}")
 
@@ -334,62 +344,62 @@ def generate(cfg: ExpertGenConfig, progress: bool = True) -> ExpertDataset:
     return ds
 
 
+FLAGS = Flags(
+    ExpertGenConfig,
+    names={"env_id": "--env"},
+    aliases={"slope_deg_range": ("--slope-range",), "action_noise_std": ("--action-noise",)},
+    choices={"experts": EXPERTS},
+    metavars={"out": "PATH", "env_id": "ID"},
+    help_extra={"env_kwargs": " As a JSON object, e.g. '{\"reward_weights\": "
+                "{\"thrust_effort\": -40}}'; merged over --task."},
+)
+"""The config's flags (``episodes`` -> ``--episodes``; the older ``--slope-range`` and
+``--action-noise`` still work)."""
+
+
 def build_parser() -> argparse.ArgumentParser:
-    d = ExpertGenConfig()
     ap = argparse.ArgumentParser(
         prog="wair-experts", description="Roll out the collocation and MPC experts and save "
-        "observations, clean expert actions, rewards and episode boundaries."
+        "observations, clean expert actions, rewards and episode boundaries. The dataset file "
+        "is locked while a run writes it."
     )
-    ap.add_argument("--out", default=d.out, help="dataset file (.npz)")
-    ap.add_argument("--env", default=d.env_id, help="environment id")
-    ap.add_argument("--task", default="nominal", choices=tuple(TASKS),
-                    help="named domain randomisation of the environment (the experts are not "
-                    "told its draws)")
-    ap.add_argument("--env-kwargs", default="{}", metavar="JSON",
-                    help="extra environment keyword arguments, as a JSON object (e.g. "
-                    '\'{"reward_weights": {"thrust_effort": -40}}\'); merged over --task')
-    ap.add_argument("--episodes", type=int, default=d.episodes)
-    ap.add_argument("--experts", nargs="+", default=list(d.experts), help="collocation, mpc")
-    ap.add_argument("--slope-range", nargs=2, type=float, default=list(d.slope_deg_range),
-                    metavar=("LOW", "HIGH"), help="incline angles, degrees")
-    ap.add_argument("--mu-range", nargs=2, type=float, default=list(d.mu_range),
-                    metavar=("LOW", "HIGH"), help="friction coefficients")
-    ap.add_argument("--action-noise", type=float, default=d.action_noise_std)
-    ap.add_argument("--noisy-fraction", type=float, default=d.noisy_fraction)
-    ap.add_argument("--seed", type=int, default=d.seed)
-    ap.add_argument("--workers", type=int, default=d.workers)
-    ap.add_argument("--quiet", action="store_true")
+    FLAGS.add_to(ap)
+    add_flag(ap, "--task", default="nominal", metavar="{" + ",".join(TASKS) + "}",
+             help="named domain randomisation of the environment (the experts are not told "
+             "its draws)")
+    add_flag(ap, "--quiet", action="store_true", default=False, help="no progress bar")
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def config_from_args(args: argparse.Namespace) -> ExpertGenConfig:
+    """The run's config; ValueError naming the flag that is wrong."""
+    check_choice("--task", args.task, tuple(TASKS))
+    values = FLAGS.values(args)
+    task = {} if args.task == "nominal" else {"domain_randomization": args.task}
+    values["env_kwargs"] = {**task, **values["env_kwargs"]}
     try:
-        try:
-            extra = json.loads(args.env_kwargs)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"--env-kwargs {args.env_kwargs!r} is not JSON ({exc})") from None
-        if not isinstance(extra, dict):
-            raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
-        task = {} if args.task == "nominal" else {"domain_randomization": args.task}
-        cfg = ExpertGenConfig(
-            out=args.out, env_id=args.env, episodes=args.episodes, experts=tuple(args.experts),
-            env_kwargs={**task, **extra},
-            slope_deg_range=tuple(args.slope_range), mu_range=tuple(args.mu_range),
-            action_noise_std=args.action_noise, noisy_fraction=args.noisy_fraction,
-            seed=args.seed, workers=args.workers,
-        )
+        return ExpertGenConfig(**values)
     except ValueError as exc:
-        print(f"wair-experts: error: {exc}", file=sys.stderr)
-        return 2
-    ds = generate(cfg, progress=not args.quiet)
-    summary = {
-        "transitions": len(ds),
-        "episodes": ds.n_episodes,
-        "success_rate": float(np.mean([e["is_success"] for e in ds.metadata["episodes"]])),
-        "out": str(Path(cfg.out)),
-    }
-    atomic_write_json(Path(cfg.out).with_suffix(".summary.json"), summary)
+        raise ValueError(FLAGS.name_flags(str(exc))) from exc
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        cfg = config_from_args(args)
+        out = OutputFile(cfg.out).open()
+    except ValueError as exc:  # OutputDirError included
+        return report(parser.prog, str(exc))
+    with out:
+        ds = generate(cfg, progress=not args.quiet)
+        summary = {
+            "transitions": len(ds),
+            "episodes": ds.n_episodes,
+            "success_rate": float(np.mean([e["is_success"] for e in ds.metadata["episodes"]])),
+            "out": str(Path(cfg.out)),
+        }
+        atomic_write_json(Path(cfg.out).with_suffix(".summary.json"), summary)
     print(f"wair-experts: {summary['transitions']} transitions in {summary['episodes']} episodes "
           f"(expert success {summary['success_rate']:.0%}) -> {cfg.out}")
     return 0

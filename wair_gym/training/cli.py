@@ -1,6 +1,6 @@
 """``wair-train``: behaviour cloning on an expert dataset, optionally DAgger, then PPO fine-tuning.
 
-    wair-train --env WairHusky-v0 --experts results/experts/dataset.npz --out runs/bc_ppo
+    wair-train --env WairHusky-v1 --experts results/experts.npz --out runs/bc_ppo
                --seed 0 --bc-epochs 50 --dagger-rounds 3 --ppo-timesteps 200000
 
 writes ``DIR/config.yaml``, ``DIR/bc_policy.zip``, ``DIR/final_policy.zip``,
@@ -27,16 +27,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import logging
+import shutil
 import signal
 import sys
-import types
-import typing
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from wair_gym.cli_args import Flags, add_flag, fail, plain_text, report
 from wair_gym.field_docs import field_docs
+from wair_gym.output_dir import LOCK_FILE, OutputDir, OutputDirError
 from wair_gym.training.config import (
     ACTIVATIONS,
     DAGGER_EXPERTS,
@@ -45,128 +45,66 @@ from wair_gym.training.config import (
     SECTIONS,
     VEC_ENV_KINDS,
     TrainConfig,
-    check_field,
     read_config_file,
 )
 
 if TYPE_CHECKING:
     from wair_gym.training.pipeline import TrainResult
 
-# Shown in --help; the config's rules do the checking.
 _CHOICES: dict[str, tuple[str, ...]] = {
     "loss": LOSSES, "activation": ACTIVATIONS, "vec_env": VEC_ENV_KINDS, "device": DEVICES,
     "expert": DAGGER_EXPERTS,
 }
+"""Names of the str fields, shown in --help (the config's rules check them)."""
 _SECTION_TITLES: dict[str, str] = {"bc": "behaviour cloning", "ppo": "PPO", "dagger": "DAgger"}
-# Flags the task description spells differently from the field name.
-_FLAG_ALIASES: dict[tuple[str, str], str] = {("ppo", "total_timesteps"): "--ppo-timesteps"}
-_TOP_FLAGS: dict[str, str] = {
-    "env_id": "--env",
-    "env_kwargs": "--env-kwargs",
-    "experts_path": "--experts",
-    "out_dir": "--out",
-    "seed": "--seed",
-    "torch_threads": "--torch-threads",
+
+
+def _section_flags(section: str, cls: type) -> Flags:
+    names = {n: n for n in _CHOICES if any(f.name == n for f in dataclasses.fields(cls))}
+    return Flags(
+        cls, prefix=section, title=_SECTION_TITLES[section],
+        choices={n: _CHOICES[n] for n in names},
+        # The spelling of the task description and the README.
+        names={"total_timesteps": "--ppo-timesteps"} if section == "ppo" else {},
+    )
+
+
+FLAGS: dict[str, Flags] = {
+    "": Flags(
+        TrainConfig,
+        names={"env_id": "--env", "experts_path": "--experts", "out_dir": "--out"},
+        skip=frozenset({*SECTIONS, "resume"}),
+        metavars={"env_id": "ID", "experts_path": "PATH|none", "out_dir": "DIR"},
+        help_extra={"env_kwargs": " As a JSON object.",
+                    "experts_path": " Without --experts and with --bc-epochs 0: none."},
+    ),
+    **{section: _section_flags(section, cls) for section, cls in SECTIONS.items()},
 }
+"""The flags of the run's fields (``--seed``) and of every section's (``--bc-epochs``,
+``--ppo-n-steps``, ``--dagger-rounds``)."""
 
 
 def flag_for(section: str, name: str) -> str:
     """The command-line flag of a config field (``section`` is a key of ``SECTIONS`` or '' for
     the top)."""
-    if not section:
-        return _TOP_FLAGS.get(name, "--" + name.replace("_", "-"))
-    return _FLAG_ALIASES.get((section, name), f"--{section}-{name.replace('_', '-')}")
-
-
-def _optional_parser(inner: type) -> Any:
-    def parse(text: str) -> Any:
-        return None if text.lower() in ("none", "null") else inner(text)
-
-    parse.__name__ = inner.__name__
-    return parse
-
-
-class _OptionalPairAction(argparse.Action):
-    """Two numbers, or a lone 'none' for None (the field's rule checks the numbers)."""
-
-    def __call__(
-        self,
-        parser: argparse.ArgumentParser,
-        namespace: argparse.Namespace,
-        values: Any,
-        option_string: str | None = None,
-    ) -> None:
-        if len(values) == 1 and values[0].lower() in ("none", "null"):
-            setattr(namespace, self.dest, None)
-            return
-        try:
-            setattr(namespace, self.dest, [float(v) for v in values])
-        except ValueError:
-            parser.error(f"argument {option_string}: expected two numbers or none, got {values}")
-
-
-def _add_field(group: argparse._ArgumentGroup, cls: type, section: str, f: dataclasses.Field) -> None:
-    hints = typing.get_type_hints(cls)
-    tp = hints[f.name]
-    flag = flag_for(section, f.name)
-    dest = f"{section}__{f.name}"
-    default = f.default
-    help_text = f"{field_docs(cls).get(f.name, '')} (default: {default})".replace("%", "%%")
-    kwargs: dict[str, Any] = {"dest": dest, "default": argparse.SUPPRESS, "help": help_text}
-    args = typing.get_args(tp)
-    is_optional = typing.get_origin(tp) in (typing.Union, types.UnionType) and type(None) in args
-    if tp is bool:
-        kwargs["action"] = argparse.BooleanOptionalAction
-    elif typing.get_origin(tp) is tuple:
-        # A list of names may be empty (no reference controllers); a list of sizes may not.
-        kwargs.update(nargs="*" if args[0] is str else "+", type=args[0],
-                      metavar="NAME" if args[0] is str else "N")
-    elif is_optional:
-        inner = next(a for a in args if a is not type(None))
-        if typing.get_origin(inner) is tuple:
-            kwargs.update(nargs="+", action=_OptionalPairAction, metavar="LOW HIGH|none")
-        else:
-            kwargs.update(type=_optional_parser(inner), metavar=f"{inner.__name__.upper()}|none")
-    elif f.name in _CHOICES:
-        kwargs.update(type=tp, metavar="{" + ",".join(_CHOICES[f.name]) + "}")
-    else:
-        kwargs.update(type=tp, metavar=tp.__name__.upper())
-    names = [flag]
-    if (section, f.name) in _FLAG_ALIASES:
-        names.append(f"--{section}-{f.name.replace('_', '-')}")
-    group.add_argument(*names, **kwargs)
+    return FLAGS[section].flag(name)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``wair-train`` argument parser (help texts are the config fields' docstrings)."""
     ap = argparse.ArgumentParser(
         prog="wair-train",
-        description=__doc__,
+        description=plain_text(__doc__ or ""),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    top_docs = field_docs(TrainConfig)
-    ap.add_argument("--env", dest="__env_id", default=argparse.SUPPRESS, metavar="ID",
-                    help=f"{top_docs['env_id']} (default: {TrainConfig.env_id})")
-    ap.add_argument("--env-kwargs", dest="__env_kwargs", default=argparse.SUPPRESS,
-                    metavar="JSON", help=f"{top_docs['env_kwargs']} As a JSON object.")
-    ap.add_argument("--experts", dest="__experts_path", default=argparse.SUPPRESS,
-                    type=_optional_parser(str), metavar="PATH|none",
-                    help=f"{top_docs['experts_path']} (default: {TrainConfig.experts_path}, "
-                    "or none with --bc-epochs 0)")
-    ap.add_argument("--out", dest="__out_dir", default=argparse.SUPPRESS, metavar="DIR",
-                    help=top_docs["out_dir"])
-    ap.add_argument("--seed", dest="__seed", type=int, default=argparse.SUPPRESS, metavar="N",
-                    help=f"{top_docs['seed']} (default: 0)")
-    ap.add_argument("--torch-threads", dest="__torch_threads", type=int, metavar="N",
-                    default=argparse.SUPPRESS, help=f"{top_docs['torch_threads']} (default: 1)")
-    ap.add_argument("--resume", action="store_true", help=top_docs["resume"])
-    ap.add_argument("--config", default=None, metavar="YAML",
-                    help="start from this config file (flags override it)")
-    ap.add_argument("--quiet", action="store_true", help="no progress lines")
-    for section, cls in SECTIONS.items():
-        group = ap.add_argument_group(_SECTION_TITLES[section])
-        for f in dataclasses.fields(cls):
-            _add_field(group, cls, section, f)
+    FLAGS[""].add_to(ap)
+    add_flag(ap, "--resume", action="store_true", default=False,
+             help=field_docs(TrainConfig)["resume"])
+    add_flag(ap, "--config", default=None, metavar="YAML",
+             help="start from this config file (flags override it)")
+    add_flag(ap, "--quiet", action="store_true", default=False, help="no progress lines")
+    for section in SECTIONS:
+        FLAGS[section].add_to(ap)
     return ap
 
 
@@ -177,23 +115,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     Every flag value is checked with its field's rule under the flag's name, so an error says
     which flag is wrong and what it allows; raises ValueError.
     """
-    given = {k: v for k, v in vars(args).items() if "__" in k}
-    top_overrides: dict[str, Any] = {}
-    section_overrides: dict[str, dict[str, Any]] = {section: {} for section in SECTIONS}
-    classes: dict[str, type] = {"": TrainConfig, **SECTIONS}
-    for key, value in given.items():
-        section, name = key.split("__", 1)
-        flag = flag_for(section, name)
-        if name == "env_kwargs":
-            try:
-                value = json.loads(value)
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"{flag} must be a JSON object, got {value!r}: {exc}") from exc
-        value = check_field(classes[section], name, value, flag)
-        if section:
-            section_overrides[section][name] = value
-        else:
-            top_overrides[name] = value
+    top_overrides = FLAGS[""].given(args)
+    section_overrides = {section: FLAGS[section].given(args) for section in SECTIONS}
 
     out = top_overrides.get("out_dir")
     saved = Path(out) / "config.yaml" if out else None
@@ -221,7 +144,26 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = config_from_args(args)
     except ValueError as exc:
-        parser.error(str(exc))  # exits with status 2
+        fail(parser, str(exc))  # exits with status 2
+    if config.experts_path is not None and not Path(config.experts_path).is_file():
+        # Before the output folder is made or locked.
+        return report(parser.prog, f"--experts {config.experts_path!r} does not exist "
+                      "(experts_path)")
+    run_dir = Path(config.out_dir)
+    created = not run_dir.exists()
+    try:
+        lock = OutputDir(run_dir).open()
+    except OutputDirError as exc:
+        fail(parser, str(exc))
+    with lock:
+        rc = _train_and_report(config, args)
+    if rc != 0 and created and {p.name for p in run_dir.iterdir()} <= {LOCK_FILE}:
+        # Refused before it wrote anything: leave no empty folder behind.
+        shutil.rmtree(run_dir, ignore_errors=True)
+    return rc
+
+
+def _train_and_report(config: TrainConfig, args: argparse.Namespace) -> int:
     logging.basicConfig(
         level=logging.WARNING if args.quiet else logging.INFO,
         format="%(asctime)s %(message)s",

@@ -24,12 +24,19 @@ from wair_gym._validation import Rule, check_choice
 from wair_gym._validation import boolean_rule as _boolean
 from wair_gym._validation import choice_rule as _choice
 from wair_gym._validation import integer_rule as _integer
-from wair_gym._validation import mapping_rule as _mapping
 from wair_gym._validation import optional_rule as _optional
 from wair_gym._validation import real_rule as _real
 from wair_gym.atomic import atomic_write_text
 from wair_gym.config_hash import to_jsonable
 from wair_gym.envs.registration import ENV_IDS
+from wair_gym.experts.dataset import DEFAULT_EXPERTS_PATH
+from wair_gym.quantities import (
+    MU_RANGE,
+    SLOPE_RANGE_DEG,
+    env_kwargs_rule,
+    gym_env_id_rule,
+    seed_rule,
+)
 
 LOSSES: tuple[str, ...] = ("nll", "mse")
 VEC_ENV_KINDS: tuple[str, ...] = ("batched", "dummy", "subproc")
@@ -39,7 +46,6 @@ POLICY_KINDS: tuple[str, ...] = ("final", "bc", "dagger", "latest")
 """The policies a run folder holds: after PPO, after cloning, after DAgger, the last checkpoint."""
 DAGGER_EXPERTS: tuple[str, ...] = ("mpc", "collocation")
 
-_MAX_SEED = 2**31 - 1
 
 
 def _text(name: str, value: Any) -> str:
@@ -160,7 +166,7 @@ class BCConfig:
         "pretrain_value": _boolean,
         "obs_std_min": _real(0.0, None, low_inclusive=False),
         "eval_episodes": _integer(0, 10_000),
-        "seed": _optional(_integer(0, _MAX_SEED)),
+        "seed": _optional(seed_rule),
     }
 
     def __post_init__(self) -> None:
@@ -312,8 +318,8 @@ class DAggerConfig:
         "expert": _choice(DAGGER_EXPERTS),
         "epochs": _integer(1, 1_000_000),
         # The bounds of wair-experts' scenario ranges.
-        "slope_deg_range": _optional(_real_pair(0.0, 80.0)),
-        "mu_range": _optional(_real_pair(0.0, 2.0, low_inclusive=False)),
+        "slope_deg_range": _optional(_real_pair(*SLOPE_RANGE_DEG)),
+        "mu_range": _optional(_real_pair(*MU_RANGE, low_inclusive=False)),
         "workers": _integer(1, 256),
     }
 
@@ -355,7 +361,7 @@ class TrainConfig:
     """Gymnasium id of the environment (any continuous Box-action env works)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of gymnasium.make (must match the dataset's environment)."""
-    experts_path: str | None = "results/experts/dataset.npz"
+    experts_path: str | None = DEFAULT_EXPERTS_PATH
     """Expert dataset (.npz written by ExpertDataset.save), made absolute when the config is
     built; None (only with bc.epochs 0) trains PPO from scratch with running observation
     statistics."""
@@ -379,11 +385,11 @@ class TrainConfig:
     _SECTION: ClassVar[str] = ""
     _NESTED: ClassVar[frozenset[str]] = frozenset({"bc", "ppo", "dagger"})
     _RULES: ClassVar[dict[str, Rule]] = {
-        "env_id": _text,
-        "env_kwargs": _mapping,
+        "env_id": gym_env_id_rule,
+        "env_kwargs": env_kwargs_rule,
         "experts_path": _optional(_path),
         "out_dir": _path,
-        "seed": _integer(0, _MAX_SEED),
+        "seed": seed_rule,
         "bc": lambda name, value: value,
         "ppo": lambda name, value: value,
         "dagger": lambda name, value: value,

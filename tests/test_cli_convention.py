@@ -1,0 +1,368 @@
+"""One command-line convention for every wair-* command, checked through the real entry points:
+--help lists every config field's flag with a description and a default, bad input is refused
+with exit status 2 and one line naming the value before any work starts, an output folder is
+locked, and the pipeline's stage command lines parse back to the stages' configs."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import re
+import shlex
+import subprocess
+import sys
+import textwrap
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from wair_gym import export, pipeline, sweep_cli
+from wair_gym.cli_args import Flags, argv_tokens, parser_flags
+from wair_gym.collocation import cli as collocation_cli
+from wair_gym.collocation.config import CollocationConfig
+from wair_gym.evaluation import cli as eval_cli
+from wair_gym.evaluation import feasibility_cli
+from wair_gym.evaluation.suites import Scenario
+from wair_gym.experts import generate
+from wair_gym.experts.generate import ExpertGenConfig
+from wair_gym.training import cli as train_cli
+from wair_gym.training.config import BCConfig, PPOConfig, TrainConfig
+
+
+@dataclass(frozen=True)
+class Command:
+    """One entry point: its main, its parser and the config flags it is derived from."""
+
+    name: str
+    main: Callable[[list[str]], int]
+    parser: Callable[[], argparse.ArgumentParser]
+    flags: tuple[Flags, ...]
+    work: tuple[Any, str]
+    """(module, attribute) of the function that starts the work; replaced by a failure."""
+    base: tuple[str, ...] = ()
+    """Arguments every run of the command needs (a subcommand, a dataset)."""
+
+
+COMMANDS: dict[str, Command] = {
+    c.name: c for c in (
+        Command("wair-collocate", collocation_cli.main, collocation_cli.build_parser,
+                (collocation_cli.FLAGS,), (collocation_cli, "solve_collocation")),
+        Command("wair-experts", generate.main, generate.build_parser, (generate.FLAGS,),
+                (generate, "generate")),
+        Command("wair-train", train_cli.main, train_cli.build_parser,
+                tuple(train_cli.FLAGS.values()), (train_cli, "_train_and_report"),
+                ("--bc-epochs", "0")),
+        Command("wair-eval", eval_cli.main, eval_cli.build_parser,
+                tuple(eval_cli.FLAGS.values()), (eval_cli, "evaluate")),
+        Command("wair-feasibility", feasibility_cli.main, feasibility_cli.build_parser,
+                (feasibility_cli.FLAGS,), (feasibility_cli, "run_map")),
+        Command("wair-pipeline", pipeline.main, pipeline.build_parser, (pipeline.FLAGS,),
+                (pipeline, "run")),
+        Command("wair-export", export.main, export.build_parser, (export.FLAGS,),
+                (export, "export")),
+        Command("wair-sweep", sweep_cli.main, sweep_cli.build_parser, (),
+                (sweep_cli, "run_jobs"), ("eval",)),
+    )
+}
+
+
+def _exit_code(main: Callable[[list[str]], int], argv: list[str]) -> int:
+    try:
+        return int(main(argv) or 0)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+
+
+def _parsers(command: Command) -> list[argparse.ArgumentParser]:
+    """The command's parser, or for one with subcommands (wair-sweep) each subcommand's."""
+    parser = command.parser()
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return list(subs[0].choices.values()) if subs else [parser]
+
+
+@pytest.mark.parametrize("name", COMMANDS)
+def test_help_lists_every_field_flag_with_a_description_and_a_default(
+    name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    command = COMMANDS[name]
+    for parser in _parsers(command):
+        sub = [parser.prog.split()[-1]] if parser.prog != name else []
+        assert _exit_code(command.main, [*sub, "--help"]) == 0
+        text = capsys.readouterr().out
+        assert "`" not in text  # no reST or Markdown markup in help
+        # Every field of the command's configs is a flag, under each of its spellings.
+        for flags in command.flags:
+            for f in flags.fields():
+                for spelling in flags.spellings(f.name):
+                    assert f" {spelling} " in f" {text} ".replace("\n", " ") or (
+                        f" {spelling}," in text), (name, spelling)
+        # Every flag of the parser (fields and the command's own) has a description and default.
+        flat = text
+        for action in parser_flags(parser):
+            help_text = " ".join((action.help or "").replace("%%", "%").split())
+            assert help_text, (name, action.option_strings)
+            assert "(default: " in help_text or "(required)" in help_text, (
+                name, action.option_strings, help_text)
+            # ... and it is what --help prints (compared without the line breaks of wrapping)
+            assert "".join(help_text.split())[:40] in "".join(flat.split())
+
+
+def test_defaults_chain_from_the_experts_to_the_training() -> None:
+    """The dataset wair-experts writes by default is the one wair-train reads by default."""
+    written = generate.config_from_args(generate.build_parser().parse_args([])).out
+    read = train_cli.config_from_args(train_cli.build_parser().parse_args([])).experts_path
+    assert read == str(Path(written).resolve())
+    assert pipeline.PipelineConfig().out != written  # the pipeline keeps its own copy under DIR
+
+
+# --- bad input --------------------------------------------------------------------------------
+
+SEED = {"wair-experts": ["--seed", "-1"], "wair-train": ["--seed", "-1"],
+        "wair-eval": ["--seed", "-1"], "wair-feasibility": ["--seed", "-1"],
+        "wair-pipeline": ["--seed", "-1"], "wair-sweep": ["--seeds", "0", "-1"]}
+ENV_KWARGS = {n: ["--env-kwargs", "{frame_skip: 2"] for n in
+              ("wair-experts", "wair-train", "wair-eval", "wair-pipeline", "wair-sweep")}
+ENV_KWARGS_NOT_AN_OBJECT = {n: ["--env-kwargs", "[2]"] for n in ENV_KWARGS}
+ENV_ID = {n: ["--env", "NoSuchRobot-v9"] for n in
+          ("wair-experts", "wair-train", "wair-eval", "wair-feasibility", "wair-pipeline",
+           "wair-sweep")}
+SLOPE = {"wair-collocate": ["--slope-deg", "95"], "wair-experts": ["--slope-deg-range", "0", "95"],
+         "wair-eval": ["--slope-deg", "95"], "wair-feasibility": ["--slope-max-deg", "95"],
+         "wair-pipeline": ["--slope-deg", "95"], "wair-sweep": ["--slope-deg", "95"]}
+MU = {"wair-collocate": ["--mu", "2.5"], "wair-experts": ["--mu-range", "0.3", "2.5"],
+      "wair-eval": ["--mu", "2.5"], "wair-feasibility": ["--mu-max", "2.5"],
+      "wair-pipeline": ["--mu", "2.5"], "wair-sweep": ["--mu", "2.5"]}
+CASES: list[tuple[str, list[str], str]] = [
+    *((n, a, "--seed") for n, a in SEED.items()),
+    *((n, a, "--env-kwargs must be a JSON object") for n, a in ENV_KWARGS.items()),
+    *((n, a, "--env-kwargs must be a mapping") for n, a in ENV_KWARGS_NOT_AN_OBJECT.items()),
+    *((n, a, "NoSuchRobot-v9") for n, a in ENV_ID.items()),
+    *((n, a, "95") for n, a in SLOPE.items()),
+    *((n, a, "2.5") for n, a in MU.items()),
+]
+
+
+@contextlib.contextmanager
+def _no_work(command: Command, monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+    module, attribute = command.work
+
+    def refuse(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError(f"{command.name} started work")
+
+    monkeypatch.setattr(module, attribute, refuse)
+    yield
+
+
+def _out_args(name: str, out: Path) -> list[str]:
+    return ["--out", str(out / "d.npz") if name == "wair-experts" else str(out)]
+
+
+@pytest.mark.parametrize(("name", "argv", "names"), CASES)
+def test_bad_values_exit_2_with_one_line_naming_them_before_work(
+    name: str, argv: list[str], names: str, tmp_path: Path,
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    command = COMMANDS[name]
+    out = tmp_path / "out"
+    with _no_work(command, monkeypatch):
+        code = _exit_code(command.main, [*command.base, *argv, *_out_args(name, out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert names in err and len(err.splitlines()) == 1, err
+    assert not out.exists()
+
+
+OUT_COMMANDS = ("wair-collocate", "wair-experts", "wair-train", "wair-eval", "wair-feasibility",
+                "wair-pipeline", "wair-sweep")
+
+
+def _cheap(name: str) -> list[str]:
+    """Valid arguments besides --out (the work is replaced anyway)."""
+    return {"wair-eval": ["--controller", "none", "--episodes", "1"]}.get(name, [])
+
+
+@pytest.mark.parametrize("name", OUT_COMMANDS)
+@pytest.mark.parametrize("kind", ["a file", "unwritable"])
+def test_an_out_that_cannot_take_results_is_one_line_before_work(
+    name: str, kind: str, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    command = COMMANDS[name]
+    if kind == "a file":
+        # A file where a folder must be, and for a dataset a folder where the file must be.
+        taken = tmp_path / "taken.npz"
+        if name == "wair-experts":
+            taken.mkdir()
+        else:
+            taken.write_text("x")
+        argv = ["--out", str(taken)]
+        expected = "is a folder, not a file" if name == "wair-experts" else "is a file"
+    else:
+        # Not even root can create a folder in /proc.
+        out = Path("/proc/wair-no-such-dir/out")
+        argv = ["--out", str(out / "d.npz") if name == "wair-experts" else str(out)]
+        expected = "cannot be created"
+    with _no_work(command, monkeypatch):
+        code = _exit_code(command.main, [*command.base, *_cheap(name), *argv])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert expected in err and len(err.splitlines()) == 1, err
+
+
+HOLDER = textwrap.dedent("""
+    import sys
+    from wair_gym.output_dir import OutputDir, OutputFile
+    path, kind = sys.argv[1], sys.argv[2]
+    held = (OutputFile if kind == "file" else OutputDir)(path).open()
+    print("locked", flush=True)
+    sys.stdin.read()
+""")
+
+
+@pytest.mark.parametrize("name", OUT_COMMANDS)
+def test_a_second_process_on_the_same_out_is_refused(
+    name: str, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    command = COMMANDS[name]
+    out = tmp_path / ("d.npz" if name == "wair-experts" else "out")
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, str(out), "file" if name == "wair-experts" else "dir"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "locked"
+        with _no_work(command, monkeypatch):
+            code = _exit_code(command.main, [*command.base, *_cheap(name), "--out", str(out)])
+        err = capsys.readouterr().err.strip()
+        assert code == 2
+        assert f"in use by another process (pid {holder.pid})" in err
+        assert len(err.splitlines()) == 1
+    finally:
+        holder.communicate("", timeout=60)
+    assert holder.returncode == 0
+
+
+# --- the pipeline's stages --------------------------------------------------------------------
+
+
+def test_the_pipeline_stage_command_lines_parse_back_to_the_stage_configs(tmp_path: Path) -> None:
+    cfg = pipeline.PipelineConfig(
+        out=str(tmp_path / "p"), slope_deg=20.0, mu=0.5, expert_episodes=3, bc_epochs=7,
+        ppo_timesteps=4096, eval_episodes=2, seed=3, env_kwargs={"frame_skip": 20},
+    )
+    stages = {s.name: s for s in pipeline.plan(cfg)}
+
+    def parsed(module: Any, stage: str) -> argparse.Namespace:
+        parser: argparse.ArgumentParser = module.build_parser()
+        return parser.parse_args(stages[stage].argv())
+
+    coll = collocation_cli.config_from_args(parsed(collocation_cli, "collocation"))
+    assert coll == CollocationConfig(slope_deg=20.0, mu=0.5, print_level=5)
+
+    experts = generate.config_from_args(parsed(generate, "experts"))
+    assert experts == ExpertGenConfig(out=str(tmp_path / "p" / "experts.npz"), episodes=3,
+                                      seed=3, env_kwargs={"frame_skip": 20})
+
+    train = train_cli.config_from_args(parsed(train_cli, "train"))
+    assert train == TrainConfig(
+        env_kwargs={"frame_skip": 20}, experts_path=str(tmp_path / "p" / "experts.npz"),
+        out_dir=str(tmp_path / "p" / "train"), seed=3,
+        bc=BCConfig(epochs=7, eval_episodes=2),
+        ppo=PPOConfig(total_timesteps=4096, eval_episodes=2),
+    )
+
+    args = parsed(eval_cli, "eval")
+    scenario = Scenario(**eval_cli.FLAGS["scenario"].given(args))
+    assert scenario == Scenario(slope_deg=20.0, mu=0.5, episodes=2,
+                                seed=3 + pipeline.EVAL_SEED_OFFSET,
+                                env_kwargs={"frame_skip": 20})
+    run = eval_cli.FLAGS[""].values(args)
+    assert run["controllers"] == ("none", "collocation", "mpc", "policy")
+    assert run["out"] == str(tmp_path / "p" / "eval") and args.policy == [str(tmp_path / "p" / "train")]
+
+
+def test_default_stage_settings_are_those_of_earlier_releases() -> None:
+    """The settings (and so the hashes that let a rerun skip a stage) of the default pipeline are
+    keyed by the stages' flags as before: a folder made by an earlier release is not redone."""
+    stages = {s.name: s for s in pipeline.plan(pipeline.PipelineConfig())}
+    assert dict(stages["experts"].args) == {"env": "WairHusky-v1", "episodes": 16, "seed": 0}
+    assert dict(stages["train"].args) == {
+        "env": "WairHusky-v1", "seed": 0, "bc_epochs": 50, "ppo_timesteps": 20480,
+        "bc_eval_episodes": 5, "ppo_eval_episodes": 5}
+    assert dict(stages["eval"].args) == {
+        "env": "WairHusky-v1", "controller": ("none", "collocation", "mpc", "policy"),
+        "slope_deg": 30.0, "mu": 0.35, "episodes": 5, "seed": 10_000}
+
+
+@pytest.mark.parametrize("value", [True, False, None, 0.1 + 0.2, 3, "x", (1.5, 2.0), {"a": [1]}])
+def test_a_value_as_flag_words_parses_back_to_itself(value: Any) -> None:
+    @dataclass(frozen=True)
+    class Probe:
+        v: Any = None
+        """The value."""
+
+    kinds: dict[type, Any] = {bool: bool, type(None): float | None, float: float, int: int,
+                              str: str, tuple: tuple[float, float], dict: dict[str, Any]}
+    Probe.__annotations__["v"] = kinds[type(value)]
+    flags = Flags(Probe)
+    parser = argparse.ArgumentParser()
+    flags.add_to(parser)
+    back = flags.given(parser.parse_args(argv_tokens("--v", value)))["v"]
+    assert back == value and type(back) is type(value)
+
+
+# --- the README's command lines ---------------------------------------------------------------
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+_PLACEHOLDER = re.compile(r"^[A-Z][A-Z0-9_]*(\.[a-z]+)?(/[a-z_]+)?$")
+
+
+def _readme_command_lines() -> list[str]:
+    """Every complete ``wair-*`` command line of the README (inline or in a code block); those
+    with alternatives (``a|b``), optional parts (``[...]``) or elisions are templates, not
+    command lines."""
+    text = README.read_text()
+    lines = re.findall(r"`(wair-[a-z]+(?: [^`]*)?)`", text)
+    lines += [line.split("  #")[0].strip() for line in text.splitlines()
+              if line.startswith("wair-")]
+    return sorted({line for line in lines
+                   if line.split()[0] in COMMANDS and len(line.split()) > 1
+                   and not any(c in line for c in "|[") and "..." not in line
+                   and "--help" not in line})
+
+
+def _concrete(parser: argparse.ArgumentParser, words: list[str]) -> list[str]:
+    """Placeholders (``DIR``, ``N``) replaced by values of their flag's type."""
+    by_flag = {s: a for a in parser._actions for s in a.option_strings}
+    out: list[str] = []
+    for word in words:
+        action = by_flag.get(out[-1]) if out else None
+        if _PLACEHOLDER.match(word):
+            word = "1" if action is not None and action.type in (int, float) else "x"
+        out.append(word)
+    return out
+
+
+def test_the_readme_has_command_lines_to_check() -> None:
+    names = {line.split()[0] for line in _readme_command_lines()}
+    assert {"wair-collocate", "wair-experts", "wair-train", "wair-eval", "wair-export",
+            "wair-pipeline", "wair-feasibility", "wair-sweep"} <= names
+
+
+@pytest.mark.parametrize("line", _readme_command_lines())
+def test_every_readme_command_line_parses(line: str) -> None:
+    name, *words = shlex.split(line)
+    parser = COMMANDS[name].parser()
+    if name == "wair-sweep":
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        sub = subs[0].choices[words[0]]
+        words = [words[0], *_concrete(sub, words[1:])]
+    else:
+        words = _concrete(parser, words)
+    if "--out" not in words and name in ("wair-collocate", "wair-sweep"):
+        words += ["--out", "x"]  # required there; the README leaves it out where it says less
+    parser.parse_args(words)  # an unknown flag or a bad value exits with status 2
