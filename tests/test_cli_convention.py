@@ -124,7 +124,8 @@ SEED = {"wair-experts": ["--seed", "-1"], "wair-train": ["--seed", "-1"],
         "wair-eval": ["--seed", "-1"], "wair-feasibility": ["--seed", "-1"],
         "wair-pipeline": ["--seed", "-1"], "wair-sweep": ["--seeds", "0", "-1"]}
 ENV_KWARGS = {n: ["--env-kwargs", "{frame_skip: 2"] for n in
-              ("wair-experts", "wair-train", "wair-eval", "wair-pipeline", "wair-sweep")}
+              ("wair-experts", "wair-train", "wair-eval", "wair-feasibility", "wair-pipeline",
+               "wair-sweep")}
 ENV_KWARGS_NOT_AN_OBJECT = {n: ["--env-kwargs", "[2]"] for n in ENV_KWARGS}
 ENV_ID = {n: ["--env", "NoSuchRobot-v9"] for n in
           ("wair-experts", "wair-train", "wair-eval", "wair-feasibility", "wair-pipeline",
@@ -366,3 +367,41 @@ def test_every_readme_command_line_parses(line: str) -> None:
     if "--out" not in words and name in ("wair-collocate", "wair-sweep"):
         words += ["--out", "x"]  # required there; the README leaves it out where it says less
     parser.parse_args(words)  # an unknown flag or a bad value exits with status 2
+
+
+def test_a_whole_config_as_argv_parses_back_to_it(tmp_path: Path) -> None:
+    """Flags.argv is the inverse of parsing, for every kind of field (switches, none, pairs,
+    lists, JSON objects, sections)."""
+    coll = CollocationConfig(body="3d", slope_deg=12.5, mu=0.45, ramp_yaw_deg=10.0,
+                             thrust_to_weight=0.8, free_final_time=True,
+                             final_time_range=(0.9, 1.1), reach_swing_legs=False, print_level=0)
+    argv = [*collocation_cli.FLAGS.argv(coll), "--out", str(tmp_path)]
+    assert collocation_cli.config_from_args(collocation_cli.build_parser().parse_args(argv)) == coll
+
+    experts = ExpertGenConfig(out=str(tmp_path / "e.npz"), env_kwargs={"frame_skip": 20},
+                              experts=("mpc",), slope_deg_range=(5.0, 6.0), seed=9)
+    args = generate.build_parser().parse_args(generate.FLAGS.argv(experts))
+    assert generate.config_from_args(args) == experts
+
+    train = TrainConfig(
+        env_id="Pendulum-v1", experts_path=None, out_dir=str(tmp_path / "run"), seed=4,
+        bc=BCConfig(epochs=0, final_log_std=-1.5, pretrain_value=False),
+        ppo=PPOConfig(total_timesteps=64, net_arch=(8, 8), reference_controllers=()),
+    )
+    argv = [word for section, flags in train_cli.FLAGS.items()
+            for word in flags.argv(getattr(train, section) if section else train)]
+    assert train_cli.config_from_args(train_cli.build_parser().parse_args(argv)) == train
+
+
+def test_feasibility_cells_keep_their_names_and_take_env_kwargs() -> None:
+    """Without --env-kwargs a cell's settings hash is the one of the release before the flag
+    (pinned), so a map made then is reused; with them the cells are other cells."""
+    from wair_gym.evaluation.feasibility import FeasibilityConfig, cell_settings
+
+    assert cell_settings(FeasibilityConfig(), 30.0, 0.35, None).key() == "3c494192494f3149"
+    assert cell_settings(FeasibilityConfig(mujoco=False), 10.0, 0.5, None).key() == (
+        "4af3e4453f54610a")
+    args = feasibility_cli.build_parser().parse_args(["--env-kwargs", '{"frame_skip": 20}'])
+    config = feasibility_cli.config_from_args(args)
+    assert config.env_kwargs == {"frame_skip": 20}
+    assert cell_settings(config, 30.0, 0.35, None).key() != "3c494192494f3149"

@@ -101,9 +101,7 @@ class _PairOrNone(argparse.Action):
         if len(values) == 1 and values[0].lower() in NONE_WORDS:
             setattr(namespace, self.dest, None)
             return
-        if len(values) != 2:
-            parser.error(f"argument {option_string}: expected two numbers or none, got {values}")
-        try:
+        try:  # a count other than two is left to the field's rule, which names the flag
             setattr(namespace, self.dest, [float(v) for v in values])
         except ValueError:
             parser.error(f"argument {option_string}: expected two numbers or none, got {values}")

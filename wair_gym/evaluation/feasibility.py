@@ -32,12 +32,13 @@ from scipy.optimize import brentq
 
 from wair_gym._validation import check_choice, check_range
 from wair_gym.atomic import atomic_write_json, atomic_write_text
-from wair_gym.config_hash import config_hash
+from wair_gym.config_hash import config_hash, to_jsonable
 from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
 from wair_gym.params import HuskyParams
 from wair_gym.quantities import (
     MU_RANGE,
     SLOPE_RANGE_DEG,
+    env_kwargs_rule,
     episodes_rule,
     mu_rule,
     seed_rule,
@@ -86,6 +87,9 @@ class FeasibilityConfig:
     """Run the MuJoCo episodes; without them a cell holds the statics and the plan only."""
     env_id: str = "WairHusky-v1"
     """Environment the episodes run in."""
+    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """Further environment keyword arguments of the episodes (each cell sets slope_deg, mu and
+    thrust_to_weight)."""
     policy_dir: str | None = None
     """Training run folder of the policy controller (``--policy RUN``); adds "policy" to the
     controllers."""
@@ -126,6 +130,10 @@ class FeasibilityConfig:
         episodes_rule("episodes", self.episodes)
         seed_rule("seed", self.seed)
         wair_env_id_rule("env_id", self.env_id)
+        env_kwargs_rule("env_kwargs", self.env_kwargs)
+        for key in ("slope_deg", "mu", "thrust_to_weight"):
+            if key in self.env_kwargs:
+                raise ValueError(f"env_kwargs may not set {key!r}: every cell sets it")
         check_choice("policy_kind", self.policy_kind, POLICY_KINDS)
         if self.policy_dir is not None and not Path(self.policy_dir).is_dir():
             raise ValueError(f"policy_dir {self.policy_dir!r} is not a folder")
@@ -229,9 +237,19 @@ class CellSettings:
     """Run folder, kind and a hash of the weights and normalisation of the policy, if any."""
     format: int = CELL_FORMAT
     """Cell file format."""
+    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """Further environment keyword arguments of the episodes."""
+
+    def document(self) -> dict[str, Any]:
+        """The settings as a cell file stores and hashes them. Without env keyword arguments
+        they are those of earlier releases, so that a map made before them is still reused."""
+        doc: dict[str, Any] = to_jsonable(self)
+        if not self.env_kwargs:
+            del doc["env_kwargs"]
+        return doc
 
     def key(self) -> str:
-        return config_hash(self)
+        return config_hash(self.document())
 
 
 def cell_settings(
@@ -252,6 +270,7 @@ def cell_settings(
         episodes=int(config.episodes) if controllers else 0,
         seed=int(config.seed) if controllers else 0,
         policy=policy_id if "policy" in controllers else None,
+        env_kwargs=dict(config.env_kwargs) if controllers else {},
     )
 
 
@@ -307,7 +326,7 @@ def cell_episodes(settings: CellSettings, policy: Controller | None) -> dict[str
     """Per controller: successes over the cell's seeded episodes and the mean metrics."""
     from wair_gym.evaluation.controller_episodes import build_controller, controller_episodes
 
-    kwargs = {"slope_deg": settings.slope_deg, "mu": settings.mu,
+    kwargs = {**settings.env_kwargs, "slope_deg": settings.slope_deg, "mu": settings.mu,
               "thrust_to_weight": settings.husky_params["thrust_to_weight"]}
     return {
         name: controller_episodes(build_controller(name, policy), settings.env_id, kwargs,
@@ -356,7 +375,7 @@ class CellCache:
         return result, None
 
     def store(self, settings: CellSettings, result: Mapping[str, Any]) -> Path:
-        doc = {"settings_hash": settings.key(), "settings": settings, "result": result}
+        doc = {"settings_hash": settings.key(), "settings": settings.document(), "result": result}
         return atomic_write_json(self.path(settings), doc)
 
 
