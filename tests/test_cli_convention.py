@@ -62,7 +62,7 @@ COMMANDS: dict[str, Command] = {
         Command("wair-pipeline", pipeline.main, pipeline.build_parser, (pipeline.FLAGS,),
                 (pipeline, "run")),
         Command("wair-export", export.main, export.build_parser, (export.FLAGS,),
-                (export, "export")),
+                (export, "export"), (".", "--format", "torchscript")),
         Command("wair-sweep", sweep_cli.main, sweep_cli.build_parser, (),
                 (sweep_cli, "run_jobs"), ("eval",)),
     )
@@ -157,8 +157,12 @@ def _no_work(command: Command, monkeypatch: pytest.MonkeyPatch) -> Iterator[None
     yield
 
 
+FILE_OUT = ("wair-experts", "wair-export")
+"""Commands whose --out is a file, not a folder."""
+
+
 def _out_args(name: str, out: Path) -> list[str]:
-    return ["--out", str(out / "d.npz") if name == "wair-experts" else str(out)]
+    return ["--out", str(out / "d.npz") if name in FILE_OUT else str(out)]
 
 
 @pytest.mark.parametrize(("name", "argv", "names"), CASES)
@@ -177,7 +181,7 @@ def test_bad_values_exit_2_with_one_line_naming_them_before_work(
 
 
 OUT_COMMANDS = ("wair-collocate", "wair-experts", "wair-train", "wair-eval", "wair-feasibility",
-                "wair-pipeline", "wair-sweep")
+                "wair-pipeline", "wair-sweep", "wair-export")
 
 
 def _cheap(name: str) -> list[str]:
@@ -195,16 +199,16 @@ def test_an_out_that_cannot_take_results_is_one_line_before_work(
     if kind == "a file":
         # A file where a folder must be, and for a dataset a folder where the file must be.
         taken = tmp_path / "taken.npz"
-        if name == "wair-experts":
+        if name in FILE_OUT:
             taken.mkdir()
         else:
             taken.write_text("x")
         argv = ["--out", str(taken)]
-        expected = "is a folder, not a file" if name == "wair-experts" else "is a file"
+        expected = "is a folder, not a file" if name in FILE_OUT else "is a file"
     else:
         # Not even root can create a folder in /proc.
         out = Path("/proc/wair-no-such-dir/out")
-        argv = ["--out", str(out / "d.npz") if name == "wair-experts" else str(out)]
+        argv = _out_args(name, out)
         expected = "cannot be created"
     with _no_work(command, monkeypatch):
         code = _exit_code(command.main, [*command.base, *_cheap(name), *argv])
@@ -229,9 +233,9 @@ def test_a_second_process_on_the_same_out_is_refused(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     command = COMMANDS[name]
-    out = tmp_path / ("d.npz" if name == "wair-experts" else "out")
+    out = tmp_path / ("d.npz" if name in FILE_OUT else "out")
     holder = subprocess.Popen(
-        [sys.executable, "-c", HOLDER, str(out), "file" if name == "wair-experts" else "dir"],
+        [sys.executable, "-c", HOLDER, str(out), "file" if name in FILE_OUT else "dir"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
     )
     try:

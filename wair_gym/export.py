@@ -21,6 +21,7 @@ at ``--out``). It must unpickle the SB3 zip and VecNormalize, which can run code
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import sys
@@ -35,6 +36,7 @@ from wair_gym._validation import check_choice
 from wair_gym.atomic import atomic_write
 from wair_gym.cli_args import Flags, add_flag, plain_help, plain_text
 from wair_gym.field_docs import field_docs
+from wair_gym.output_dir import OutputFile
 from wair_gym.training.config import POLICY_KINDS
 
 if TYPE_CHECKING:
@@ -241,9 +243,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         cfg = FLAGS.build(args, run_dir=args.run_dir)
-        path, diff = export(cfg, progress=not args.quiet)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"wair-export: error: {exc}", file=sys.stderr)
+        # The file is checked and locked before the export (safe without --out writes beside
+        # the run's SB3 files, a place the run folder's check covers).
+        with OutputFile(cfg.out) if cfg.out else contextlib.nullcontext():
+            path, diff = export(cfg, progress=not args.quiet)
+    except (ValueError, FileNotFoundError) as exc:  # OutputDirError included
+        print(f"wair-export: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     check = "" if diff is None else (f"; largest action difference from the artefact on "
                                      f"{PROBE_OBSERVATIONS} probe observations {diff:.3g}")
