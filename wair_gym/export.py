@@ -21,6 +21,7 @@ at ``--out``). It must unpickle the SB3 zip and VecNormalize, which can run code
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import sys
@@ -33,8 +34,10 @@ import numpy as np
 
 from wair_gym._validation import check_choice
 from wair_gym.atomic import atomic_write
+from wair_gym.cli_args import Flags, add_flag, plain_help, plain_text
 from wair_gym.field_docs import field_docs
-from wair_gym.training.config import check_policy_kind
+from wair_gym.output_dir import OutputFile
+from wair_gym.training.config import POLICY_KIND_METAVAR, check_policy_kind
 
 if TYPE_CHECKING:
     from wair_gym.policy_artefact import PolicyArtefact
@@ -55,8 +58,8 @@ class ExportConfig:
     format: str = "onnx"
     """'onnx', 'torchscript' (one file, obs -> action) or 'safe' (the artefact, from the pickles)."""
     policy_kind: str = "final"
-    """Which of the run's policies: final (after PPO), bc (cloned), dagger or latest (the last
-    checkpoint)."""
+    """Which of the run's policies: final (after PPO), bc (cloned), dagger, latest (the last
+    checkpoint) or ckpt_<steps> (the checkpoint trained on that many steps)."""
     out: str | None = None
     """File to write (needed for onnx and torchscript; safe: beside the SB3 files by default)."""
     trust_pickle: bool = False
@@ -220,28 +223,32 @@ def export(cfg: ExportConfig, progress: bool = True) -> tuple[Path, float | None
     return out, diff
 
 
+FLAGS = Flags(ExportConfig, skip=frozenset({"run_dir"}),
+              choices={"format": FORMATS},
+              metavars={"out": "FILE|none", "policy_kind": POLICY_KIND_METAVAR})
+"""The config's flags besides the positional RUN (``policy_kind`` -> ``--policy-kind``)."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     docs = field_docs(ExportConfig)
-    ap = argparse.ArgumentParser(prog="wair-export", description=__doc__,
+    ap = argparse.ArgumentParser(prog="wair-export", description=plain_text(__doc__ or ""),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("run_dir", metavar="RUN", help=docs["run_dir"])
-    ap.add_argument("--format", default=ExportConfig.format, help=f"{docs['format']} (default: onnx)")
-    ap.add_argument("--policy-kind", default=ExportConfig.policy_kind,
-                    help=f"{docs['policy_kind']} (default: final)")
-    ap.add_argument("--out", default=None, metavar="FILE", help=docs["out"])
-    ap.add_argument("--trust-pickle", action="store_true", help=docs["trust_pickle"])
-    ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("run_dir", metavar="RUN", help=plain_help(docs["run_dir"]))
+    FLAGS.add_to(ap)
+    add_flag(ap, "--quiet", action="store_true", default=False, help="no progress lines")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        cfg = ExportConfig(run_dir=args.run_dir, format=args.format, policy_kind=args.policy_kind,
-                           out=args.out, trust_pickle=args.trust_pickle)
-        path, diff = export(cfg, progress=not args.quiet)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"wair-export: error: {exc}", file=sys.stderr)
+        cfg = FLAGS.build(args, run_dir=args.run_dir)
+        # The file is checked and locked before the export (safe without --out writes beside
+        # the run's SB3 files, a place the run folder's check covers).
+        with OutputFile(cfg.out) if cfg.out else contextlib.nullcontext():
+            path, diff = export(cfg, progress=not args.quiet)
+    except (ValueError, FileNotFoundError) as exc:  # OutputDirError included
+        print(f"wair-export: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     check = "" if diff is None else (f"; largest action difference from the artefact on "
                                      f"{PROBE_OBSERVATIONS} probe observations {diff:.3g}")

@@ -32,9 +32,18 @@ from scipy.optimize import brentq
 
 from wair_gym._validation import check_choice, check_range
 from wair_gym.atomic import atomic_write_json, atomic_write_text
-from wair_gym.config_hash import config_hash
+from wair_gym.config_hash import config_hash, to_jsonable
 from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
 from wair_gym.params import HuskyParams
+from wair_gym.quantities import (
+    MU_RANGE,
+    SLOPE_RANGE_DEG,
+    env_kwargs_rule,
+    episodes_rule,
+    mu_rule,
+    seed_rule,
+    wair_env_id_rule,
+)
 from wair_gym.statics import friction_shortfall_N, holds_without_thrust, minimum_static_thrust
 
 if TYPE_CHECKING:
@@ -48,10 +57,6 @@ CELL_FORMAT = 1
 cells."""
 
 CELLS_DIR = "cells"
-SLOPE_RANGE_DEG = (0.0, 80.0)
-"""Slopes a map may span (the collocation scenario's range)."""
-MU_RANGE = (0.01, 2.0)
-"""Friction coefficients a map may span."""
 
 
 @dataclass(frozen=True)
@@ -82,21 +87,24 @@ class FeasibilityConfig:
     """Run the MuJoCo episodes; without them a cell holds the statics and the plan only."""
     env_id: str = "WairHusky-v1"
     """Environment the episodes run in."""
+    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """Further environment keyword arguments of the episodes (each cell sets slope_deg, mu and
+    thrust_to_weight)."""
     policy_dir: str | None = None
     """Training run folder of the policy controller (``--policy RUN``); adds "policy" to the
     controllers."""
     policy_kind: str = "final"
-    """Which of the run's policies: final, bc, dagger or latest."""
+    """Which of the run's policies: final, bc, dagger, latest or ckpt_<steps> (a checkpoint)."""
     out: str = "results/feasibility"
     """Output folder: cells/, feasibility.json, cells.csv, feasibility.png."""
 
     def __post_init__(self) -> None:
-        from wair_gym.envs.registration import ENV_IDS
         from wair_gym.training.config import check_policy_kind
 
         check_range("slope_min_deg", self.slope_min_deg, *SLOPE_RANGE_DEG)
         check_range("slope_max_deg", self.slope_max_deg, self.slope_min_deg, SLOPE_RANGE_DEG[1])
-        check_range("mu_min", self.mu_min, *MU_RANGE)
+        mu_rule("mu_min", self.mu_min)
+        mu_rule("mu_max", self.mu_max)
         check_range("mu_max", self.mu_max, self.mu_min, MU_RANGE[1])
         for name in ("slope_steps", "mu_steps"):
             value = getattr(self, name)
@@ -119,11 +127,13 @@ class FeasibilityConfig:
             raise ValueError(f"controllers must not repeat a name, got {list(self.controllers)}")
         if "policy" in self.controllers and self.policy_dir is None:
             raise ValueError("controllers 'policy' needs policy_dir (--policy RUN)")
-        if int(self.episodes) != self.episodes or not 1 <= self.episodes <= 1000:
-            raise ValueError(f"episodes must be an integer in [1, 1000], got {self.episodes!r}")
-        if int(self.seed) != self.seed or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        check_choice("env_id", self.env_id, ENV_IDS)
+        episodes_rule("episodes", self.episodes)
+        seed_rule("seed", self.seed)
+        wair_env_id_rule("env_id", self.env_id)
+        env_kwargs_rule("env_kwargs", self.env_kwargs)
+        for key in ("slope_deg", "mu", "thrust_to_weight"):
+            if key in self.env_kwargs:
+                raise ValueError(f"env_kwargs may not set {key!r}: every cell sets it")
         check_policy_kind("policy_kind", self.policy_kind)
         if self.policy_dir is not None and not Path(self.policy_dir).is_dir():
             raise ValueError(f"policy_dir {self.policy_dir!r} is not a folder")
@@ -227,9 +237,19 @@ class CellSettings:
     """Run folder, kind and a hash of the weights and normalisation of the policy, if any."""
     format: int = CELL_FORMAT
     """Cell file format."""
+    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """Further environment keyword arguments of the episodes."""
+
+    def document(self) -> dict[str, Any]:
+        """The settings as a cell file stores and hashes them. Without env keyword arguments
+        they are those of earlier releases, so that a map made before them is still reused."""
+        doc: dict[str, Any] = to_jsonable(self)
+        if not self.env_kwargs:
+            del doc["env_kwargs"]
+        return doc
 
     def key(self) -> str:
-        return config_hash(self)
+        return config_hash(self.document())
 
 
 def cell_settings(
@@ -250,6 +270,7 @@ def cell_settings(
         episodes=int(config.episodes) if controllers else 0,
         seed=int(config.seed) if controllers else 0,
         policy=policy_id if "policy" in controllers else None,
+        env_kwargs=dict(config.env_kwargs) if controllers else {},
     )
 
 
@@ -305,7 +326,7 @@ def cell_episodes(settings: CellSettings, policy: Controller | None) -> dict[str
     """Per controller: successes over the cell's seeded episodes and the mean metrics."""
     from wair_gym.evaluation.controller_episodes import build_controller, controller_episodes
 
-    kwargs = {"slope_deg": settings.slope_deg, "mu": settings.mu,
+    kwargs = {**settings.env_kwargs, "slope_deg": settings.slope_deg, "mu": settings.mu,
               "thrust_to_weight": settings.husky_params["thrust_to_weight"]}
     return {
         name: controller_episodes(build_controller(name, policy), settings.env_id, kwargs,
@@ -354,7 +375,7 @@ class CellCache:
         return result, None
 
     def store(self, settings: CellSettings, result: Mapping[str, Any]) -> Path:
-        doc = {"settings_hash": settings.key(), "settings": settings, "result": result}
+        doc = {"settings_hash": settings.key(), "settings": settings.document(), "result": result}
         return atomic_write_json(self.path(settings), doc)
 
 
