@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policy", default=None,
                     help="training run folder (--controller policy) (default: none)")
     ev.add_argument("--policy-kind", default="final",
-                    help="final, bc, dagger or latest (default: final)")
+                    help="final, bc, dagger, latest or ckpt_<steps> (default: final)")
 
     tr = sub.add_parser("train", parents=[common], help="training configs x seeds")
     tr.add_argument("--config", type=Path, action="append", default=[],
