@@ -22,8 +22,10 @@ servos, once per control step:
 Two additions the paper's frontal-plane-constrained simulation did not need, both because two
 point feet on a diagonal give the stance legs no moment about the line through them, so the 3-D
 robot tips about it unless the feet are placed right: in 3-D the footholds are shifted along the
-path so that the diagonals pass under the COM's vertical projection, and the footholds across the
-path follow Raibert's placement on the measured sideways velocity.
+path so that the diagonals cross the line of action of the ground force through the COM (the
+weight less the thrust applied at liftoff: under the COM's vertical projection without thrust,
+ahead of it with a forward thrust), and the footholds across the path follow Raibert's placement
+on the measured sideways velocity.
 
 Works with both body modes of the scene (free torso or sagittal joints).
 """
@@ -77,8 +79,9 @@ class TrotControllerConfig:
     instead of at rest; the gait's reference starts at full speed, and a start from rest makes
     the first steps chase it."""
     centre_footholds_on_com: bool | None = None
-    """Shift every foothold along the path so the diagonal support lines pass under the COM's
-    vertical projection (see :meth:`TrotController._foothold_shift_m`). None: only for the free
+    """Shift every foothold along the path so the diagonal support lines cross the ground
+    force's line of action through the COM at mid-stance (the weight less the thrust applied at
+    liftoff, kept inside the friction cone; see ``trot_kernel._foothold_shift_m``). None: only for the free
     (3-D) body, which would tip about the line through two diagonal feet; the sagittal body
     cannot tip that way, and its stance forces balance the pitch."""
 

@@ -461,15 +461,53 @@ def _partial_swing(
 
 # --- footholds ---
 @kernel
-def _foothold_shift_m(g: gk.GaitArrays, a: TrotArrays, leg: int, t_touchdown_s: float) -> float:
-    """Shift of ``leg``'s foothold along the path that puts the diagonal support lines under the
-    COM's vertical projection (see ``TrotController._foothold_shift_m``)."""
+def _foothold_shift_m(
+    g: gk.GaitArrays,
+    a: TrotArrays,
+    leg: int,
+    t_touchdown_s: float,
+    thrust_x_N: float,
+    thrust_z_N: float,
+) -> float:
+    """Shift of ``leg``'s foothold along the path that puts the crossing of the diagonal support
+    lines where the ground force's line of action through the COM meets the ground, at
+    mid-stance (see ``TrotControllerConfig.centre_footholds_on_com``); the thrust (world x and
+    z, N) is the one applied now."""
     if a.ci[CI_CENTRE_ON_COM] == 0:
         return 0.0
-    t_mid_s = t_touchdown_s + 0.5 * g.gp[gk.GP_HALF]
-    ground_rad = -gk.centre_at(g, gk.body_path_length_m(g.gp, t_mid_s))[2]
-    support = a.cp[CP_COM_LEAD] - a.cp[CP_COM_HEIGHT] * math.tan(ground_rad)
+    gp = g.gp
+    t_mid_s = t_touchdown_s + 0.5 * gp[gk.GP_HALF]
+    cx, cz, pitch = gk.centre_at(g, gk.body_path_length_m(gp, t_mid_s))
+    com_x, _, com_z = gk._com_of(g, cx, cz, pitch)
+    tilt = _ground_force_tilt_rad(a, gp, com_x, thrust_x_N, thrust_z_N)
+    # Unshifted, the hip-symmetric footholds of a pair cross at the footprint (along the body's
+    # down axis, as the hips' footprints) of the body point at the mean hip-sagittal x.
+    hip_x = g.com_offset[0] - a.cp[CP_COM_LEAD]
+    px, pz = cx + math.cos(pitch) * hip_x, cz - math.sin(pitch) * hip_x
+    crossing = gk.ground_path_length_below_m(gp, px, pz, pitch)
+    support = gk.ground_path_length_below_m(gp, com_x, com_z, tilt) - crossing
     return support - gk.lean_shift_m(g, leg, t_mid_s)
+
+
+@kernel
+def _ground_force_tilt_rad(
+    a: TrotArrays, gp: np.ndarray, x: float, thrust_x_N: float, thrust_z_N: float
+) -> float:
+    """Angle from the vertical (towards +x) of the ground force that holds the robot against
+    gravity and the thrust, F = m g e_z - f_thrust, kept inside the friction cone of the ground
+    under world x (the ground cannot give more).
+
+    Two diagonal feet make no moment about the line through them, so that line must cross the
+    line of action of F through the COM; without thrust F is vertical and the line passes under
+    the COM's vertical projection."""
+    fx = -thrust_x_N
+    fz = a.cp[CP_MASS] * a.cp[CP_GRAVITY] - thrust_z_N
+    if fz <= 0.0:
+        return 0.0  # the thrust lifts the robot: no support to place, keep the vertical rule
+    nx, nz = gk.normal_xz(gp, x)
+    normal = math.atan2(nx, nz)
+    cone = math.atan(a.cp[CP_MU])
+    return min(max(math.atan2(fx, fz), normal - cone), normal + cone)
 
 
 @kernel
@@ -509,8 +547,11 @@ def _start_swing(
     centre: np.ndarray,
     rot: np.ndarray,
     vel: np.ndarray,
+    thrust_x_N: float,
+    thrust_z_N: float,
 ) -> None:
-    """Liftoff: remember where the foot leaves from and pick its foothold."""
+    """Liftoff: remember where the foot leaves from and pick its foothold (``thrust_*``: the
+    applied thrust force, world x and z, N)."""
     gp = g.gp
     s.liftoff_m[leg] = _ground_below(gp, a.cp[CP_FOOT_R], site_xpos[a.foot_sites[leg]])
     normal = gk.normal_at(gp, centre[0])
@@ -524,12 +565,14 @@ def _start_swing(
         lag = gk.hip_path_length_m(g, leg, t_s) - hip_s
         hip_s_touchdown = (
             gk.hip_path_length_m(g, leg, t_touchdown_s) - lag
-            + _foothold_shift_m(g, a, leg, t_touchdown_s)
+            + _foothold_shift_m(g, a, leg, t_touchdown_s, thrust_x_N, thrust_z_N)
         )
         s.target_m[leg] = gk.select_foothold(g, leg, t_touchdown_s, hip_s_touchdown, gp[gk.GP_SPEED])
     else:
         travel = gk.body_path_length_m(gp, t_touchdown_s) - gk.body_path_length_m(gp, t_s)
-        hip_s_touchdown = hip_s + travel + _foothold_shift_m(g, a, leg, t_touchdown_s)
+        hip_s_touchdown = hip_s + travel + _foothold_shift_m(
+            g, a, leg, t_touchdown_s, thrust_x_N, thrust_z_N
+        )
         s.target_m[leg] = gk.select_foothold(g, leg, t_touchdown_s, hip_s_touchdown, speed)
     s.target_m[leg, 1] = _lateral_target_m(g, a, leg, centre, rot, vel, t_s, t_touchdown_s)
 
@@ -728,6 +771,7 @@ def trot_targets(
     v6 = _point_velocity(cvel, subtree_com, a.body_rootid, torso, site_xpos[site])
     omega = v6[0:3].copy()
     vel = v6[3:6].copy()
+    thrust_world = _mat_vec(rot, thrust[0:3])
     contact = np.zeros(4, dtype=np.bool_)
     for c in range(contact_geoms.shape[0]):
         leg, _ = foot_ground_pair(a.leg_of_geom, a.is_ground, contact_geoms[c, 0], contact_geoms[c, 1])
@@ -770,7 +814,10 @@ def trot_targets(
             continue
         s.in_stance[leg] = False
         if new_interval:
-            _start_swing(g, a, s, site_xpos, leg, t_s, end, centre, rot, vel)
+            _start_swing(
+                g, a, s, site_xpos, leg, t_s, end, centre, rot, vel, thrust_world[0],
+                thrust_world[2],
+            )
             s.early_touchdown[leg] = False
         u = (t_s - start) / (end - start)
         if contact[leg] and (s.early_touchdown[leg] or u >= cp[CP_EARLY_FRAC]):

@@ -182,6 +182,12 @@ class WairHuskyEnv(gym.Env):
       thrust costs about a sixth of its progress reward instead of 0.1 %: under v0, PPO
       fine-tuning of a cloned policy raised its thrust energy with nothing to stop it. Spaces,
       dynamics, termination and the other terms are v0's.
+    - The 3-D ids' trot (``body_mode="3d"``, v0 and v1 alike) later changed without a version
+      bump: its diagonal support lines follow the line of action of the ground force (weight
+      less the applied thrust) through the COM instead of the COM's vertical projection. Two
+      diagonal feet make no moment about the line through them, so with thrust the old rule
+      tipped the robot (a steady 5 N forward thrust on 30 deg, mu 1.0 felled it in 6 of 6
+      seeds, now 1 of 6). The sagittal ids are bit for bit as before.
     - v0: first release. The compiled per-step path came later without a version bump: it gives
       the same observations, rewards and infos (to floating-point round-off, tested); so did the
       single-call native step after it (bit for bit, tested against the bindings path), and the
