@@ -9,7 +9,11 @@ Every method trains ``WairHusky-v1`` on the robust task (``domain_randomization=
 unknown friction 0.25-0.45, slopes 0-35 deg, mass and thrust gain +-15 %, EDF lag, pushes and
 sensor noise) with ``wair-train``, one run per training seed. Every checkpoint of every run, and
 the collocation and MPC baselines, meet the same robust suite: ``--suite-episodes`` seeded
-episodes (``wair-eval --task robust``'s seeds 0, 1, ...). A run's environment steps at a
+episodes (``wair-eval --task robust``'s seeds 0, 1, ...). A run's policies are loaded from
+their safe artefacts (nothing unpickled) and meet the suite together, up to
+``POLICIES_PER_PASS`` at a time in one native vector env of a block of robots each, each robot
+stepped only until its episode ends
+(:func:`~wair_gym.evaluation.policy_eval.run_policies_episodes`). A run's environment steps at a
 checkpoint count the expert rollouts of its dataset and its DAgger rollouts with its PPO steps.
 ``--reward-weights`` replaces terms of the v1 reward for training, the experts' dataset and the
 baselines alike (the task metrics do not depend on it; the return does).
@@ -40,6 +44,9 @@ METHODS: tuple[str, ...] = ("bc_ppo", "bc_dagger_ppo", "scratch")
 SUITE_SEED = 0
 """The suite's episodes are seeds 0, 1, ... (those of ``wair-eval --task robust --seed 0``)."""
 TARGET_FRACTION = 0.9
+POLICIES_PER_PASS = 5
+"""Policies of a run whose suites run at once in one vector env (a block of robots each); 5 x 50
+robots hold about 3 GB."""
 
 
 def task_kwargs(args: argparse.Namespace) -> dict[str, Any]:
@@ -101,8 +108,10 @@ def train(method: str, seed: int, args: argparse.Namespace, out: Path, experts_p
     return run
 
 
-def curve(run: Path, args: argparse.Namespace) -> list[dict[str, Any]]:
+def curve(run: Path, args: argparse.Namespace, pool: SuiteEnvs) -> list[dict[str, Any]]:
     """Suite metrics of the run's starting policy and of every checkpoint, by total env steps."""
+    from wair_gym.training.ppo import artefact_path
+
     cache = run / "suite_curve.json"
     points: dict[str, Any] = json.loads(cache.read_text()) if cache.is_file() else {}
     summary = json.loads((run / "train_summary.json").read_text())
@@ -112,32 +121,64 @@ def curve(run: Path, args: argparse.Namespace) -> list[dict[str, Any]]:
     candidates = ([(0, start)] if start.is_file() else []) + [
         (int(p.stem.split("_")[1]), p) for p in ckpts
     ]
-    for steps, path in candidates:
-        if str(steps) not in points:
-            if path.name in ("bc_policy.zip", "dagger_policy.zip"):
-                norm = run / f"{path.stem.removesuffix('_policy')}_vecnormalize.pkl"
-            else:
-                norm = path.with_name(path.stem + "_vecnormalize.pkl")
-            points[str(steps)] = _metrics_of(path, norm, args)
-            atomic_write_json(cache, points)
+    pending = [(steps, artefact_path(path)) for steps, path in candidates if str(steps) not in points]
+    for first in range(0, len(pending), POLICIES_PER_PASS):
+        chunk = pending[first:first + POLICIES_PER_PASS]
+        print(f"  {run.name}: suite of {len(chunk)} policies at once (PPO steps "
+              f"{', '.join(f'{s:,}' for s, _ in chunk)})", flush=True)
+        for (steps, _), metrics in zip(chunk, _metrics_of([p for _, p in chunk], args, pool),
+                                       strict=True):
+            points[str(steps)] = metrics
+        atomic_write_json(cache, points)
     return [
         {"ppo_steps": int(k), "env_steps": offline + int(k), **v}
         for k, v in sorted(points.items(), key=lambda kv: int(kv[0]))
     ]
 
 
-def _metrics_of(model_path: Path, norm_path: Path, args: argparse.Namespace) -> dict[str, float]:
-    from stable_baselines3 import PPO
+class SuiteEnvs:
+    """The suite's vector env, kept from pass to pass while the robot count stays (building one
+    costs a MuJoCo model per robot); one at a time, for memory."""
 
-    from wair_gym.evaluation.policy_eval import run_policy_episodes
-    from wair_gym.training.monitoring import mean_metrics, policy_function
-    from wair_gym.training.pipeline import load_normalizer
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.kwargs = task_kwargs(args)
+        self._venv: Any = None
 
-    model = PPO.load(model_path, device="cpu")
-    normalizer = load_normalizer(norm_path, None)
-    rows = run_policy_episodes(policy_function(model, normalizer), ENV_ID, task_kwargs(args),
-                               args.suite_episodes, SUITE_SEED)
-    return mean_metrics(rows)
+    def get(self, robots: int) -> Any:
+        from wair_gym.evaluation.policy_eval import episodes_env
+
+        if self._venv is not None and self._venv.num_envs != robots:
+            self.close()
+        if self._venv is None:
+            self._venv = episodes_env(ENV_ID, self.kwargs, robots)
+        return self._venv
+
+    def close(self) -> None:
+        if self._venv is not None:
+            self._venv.close()
+            self._venv = None
+
+
+def _metrics_of(artefacts: list[Path], args: argparse.Namespace, pool: SuiteEnvs) -> list[dict[str, float]]:
+    """Mean suite metrics of each policy, all run in one vector env (a block of robots each),
+    each loaded from its safe artefact (nothing unpickled)."""
+    from wair_gym.config_hash import to_jsonable
+    from wair_gym.evaluation.policy_eval import run_policies_episodes
+    from wair_gym.policy_artefact import load_artefact
+    from wair_gym.training.monitoring import mean_metrics
+
+    policies = []
+    for path in artefacts:
+        artefact = load_artefact(path, env_id=ENV_ID)
+        if artefact.env_kwargs != to_jsonable(pool.kwargs):
+            raise SystemExit(f"bench_training: error: policy artefact {str(path)!r} was trained "
+                             f"with env kwargs {artefact.env_kwargs}, the benchmark's are "
+                             f"{to_jsonable(pool.kwargs)}")
+        policies.append(artefact.deterministic_action)
+    n = args.suite_episodes
+    rows = run_policies_episodes(policies, ENV_ID, pool.kwargs, n, SUITE_SEED,
+                                 venv=pool.get(len(policies) * n))
+    return [mean_metrics(r) for r in rows]
 
 
 def steps_to_target(points: list[dict[str, Any]], target: float) -> int | None:
@@ -226,11 +267,20 @@ def main(argv: list[str] | None = None) -> int:
     target = TARGET_FRACTION * refs["mpc"]["success_rate"]
     experts_path = experts(args, out)
     curves: dict[str, dict[int, list[dict[str, Any]]]] = {}
-    for method in args.methods:
-        curves[method] = {}
-        for seed in range(args.seeds):
-            run = train(method, seed, args, out, experts_path)
-            curves[method][seed] = curve(run, args)
+    # The suite's policies act on 50-row batches: a second torch thread gains nothing there and,
+    # on a loaded machine, leaves every forward pass waiting for it.
+    import torch
+
+    torch.set_num_threads(1)
+    pool = SuiteEnvs(args)
+    try:
+        for method in args.methods:
+            curves[method] = {}
+            for seed in range(args.seeds):
+                run = train(method, seed, args, out, experts_path)
+                curves[method][seed] = curve(run, args, pool)
+    finally:
+        pool.close()
 
     report: dict[str, Any] = {"baselines": refs, "target_success": target, "methods": {}}
     print(f"\nrobust suite ({args.suite_episodes} episodes): " + ", ".join(

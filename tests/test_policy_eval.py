@@ -7,7 +7,7 @@ import pytest
 
 from wair_gym.controllers.base import NoThrustController
 from wair_gym.evaluation.metrics import METRIC_NAMES, BatchEpisodeMetrics
-from wair_gym.evaluation.policy_eval import run_policy_episodes
+from wair_gym.evaluation.policy_eval import run_policies_episodes, run_policy_episodes
 from wair_gym.evaluation.runner import run_episodes
 
 
@@ -98,3 +98,45 @@ def test_a_reused_vector_env_gives_the_same_episodes_again() -> None:
     finally:
         venv.close()
     assert again == fresh
+
+
+def test_policies_in_one_vector_env_have_the_episodes_each_has_alone(policy_run) -> None:  # type: ignore[no-untyped-def]
+    """Two trained policies (the tiny run's last checkpoint and its re-scaled final policy),
+    loaded from their safe artefacts, each in its block of one vector env: per episode, the
+    metrics of the sequential evaluation (one gym.make env, one episode after another)."""
+    from wair_gym.controllers.policy import PolicyController
+
+    kwargs = {"slope_deg": 20.0, "mu": 0.5, "domain_randomization": "robust"}
+    controllers = [PolicyController(policy_run.run_dir, which) for which in ("latest", "final")]
+    batched = run_policies_episodes(
+        [c.artefact.deterministic_action for c in controllers], "WairHusky-v1", kwargs, 3, seed=21,
+    )
+    assert [len(rows) for rows in batched] == [3, 3]
+    for controller, rows in zip(controllers, batched, strict=True):
+        alone = run_episodes(controller, "WairHusky-v1", kwargs, 3, seed=21, progress=False)
+        for a, b in zip(alone.episodes, rows, strict=True):
+            assert set(b) == set(a)
+            for name in ("success_rate", "falls"):
+                assert b[name] == a[name], name
+            for name in a:
+                # The policy's float32 matrix products over a block of 3 rows and over 1 row
+                # round apart (measured: at most 2.3e-6 relative, after an episode of contacts).
+                assert b[name] == pytest.approx(a[name], rel=1e-5, abs=1e-9), name
+    # The two policies fly differently, so a block given the other policy's actions would fail.
+    assert batched[0][0]["thrust_energy"] != pytest.approx(batched[1][0]["thrust_energy"], rel=1e-3)
+
+
+def test_a_vector_env_that_resets_robots_itself_is_refused() -> None:
+    import gymnasium as gym
+
+    venv = gym.make_vec("WairHusky-v1", num_envs=2, vectorization_mode="vector_entry_point",
+                        autoreset_mode="SameStep")
+    try:
+        with pytest.raises(ValueError, match="autoreset_mode 'Disabled'"):
+            run_policy_episodes(lambda obs: np.zeros((len(obs), 3), np.float32), "WairHusky-v1",
+                                None, 2, seed=0, venv=venv)
+        with pytest.raises(ValueError, match="venv has 2 robots, 1 episodes x 3 policies"):
+            run_policies_episodes([lambda obs: obs[:, :3]] * 3, "WairHusky-v1", None, 1, seed=0,
+                                  venv=venv)
+    finally:
+        venv.close()

@@ -164,6 +164,36 @@ def test_same_step_autoreset_keeps_the_final_observation_and_info() -> None:
     assert info_row(info["final_info"], 1)["time_s"] == pytest.approx(0.1)
 
 
+def test_disabled_autoreset_leaves_an_ended_robot_unstepped_until_a_masked_reset() -> None:
+    venv = gym.make_vec("WairHusky-v0", num_envs=2, slope_deg=10.0, autoreset_mode="Disabled",
+                        max_episode_steps=5)
+    single = gym.make("WairHusky-v0", slope_deg=10.0, max_episode_steps=5)
+    zeros = np.zeros((2, 3), dtype=np.float32)
+    venv.reset(seed=0)
+    for _ in range(2):
+        venv.step(zeros)
+    # Robot 1 starts over, so it ends two steps after robot 0.
+    obs, _ = venv.reset(seed=[None, 11], options={"reset_mask": np.array([False, True])})
+    expected, _ = single.reset(seed=11)
+    np.testing.assert_array_equal(obs[1], expected)
+    for k in range(5):
+        obs, reward, term, trunc, _ = venv.step(zeros)
+        expected, r1, t1, u1, _ = single.step(zeros[1])
+        np.testing.assert_array_equal(obs[1], expected)  # robot 1 is the single env's episode
+        assert (reward[1], term[1], trunc[1]) == (r1, t1, u1)
+        if k == 2:
+            assert trunc[0] and not term[0]
+            ended_obs, ended_time_s = obs[0].copy(), venv.unwrapped.robots[0].time_s
+        if k > 2:  # robot 0 ended: not stepped, nothing to report
+            np.testing.assert_array_equal(obs[0], ended_obs)
+            assert venv.unwrapped.robots[0].time_s == ended_time_s
+            assert reward[0] == 0.0 and not term[0] and not trunc[0]
+    assert trunc[1]
+    obs, _ = venv.reset(seed=[3, None], options={"reset_mask": np.array([True, False])})
+    _, _, _, trunc, _ = venv.step(zeros)
+    assert venv.unwrapped.robots[0].time_s > 0.0 and not trunc.any()
+
+
 def test_bad_input_is_refused_before_anything_is_stepped() -> None:
     for kwargs, message in [
         ({"num_envs": 0}, "num_envs must be an integer in"),

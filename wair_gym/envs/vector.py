@@ -21,7 +21,9 @@ from wair_gym.envs.step_kernels import (
 )
 from wair_gym.envs.wair_husky_v0 import RENDER_MODES, WairHuskyEnv
 
-AUTORESET_MODES: tuple[str, ...] = (AutoresetMode.NEXT_STEP.value, AutoresetMode.SAME_STEP.value)
+AUTORESET_MODES: tuple[str, ...] = (
+    AutoresetMode.NEXT_STEP.value, AutoresetMode.SAME_STEP.value, AutoresetMode.DISABLED.value,
+)
 
 
 def available_cores() -> int:
@@ -48,7 +50,7 @@ class WairHuskyVectorEnv(VectorEnv):
     - ``num_envs``: the number of robots (1 to 4096).
     - ``max_episode_steps``: time limit per episode (the registered one through ``make_vec``);
       None: no limit.
-    - ``autoreset_mode``: ``"NextStep"`` (Gymnasium's default) or ``"SameStep"``.
+    - ``autoreset_mode``: ``"NextStep"`` (Gymnasium's default), ``"SameStep"`` or ``"Disabled"``.
     - ``num_threads``: threads of the step (default: the cores available, at most ``num_envs``).
     - ``render_mode``: as the single env's; only robot 0 renders.
     - every other keyword: the single env's.
@@ -66,6 +68,10 @@ class WairHuskyVectorEnv(VectorEnv):
     - ``SameStep``: the step that ends an episode resets the robot at once and returns the new
       observation; the last observation and info of the ended episode are in
       ``info["final_obs"]`` and ``info["final_info"]`` (masks ``_final_obs``, ``_final_info``).
+    - ``Disabled``: a robot whose episode ended stays ended until ``reset`` with a
+      ``reset_mask`` that holds it: later steps ignore its action and do not simulate it (its
+      observation stays the last one, reward 0, neither termination flag). Seeded evaluations
+      use it: they run each robot's one episode and pay for no physics or model rebuild after it.
 
     ## Info
     Gymnasium's dict of arrays: every key of the single env's info with a leading robot axis
@@ -184,10 +190,11 @@ class WairHuskyVectorEnv(VectorEnv):
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != self.action_space.shape:
             raise ValueError(f"actions must have shape {self.action_space.shape}, got {np.shape(actions)}")
-        resetting = self._autoreset.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else (
+        mode = self.autoreset_mode
+        resetting = self._autoreset.copy() if mode == AutoresetMode.NEXT_STEP else (
             np.zeros(n, dtype=np.bool_)
         )
-        active = ~resetting
+        active = ~self._autoreset if mode == AutoresetMode.DISABLED else ~resetting
         bad = np.flatnonzero(active & ~np.isfinite(a).all(axis=1))
         if bad.size:
             raise ValueError(f"actions must be finite; robots {bad.tolist()} are not: {a[bad].tolist()}")
@@ -221,7 +228,10 @@ class WairHuskyVectorEnv(VectorEnv):
         infos = self._step_infos(terms, thrust_status == THRUST_SATURATED, error, success, fell)
 
         ended = terminated | truncated
-        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+        if mode == AutoresetMode.DISABLED:
+            self._autoreset = ended | ~active  # ended robots stay so until a masked reset
+            return self._obs.copy(), reward, terminated, truncated, infos
+        if mode == AutoresetMode.SAME_STEP:
             for i in np.flatnonzero(ended):
                 final = {"final_obs": self._obs[i].copy(), "final_info": info_row(infos, int(i))}
                 infos = self._add_info(infos, final, int(i))
