@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -124,12 +125,14 @@ def curve(run: Path, args: argparse.Namespace, pool: SuiteEnvs) -> list[dict[str
     pending = [(steps, artefact_path(path)) for steps, path in candidates if str(steps) not in points]
     for first in range(0, len(pending), POLICIES_PER_PASS):
         chunk = pending[first:first + POLICIES_PER_PASS]
-        print(f"  {run.name}: suite of {len(chunk)} policies at once (PPO steps "
-              f"{', '.join(f'{s:,}' for s, _ in chunk)})", flush=True)
+        wall_s, cpu_s = time.perf_counter(), time.process_time()
         for (steps, _), metrics in zip(chunk, _metrics_of([p for _, p in chunk], args, pool),
                                        strict=True):
             points[str(steps)] = metrics
         atomic_write_json(cache, points)
+        print(f"  {run.name}: suite of the policies at PPO steps "
+              f"{', '.join(f'{s:,}' for s, _ in chunk)} in {time.perf_counter() - wall_s:.0f} s "
+              f"({time.process_time() - cpu_s:.0f} s CPU)", flush=True)
     return [
         {"ppo_steps": int(k), "env_steps": offline + int(k), **v}
         for k, v in sorted(points.items(), key=lambda kv: int(kv[0]))
