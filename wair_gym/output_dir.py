@@ -28,7 +28,7 @@ import os
 import shutil
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Self
 
 from wair_gym.atomic import atomic_write_json
 from wair_gym.config_hash import to_jsonable
@@ -86,19 +86,45 @@ def release_lock(fd: int) -> None:
     os.close(fd)
 
 
-class OutputFile:
-    """The output file of one run (a dataset): checked before any work and locked while the run
-    writes it; a context manager. The file itself is written atomically by the run.
-
-    The lock is ``.<name>.lock`` beside the file, so that two runs never write one file at once.
-    """
+class _LockedOutput:
+    """What an output file and an output folder share: a path, the flag that named it, a lock
+    held from :meth:`open` to :meth:`close`, and use as a context manager (which opens it unless
+    it is open already)."""
 
     def __init__(self, path: str | os.PathLike[str], flag: str = "--out") -> None:
         self.path = Path(path)
         self.flag = flag
         self._lock_fd: int | None = None
 
-    def open(self) -> OutputFile:
+    def open(self) -> Self:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release the lock."""
+        if self._lock_fd is not None:
+            release_lock(self._lock_fd)
+            self._lock_fd = None
+
+    def __enter__(self) -> Self:
+        return self if self._lock_fd is not None else self.open()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+class OutputFile(_LockedOutput):
+    """The output file of one run (a dataset): checked before any work and locked while the run
+    writes it; a context manager. The file itself is written atomically by the run.
+
+    The lock is ``.<name>.lock`` beside the file, so that two runs never write one file at once.
+    """
+
+    def open(self) -> Self:
         """Check the place and take the lock; OutputDirError when either fails."""
         where = f"{self.flag} {str(self.path)!r}"
         if self.path.is_dir():
@@ -115,41 +141,20 @@ class OutputFile:
         self._lock_fd = take_lock(parent / f".{self.path.name}.lock", where)
         return self
 
-    def close(self) -> None:
-        if self._lock_fd is not None:
-            release_lock(self._lock_fd)
-            self._lock_fd = None
 
-    def __enter__(self) -> OutputFile:
-        return self if self._lock_fd is not None else self.open()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
-
-class OutputDir:
+class OutputDir(_LockedOutput):
     """The output folder of one run (see the module docstring); a context manager.
 
     :param path: the folder (created with its parents when missing).
     :param flag: how the user named it, for error messages (e.g. ``--out``).
     """
 
-    def __init__(self, path: str | os.PathLike[str], flag: str = "--out") -> None:
-        self.path = Path(path)
-        self.flag = flag
-        self._lock_fd: int | None = None
-
     @property
     def staging(self) -> Path:
         """Where the run writes its files until :meth:`commit`."""
         return self.path / STAGING_DIR
 
-    def open(self) -> OutputDir:
+    def open(self) -> Self:
         """Check the folder and take its lock; OutputDirError when either fails."""
         where = f"{self.flag} {str(self.path)!r}"
         if self.path.exists() and not self.path.is_dir():
@@ -174,20 +179,7 @@ class OutputDir:
     def close(self) -> None:
         """Remove an uncommitted staging folder and release the lock."""
         shutil.rmtree(self.staging, ignore_errors=True)
-        if self._lock_fd is not None:
-            release_lock(self._lock_fd)
-            self._lock_fd = None
-
-    def __enter__(self) -> OutputDir:
-        return self if self._lock_fd is not None else self.open()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
+        super().close()
 
     def previous_config(self) -> Any:
         """The configuration of the folder's last run, or None when there is none."""
