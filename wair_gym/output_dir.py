@@ -26,6 +26,7 @@ import fcntl
 import json
 import os
 import shutil
+from abc import ABC, abstractmethod
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
@@ -86,7 +87,7 @@ def release_lock(fd: int) -> None:
     os.close(fd)
 
 
-class _LockedOutput:
+class _LockedOutput(ABC):
     """What an output file and an output folder share: a path, the flag that named it, a lock
     held from :meth:`open` to :meth:`close`, and use as a context manager (which opens it unless
     it is open already)."""
@@ -96,8 +97,9 @@ class _LockedOutput:
         self.flag = flag
         self._lock_fd: int | None = None
 
+    @abstractmethod
     def open(self) -> Self:
-        raise NotImplementedError
+        """Check the place and take the lock; OutputDirError when either fails."""
 
     def close(self) -> None:
         """Release the lock."""
