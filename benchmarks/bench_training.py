@@ -21,8 +21,17 @@ baselines alike (the task metrics do not depend on it; the return does).
 Prints, per method, the steps each seed needed to reach 90 % of the MPC's suite success (or that
 it never did), their mean and spread, and the expert-guided methods' steps as a fraction of
 scratch's; draws the success curves with the baselines as reference lines
-(``DIR/learning_curves.png``) and writes everything to ``DIR/bench_training.json``. Runs and
-evaluations already in ``DIR`` are reused (a rerun with other settings refuses to mix them in).
+(``DIR/learning_curves.png``) and writes everything to ``DIR/bench_training.json``.
+
+Runs, datasets and evaluations already in ``DIR`` are reused for exactly the settings they depend
+on (:data:`DEPENDS_ON`), which each records in its settings stamp (``NAME.settings.json``,
+:mod:`wair_gym.settings_stamp`). The expert-guided runs and the experts' dataset carry their
+expert-episode count in their names (``runs/bc_ppo_16ep_seed0``, ``experts_16ep.npz``), so runs
+with other counts sit beside them while scratch's runs and every suite evaluation are shared. A
+training run or a dataset stamped with other settings (say another ``--ppo-timesteps``) is
+refused, naming what differs; a suite evaluation (baselines, a run's suite curve) is redone. A
+folder written before stamps (one ``DIR/settings.json`` for all of it, names without the count)
+is read as made with that file's settings, each artefact for the ones it depends on.
 """
 
 from __future__ import annotations
@@ -37,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from wair_gym.atomic import atomic_write_json
-from wair_gym.config_hash import config_hash
+from wair_gym.settings_stamp import describe_differences, read_stamp, recorded_settings, write_stamp
 
 ENV_ID = "WairHusky-v1"
 TASK = {"domain_randomization": "robust"}
@@ -50,15 +59,101 @@ POLICIES_PER_PASS = 5
 robots hold about 3 GB."""
 
 
+DEPENDS_ON: dict[str, tuple[str, ...]] = {
+    "baselines": ("suite_episodes",),
+    "experts": ("expert_episodes",),
+    "suite_curve": ("suite_episodes",),
+    "scratch": ("ppo_timesteps", "checkpoint_every"),
+    "bc_ppo": ("ppo_timesteps", "checkpoint_every", "expert_episodes"),
+    "bc_dagger_ppo": ("ppo_timesteps", "checkpoint_every", "expert_episodes", "dagger_rounds"),
+}
+"""The command-line settings each kind of artefact depends on, besides ``reward_weights`` (every
+one's, recorded only when given so that benchmarks of the plain v1 reward keep their cache)."""
+LEGACY_STAMP = "settings.json"
+"""Before per-artefact stamps, one file held the settings of everything in the folder."""
+
+
 def task_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     """The environment kwargs of every run, expert rollout and evaluation of the benchmark."""
     weights = json.loads(args.reward_weights)
     return {**TASK, "reward_weights": weights} if weights else dict(TASK)
 
 
-def baselines(args: argparse.Namespace, out: Path) -> dict[str, dict[str, float]]:
-    path = out / "baselines.json"
-    if path.is_file():
+def settings_of(kind: str, source: dict[str, Any]) -> dict[str, Any]:
+    """The settings of ``kind`` (a key of :data:`DEPENDS_ON`) among ``source``'s."""
+    keys = (*DEPENDS_ON[kind], "reward_weights")
+    return {k: source[k] for k in keys if k in source}
+
+
+class BenchCache:
+    """Where each artefact of the benchmark lives in ``out`` and whether the one there was made
+    with this invocation's settings."""
+
+    def __init__(self, out: Path, args: argparse.Namespace) -> None:
+        self.out = out
+        self.settings = {k: v for k, v in vars(args).items()
+                         if k not in ("out", "seeds", "methods", "reward_weights")}
+        weights = json.loads(args.reward_weights)
+        if weights:
+            self.settings["reward_weights"] = weights
+        legacy = out / LEGACY_STAMP
+        self.legacy = read_stamp(legacy) if legacy.is_file() else None
+
+    def want(self, kind: str) -> dict[str, Any]:
+        return settings_of(kind, self.settings)
+
+    def recorded(self, artefact: Path, kind: str) -> dict[str, Any] | None:
+        fallback = None if self.legacy is None else settings_of(kind, self.legacy)
+        return recorded_settings(artefact, fallback)
+
+    def _locate(self, kind: str, name: str, legacy_name: str) -> Path:
+        """Where the artefact of ``kind`` named ``name`` is (or is to be made): there, or under
+        the name it had before names carried the expert-episode count when the folder's old
+        stamp gives it this count. Refuses one made with other settings, or with none recorded."""
+        path = self.out / name
+        old = self.out / legacy_name
+        if legacy_name != name and old.exists() and self.legacy is not None \
+                and self.legacy["expert_episodes"] == self.settings["expert_episodes"]:
+            path = old
+        if path.exists():
+            have = self.recorded(path, kind)
+            if have is None:
+                raise SystemExit(f"bench_training: error: {path} holds no record of the settings "
+                                 f"it was made with; choose another --out")
+            if have != self.want(kind):
+                raise SystemExit(f"bench_training: error: {path} was made with other settings "
+                                 f"({describe_differences(have, self.want(kind))}); choose "
+                                 "another --out")
+        return path
+
+    def experts(self) -> Path:
+        return self._locate("experts", f"experts_{self.settings['expert_episodes']}ep.npz",
+                            "experts.npz")
+
+    def run(self, method: str, seed: int) -> Path:
+        if method == "scratch":
+            return self._locate(method, f"runs/{method}_seed{seed}", f"runs/{method}_seed{seed}")
+        return self._locate(method, f"runs/{method}_{self.settings['expert_episodes']}ep_seed{seed}",
+                            f"runs/{method}_seed{seed}")
+
+    def fresh(self, artefact: Path, kind: str) -> bool:
+        """Whether the evaluation file ``artefact`` was made with this invocation's settings; if
+        not, it is removed (an interrupted redo must not leave old values under the new stamp)
+        and stamped with them, to be redone."""
+        if artefact.is_file() and self.recorded(artefact, kind) == self.want(kind):
+            return True
+        if artefact.is_file():
+            print(f"{artefact} was made with other settings ("
+                  f"{describe_differences(self.recorded(artefact, kind) or {}, self.want(kind))})"
+                  ": redoing it", flush=True)
+            artefact.unlink()
+        write_stamp(artefact, self.want(kind))
+        return False
+
+
+def baselines(args: argparse.Namespace, cache: BenchCache) -> dict[str, dict[str, float]]:
+    path = cache.out / "baselines.json"
+    if cache.fresh(path, "baselines"):
         return json.loads(path.read_text())
     from wair_gym.training.monitoring import reference_metrics
 
@@ -68,11 +163,12 @@ def baselines(args: argparse.Namespace, out: Path) -> dict[str, dict[str, float]
     return refs
 
 
-def experts(args: argparse.Namespace, out: Path) -> Path:
-    path = out / "experts.npz"
+def experts(args: argparse.Namespace, cache: BenchCache) -> Path:
+    path = cache.experts()
     if not path.is_file():
         from wair_gym.experts.generate import main as experts_main
 
+        write_stamp(path, cache.want("experts"))
         rc = experts_main(["--env", ENV_ID, "--env-kwargs", json.dumps(task_kwargs(args)),
                            "--episodes",
                            str(args.expert_episodes), "--mu-range", "0.35", "0.35",
@@ -82,10 +178,11 @@ def experts(args: argparse.Namespace, out: Path) -> Path:
     return path
 
 
-def train(method: str, seed: int, args: argparse.Namespace, out: Path, experts_path: Path) -> Path:
+def train(method: str, seed: int, args: argparse.Namespace, cache: BenchCache,
+          experts_path: Path | None) -> Path:
     from wair_gym.training.cli import main as train_main
 
-    run = out / "runs" / f"{method}_seed{seed}"
+    run = cache.run(method, seed)
     if (run / "train_summary.json").is_file():
         return run
     argv = [
@@ -103,18 +200,21 @@ def train(method: str, seed: int, args: argparse.Namespace, out: Path, experts_p
         argv += ["--dagger-rounds", str(args.dagger_rounds)]
     if run.exists():
         argv.append("--resume")
-    print(f"training {method}, seed {seed}", flush=True)
+    else:
+        write_stamp(run, cache.want(method))
+    print(f"training {method}, seed {seed} ({run.name})", flush=True)
     if train_main(argv) != 0:
         raise SystemExit(f"wair-train failed for {method} seed {seed}")
     return run
 
 
-def curve(run: Path, args: argparse.Namespace, pool: SuiteEnvs) -> list[dict[str, Any]]:
+def curve(run: Path, args: argparse.Namespace, pool: SuiteEnvs,
+          bench: BenchCache) -> list[dict[str, Any]]:
     """Suite metrics of the run's starting policy and of every checkpoint, by total env steps."""
     from wair_gym.training.ppo import artefact_path
 
     cache = run / "suite_curve.json"
-    points: dict[str, Any] = json.loads(cache.read_text()) if cache.is_file() else {}
+    points: dict[str, Any] = json.loads(cache.read_text()) if bench.fresh(cache, "suite_curve") else {}
     summary = json.loads((run / "train_summary.json").read_text())
     offline = summary["expert_env_steps"] + summary["dagger_env_steps"]
     ckpts = sorted((run / "checkpoints").glob("ppo_*_steps.zip"))
@@ -193,7 +293,7 @@ def steps_to_target(points: list[dict[str, Any]], target: float) -> int | None:
 
 
 def plot(curves: dict[str, dict[int, list[dict[str, Any]]]], refs: dict[str, dict[str, float]],
-         target: float, path: Path) -> None:
+         target: float, expert_episodes: int, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -202,12 +302,13 @@ def plot(curves: dict[str, dict[int, list[dict[str, Any]]]], refs: dict[str, dic
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     colours = {"bc_ppo": "C0", "bc_dagger_ppo": "C1", "scratch": "C2"}
     for method, runs in curves.items():
+        name = method if method == "scratch" else f"{method} ({expert_episodes} expert episodes)"
         for i, points in enumerate(runs.values()):
             x = [p["env_steps"] for p in points]
             axes[0].plot(x, [p["success_rate"] for p in points], color=colours[method], alpha=0.7,
-                         label=method if i == 0 else None)
+                         label=name if i == 0 else None)
             axes[1].plot(x, [p["thrust_energy"] for p in points], color=colours[method],
-                         alpha=0.7, label=method if i == 0 else None)
+                         alpha=0.7, label=name if i == 0 else None)
     for (name, m), style in zip(refs.items(), ("--", ":"), strict=False):
         axes[0].axhline(m["success_rate"], color="k", linestyle=style, label=name)
         axes[1].axhline(m["thrust_energy"], color="k", linestyle=style, label=name)
@@ -255,20 +356,16 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    settings = {k: v for k, v in vars(args).items()
-                if k not in ("out", "seeds", "methods", "reward_weights")}
-    if weights:  # absent when unchanged, so benchmarks of the plain v1 reward keep their cache
-        settings["reward_weights"] = weights
-    stamp = out / "settings.json"
-    if stamp.is_file() and json.loads(stamp.read_text())["hash"] != config_hash(settings):
-        print(f"bench_training: error: {out} holds runs made with other settings "
-              f"({json.loads(stamp.read_text())['settings']}); choose another --out", file=sys.stderr)
+    try:
+        cache = BenchCache(out, args)
+    except ValueError as exc:
+        print(f"bench_training: error: {exc}", file=sys.stderr)
         return 2
-    atomic_write_json(stamp, {"settings": settings, "hash": config_hash(settings)})
 
-    refs = baselines(args, out)
+    refs = baselines(args, cache)
     target = TARGET_FRACTION * refs["mpc"]["success_rate"]
-    experts_path = experts(args, out)
+    guided = any(m != "scratch" for m in args.methods)
+    experts_path = experts(args, cache) if guided else None
     curves: dict[str, dict[int, list[dict[str, Any]]]] = {}
     # The suite's policies act on 50-row batches: a second torch thread gains nothing there and,
     # on a loaded machine, leaves every forward pass waiting for it.
@@ -276,32 +373,36 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     pool = SuiteEnvs(args)
+    runs: dict[str, dict[int, str]] = {}
     try:
         for method in args.methods:
-            curves[method] = {}
+            curves[method], runs[method] = {}, {}
             for seed in range(args.seeds):
-                run = train(method, seed, args, out, experts_path)
-                curves[method][seed] = curve(run, args, pool)
+                run = train(method, seed, args, cache, experts_path)
+                curves[method][seed] = curve(run, args, pool, cache)
+                runs[method][seed] = run.name
     finally:
         pool.close()
 
-    report: dict[str, Any] = {"baselines": refs, "target_success": target, "methods": {}}
+    report: dict[str, Any] = {"settings": cache.settings, "baselines": refs,
+                              "target_success": target, "methods": {}}
     print(f"\nrobust suite ({args.suite_episodes} episodes): " + ", ".join(
         f"{n} {100 * m['success_rate']:.0f}% at {m['thrust_energy']:.0f} N^2 s" for n, m in refs.items()))
     print(f"target: {100 * target:.0f}% success ({TARGET_FRACTION:.0%} of the MPC's)")
     print(f"{'method':16s}{'steps to target per seed':>44s}{'mean':>12s}{'std':>10s}"
           f"{'final success':>15s}{'final energy':>14s}")
-    for method, runs in curves.items():
-        steps = [steps_to_target(points, target) for points in runs.values()]
+    for method, method_curves in curves.items():
+        steps = [steps_to_target(points, target) for points in method_curves.values()]
         reached = [s for s in steps if s is not None]
-        finals = [points[-1] for points in runs.values()]
+        finals = [points[-1] for points in method_curves.values()]
         entry = {
             "steps_to_target": steps,
             "mean": float(np.mean(reached)) if len(reached) == len(steps) else None,
             "std": float(np.std(reached)) if len(reached) == len(steps) else None,
             "final_success_mean": float(np.mean([f["success_rate"] for f in finals])),
             "final_thrust_energy_mean": float(np.mean([f["thrust_energy"] for f in finals])),
-            "curves": runs,
+            "runs": runs[method],
+            "curves": curves[method],
         }
         report["methods"][method] = entry
         shown = ", ".join("never" if s is None else f"{s:,}" for s in steps)
@@ -317,7 +418,7 @@ def main(argv: list[str] | None = None) -> int:
         elif method in report["methods"]:
             print(f"{method}: ratio to scratch undefined (a method did not reach the target "
                   "in every seed)")
-    plot(curves, refs, target, out / "learning_curves.png")
+    plot(curves, refs, target, args.expert_episodes, out / "learning_curves.png")
     atomic_write_json(out / "bench_training.json", report)
     print(f"wrote {out / 'bench_training.json'} and learning_curves.png")
     return 0
