@@ -89,10 +89,11 @@ class BenchCache:
     """Where each artefact of the benchmark lives in ``out`` and whether the one there was made
     with this invocation's settings."""
 
-    def __init__(self, out: Path, args: argparse.Namespace) -> None:
+    def __init__(self, out: Path, args: argparse.Namespace, expert_episodes: int) -> None:
         self.out = out
         self.settings = {k: v for k, v in vars(args).items()
                          if k not in ("out", "seeds", "methods", "reward_weights")}
+        self.settings["expert_episodes"] = expert_episodes
         weights = json.loads(args.reward_weights)
         if weights:
             self.settings["reward_weights"] = weights
@@ -171,7 +172,7 @@ def experts(args: argparse.Namespace, cache: BenchCache) -> Path:
         write_stamp(path, cache.want("experts"))
         rc = experts_main(["--env", ENV_ID, "--env-kwargs", json.dumps(task_kwargs(args)),
                            "--episodes",
-                           str(args.expert_episodes), "--mu-range", "0.35", "0.35",
+                           str(cache.settings["expert_episodes"]), "--mu-range", "0.35", "0.35",
                            "--out", str(path), "--quiet"])
         if rc != 0:
             raise SystemExit("wair-experts failed")
@@ -293,21 +294,19 @@ def steps_to_target(points: list[dict[str, Any]], target: float) -> int | None:
 
 
 def plot(curves: dict[str, dict[int, list[dict[str, Any]]]], refs: dict[str, dict[str, float]],
-         target: float, expert_episodes: int, path: Path) -> None:
+         target: float, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
-    colours = {"bc_ppo": "C0", "bc_dagger_ppo": "C1", "scratch": "C2"}
-    for method, runs in curves.items():
-        name = method if method == "scratch" else f"{method} ({expert_episodes} expert episodes)"
+    for k, (name, runs) in enumerate(curves.items()):
         for i, points in enumerate(runs.values()):
             x = [p["env_steps"] for p in points]
-            axes[0].plot(x, [p["success_rate"] for p in points], color=colours[method], alpha=0.7,
+            axes[0].plot(x, [p["success_rate"] for p in points], color=f"C{k}", alpha=0.7,
                          label=name if i == 0 else None)
-            axes[1].plot(x, [p["thrust_energy"] for p in points], color=colours[method],
+            axes[1].plot(x, [p["thrust_energy"] for p in points], color=f"C{k}",
                          alpha=0.7, label=name if i == 0 else None)
     for (name, m), style in zip(refs.items(), ("--", ":"), strict=False):
         axes[0].axhline(m["success_rate"], color="k", linestyle=style, label=name)
@@ -331,7 +330,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ppo-timesteps", type=int, default=300_000)
     ap.add_argument("--checkpoint-every", type=int, default=20_480)
     ap.add_argument("--suite-episodes", type=int, default=50)
-    ap.add_argument("--expert-episodes", type=int, default=30)
+    ap.add_argument("--expert-episodes", type=int, nargs="+", default=[30],
+                    help="expert episodes of the expert-guided methods' datasets; several counts "
+                         "train those methods once per count")
     ap.add_argument("--dagger-rounds", type=int, default=2)
     ap.add_argument("--reward-weights", default="{}", metavar="JSON",
                     help="reward terms replaced in training, experts and baselines (JSON object)")
@@ -350,22 +351,25 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for name in ("seeds", "ppo_timesteps", "checkpoint_every", "suite_episodes", "expert_episodes",
                  "dagger_rounds"):
-        if getattr(args, name) < 1:
-            print(f"bench_training: error: --{name.replace('_', '-')} must be a positive integer, "
-                  f"got {getattr(args, name)}", file=sys.stderr)
-            return 2
+        for value in np.atleast_1d(getattr(args, name)):
+            if value < 1:
+                print(f"bench_training: error: --{name.replace('_', '-')} must be a positive "
+                      f"integer, got {value}", file=sys.stderr)
+                return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    counts = list(dict.fromkeys(args.expert_episodes))
     try:
-        cache = BenchCache(out, args)
+        caches = {n: BenchCache(out, args, n) for n in counts}
     except ValueError as exc:
         print(f"bench_training: error: {exc}", file=sys.stderr)
         return 2
 
-    refs = baselines(args, cache)
+    refs = baselines(args, caches[counts[0]])
     target = TARGET_FRACTION * refs["mpc"]["success_rate"]
-    guided = any(m != "scratch" for m in args.methods)
-    experts_path = experts(args, cache) if guided else None
+    # What each reported line trains: scratch once, an expert-guided method once per count.
+    lines = {(m if m == "scratch" else f"{m}_{n}ep"): (m, caches[n])
+             for m in args.methods for n in (counts[:1] if m == "scratch" else counts)}
     curves: dict[str, dict[int, list[dict[str, Any]]]] = {}
     # The suite's policies act on 50-row batches: a second torch thread gains nothing there and,
     # on a loaded machine, leaves every forward pass waiting for it.
@@ -375,50 +379,61 @@ def main(argv: list[str] | None = None) -> int:
     pool = SuiteEnvs(args)
     runs: dict[str, dict[int, str]] = {}
     try:
-        for method in args.methods:
-            curves[method], runs[method] = {}, {}
+        for line, (method, cache) in lines.items():
+            curves[line], runs[line] = {}, {}
+            experts_path = None if method == "scratch" else experts(args, cache)
             for seed in range(args.seeds):
                 run = train(method, seed, args, cache, experts_path)
-                curves[method][seed] = curve(run, args, pool, cache)
-                runs[method][seed] = run.name
+                curves[line][seed] = curve(run, args, pool, cache)
+                runs[line][seed] = run.name
     finally:
         pool.close()
 
-    report: dict[str, Any] = {"settings": cache.settings, "baselines": refs,
+    settings = {**caches[counts[0]].settings, "expert_episodes": counts}
+    report: dict[str, Any] = {"settings": settings, "baselines": refs,
                               "target_success": target, "methods": {}}
     print(f"\nrobust suite ({args.suite_episodes} episodes): " + ", ".join(
         f"{n} {100 * m['success_rate']:.0f}% at {m['thrust_energy']:.0f} N^2 s" for n, m in refs.items()))
     print(f"target: {100 * target:.0f}% success ({TARGET_FRACTION:.0%} of the MPC's)")
-    print(f"{'method':16s}{'steps to target per seed':>44s}{'mean':>12s}{'std':>10s}"
-          f"{'final success':>15s}{'final energy':>14s}")
-    for method, method_curves in curves.items():
-        steps = [steps_to_target(points, target) for points in method_curves.values()]
+    print(f"{'method':20s}{'steps to target per seed':>44s}{'mean':>10s}{'std':>8s}"
+          f"{'final success':>22s}{'final energy':>16s}")
+    for line, line_curves in curves.items():
+        steps = [steps_to_target(points, target) for points in line_curves.values()]
         reached = [s for s in steps if s is not None]
-        finals = [points[-1] for points in method_curves.values()]
+        finals = [points[-1] for points in line_curves.values()]
+        success = [f["success_rate"] for f in finals]
+        energy = [f["thrust_energy"] for f in finals]
         entry = {
             "steps_to_target": steps,
             "mean": float(np.mean(reached)) if len(reached) == len(steps) else None,
             "std": float(np.std(reached)) if len(reached) == len(steps) else None,
-            "final_success_mean": float(np.mean([f["success_rate"] for f in finals])),
-            "final_thrust_energy_mean": float(np.mean([f["thrust_energy"] for f in finals])),
-            "runs": runs[method],
-            "curves": curves[method],
+            "final_success": success,
+            "final_success_mean": float(np.mean(success)),
+            "final_success_std": float(np.std(success)),
+            "final_thrust_energy": energy,
+            "final_thrust_energy_mean": float(np.mean(energy)),
+            "final_energy_over_mpc": [e / refs["mpc"]["thrust_energy"] for e in energy],
+            "runs": runs[line],
+            "curves": curves[line],
         }
-        report["methods"][method] = entry
+        report["methods"][line] = entry
         shown = ", ".join("never" if s is None else f"{s:,}" for s in steps)
         mean = "-" if entry["mean"] is None else f"{entry['mean']:,.0f}"
         std = "-" if entry["std"] is None else f"{entry['std']:,.0f}"
-        print(f"{method:16s}{shown:>44s}{mean:>12s}{std:>10s}"
-              f"{100 * entry['final_success_mean']:>14.0f}%{entry['final_thrust_energy_mean']:>14.0f}")
+        print(f"{line:20s}{shown:>44s}{mean:>10s}{std:>8s}"
+              f"{100 * entry['final_success_mean']:>14.1f} +- {100 * entry['final_success_std']:.1f}%"
+              f"{entry['final_thrust_energy_mean']:>16.0f}")
     scratch = report["methods"].get("scratch", {}).get("mean")
-    for method in ("bc_ppo", "bc_dagger_ppo"):
-        mean = report["methods"].get(method, {}).get("mean")
+    for line in report["methods"]:
+        if line == "scratch":
+            continue
+        mean = report["methods"][line]["mean"]
         if mean is not None and scratch:
-            print(f"{method}: {mean / scratch:.2f} of scratch's steps (target at most 0.20)")
-        elif method in report["methods"]:
-            print(f"{method}: ratio to scratch undefined (a method did not reach the target "
-                  "in every seed)")
-    plot(curves, refs, target, args.expert_episodes, out / "learning_curves.png")
+            print(f"{line}: {mean / scratch:.2f} of scratch's steps (target at most 0.20)")
+        else:
+            print(f"{line}: ratio to scratch undefined (it or scratch did not reach the target "
+                  "in every seed, or scratch was not run)")
+    plot(curves, refs, target, out / "learning_curves.png")
     atomic_write_json(out / "bench_training.json", report)
     print(f"wrote {out / 'bench_training.json'} and learning_curves.png")
     return 0

@@ -41,6 +41,11 @@ def namespace(**changes: Any) -> argparse.Namespace:
     return argparse.Namespace(**values)
 
 
+def make_cache(bench: ModuleType, out: Path, **changes: Any) -> Any:
+    args = namespace(**changes)
+    return bench.BenchCache(out, args, args.expert_episodes)
+
+
 def argv(out: Path, *extra: str) -> list[str]:
     return ["--out", str(out), "--ppo-timesteps", "150000", "--checkpoint-every", "8192",
             "--reward-weights", '{"thrust_effort": -60}', *extra]
@@ -68,7 +73,7 @@ def finished_run(run: Path, expert_steps: int, success_by_ppo_steps: dict[int, f
 
 def test_legacy_folder_is_read_with_its_settings(bench: ModuleType, tmp_path: Path) -> None:
     out = legacy_folder(tmp_path)
-    same = bench.BenchCache(out, namespace())
+    same = make_cache(bench, out)
     assert same.run("bc_ppo", 0) == out / "runs" / "bc_ppo_seed0"
     assert same.run("bc_dagger_ppo", 0) == out / "runs" / "bc_dagger_ppo_seed0"
     assert same.run("scratch", 0) == out / "runs" / "scratch_seed0"
@@ -76,7 +81,7 @@ def test_legacy_folder_is_read_with_its_settings(bench: ModuleType, tmp_path: Pa
     # Seeds the old folder does not hold get the names that carry the count.
     assert same.run("bc_dagger_ppo", 3) == out / "runs" / "bc_dagger_ppo_30ep_seed3"
 
-    fewer = bench.BenchCache(out, namespace(expert_episodes=16))
+    fewer = make_cache(bench, out, expert_episodes=16)
     assert fewer.run("scratch", 0) == out / "runs" / "scratch_seed0"
     assert fewer.run("bc_ppo", 0) == out / "runs" / "bc_ppo_16ep_seed0"
     assert fewer.experts() == out / "experts_16ep.npz"
@@ -84,14 +89,14 @@ def test_legacy_folder_is_read_with_its_settings(bench: ModuleType, tmp_path: Pa
 
 def test_settings_a_run_depends_on_refuse_it(bench: ModuleType, tmp_path: Path) -> None:
     out = legacy_folder(tmp_path)
-    cache = bench.BenchCache(out, namespace(ppo_timesteps=100000))
+    cache = make_cache(bench, out, ppo_timesteps=100000)
     with pytest.raises(SystemExit, match="ppo_timesteps: 150000 -> 100000"):
         cache.run("scratch", 0)
     # The DAgger rounds are no setting of a run without DAgger.
-    assert bench.BenchCache(out, namespace(dagger_rounds=3)).run("bc_ppo", 0) \
+    assert make_cache(bench, out, dagger_rounds=3).run("bc_ppo", 0) \
         == out / "runs" / "bc_ppo_seed0"
     with pytest.raises(SystemExit, match="dagger_rounds: 2 -> 3"):
-        bench.BenchCache(out, namespace(dagger_rounds=3)).run("bc_dagger_ppo", 0)
+        make_cache(bench, out, dagger_rounds=3).run("bc_dagger_ppo", 0)
 
 
 def test_a_runs_own_stamp_wins_over_the_folders(bench: ModuleType, tmp_path: Path) -> None:
@@ -101,28 +106,28 @@ def test_a_runs_own_stamp_wins_over_the_folders(bench: ModuleType, tmp_path: Pat
     write_stamp(run, {**bench.settings_of("bc_ppo", LEGACY), "expert_episodes": 16,
                       "checkpoint_every": 4096})
     with pytest.raises(SystemExit, match="checkpoint_every: 4096 -> 8192"):
-        bench.BenchCache(out, namespace(expert_episodes=16)).run("bc_ppo", 0)
-    assert bench.BenchCache(out, namespace(expert_episodes=16, checkpoint_every=4096)).run(
+        make_cache(bench, out, expert_episodes=16).run("bc_ppo", 0)
+    assert make_cache(bench, out, expert_episodes=16, checkpoint_every=4096).run(
         "bc_ppo", 0) == run
 
 
 def test_an_unrecorded_artefact_is_refused(bench: ModuleType, tmp_path: Path) -> None:
     (tmp_path / "runs" / "scratch_seed0").mkdir(parents=True)
     with pytest.raises(SystemExit, match="holds no record of the settings"):
-        bench.BenchCache(tmp_path, namespace()).run("scratch", 0)
+        make_cache(bench, tmp_path).run("scratch", 0)
 
 
 def test_a_stale_evaluation_is_removed_and_redone(bench: ModuleType, tmp_path: Path) -> None:
     out = legacy_folder(tmp_path)
     curve = out / "runs" / "scratch_seed0" / "suite_curve.json"
     curve.write_text("{}")
-    assert bench.BenchCache(out, namespace()).fresh(curve, "suite_curve")
-    assert not bench.BenchCache(out, namespace(suite_episodes=20)).fresh(curve, "suite_curve")
+    assert make_cache(bench, out).fresh(curve, "suite_curve")
+    assert not make_cache(bench, out, suite_episodes=20).fresh(curve, "suite_curve")
     assert not curve.exists()
     assert read_stamp(stamp_path(curve)) == {"suite_episodes": 20, "reward_weights": LEGACY[
         "reward_weights"]}
     curve.write_text("{}")
-    assert bench.BenchCache(out, namespace(suite_episodes=20)).fresh(curve, "suite_curve")
+    assert make_cache(bench, out, suite_episodes=20).fresh(curve, "suite_curve")
 
 
 def test_a_tampered_stamp_is_an_error(bench: ModuleType, tmp_path: Path) -> None:
@@ -142,20 +147,22 @@ def test_fewer_expert_episodes_reuse_scratch_and_keep_both_counts(
     finished_run(out / "runs" / "scratch_seed0", 0, {8192: 0.5, 16384: 0.75})
     finished_run(out / "runs" / "bc_ppo_seed0", 8000, {0: 0.74, 8192: 0.9})
     # The 16-episode run and dataset as the benchmark stamps them before making them.
-    fewer = bench.BenchCache(out, namespace(expert_episodes=16))
+    fewer = make_cache(bench, out, expert_episodes=16)
     write_stamp(fewer.experts(), fewer.want("experts"))
     fewer.experts().write_bytes(b"")
     run16 = fewer.run("bc_ppo", 0)
     write_stamp(run16, fewer.want("bc_ppo"))
     finished_run(run16, 4000, {0: 0.6, 8192: 0.8})
 
-    for count, steps in (("16", 12192), ("30", 8000)):
-        assert bench.main(argv(out, "--seeds", "1", "--expert-episodes", count,
-                               "--methods", "bc_ppo", "scratch")) == 0
-        report = json.loads((out / "bench_training.json").read_text())
-        assert report["settings"]["expert_episodes"] == int(count)
-        assert report["methods"]["bc_ppo"]["steps_to_target"] == [steps]
-        assert report["methods"]["scratch"]["steps_to_target"] == [16384]
+    # Both counts at once: each count's runs, scratch's once.
+    assert bench.main(argv(out, "--seeds", "1", "--expert-episodes", "30", "16",
+                           "--methods", "bc_ppo", "scratch")) == 0
+    report = json.loads((out / "bench_training.json").read_text())
+    assert {k: v["steps_to_target"] for k, v in report["methods"].items()} == {
+        "bc_ppo_30ep": [8000], "bc_ppo_16ep": [12192], "scratch": [16384]}
+    assert report["settings"]["expert_episodes"] == [30, 16]
+    assert [report["methods"][k]["runs"] for k in ("bc_ppo_30ep", "bc_ppo_16ep", "scratch")] == [
+        {"0": "bc_ppo_seed0"}, {"0": "bc_ppo_16ep_seed0"}, {"0": "scratch_seed0"}]
     assert not [line for line in capsys.readouterr().out.splitlines() if line.startswith("training")]
     # Nothing was evaluated again: no stamp was written for the cached curves.
     assert not stamp_path(out / "runs" / "scratch_seed0" / "suite_curve.json").exists()
