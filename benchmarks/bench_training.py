@@ -1,7 +1,7 @@
 """Sample efficiency on the robust task: BC+PPO, BC+DAgger+PPO and PPO from scratch, over seeds.
 
     python benchmarks/bench_training.py --out DIR [--seeds 5] [--ppo-timesteps 300000]
-        [--checkpoint-every 20480] [--suite-episodes 50] [--expert-episodes 30]
+        [--checkpoint-every 20480] [--suite-episodes 50] [--expert-episodes 30 [16 ...]]
         [--dagger-rounds 2] [--methods bc_ppo bc_dagger_ppo scratch]
         [--reward-weights '{"thrust_effort": -60}']
 
@@ -18,7 +18,9 @@ checkpoint count the expert rollouts of its dataset and its DAgger rollouts with
 ``--reward-weights`` replaces terms of the v1 reward for training, the experts' dataset and the
 baselines alike (the task metrics do not depend on it; the return does).
 
-Prints, per method, the steps each seed needed to reach 90 % of the MPC's suite success (or that
+An expert-guided method is trained once per ``--expert-episodes`` count (reported as
+``bc_ppo_16ep``, ...), on a dataset of that many expert episodes; scratch needs none. Prints, per
+method, the steps each seed needed to reach 90 % of the MPC's suite success (or that
 it never did), their mean and spread, and the expert-guided methods' steps as a fraction of
 scratch's; draws the success curves with the baselines as reference lines
 (``DIR/learning_curves.png``) and writes everything to ``DIR/bench_training.json``.
