@@ -189,6 +189,30 @@ def test_ground_geometry_agrees_with_the_ramp_config() -> None:
         assert model.geom_friction[incline, 0] == pytest.approx(ramp.mu)
 
 
+def _model_bytes(model: mujoco.MjModel) -> np.ndarray:
+    buf = np.zeros(mujoco.mj_sizeModel(model), dtype=np.uint8)
+    mujoco.mj_saveModel(model, None, buf)
+    return buf
+
+
+@pytest.mark.parametrize("body_mode", names.BODY_MODES)
+@pytest.mark.parametrize("slope_deg", [0.0, 30.0])
+def test_build_model_is_the_specs_model_to_the_bit(body_mode: str, slope_deg: float) -> None:
+    # build_model compiles once (the home keyframe filled in on the model) and hands out copies
+    # of a cached scene; the spec's own compile, keyframe included, is the reference.
+    ramp = RampConfig(slope_deg=slope_deg, mu=0.35)
+    reference = _model_bytes(build_spec(PARAMS, ramp, body_mode).compile())
+    first = build_model(PARAMS, ramp, body_mode)
+    assert np.array_equal(_model_bytes(first), reference)
+    home = first.key_qpos[0].copy()
+    first.key_qpos[0] += 1.0  # a robot changing its model changes nobody else's
+    first.geom_friction[:] = 0.0
+    second = build_model(PARAMS, ramp, body_mode)
+    assert second is not first
+    assert np.array_equal(_model_bytes(second), reference)
+    assert np.array_equal(second.key_qpos[0], home)
+
+
 def test_exported_mjcf_compiles_to_the_same_model(tmp_path) -> None:
     spec = build_spec(PARAMS, RAMP, "3d")
     original = spec.compile()

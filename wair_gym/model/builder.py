@@ -18,6 +18,8 @@ vector inside its norm limit is the job of :class:`wair_gym.model.thrusters.Thru
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 import os
 import tempfile
@@ -288,33 +290,24 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
                         objname=names.foot_site(leg))
 
 
-def _add_home_key(spec: mujoco.MjSpec, params: HuskyParams, ramp: RampConfig) -> None:
-    """The ``home`` keyframe: standing at the nominal leg length on the flat run-up, at rest, the
-    leg servos' targets gravity-compensated (see :func:`wair_gym.model.poses.hold_targets`)."""
-    model = spec.compile()
+def _home_pose(
+    model: mujoco.MjModel, params: HuskyParams, ramp: RampConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """(qpos, ctrl) of the ``home`` keyframe of ``model``: standing at the nominal leg length on
+    the flat run-up, at rest, the leg servos' targets gravity-compensated (see
+    :func:`wair_gym.model.poses.hold_targets`). Nothing in it reads the model's keyframes."""
     index = ModelIndex.from_model(model, require_home=False)
     data = mujoco.MjData(model)
     centre, pitch = standing_body_pose(params, ramp, HOME_PATH_LENGTH_M)
     data.qpos[index.root_qpos_adr] = root_qpos(index.body_mode, centre, pitch)
     data.qpos[index.leg_qpos_adr] = LegKinematics(params).standing_angles_rad()
     data.ctrl[index.leg_actuators] = hold_targets(model, data, index)
-    spec.add_key(name=names.HOME_KEY, qpos=data.qpos.tolist(), ctrl=data.ctrl.tolist())
+    return data.qpos.copy(), data.ctrl.copy()
 
 
-def build_spec(
-    params: HuskyParams | None = None,
-    ramp: RampConfig | None = None,
-    body_mode: str = "3d",
-) -> mujoco.MjSpec:
-    """The Husky Carbon ramp scene as an editable MjSpec.
-
-    :param params: robot parameters (default ``HuskyParams()``).
-    :param ramp: ramp geometry and friction (default ``RampConfig()``).
-    :param body_mode: ``"3d"`` (free torso) or ``"sagittal"`` (torso on slide-x, slide-z, hinge-y).
-    """
-    check_choice("body_mode", body_mode, names.BODY_MODES)
-    params = HuskyParams() if params is None else params
-    ramp = RampConfig() if ramp is None else ramp
+def _scene_spec(params: HuskyParams, ramp: RampConfig, body_mode: str) -> mujoco.MjSpec:
+    """Everything of the scene but its ``home`` keyframe, which is computed on the compiled
+    scene."""
     spec = load_base_spec()
     spec.modelname = f"husky_carbon_ramp_{body_mode}"
     torso = _add_torso(spec, params, ramp, body_mode)
@@ -323,7 +316,31 @@ def build_spec(
     _add_ground(spec, ramp)
     _add_actuators(spec, params)
     _add_sensors(spec)
-    _add_home_key(spec, params, ramp)
+    return spec
+
+
+def _checked_scene(
+    params: HuskyParams | None, ramp: RampConfig | None, body_mode: str
+) -> tuple[HuskyParams, RampConfig]:
+    check_choice("body_mode", body_mode, names.BODY_MODES)
+    return (HuskyParams() if params is None else params, RampConfig() if ramp is None else ramp)
+
+
+def build_spec(
+    params: HuskyParams | None = None,
+    ramp: RampConfig | None = None,
+    body_mode: str = "3d",
+) -> mujoco.MjSpec:
+    """The Husky Carbon ramp scene as an editable MjSpec, its ``home`` keyframe included.
+
+    :param params: robot parameters (default ``HuskyParams()``).
+    :param ramp: ramp geometry and friction (default ``RampConfig()``).
+    :param body_mode: ``"3d"`` (free torso) or ``"sagittal"`` (torso on slide-x, slide-z, hinge-y).
+    """
+    params, ramp = _checked_scene(params, ramp, body_mode)
+    spec = _scene_spec(params, ramp, body_mode)
+    qpos, ctrl = _home_pose(spec.compile(), params, ramp)
+    spec.add_key(name=names.HOME_KEY, qpos=qpos.tolist(), ctrl=ctrl.tolist())
     return spec
 
 
@@ -332,8 +349,28 @@ def build_model(
     ramp: RampConfig | None = None,
     body_mode: str = "3d",
 ) -> mujoco.MjModel:
-    """Compiled :func:`build_spec`."""
-    return build_spec(params, ramp, body_mode).compile()
+    """Compiled :func:`build_spec`, the same model to the bit (``tests/test_model.py``) from one
+    compile instead of two: the ``home`` keyframe is compiled as a placeholder and filled in on
+    the model. The last few scenes are kept (``SCENE_CACHE_SIZE``) and every call returns a copy
+    of its own, so the robots of a vector env on one ramp compile it once and may each change
+    their model (domain randomisation does)."""
+    params, ramp = _checked_scene(params, ramp, body_mode)
+    return copy.copy(_compiled_scene(params, ramp, body_mode))
+
+
+SCENE_CACHE_SIZE = 8
+"""Compiled scenes kept by :func:`build_model` (a few ramps at once: the baselines' and the
+policies' episodes of one evaluation, several tasks of a test module)."""
+
+
+@functools.lru_cache(maxsize=SCENE_CACHE_SIZE)
+def _compiled_scene(params: HuskyParams, ramp: RampConfig, body_mode: str) -> mujoco.MjModel:
+    spec = _scene_spec(params, ramp, body_mode)
+    spec.add_key(name=names.HOME_KEY)
+    model = spec.compile()
+    qpos, ctrl = _home_pose(model, params, ramp)
+    model.key_qpos[0], model.key_ctrl[0] = qpos, ctrl
+    return model
 
 
 def export_mjcf(spec: mujoco.MjSpec, path: str | os.PathLike[str] | None = None) -> str:
