@@ -41,7 +41,7 @@
 
   <asset>
     <texture name="skybox" type="skybox" builtin="gradient" rgb1="0.3 0.5 0.7" rgb2="0 0 0"
-             width="512" height="3072"/>
+             width="64" height="384"/>
     <texture name="grid" type="2d" builtin="checker" mark="edge" rgb1="0.2 0.3 0.4"
              rgb2="0.1 0.2 0.3" markrgb="0.8 0.8 0.8" width="300" height="300"/>
     <material name="ground" texture="grid" texrepeat="5 5" texuniform="true" reflectance="0.1"/>
