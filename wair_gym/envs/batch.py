@@ -11,14 +11,14 @@ threads in disjoint ranges (the kernels hold no lock). There is one step, for bo
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
 
 from wair_gym._jit import mark_compiled
 from wair_gym._mjnative import LAYOUT_SIZE
-from wair_gym.envs.rewards import StepQuantities, weighted_terms_kernel
+from wair_gym.envs.rewards import StepQuantities, weighted_terms_of_rows
 from wair_gym.envs.step_kernels import (
     ATTITUDE_PITCH_ERROR,
     ATTITUDE_ROLL,
@@ -78,7 +78,7 @@ class StepBatch:
         self.n = int(n)
         self.robots: list[WairHuskyEnv | None] = [None] * self.n
         self.arrays: dict[str, np.ndarray] = {}
-        self._quantities: dict[tuple[int, int], StepQuantities] = {}
+        self._terms_args: dict[tuple[int, int], tuple[Any, ...]] = {}
         self.native = True
 
     def attach(self, robot: WairHuskyEnv, row: int) -> None:
@@ -141,22 +141,28 @@ class StepBatch:
         """The reward terms and the stance slip of rows ``lo`` to ``hi - 1`` (one compiled call
         for all of them) from what the step wrote."""
         global _first_run
-        q = self._quantities.get((lo, hi))
-        if q is None:
-            q = self._quantities[(lo, hi)] = self._step_quantities(lo, hi)
-        np.not_equal(self.status[lo:hi] & STEP_FELL, 0, out=q.fell)
-        a = self.arrays
-        weighted_terms_kernel(
-            q, a["_reward_params_record"][lo:hi], a["_weights_vec"][lo:hi], a["_terms"][lo:hi],
-            self.slip_m[lo:hi],
-        )
+        args = self._terms_args.get((lo, hi))
+        if args is None:
+            args = self._terms_args[(lo, hi)] = self._terms_arguments(lo, hi)
+        weighted_terms_of_rows(*args)
         if _first_run:  # the step's and the terms' kernels are compiled (or loaded) now
             _first_run = False
             mark_compiled()
 
+    def _terms_arguments(self, lo: int, hi: int) -> tuple[Any, ...]:
+        """The reward terms' kernel arguments for rows ``lo`` to ``hi - 1``: views that never
+        move, made once per row range."""
+        a = self.arrays
+        return (
+            tuple(self._step_quantities(lo, hi)), self.status[lo:hi], STEP_FELL,
+            a["_reward_params_record"][lo:hi], a["_weights_vec"][lo:hi], a["_terms"][lo:hi],
+            self.slip_m[lo:hi],
+        )
+
     def _step_quantities(self, lo: int, hi: int) -> StepQuantities:
         """Views of rows ``lo`` to ``hi - 1`` of what the reward terms read (the batch's arrays
-        never move, so they are made once per row range; ``fell`` is filled per step)."""
+        never move, so they are made once per row range; ``fell`` is filled by the terms'
+        kernel from the step's status)."""
         rows, a = slice(lo, hi), self.arrays
         c = a["_constants"][rows]
         attitude = a["_attitude"][rows]

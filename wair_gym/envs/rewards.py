@@ -170,6 +170,27 @@ def weighted_terms_kernel(
         slip_m[i] = stance_slip_m(q, i)
 
 
+@kernel
+def weighted_terms_of_rows(
+    quantities: tuple,
+    status: np.ndarray,
+    fell_bit: int,
+    params: np.ndarray,
+    weights: np.ndarray,
+    terms: np.ndarray,
+    slip_m: np.ndarray,
+) -> None:
+    """:func:`weighted_terms_kernel` for the step's rows: ``quantities`` is the plain tuple of a
+    :class:`StepQuantities` (``tuple(q)``, in its field order) whose ``fell`` is filled here
+    from the step's status codes (``status & fell_bit``). numba checks a plain tuple's
+    arguments in compiled code and a named tuple's in Python, a few microseconds more per call,
+    which the single env pays every step."""
+    q = StepQuantities(*quantities)
+    for i in range(status.shape[0]):
+        q.fell[i] = (status[i] & fell_bit) != 0
+    weighted_terms_kernel(q, params, weights, terms, slip_m)
+
+
 def _listed_terms(listing: object) -> tuple[str, ...]:
     """The term names of ``listing``'s lines ``terms[i, k] = w[k] * name(...)``, in order (k
     must count up from 0 and be the same on both sides)."""

@@ -309,6 +309,7 @@ class WairHuskyEnv(gym.Env):
         self._noise_std = sensor_noise_std(
             self._obs_size, self.randomization.observation_noise_scale
         )
+        self._noisy = bool(self._noise_std.any())
         # The compiled observation clips in float64 against the float32 bounds, as np.clip did.
         self._obs_low64 = self._obs_low.astype(np.float64)
         self._obs_high64 = self._obs_high.astype(np.float64)
@@ -638,7 +639,7 @@ class WairHuskyEnv(gym.Env):
     def _sensed(self, obs: np.ndarray) -> np.ndarray:
         """``obs`` as the robot's sensors read it: with domain randomisation's sensor noise
         (drawn from the env's seeded ``np_random``), kept inside the observation bounds."""
-        if not self._noise_std.any():
+        if not self._noisy:
             return obs.copy()
         noisy = obs + self.np_random.normal(0.0, 1.0, obs.shape) * self._noise_std
         return np.clip(noisy, self._obs_low, self._obs_high).astype(np.float32)
