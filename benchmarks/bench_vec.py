@@ -10,13 +10,15 @@ Prints, as steps per second and as ratios to the single env measured in the same
   at N = 32 also stepping through the bindings instead of MuJoCo's C step from compiled code,
   which is what the native step's private-attribute access buys;
 * PPO training throughput with ``wair-train``'s defaults (the batched env, checkpoints and the
-  evaluation callback; env steps per second, updates included; target at least 1.2x), beside
-  the previous defaults (one env in SB3's DummyVecEnv, rollouts of 1024, minibatches of 64,
-  10 epochs).
+  seeded evaluation every ``eval_every_steps``; env steps per second, updates included; target
+  at least 1.2x), the same without the evaluations (what they cost), and the previous
+  defaults (one env in SB3's DummyVecEnv, rollouts of 1024, minibatches of 64, 10 epochs). A
+  PPO measurement runs ``--ppo-steps`` steps (25 rollouts by default, so the evaluations come
+  as often as in a whole default run, plus the one at its end).
 
 Each round measures everything once, in this order; the figures are medians over rounds.
 
-    python benchmarks/bench_vec.py [--rounds 3] [--steps 3000] [--ppo-steps 12288]
+    python benchmarks/bench_vec.py [--rounds 3] [--steps 3000] [--ppo-steps 51200]
 """
 
 from __future__ import annotations
@@ -89,8 +91,9 @@ def vector_rate(n: int, kind: str, steps: int, native: bool = True) -> float:
     return calls * n / elapsed
 
 
-def ppo_rate(total_steps: int, previous_defaults: bool) -> float:
-    """Env steps per second of ``wair-train``'s PPO loop (checkpoints, evaluation callback)."""
+def ppo_rate(total_steps: int, previous_defaults: bool, evaluations: bool = True) -> float:
+    """Env steps per second of ``wair-train``'s PPO loop (checkpoints and, with
+    ``evaluations``, the seeded evaluation callback)."""
     import torch as th
 
     from wair_gym.training.config import PPOConfig, TrainConfig
@@ -112,6 +115,8 @@ def ppo_rate(total_steps: int, previous_defaults: bool) -> float:
     env.close()
     stats = observation_stats(np.array(obs), 1e-3)
     ppo = dataclasses.replace(ppo, total_timesteps=total_steps, progress_every_steps=0)
+    if not evaluations:
+        ppo = dataclasses.replace(ppo, eval_every_steps=0)
     with tempfile.TemporaryDirectory() as run_dir:
         config = TrainConfig(out_dir=run_dir, ppo=ppo)
         venv = frozen_normalizer(make_vec_env(config.env_id, {}, ppo.n_envs, ppo.vec_env), stats, ppo.gamma)
@@ -119,8 +124,9 @@ def ppo_rate(total_steps: int, previous_defaults: bool) -> float:
         # What wair-train runs during PPO: the seeded evaluations and the episode metrics (the
         # reference controllers are evaluated once before PPO and are not part of its loop).
         evaluator = Evaluator(config.env_id, {}, ppo.eval_episodes, 1_000_003)
-        monitors = [SeededEvalCallback(evaluator, venv, ppo.eval_every_steps),
-                    EpisodeMetricsCallback()]
+        monitors: list = [EpisodeMetricsCallback()]
+        if ppo.eval_every_steps:
+            monitors.insert(0, SeededEvalCallback(evaluator, venv, ppo.eval_every_steps))
         t0 = time.perf_counter()
         finetune(model, venv, config, run_dir, monitors)
         elapsed = time.perf_counter() - t0
@@ -137,7 +143,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--steps", type=int, default=3000, help="env steps per measurement")
-    ap.add_argument("--ppo-steps", type=int, default=12288, help="PPO env steps per measurement")
+    ap.add_argument("--ppo-steps", type=int, default=51200, help="PPO env steps per measurement")
     args = ap.parse_args()
     for name in ("rounds", "steps", "ppo_steps"):
         if getattr(args, name) < 1:
@@ -170,6 +176,8 @@ def main() -> None:
         put("vector env N=32  zero, bindings step", vector_rate(32, "zero", args.steps, native=False),
             single["zero"])
         put("PPO, wair-train defaults", ppo_rate(args.ppo_steps, False), single["random"])
+        put("PPO, defaults without evaluations", ppo_rate(args.ppo_steps, False, evaluations=False),
+            single["random"])
         put("PPO, previous defaults", ppo_rate(args.ppo_steps // 4, True), single["random"])
 
     print(f"WairHusky-v0, {SLOPE_DEG:g} deg; {args.rounds} rounds, medians (steps/s; ratio to the "

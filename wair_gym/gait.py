@@ -178,10 +178,13 @@ class TrotGait:
         lo = math.floor(-self.ramp.flat_length_m / sp)
         hi = math.ceil((self.ramp.slope_length_m + 2.0) / sp)
         self._foothold_s_m = np.arange(lo, hi + 1) * sp
-        self._footholds = [
-            np.array([self._ground_point(s, self._foot_y_m[leg]) for s in self._foothold_s_m])
-            for leg in range(4)
-        ]
+        # The legs' footholds differ only in y: the ground points are computed once.
+        ground = np.array([self.ramp.surface_point(s) for s in self._foothold_s_m])
+        self._footholds = []
+        for leg in range(4):
+            footholds = ground.copy()
+            footholds[:, 1] = self._foot_y_m[leg]
+            self._footholds.append(footholds)
         self._build_centre_path()
         gp = self.ramp.ground_params.copy()  # the ramp's entries, from the ramp
         c = self.config
@@ -270,11 +273,6 @@ class TrotGait:
         self._centre_x = x
         self._centre_z = z
         self._incl = theta
-
-    def _ground_point(self, s_m: float, y_m: float = 0.0) -> np.ndarray:
-        p = self.ramp.surface_point(s_m)
-        p[1] = y_m
-        return p
 
     def _centre_at(self, s_m: float) -> tuple[np.ndarray, float]:
         x, z, pitch = gk.centre_at(self.arrays, float(s_m))
