@@ -6,7 +6,9 @@ Prints, as steps per second and as ratios to the single env measured in the same
 * bare ``mj_step`` replaying the single env's own episodes (the same physics, contacts
   included; no controller, rewards or observation): the single env's ratio to it (target >= 0.8);
 * the native vector env (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``)
-  at N = 1, 2, 8, 32, 64, 128 robots, zero and random actions (target: N >= 8 at least 1.7x);
+  at N = 1, 2, 8, 32, 64, 128 robots, zero and random actions (target: N >= 8 at least 1.7x),
+  and at N = 64 on the robust task, resets included (every episode there is a new ramp, so a
+  reset builds a scene);
   at N = 32 also stepping through the bindings instead of MuJoCo's C step from compiled code,
   which is what the native step's private-attribute access buys;
 * PPO training throughput with ``wair-train``'s defaults (the batched env, checkpoints and the
@@ -71,10 +73,14 @@ def single_rate(kind: str, steps: int) -> float:
     return steps / elapsed
 
 
-def vector_rate(n: int, kind: str, steps: int, native: bool = True) -> float:
-    venv = gym.make_vec(
-        "WairHusky-v0", num_envs=n, vectorization_mode="vector_entry_point", slope_deg=SLOPE_DEG
+def vector_rate(n: int, kind: str, steps: int, native: bool = True, robust: bool = False) -> float:
+    """Steps per second of the native vector env; ``robust``: on the robust task, robots reset
+    as their episodes end (``SameStep``, as in training), so each reset's new ramp is built."""
+    task = (
+        {"domain_randomization": "robust", "autoreset_mode": "SameStep"}
+        if robust else {"slope_deg": SLOPE_DEG}
     )
+    venv = gym.make_vec("WairHusky-v0", num_envs=n, vectorization_mode="vector_entry_point", **task)
     venv.unwrapped.batch.native = native and venv.unwrapped.batch.native
     next_action = _actions(kind, venv.action_space.shape, np.random.default_rng(0))
     venv.reset(seed=1)
@@ -175,6 +181,8 @@ def main() -> None:
                 put(f"vector env N={n:<3d} {kind}", vector_rate(n, kind, args.steps), single[kind])
         put("vector env N=32  zero, bindings step", vector_rate(32, "zero", args.steps, native=False),
             single["zero"])
+        put("vector env N=64  random, robust task", vector_rate(64, "random", 4 * args.steps, robust=True),
+            single["random"])
         put("PPO, wair-train defaults", ppo_rate(args.ppo_steps, False), single["random"])
         put("PPO, defaults without evaluations", ppo_rate(args.ppo_steps, False, evaluations=False),
             single["random"])
