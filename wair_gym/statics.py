@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wair_gym._validation import check_positive, check_range
+from wair_gym._validation import check_finite, check_positive, check_range
 from wair_gym.params import GRAVITY_MPS2
 
 
@@ -62,3 +62,35 @@ def minimum_static_thrust(mass_kg: float, slope_deg: float, mu: float) -> Minimu
 def holds_without_thrust(slope_deg: float, mu: float) -> bool:
     """True if friction alone can hold a body at rest: tan(alpha) <= mu."""
     return math.tan(math.radians(slope_deg)) <= mu
+
+
+def thrust_energy_lower_bound_N2s(
+    mass_kg: float,
+    slope_deg: float,
+    mu: float,
+    duration_s: float,
+    velocity_change_mps: tuple[float, float] = (0.0, 0.0),
+) -> float:
+    """The least integral of |f_t|^2 dt (N^2 s) any controller can spend over a window of
+    ``duration_s`` in which every ground contact lies on the incline.
+
+    Newton's second law for the whole robot (body and legs: ``mass_kg`` is their total) over the
+    window gives the time-mean ground force G = m dv / T - mean(f_t) - m g_vec. Every contact
+    force lies in the same friction cone about the incline's normal and the cone is convex, so
+    their sum and its time mean lie in it too, whatever the legs do. In slope axes (``a`` the
+    mean thrust up the slope, ``b`` into it) that is
+
+        a + mu b >= m g (sin(alpha) - mu cos(alpha)) + m (dv_t - mu dv_n) / T =: S,
+
+    with ``velocity_change_mps`` = (dv_t, dv_n) the window's change of the COM velocity up the
+    slope and along the outward normal. Since a + mu b <= sqrt(1 + mu^2) |mean f_t|
+    (Cauchy-Schwarz) and the integral of |f_t|^2 is at least T |mean f_t|^2 (Jensen), the bound
+    is T max(S, 0)^2 / (1 + mu^2). A robot that enters the window faster than it leaves it
+    (dv_t < 0) borrows from its momentum and needs less. The window's limits are the caller's:
+    while some feet stand on the flat their cone holds the weight and the bound is 0.
+    """
+    check_positive("duration_s", duration_s)
+    dv_t = check_finite("velocity_change_mps[0]", velocity_change_mps[0])
+    dv_n = check_finite("velocity_change_mps[1]", velocity_change_mps[1])
+    need = friction_shortfall_N(mass_kg, slope_deg, mu) + mass_kg * (dv_t - mu * dv_n) / duration_s
+    return duration_s * max(need, 0.0) ** 2 / (1.0 + mu * mu)
