@@ -114,7 +114,9 @@ def test_block_on_a_mujoco_incline_meets_the_bound(scale: float) -> None:
         assert bound == pytest.approx(energy, rel=1e-2)
 
 
-@pytest.mark.parametrize("controller", ["collocation", "mpc"])
+@pytest.mark.parametrize(
+    "controller", ["collocation", pytest.param("mpc", marks=pytest.mark.slow)]
+)
 def test_headline_planners_spend_at_least_the_bound(controller: str) -> None:
     env = gym.make("WairHusky-v1")
     base = env.unwrapped

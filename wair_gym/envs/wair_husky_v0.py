@@ -383,6 +383,16 @@ class WairHuskyEnv(gym.Env):
             setattr(self, name, values)
 
     @property
+    def n_thrust_actions(self) -> int:
+        """Action entries that command thrust (the first ones)."""
+        return self._n_thrust
+
+    @property
+    def n_residual_actions(self) -> int:
+        """Action entries that offset the trot's joint targets (the last ones; 0 in ``trot``)."""
+        return self._n_residual
+
+    @property
     def time_s(self) -> float:
         """Simulated time since the last reset (the gait's clock)."""
         return self._time_s

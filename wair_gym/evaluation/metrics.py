@@ -161,10 +161,13 @@ class EpisodeMetrics:
         return self._batch.summary(0)
 
 
-def aggregate(episodes: list[dict[str, float]]) -> dict[str, dict[str, float]]:
+def aggregate(
+    episodes: list[dict[str, float]], extra: tuple[str, ...] = ()
+) -> dict[str, dict[str, float]]:
     """Mean, standard deviation, min and max over episodes of every metric of
-    :data:`METRIC_NAMES`, and of the return when the episodes have one (envs with reward terms)."""
-    names = METRIC_NAMES + (("return",) if episodes and "return" in episodes[0] else ())
+    :data:`METRIC_NAMES`, of the return when the episodes have one (envs with reward terms) and
+    of the ``extra`` keys of the episodes' rows."""
+    names = METRIC_NAMES + (("return",) if episodes and "return" in episodes[0] else ()) + extra
     out: dict[str, dict[str, float]] = {}
     for name in names:
         vals = np.array([e[name] for e in episodes], dtype=float)
