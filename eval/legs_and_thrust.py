@@ -33,10 +33,10 @@ from wair_gym.evaluation.thrust_bound import SlopeWindowRecorder
 from wair_gym.output_dir import OutputDir, OutputDirError
 from wair_gym.quantities import episodes_rule, mu_rule, seed_rule, slope_deg_rule
 
-EXTRA = ("bound_N2s", "window_s", "window_energy_N2s", "energy_over_bound", "mean_abs_residual_rad",
+EXTRA = ("bound_N2s", "stepwise_bound_N2s", "window_s", "window_energy_N2s", "energy_over_bound", "mean_abs_residual_rad",
          "max_abs_residual_rad", "pitch_error_deg", "body_height_m")
 """What an episode's row adds to the evaluation's metrics."""
-SHOWN = ("success_rate", "thrust_energy", "bound_N2s", "energy_over_bound", "min_normal_force_N",
+SHOWN = ("success_rate", "thrust_energy", "bound_N2s", "stepwise_bound_N2s", "energy_over_bound", "min_normal_force_N",
          "mean_abs_residual_rad", "pitch_error_deg", "body_height_m", "falls")
 
 
@@ -74,6 +74,7 @@ def episode(env: gym.Env, controller: Controller, seed: int) -> dict[str, float]
     b = rec.bound()
     row.update({
         "bound_N2s": b.bound_N2s,
+        "stepwise_bound_N2s": b.stepwise_bound_N2s,
         "window_s": b.duration_s,
         "window_energy_N2s": b.window_energy_N2s,
         "energy_over_bound": row["thrust_energy"] / b.bound_N2s if b.bound_N2s > 0 else math.nan,

@@ -140,7 +140,7 @@ def test_headline_planners_spend_at_least_the_bound(controller: str) -> None:
     # The trot takes about 3 s on the incline after the hind feet leave the flat.
     assert 2.0 < b.duration_s < 4.0
     assert b.bound_N2s > 250.0
-    assert b.window_energy_N2s >= b.bound_N2s
+    assert b.window_energy_N2s >= b.stepwise_bound_N2s >= b.bound_N2s
     assert summary["thrust_energy"] >= b.window_energy_N2s
     # The window's mean thrust meets the cone condition the bound rests on.
     a_par, b_into = b.mean_thrust_N

@@ -35,6 +35,10 @@ class SlopeWindowBound:
     """Total mass of the MuJoCo model (body and legs), the mass Newton's law moves."""
     bound_N2s: float
     """The least integral of |f_t|^2 dt over the window that any controller could spend."""
+    stepwise_bound_N2s: float
+    """The same bound summed over the window's control steps, each with its own velocity
+    change: the least this motion (its COM accelerations as they happened) could have cost.
+    At least ``bound_N2s`` (Cauchy-Schwarz); the gap is what the motion's unevenness costs."""
     window_energy_N2s: float
     """What this episode spent in the window (the metric's sum restricted to it)."""
     mean_thrust_N: tuple[float, float]
@@ -48,6 +52,7 @@ class SlopeWindowBound:
             "velocity_change_mps": list(self.velocity_change_mps),
             "mass_kg": self.mass_kg,
             "bound_N2s": self.bound_N2s,
+            "stepwise_bound_N2s": self.stepwise_bound_N2s,
             "window_energy_N2s": self.window_energy_N2s,
             "mean_thrust_N": list(self.mean_thrust_N),
         }
@@ -123,7 +128,9 @@ class SlopeWindowRecorder:
             k0 -= 1
         steps = n - 1 - k0
         if k0 >= n or steps < 1:
-            return SlopeWindowBound(self.time_s[-1], 0.0, (0.0, 0.0), mass, 0.0, 0.0, (0.0, 0.0))
+            return SlopeWindowBound(
+                self.time_s[-1], 0.0, (0.0, 0.0), mass, 0.0, 0.0, 0.0, (0.0, 0.0)
+            )
         tangent = np.array([np.cos(ramp.slope_rad), 0.0, np.sin(ramp.slope_rad)])
         normal = np.array([-np.sin(ramp.slope_rad), 0.0, np.cos(ramp.slope_rad)])
         dv = self.com_velocity[-1] - self.com_velocity[k0]
@@ -132,6 +139,14 @@ class SlopeWindowRecorder:
         duration = steps * dt
         dv_slope = (float(dv @ tangent), float(dv @ normal))
         bound = thrust_energy_lower_bound_N2s(mass, ramp.slope_deg, ramp.mu, duration, dv_slope)
+        v = np.asarray(self.com_velocity[k0:])
+        dv_steps = np.diff(v, axis=0)
+        stepwise = sum(
+            thrust_energy_lower_bound_N2s(
+                mass, ramp.slope_deg, ramp.mu, dt, (float(d @ tangent), float(d @ normal))
+            )
+            for d in dv_steps
+        )
         mean_f = f.mean(axis=0)
         return SlopeWindowBound(
             window_start_s=self.time_s[k0],
@@ -139,6 +154,7 @@ class SlopeWindowRecorder:
             velocity_change_mps=dv_slope,
             mass_kg=mass,
             bound_N2s=bound,
+            stepwise_bound_N2s=float(stepwise),
             window_energy_N2s=float(np.einsum("ij,ij->", f, f) * dt),
             mean_thrust_N=(float(mean_f @ tangent), float(-(mean_f @ normal))),
         )
