@@ -34,10 +34,11 @@ from wair_gym.output_dir import OutputDir, OutputDirError
 from wair_gym.quantities import episodes_rule, mu_rule, seed_rule, slope_deg_rule
 
 EXTRA = ("bound_N2s", "stepwise_bound_N2s", "window_s", "window_energy_N2s", "energy_over_bound", "mean_abs_residual_rad",
-         "max_abs_residual_rad", "pitch_error_deg", "body_height_m")
+         "max_abs_residual_rad", "joint_torque_peak_frac", "pitch_error_deg", "body_height_m")
 """What an episode's row adds to the evaluation's metrics."""
 SHOWN = ("success_rate", "thrust_energy", "bound_N2s", "stepwise_bound_N2s", "energy_over_bound", "min_normal_force_N",
-         "mean_abs_residual_rad", "pitch_error_deg", "body_height_m", "falls")
+         "mean_abs_residual_rad", "joint_torque_peak_frac", "pitch_error_deg", "body_height_m",
+         "falls")
 
 
 def episode(env: gym.Env, controller: Controller, seed: int) -> dict[str, float]:
@@ -53,6 +54,9 @@ def episode(env: gym.Env, controller: Controller, seed: int) -> dict[str, float]
     residual_abs: list[np.ndarray] = []
     pitch_err_deg: list[float] = []
     height_m: list[float] = []
+    legs = np.asarray(base.index.leg_actuators).ravel()
+    torque_limit_Nm = np.abs(base.model.actuator_forcerange[legs]).max(axis=1)
+    torque_peak_frac = 0.0
     normal = np.array([-math.sin(base.ramp.slope_rad), 0.0, math.cos(base.ramp.slope_rad)])
     foot = np.array([base.ramp.slope_start_m, 0.0, 0.0])
     done = False
@@ -64,6 +68,9 @@ def episode(env: gym.Env, controller: Controller, seed: int) -> dict[str, float]
         if n_res:
             executed = np.clip(np.asarray(action, float)[-n_res:], -1.0, 1.0)
             residual_abs.append(np.abs(executed) * base.residual_limit_rad)
+        torque_peak_frac = max(
+            torque_peak_frac, float(np.max(np.abs(base.data.actuator_force[legs]) / torque_limit_Nm))
+        )
         if rec.on_incline[-1]:
             # Posture on the incline: pitch against the slope-parallel reference (nose-up on the
             # incline is negative pitch) and the torso COM's height above the incline plane.
@@ -80,6 +87,7 @@ def episode(env: gym.Env, controller: Controller, seed: int) -> dict[str, float]
         "energy_over_bound": row["thrust_energy"] / b.bound_N2s if b.bound_N2s > 0 else math.nan,
         "mean_abs_residual_rad": float(np.mean(residual_abs)) if residual_abs else 0.0,
         "max_abs_residual_rad": float(np.max(residual_abs)) if residual_abs else 0.0,
+        "joint_torque_peak_frac": torque_peak_frac,
         "pitch_error_deg": float(np.mean(pitch_err_deg)) if pitch_err_deg else math.nan,
         "body_height_m": float(np.mean(height_m)) if height_m else math.nan,
     })
