@@ -41,6 +41,22 @@ SHOWN = ("success_rate", "thrust_energy", "bound_N2s", "stepwise_bound_N2s", "en
          "falls")
 
 
+class WithoutLegs:
+    """A legs-and-thrust policy with its leg residuals zeroed: what its thrust alone does."""
+
+    def __init__(self, policy: Controller) -> None:
+        self.policy = policy
+        self.name = f"{getattr(policy, 'name', 'policy')} without legs"
+
+    def reset(self, env: Any) -> None:
+        self.policy.reset(env)
+
+    def act(self, obs: np.ndarray, env: Any) -> np.ndarray:
+        action = np.array(self.policy.act(obs, env), dtype=np.float32)
+        action[env.n_thrust_actions:] = 0.0
+        return action
+
+
 def episode(env: gym.Env, controller: Controller, seed: int) -> dict[str, float]:
     """One seeded episode: the metrics, the window bound and the legs' statistics."""
     base = env.unwrapped
@@ -105,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--slope-deg", type=float, default=30.0)
     ap.add_argument("--mu", type=float, default=0.35)
+    ap.add_argument("--without-legs", action="store_true",
+                    help="also run every legs-and-thrust policy with its leg residuals zeroed")
     ap.add_argument("--overwrite", action="store_true")
     args = ap.parse_args(argv)
     try:
@@ -125,7 +143,10 @@ def main(argv: list[str] | None = None) -> int:
                                                for c in args.controller]
     for run, pol in policies.items():
         assert pol.artefact is not None
-        runs.append((f"policy:{Path(run).name}:{args.policy_kind}", pol.artefact.env_id, pol))
+        name = f"policy:{Path(run).name}:{args.policy_kind}"
+        runs.append((name, pol.artefact.env_id, pol))
+        if args.without_legs and gym.spec(pol.artefact.env_id).kwargs.get("leg_mode") == "trot_residual":
+            runs.append((f"{name}:without_legs", pol.artefact.env_id, WithoutLegs(pol)))
     config: dict[str, Any] = {
         **{k: v for k, v in vars(args).items() if k not in ("out", "overwrite")},
         "policy": sorted(policies), "policy_weights": {r: p.weights_hash() for r, p in policies.items()},
