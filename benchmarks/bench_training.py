@@ -58,7 +58,7 @@ SUITE_SEED = 0
 TARGET_FRACTION = 0.9
 POLICIES_PER_PASS = 5
 """Policies of a run whose suites run at once in one vector env (a block of robots each); 5 x 50
-robots hold about 3 GB."""
+robots of the robust task hold about 0.9 GB."""
 
 
 DEPENDS_ON: dict[str, tuple[str, ...]] = {
