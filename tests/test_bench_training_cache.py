@@ -5,32 +5,25 @@ settings.json."""
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
-import sys
 from pathlib import Path
 from types import ModuleType
 from typing import Any
 
 import pytest
+from _scripts import load_script
 
 from wair_gym.atomic import atomic_write_json
 from wair_gym.config_hash import config_hash
 from wair_gym.settings_stamp import read_stamp, stamp_path, write_stamp
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_training.py"
 LEGACY = {"checkpoint_every": 8192, "dagger_rounds": 2, "expert_episodes": 30,
           "ppo_timesteps": 150000, "reward_weights": {"thrust_effort": -60}, "suite_episodes": 50}
 
 
 @pytest.fixture(scope="module")
 def bench() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("bench_training", BENCH)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["bench_training"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script("benchmarks/bench_training.py")
 
 
 def namespace(**changes: Any) -> argparse.Namespace:

@@ -4,7 +4,6 @@ a run saved before artefacts existed."""
 from __future__ import annotations
 
 import ast
-import importlib.util
 import json
 import runpy
 import sys
@@ -13,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _policy_run import ENV_ID, ENV_KWARGS, PolicyRun, copy_run
+from _scripts import REPO, load_script
 
 from wair_gym.controllers.policy import PolicyController
 from wair_gym.evaluation.runner import run_episodes
@@ -21,7 +21,7 @@ from wair_gym.export import run_exported
 from wair_gym.policy_artefact import load_artefact, weights_path
 from wair_gym.training.pipeline import load_policy, policy_action
 
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "run_onnx.py"
+EXAMPLE = REPO / "examples" / "run_onnx.py"
 
 
 @pytest.fixture(scope="module")
@@ -72,10 +72,7 @@ def test_example_runs_the_onnx_file_with_onnxruntime_only(
     top_level |= {node.module.split(".")[0] for node in tree.body
                   if isinstance(node, ast.ImportFrom) and node.module}
     assert top_level == {"__future__", "argparse", "collections", "numpy", "onnxruntime"}
-    spec = importlib.util.spec_from_file_location("run_onnx", EXAMPLE)
-    assert spec is not None and spec.loader is not None
-    example = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(example)
+    example = load_script("examples/run_onnx.py")
     act = example.onnx_policy(str(exported["onnx"]))
     artefact = load_artefact(policy_run.run_dir / "final_policy.json")
     obs = policy_run.observations

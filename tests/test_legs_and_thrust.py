@@ -3,27 +3,20 @@ and the legs' statistics measure the residuals the env executed."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 from types import ModuleType
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from _scripts import load_script
 
 import wair_gym  # noqa: F401  (registers the ids)
 from wair_gym.controllers import make_baseline
 
-SCRIPT = Path(__file__).resolve().parents[1] / "eval" / "legs_and_thrust.py"
-
 
 def _script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("legs_and_thrust", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("eval/legs_and_thrust.py")
 
 
 class _WithResidual:

@@ -3,29 +3,21 @@ benchmark's vector env runs), inside the task's ranges, and its static bound is 
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 import pytest
+from _scripts import load_script
 
 from wair_gym.envs.randomization import ROBUST
 from wair_gym.params import GRAVITY_MPS2, HuskyParams
 
-SCRIPT = Path(__file__).resolve().parents[1] / "eval" / "robust_failures.py"
-
 
 @pytest.fixture(scope="module")
 def rf() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("robust_failures", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["robust_failures"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script("eval/robust_failures.py")
 
 
 def test_draws_are_the_suites_episodes_and_the_bound_is_the_robots(rf: ModuleType) -> None:
