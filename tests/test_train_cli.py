@@ -132,6 +132,33 @@ def test_signal_stops_with_a_checkpoint_and_resume_ends_at_the_total(
     assert steps["charts/fps"] == steps["losses/value_loss"] == rollouts
 
 
+def test_a_run_resumed_from_a_checkpoint_falls_back_to_its_cloned_policy(
+    experts_path: Path, tmp_path: Path
+) -> None:
+    """keep_best's fallback in a resumed run is the policy saved before PPO, not the weights of
+    the checkpoint the run resumed from."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from wair_gym.training.pipeline import load_normalizer, start_weights
+    from wair_gym.training.ppo import latest_checkpoint
+
+    out = tmp_path / "run"
+    assert main(["--experts", str(experts_path), "--out", str(out), *TINY]) == 0
+    ckpt = latest_checkpoint(out)
+    assert ckpt is not None and ckpt.num_timesteps == 128
+    resumed = PPO.load(ckpt.model_path, device="cpu")
+    normalizer = load_normalizer(ckpt.normalizer_path, None)
+    cloned = PPO.load(out / "bc_policy.zip", device="cpu").policy.state_dict()
+    weights, _ = start_weights(out, resumed, normalizer, True, None)
+    assert weights.keys() == cloned.keys()
+    assert all(torch.equal(weights[k], cloned[k]) for k in cloned)
+    # PPO changed the weights, so the checkpoint's are not the cloned ones.
+    assert not all(torch.equal(v, cloned[k]) for k, v in resumed.policy.state_dict().items())
+    own, _ = start_weights(out, resumed, normalizer, False, None)
+    assert all(torch.equal(own[k], v) for k, v in resumed.policy.state_dict().items())
+
+
 def test_run_killed_before_its_first_checkpoint_resumes_from_its_cloned_policy(
     experts_path: Path, tmp_path: Path
 ) -> None:

@@ -355,8 +355,8 @@ def _train(
         log_hyperparameters(logger, config, step=int(model.num_timesteps))
         ckpts_before = set((run_dir / CHECKPOINT_DIR).glob("ppo_*_steps.zip"))
         start_snapshot = (
-            Snapshot(start.steps, start.evaluation, copy.deepcopy(model.policy.state_dict()),
-                     normalizer.obs_rms.copy())
+            Snapshot(start.steps, start.evaluation,
+                     *start_weights(run_dir, model, normalizer, ckpt is not None, dagger))
             if cfg.keep_best and start.evaluation is not None and start.cloned else None
         )
         evals = SeededEvalCallback(evaluator, normalizer, cfg.eval_every_steps, start=start_snapshot)
@@ -403,6 +403,27 @@ def _train(
         logger.close()
         venv.close()
         evaluator.close()
+
+
+def start_weights(
+    run_dir: Path,
+    model: PPO,
+    normalizer: VecNormalize,
+    from_checkpoint: bool,
+    dagger: DAggerResult | None,
+) -> tuple[dict[str, Any], Any]:
+    """(policy weights, observation statistics) of the cloned (or DAgger) policy PPO started
+    from, the candidate ``keep_best`` falls back to: the model's own when PPO starts now; in a
+    run resumed from a PPO checkpoint, the policy saved before PPO began (the model then holds
+    the checkpoint's weights, which must not stand in for it)."""
+    if not from_checkpoint:
+        return copy.deepcopy(model.policy.state_dict()), normalizer.obs_rms.copy()
+    policy_path, norm_path = (
+        (run_dir / DAGGER_POLICY, run_dir / DAGGER_NORMALIZER) if dagger is not None
+        else (run_dir / BC_POLICY, run_dir / BC_NORMALIZER)
+    )
+    start = PPO.load(policy_path, device="cpu")
+    return start.policy.state_dict(), load_normalizer(norm_path, None).obs_rms.copy()
 
 
 def _final_weights(
