@@ -371,7 +371,7 @@ def test_wair_train_runs_dagger_with_the_mpc_in_worker_processes(
     for a, b in zip(final, refined, strict=True):
         np.testing.assert_array_equal(a, b)
     assert any(not np.array_equal(a, b) for a, b in zip(refined, cloned, strict=True))
-    model, _ = load_policy(out, which="dagger")
+    model, dagger_normalizer = load_policy(out, which="dagger")
     assert model.observation_space.shape == dataset.observations.shape[1:]
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -383,6 +383,21 @@ def test_wair_train_runs_dagger_with_the_mpc_in_worker_processes(
     assert [e.value for e in tb.Scalars("dagger/labelled_states_total")] == [
         float(r["labelled_states_total"]) for r in rounds
     ]
+
+    # Resumed from a PPO checkpoint (the model then holds the checkpoint's weights), keep_best
+    # falls back to the DAgger policy PPO started from, not to the cloned one.
+    from wair_gym.training.dagger import read_dagger_result
+    from wair_gym.training.pipeline import start_weights
+
+    checkpoint_model = PPO.load(out / "bc_policy.zip", device="cpu")
+    with th.no_grad():
+        for p in checkpoint_model.policy.parameters():
+            p.add_(1.0)
+    weights, obs_rms = start_weights(out, checkpoint_model, dagger_normalizer, True,
+                                     read_dagger_result(out))
+    for a, b in zip(weights.values(), refined, strict=True):
+        np.testing.assert_array_equal(a.numpy(), b)
+    np.testing.assert_array_equal(obs_rms.mean, dagger_normalizer.obs_rms.mean)
 
 
 @pytest.mark.parametrize(

@@ -159,6 +159,41 @@ def test_a_run_resumed_from_a_checkpoint_falls_back_to_its_cloned_policy(
     assert all(torch.equal(own[k], v) for k, v in resumed.policy.state_dict().items())
 
 
+def test_a_resumed_run_still_chooses_among_the_best_evaluations_before_its_checkpoint(
+    experts_path: Path, tmp_path: Path
+) -> None:
+    """keep_best after a resume: the best evaluation of an earlier session up to the checkpoint
+    the run resumed from stays a candidate, one after it (of weights the resumed run trains
+    again) is set aside. The candidates are planted so that the choice is known: the weights of
+    the checkpoint at 64 steps with a return no evaluation can reach, and a better one at 192."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from wair_gym.training.candidates import CANDIDATES_DIR, save_candidate
+    from wair_gym.training.pipeline import load_normalizer
+    from wair_gym.training.ppo import checkpoint_files
+
+    out = tmp_path / "run"
+    assert main(["--experts", str(experts_path), "--out", str(out), *TINY]) == 0
+    candidates = out / CANDIDATES_DIR
+    for real in candidates.glob("best_*.pt"):
+        real.unlink()
+    model_64, norm_64, _ = checkpoint_files(out, 64)
+    weights_64 = PPO.load(model_64, device="cpu").policy.state_dict()
+    obs_rms_64 = load_normalizer(norm_64, None).obs_rms
+    save_candidate(candidates, 64, {"return": 1e9}, weights_64, obs_rms_64)
+    save_candidate(candidates, 192, {"return": 2e9}, weights_64, obs_rms_64)
+
+    assert main(["--out", str(out), "--resume", "--ppo-timesteps", "256"]) == 0
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert (summary["resumed_from_timesteps"], summary["num_timesteps"]) == (128, 256)
+    assert summary["final_policy_steps"] == 64
+    final = PPO.load(out / "final_policy.zip", device="cpu").policy.state_dict()
+    assert all(torch.equal(final[k], v) for k, v in weights_64.items())
+    (aside,) = candidates.glob("aborted-*")
+    assert [p.name for p in aside.iterdir()] == ["best_0000000192.pt"]
+
+
 def test_run_killed_before_its_first_checkpoint_resumes_from_its_cloned_policy(
     experts_path: Path, tmp_path: Path
 ) -> None:

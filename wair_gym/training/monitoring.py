@@ -17,6 +17,7 @@ import copy
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 
 from wair_gym.evaluation.metrics import BatchEpisodeMetrics, aggregate
 from wair_gym.evaluation.policy_eval import episodes_env, run_policy_episodes
+from wair_gym.training.candidates import save_candidate
 from wair_gym.training.vec_adapter import GymVectorAdapter
 
 log = logging.getLogger("wair_gym.training")
@@ -188,7 +190,13 @@ class SeededEvalCallback(BaseCallback):
     """Every ``every_steps`` env steps (at a rollout's start, i.e. after the last update), the
     :class:`Evaluator`'s episodes, written as ``eval/<metric>``, and once more at the end. With
     ``start`` (the starting policy, evaluated) :attr:`best` is the best of it and the evaluated
-    weights that are :func:`no_worse` than it, by return."""
+    weights that are :func:`no_worse` than it, by return.
+
+    :param best: the best an earlier session of the run found (a resumed run), if better than
+        ``start``.
+    :param candidates_dir: where each new best is also written
+        (:mod:`wair_gym.training.candidates`), so that a later session can start from it.
+    """
 
     def __init__(
         self,
@@ -196,13 +204,16 @@ class SeededEvalCallback(BaseCallback):
         normalizer: VecNormalize,
         every_steps: int,
         start: Snapshot | None = None,
+        best: Snapshot | None = None,
+        candidates_dir: Path | None = None,
     ) -> None:
         super().__init__()
         self.evaluator, self.normalizer, self.every_steps = evaluator, normalizer, every_steps
         self.start = start
+        self.candidates_dir = candidates_dir
         self._last = -1
         self.history: list[tuple[int, dict[str, float]]] = []
-        self.best: Snapshot | None = start
+        self.best: Snapshot | None = start if best is None else best
 
     def _on_training_start(self) -> None:
         self._last = self.num_timesteps
@@ -232,6 +243,9 @@ class SeededEvalCallback(BaseCallback):
                 self._last, means, copy.deepcopy(self.model.policy.state_dict()),
                 self.normalizer.obs_rms.copy(),
             )
+            if self.candidates_dir is not None:
+                save_candidate(self.candidates_dir, self.best.step, means, self.best.policy_state,
+                               self.best.obs_rms)
         log.info("eval at %d steps: %s", self._last, format_metrics(means))
         return means
 

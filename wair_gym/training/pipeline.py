@@ -24,6 +24,9 @@ A run folder holds::
                              eval/, hyperparameters); aborted-<UTC time>/ holds the events of
                              interrupted sessions past the point the run resumed from
                              (see training.tb_events)
+    best_evaluations/        with ppo.keep_best: each evaluated policy that became the best, so
+                             that a resumed run still chooses among them
+                             (see training.candidates)
     train_summary.json       final numbers of the run
 
 Observation normalisation. With an expert dataset its statistics are fitted once on the whole
@@ -41,7 +44,8 @@ cloned policy if it was stopped before the first one; a run stopped before eithe
 cloning, or a run without cloning) starts again from the beginning, with the same seed. Without
 ``resume`` an existing run folder is refused. A resumed run stops where an uninterrupted one would
 (see :func:`~wair_gym.training.ppo.finetune`), counts every environment step once, and its
-TensorBoard log holds every step of a tag once.
+TensorBoard log holds every step of a tag once. With ``ppo.keep_best`` its final policy is chosen
+among the evaluations of every session up to the checkpoint it resumed from and its own.
 """
 
 from __future__ import annotations
@@ -69,6 +73,7 @@ from wair_gym.atomic import atomic_write_json
 from wair_gym.config_hash import to_jsonable
 from wair_gym.experts.dataset import ExpertDataset
 from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone
+from wair_gym.training.candidates import CANDIDATES_DIR, load_candidate, set_aside_candidates
 from wair_gym.training.config import (
     TrainConfig,
     check_policy_kind,
@@ -292,10 +297,14 @@ def _train(
     if saved is not None:
         # An earlier session's TensorBoard events past the point this one starts from would
         # collide with the ones it writes (see wair_gym.training.tb_events).
-        start = ckpt.num_timesteps if ckpt is not None else 0 if from_bc else None
-        aside = set_aside_events(run_dir / TB_DIR, start)
+        resume_step = ckpt.num_timesteps if ckpt is not None else 0 if from_bc else None
+        aside = set_aside_events(run_dir / TB_DIR, resume_step)
         if aside is not None:
             log.info("TensorBoard events of an earlier session past this start moved to %s", aside)
+        aside = set_aside_candidates(run_dir / CANDIDATES_DIR, resume_step)
+        if aside is not None:
+            log.info("keep_best candidates of an earlier session past this start moved to %s",
+                     aside)
 
     cfg = config.ppo
     venv = make_vec_env(config.env_id, config.env_kwargs, cfg.n_envs, cfg.vec_env)
@@ -359,7 +368,20 @@ def _train(
                      *start_weights(run_dir, model, normalizer, ckpt is not None, dagger))
             if cfg.keep_best and start.evaluation is not None and start.cloned else None
         )
-        evals = SeededEvalCallback(evaluator, normalizer, cfg.eval_every_steps, start=start_snapshot)
+        # An earlier session's best up to the checkpoint stays a candidate (it was evaluated on
+        # the same episodes, and its weights are gone from the resumed model).
+        earlier = (
+            load_candidate(run_dir / CANDIDATES_DIR, ckpt.num_timesteps)
+            if start_snapshot is not None and ckpt is not None else None
+        )
+        evals = SeededEvalCallback(
+            evaluator, normalizer, cfg.eval_every_steps, start=start_snapshot,
+            best=None if earlier is None else Snapshot(*earlier),
+            candidates_dir=None if start_snapshot is None else run_dir / CANDIDATES_DIR,
+        )
+        if earlier is not None:
+            log.info("the best evaluation before the interruption (step %d) stays a candidate",
+                     earlier[0])
         num_timesteps = finetune(
             model, normalizer, config, run_dir,
             [evals, EpisodeMetricsCallback()] if cfg.eval_episodes > 0 else [EpisodeMetricsCallback()],

@@ -79,13 +79,14 @@ def _split(event: Event, resume_step: int | None) -> tuple[Event | None, Event |
     return (kept if kept.summary.value else None), (aside if aside.summary.value else None)
 
 
-def _aborted_dir(tb_dir: Path) -> Path:
+def aborted_dir(folder: Path) -> Path:
+    """A new ``aborted-<UTC time>`` folder name in ``folder`` (not created)."""
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     for n in range(1, 10_000):
-        candidate = tb_dir / (f"{ABORTED_PREFIX}{stamp}" + ("" if n == 1 else f"-{n}"))
+        candidate = folder / (f"{ABORTED_PREFIX}{stamp}" + ("" if n == 1 else f"-{n}"))
         if not candidate.exists():
             return candidate
-    raise RuntimeError(f"no free {ABORTED_PREFIX}{stamp} folder name in {str(tb_dir)!r}")
+    raise RuntimeError(f"no free {ABORTED_PREFIX}{stamp} folder name in {str(folder)!r}")
 
 
 def set_aside_events(tb_dir: str | Path, resume_step: int | None) -> Path | None:
@@ -112,7 +113,7 @@ def set_aside_events(tb_dir: str | Path, resume_step: int | None) -> Path | None
         if not aside:
             continue
         if aborted is None:
-            aborted = _aborted_dir(tb)
+            aborted = aborted_dir(tb)
             aborted.mkdir(parents=True)
         # The file's header (file_version) first, so the moved part reads as an event file.
         header = [e for e in events if e.HasField("file_version")][:1]
