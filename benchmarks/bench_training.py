@@ -22,7 +22,9 @@ An expert-guided method is trained once per ``--expert-episodes`` count (reporte
 ``bc_ppo_16ep``, ...), on a dataset of that many expert episodes; scratch needs none. Prints, per
 method, the steps each seed needed to reach 90 % of the MPC's suite success (or that
 it never did), their mean and spread, and the expert-guided methods' steps as a fraction of
-scratch's; draws the success curves with the baselines as reference lines
+scratch's. A checkpoint only says that the target was reached by then: the evaluation before it
+was still below, so each crossing is bracketed, and the ratio is also given for crossings
+anywhere in their brackets (``--checkpoint-every`` sets how tight they are); draws the success curves with the baselines as reference lines
 (``DIR/learning_curves.png``) and writes everything to ``DIR/bench_training.json``.
 
 Runs, datasets and evaluations already in ``DIR`` are reused for exactly the settings they depend
@@ -289,9 +291,18 @@ def _metrics_of(artefacts: list[Path], args: argparse.Namespace, pool: SuiteEnvs
 
 def steps_to_target(points: list[dict[str, Any]], target: float) -> int | None:
     """Total env steps of the first evaluation at or above ``target`` success (None: never)."""
-    for p in points:
+    bracket = target_bracket(points, target)
+    return None if bracket is None else bracket[1]
+
+
+def target_bracket(points: list[dict[str, Any]], target: float) -> tuple[int, int] | None:
+    """(steps of the evaluation before the first at or above ``target``, steps of that one): the
+    run reached the target after the first and by the second, which is all the checkpoints can
+    say. A run whose first evaluation (its starting policy) reaches it gets that point twice: its
+    offline steps were all spent before that policy existed. None: never reached."""
+    for i, p in enumerate(points):
         if p["success_rate"] >= target:
-            return int(p["env_steps"])
+            return int(points[max(i - 1, 0)]["env_steps"]), int(p["env_steps"])
     return None
 
 
@@ -400,15 +411,19 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'method':20s}{'steps to target per seed':>44s}{'mean':>10s}{'std':>8s}"
           f"{'final success':>22s}{'final energy':>16s}")
     for line, line_curves in curves.items():
-        steps = [steps_to_target(points, target) for points in line_curves.values()]
+        brackets = [target_bracket(points, target) for points in line_curves.values()]
+        steps = [None if b is None else b[1] for b in brackets]
         reached = [s for s in steps if s is not None]
+        every = len(reached) == len(steps)
         finals = [points[-1] for points in line_curves.values()]
         success = [f["success_rate"] for f in finals]
         energy = [f["thrust_energy"] for f in finals]
         entry = {
             "steps_to_target": steps,
-            "mean": float(np.mean(reached)) if len(reached) == len(steps) else None,
-            "std": float(np.std(reached)) if len(reached) == len(steps) else None,
+            "steps_before_target": [None if b is None else b[0] for b in brackets],
+            "mean": float(np.mean(reached)) if every else None,
+            "mean_before": float(np.mean([b[0] for b in brackets if b])) if every else None,
+            "std": float(np.std(reached)) if every else None,
             "final_success": success,
             "final_success_mean": float(np.mean(success)),
             "final_success_std": float(np.std(success)),
@@ -425,13 +440,25 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{line:20s}{shown:>44s}{mean:>10s}{std:>8s}"
               f"{100 * entry['final_success_mean']:>14.1f} +- {100 * entry['final_success_std']:.1f}%"
               f"{entry['final_thrust_energy_mean']:>16.0f}")
-    scratch = report["methods"].get("scratch", {}).get("mean")
-    for line in report["methods"]:
+    for line, entry in report["methods"].items():
+        if entry["mean"] is not None and entry["mean_before"] != entry["mean"]:
+            before = ", ".join(f"{s:,}" for s in entry["steps_before_target"])
+            print(f"{line}: below the target at the evaluation before, {before} "
+                  f"(mean {entry['mean_before']:,.0f})")
+    scratch = report["methods"].get("scratch", {})
+    for line, entry in report["methods"].items():
         if line == "scratch":
             continue
-        mean = report["methods"][line]["mean"]
-        if mean is not None and scratch:
-            print(f"{line}: {mean / scratch:.2f} of scratch's steps (target at most 0.20)")
+        mean = entry["mean"]
+        if mean is not None and scratch.get("mean"):
+            # The checkpoints bracket each crossing: the ratio's range over where in its bracket
+            # each run crossed.
+            low = entry["mean_before"] / scratch["mean"]
+            high = mean / scratch["mean_before"] if scratch["mean_before"] else float("inf")
+            entry["ratio_to_scratch"] = mean / scratch["mean"]
+            entry["ratio_to_scratch_range"] = [low, high]
+            print(f"{line}: {mean / scratch['mean']:.2f} of scratch's steps (target at most "
+                  f"0.20); {low:.2f}-{high:.2f} for crossings anywhere between the checkpoints")
         else:
             print(f"{line}: ratio to scratch undefined (it or scratch did not reach the target "
                   "in every seed, or scratch was not run)")

@@ -153,6 +153,15 @@ def test_fewer_expert_episodes_reuse_scratch_and_keep_both_counts(
     report = json.loads((out / "bench_training.json").read_text())
     assert {k: v["steps_to_target"] for k, v in report["methods"].items()} == {
         "bc_ppo_30ep": [8000], "bc_ppo_16ep": [12192], "scratch": [16384]}
+    # Each crossing lies after the evaluation before it (the cloned policy's own steps when that
+    # one already reaches the target), and the ratio's range follows from those brackets.
+    assert {k: v["steps_before_target"] for k, v in report["methods"].items()} == {
+        "bc_ppo_30ep": [8000], "bc_ppo_16ep": [4000], "scratch": [8192]}
+    assert report["methods"]["bc_ppo_16ep"]["ratio_to_scratch"] == pytest.approx(12192 / 16384)
+    assert report["methods"]["bc_ppo_16ep"]["ratio_to_scratch_range"] == pytest.approx(
+        [4000 / 16384, 12192 / 8192])
+    assert report["methods"]["bc_ppo_30ep"]["ratio_to_scratch_range"] == pytest.approx(
+        [8000 / 16384, 8000 / 8192])
     assert report["settings"]["expert_episodes"] == [30, 16]
     assert [report["methods"][k]["runs"] for k in ("bc_ppo_30ep", "bc_ppo_16ep", "scratch")] == [
         {"0": "bc_ppo_seed0"}, {"0": "bc_ppo_16ep_seed0"}, {"0": "scratch_seed0"}]
