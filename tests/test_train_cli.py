@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from importlib.metadata import entry_points
 from pathlib import Path
 
@@ -418,4 +419,77 @@ def test_cuda_without_a_cuda_device_is_refused(
         main(["--experts", str(experts_path), "--out", str(out), "--ppo-device", "cuda"])
     assert exc.value.code == 2
     assert "'cuda' but this torch sees no CUDA device" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_ppo_starts_from_another_runs_final_policy(experts_path: Path, tmp_path: Path) -> None:
+    """--init-policy: the run's starting policy is the other run's final one, actor and critic
+    and observation statistics, without cloning; with 0 PPO steps it is the final policy too."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from wair_gym.training.pipeline import load_normalizer
+
+    first = tmp_path / "first"
+    assert main(["--experts", str(experts_path), "--out", str(first), *TINY]) == 0
+    second = tmp_path / "second"
+    assert main(["--env", PENDULUM_ID, "--init-policy", str(first), "--out", str(second),
+                 "--seed", "4", "--ppo-timesteps", "0", "--ppo-n-envs", "1", "--ppo-n-steps", "64",
+                 "--ppo-batch-size", "32", "--ppo-net-arch", "16", "16",
+                 "--ppo-eval-episodes", "1"]) == 0
+    config = load_config(second / "config.yaml")
+    assert (config.init_policy, config.bc.epochs, config.experts_path) == (str(first), 0, None)
+    assert not (second / "bc_policy.zip").exists()
+    before = PPO.load(first / "final_policy.zip", device="cpu").policy.state_dict()
+    after = PPO.load(second / "final_policy.zip", device="cpu").policy.state_dict()
+    assert before.keys() == after.keys()
+    assert all(torch.equal(before[k], after[k]) for k in before)  # the critic's too
+    stats = (load_normalizer(p, None).obs_rms for p in (first / "vecnormalize.pkl",
+                                                        second / "vecnormalize.pkl"))
+    a, b = stats
+    np.testing.assert_array_equal(a.mean, b.mean)
+    np.testing.assert_allclose(a.var, b.var, rtol=1e-6)  # the artefact stores them as float64
+    # Resumed from a checkpoint, keep_best falls back to that same policy.
+    from wair_gym.training.pipeline import start_weights
+
+    fallback, fallback_rms = start_weights(second, PPO.load(first / "bc_policy.zip"), b, True,
+                                           None, config)
+    assert all(torch.equal(before[k], fallback[k]) for k in before)
+    np.testing.assert_array_equal(fallback_rms.mean, a.mean)
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--ppo-net-arch", "32"], "has the network [16, 16] tanh, this run's is [32] tanh"),
+        (["--bc-epochs", "2", "--experts", "EXPERTS"], "needs bc.epochs 0, dagger.rounds 0"),
+        (["--env", "MountainCarContinuous-v0"], "was trained on Pendulum-v1"),
+    ],
+)
+def test_an_init_policy_that_does_not_fit_is_refused_before_any_work(
+    flags: list[str], message: str, experts_path: Path, tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    first = tmp_path / "first"
+    assert main(["--experts", str(experts_path), "--out", str(first), *TINY]) == 0
+    flags = [str(experts_path) if f == "EXPERTS" else f for f in flags]
+    out = tmp_path / "second"
+    base = ["--env", PENDULUM_ID, "--ppo-net-arch", "16", "16"]
+    with pytest.raises(SystemExit) if "--bc-epochs" in flags else nullcontext():
+        rc = main([*base, "--init-policy", str(first), "--out", str(out), *flags])
+        assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) >= 1 and message in err[-1]
+    assert not out.exists()
+
+
+def test_an_init_policy_folder_without_a_final_policy_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "unfinished").mkdir()
+    out = tmp_path / "run"
+    assert main(["--env", PENDULUM_ID, "--init-policy", str(tmp_path / "unfinished"),
+                 "--out", str(out)]) == 2
+    assert "is not a finished run folder (no final_policy.zip, final_policy.json)" in (
+        capsys.readouterr().err)
     assert not out.exists()

@@ -74,9 +74,11 @@ FLAGS: dict[str, Flags] = {
         TrainConfig,
         names={"env_id": "--env", "experts_path": "--experts", "out_dir": "--out"},
         skip=frozenset({*SECTIONS, "resume"}),
-        metavars={"env_id": "ID", "experts_path": "PATH|none", "out_dir": "DIR"},
+        metavars={"env_id": "ID", "experts_path": "PATH|none", "out_dir": "DIR",
+                  "init_policy": "RUN|none"},
         help_extra={"env_kwargs": " As a JSON object.",
-                    "experts_path": " Without --experts and with --bc-epochs 0: none."},
+                    "experts_path": " Without --experts and with --bc-epochs 0: none.",
+                    "init_policy": " With it, --bc-epochs defaults to 0."},
     ),
     **{section: _section_flags(section, cls) for section, cls in SECTIONS.items()},
 }
@@ -132,6 +134,9 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     for section, overrides in section_overrides.items():
         base[section] = {**base.get(section, {}), **overrides}
     base["resume"] = bool(args.resume)
+    explicit_epochs = "epochs" in section_overrides["bc"] or "epochs" in source.get("bc", {})
+    if base.get("init_policy") is not None and not explicit_epochs:
+        base["bc"]["epochs"] = 0  # PPO starts from that policy: nothing to clone
     if base["bc"]["epochs"] == 0 and "experts_path" not in top_overrides | source:
         # No cloning and no dataset named: PPO from scratch, not the default dataset's stats.
         base["experts_path"] = None
@@ -149,6 +154,17 @@ def main(argv: list[str] | None = None) -> int:
         # Before the output folder is made or locked.
         return report(parser.prog, f"--experts {config.experts_path!r} does not exist "
                       "(experts_path)")
+    if config.init_policy is not None:
+        from wair_gym.training.pipeline import INIT_POLICY_FILES, init_policy_weights
+
+        missing = [n for n in INIT_POLICY_FILES if not (Path(config.init_policy) / n).is_file()]
+        if missing:
+            return report(parser.prog, f"--init-policy {config.init_policy!r} is not a finished "
+                          f"run folder (no {', '.join(missing)})")
+        try:
+            init_policy_weights(config)  # its environment and network, before any work
+        except ValueError as exc:
+            return report(parser.prog, str(exc))
     run_dir = Path(config.out_dir)
     created = not run_dir.exists()
     try:

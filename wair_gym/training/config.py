@@ -382,7 +382,7 @@ def _check_dagger_env(env_id: str, env_kwargs: Mapping[str, Any]) -> None:
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run: behaviour cloning on the expert dataset, optionally DAgger, then PPO
-    fine-tuning (or, with bc.epochs 0, PPO from its random init)."""
+    fine-tuning (or, with bc.epochs 0, PPO from its random init or from another run's policy)."""
 
     env_id: str = "WairHusky-v1"
     """Gymnasium id of the environment (any continuous Box-action env works)."""
@@ -392,6 +392,12 @@ class TrainConfig:
     """Expert dataset (.npz written by ExpertDataset.save), made absolute when the config is
     built; None (only with bc.epochs 0) trains PPO from scratch with running observation
     statistics."""
+    init_policy: str | None = None
+    """A run folder whose final policy PPO starts from instead of its random init (a curriculum:
+    the same task with another reward, a harder scenario): its actor and critic weights, read
+    from its final_policy.zip without unpickling, and its observation statistics, read from its
+    safe artefact and kept frozen. The network must have this run's shape. Needs bc.epochs 0,
+    no DAgger and no expert dataset; made absolute when the config is built."""
     out_dir: str = "runs/bc_ppo"
     """Run folder for config, policies, checkpoints, TensorBoard logs and summary; made absolute
     when the config is built."""
@@ -415,6 +421,7 @@ class TrainConfig:
         "env_id": gym_env_id_rule,
         "env_kwargs": env_kwargs_rule,
         "experts_path": _optional(_path),
+        "init_policy": _optional(_path),
         "out_dir": _path,
         "seed": seed_rule,
         "bc": lambda name, value: value,
@@ -437,6 +444,14 @@ class TrainConfig:
             )
         if not isinstance(self.dagger, DAggerConfig):
             raise ValueError(f"dagger must be a DAggerConfig, got {type(self.dagger).__name__}")
+        if self.init_policy is not None and (
+            self.bc.epochs > 0 or self.dagger.rounds > 0 or self.experts_path is not None
+        ):
+            raise ValueError(
+                f"init_policy {self.init_policy!r} needs bc.epochs 0, dagger.rounds 0 and no "
+                f"experts_path (got {self.bc.epochs}, {self.dagger.rounds} and "
+                f"{self.experts_path!r}): PPO starts from that policy, not from a cloned one"
+            )
         if self.dagger.rounds > 0:
             _check_dagger_env(self.env_id, self.env_kwargs)
 

@@ -36,7 +36,9 @@ keep updating the statistics would shift every input under them. With a dataset 
 differs from a cloned one only in its initial weights. Without a dataset (experts_path None, which
 needs bc.epochs 0) nothing is known beforehand: the statistics are running ones (VecNormalize
 with training=True), updated on every observation PPO collects, saved with every checkpoint and
-with the final policy, and frozen for evaluation. Rewards are not normalised.
+with the final policy, and frozen for evaluation. With ``init_policy`` (PPO from another run's
+final policy) they are that policy's, frozen for the same reason as the cloned ones. Rewards
+are not normalised.
 
 Interruption and resumption. SIGINT and SIGTERM end PPO with a checkpoint of its last completed
 update (see training.interrupt). ``resume`` continues a run from its last checkpoint, or from its
@@ -52,9 +54,11 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import io
 import json
 import logging
 import pickle
+import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,11 +71,13 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from wair_gym.atomic import atomic_write_json
 from wair_gym.config_hash import to_jsonable
 from wair_gym.experts.dataset import ExpertDataset
+from wair_gym.policy_artefact import load_artefact
 from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone
 from wair_gym.training.candidates import CANDIDATES_DIR, load_candidate, set_aside_candidates
 from wair_gym.training.config import (
@@ -90,6 +96,7 @@ from wair_gym.training.dagger import (
     run_dagger,
 )
 from wair_gym.training.envs import (
+    OBS_CLIP,
     frozen_normalizer,
     make_raw_env,
     make_vec_env,
@@ -132,6 +139,9 @@ FINAL_POLICY = "final_policy.zip"
 FINAL_NORMALIZER = "vecnormalize.pkl"
 SUMMARY = "train_summary.json"
 TB_DIR = "tb"
+INIT_POLICY_FILES = (FINAL_POLICY, artefact_path(FINAL_POLICY).name)
+"""What a run folder named by ``init_policy`` must hold: the SB3 zip, whose torch tensors are
+read without unpickling anything, and the safe artefact with the observation statistics."""
 
 # Changing these between an interrupted run and its resumption keeps the run meaningful. out_dir
 # is the folder being resumed: a run folder that was moved or copied continues where it now is.
@@ -318,7 +328,9 @@ def _train(
         if ckpt is not None or from_bc:
             model_path = ckpt.model_path if ckpt else run_dir / BC_POLICY
             norm_path = ckpt.normalizer_path if ckpt else run_dir / BC_NORMALIZER
-            normalizer = load_normalizer(norm_path, venv, training=dataset is None)
+            # Running statistics only for PPO from scratch; cloned or loaded weights need theirs.
+            running = dataset is None and config.init_policy is None
+            normalizer = load_normalizer(norm_path, venv, training=running)
             model = PPO.load(model_path, env=normalizer, device=cfg.device)
             resumed_from = int(model.num_timesteps)
             # A fresh random stream for the continuation (re-using the seed would replay the
@@ -326,6 +338,12 @@ def _train(
             model.set_random_seed(config.seed + resumed_from)
             log.info("resuming %s from %s at %d steps", run_dir, model_path.name, resumed_from)
             bc_result, bc_eval = _read_bc_summary(run_dir)
+        elif config.init_policy is not None:
+            weights, obs_rms = init_policy_weights(config)
+            normalizer = frozen_normalizer(venv, obs_rms, cfg.gamma)
+            model = build_ppo(normalizer, cfg, config.seed)
+            model.policy.load_state_dict(weights)
+            log.info("PPO starts from the final policy of %s", config.init_policy)
         elif dataset is not None:
             normalizer = frozen_normalizer(
                 venv, observation_stats(dataset.observations, config.bc.obs_std_min), cfg.gamma
@@ -365,7 +383,8 @@ def _train(
         ckpts_before = set((run_dir / CHECKPOINT_DIR).glob("ppo_*_steps.zip"))
         start_snapshot = (
             Snapshot(start.steps, start.evaluation,
-                     *start_weights(run_dir, model, normalizer, ckpt is not None, dagger))
+                     *start_weights(run_dir, model, normalizer, ckpt is not None, dagger,
+                                    config))
             if cfg.keep_best and start.evaluation is not None and start.cloned else None
         )
         # An earlier session's best up to the checkpoint stays a candidate (it was evaluated on
@@ -433,19 +452,45 @@ def start_weights(
     normalizer: VecNormalize,
     from_checkpoint: bool,
     dagger: DAggerResult | None,
+    config: TrainConfig | None = None,
 ) -> tuple[dict[str, Any], Any]:
-    """(policy weights, observation statistics) of the cloned (or DAgger) policy PPO started
-    from, the candidate ``keep_best`` falls back to: the model's own when PPO starts now; in a
-    run resumed from a PPO checkpoint, the policy saved before PPO began (the model then holds
-    the checkpoint's weights, which must not stand in for it)."""
+    """(policy weights, observation statistics) of the cloned (or DAgger, or ``init_policy``)
+    policy PPO started from, the candidate ``keep_best`` falls back to: the model's own when PPO
+    starts now; in a run resumed from a PPO checkpoint, the policy PPO began with (the model then
+    holds the checkpoint's weights, which must not stand in for it)."""
     if not from_checkpoint:
         return copy.deepcopy(model.policy.state_dict()), normalizer.obs_rms.copy()
+    if config is not None and config.init_policy is not None:
+        return init_policy_weights(config)
     policy_path, norm_path = (
         (run_dir / DAGGER_POLICY, run_dir / DAGGER_NORMALIZER) if dagger is not None
         else (run_dir / BC_POLICY, run_dir / BC_NORMALIZER)
     )
     start = PPO.load(policy_path, device="cpu")
     return start.policy.state_dict(), load_normalizer(norm_path, None).obs_rms.copy()
+
+
+def init_policy_weights(config: TrainConfig) -> tuple[dict[str, Any], RunningMeanStd]:
+    """(actor and critic weights, observation statistics) of ``config.init_policy``'s final
+    policy, checked against this run's environment and network; nothing is unpickled (the
+    weights are the zip's torch tensors, read weights-only; the statistics the artefact's)."""
+    root = Path(str(config.init_policy))
+    artefact = load_artefact(root / INIT_POLICY_FILES[1], env_id=config.env_id)
+    cfg = config.ppo
+    if (artefact.net_arch, artefact.activation) != (tuple(cfg.net_arch), cfg.activation):
+        raise ValueError(
+            f"init_policy {str(root)!r} has the network {list(artefact.net_arch)} "
+            f"{artefact.activation}, this run's is {list(cfg.net_arch)} {cfg.activation} "
+            "(--ppo-net-arch, --ppo-activation)"
+        )
+    if artefact.obs_clip != OBS_CLIP:
+        raise ValueError(f"init_policy {str(root)!r} clips observations at {artefact.obs_clip}, "
+                         f"this run at {OBS_CLIP}")
+    with zipfile.ZipFile(root / INIT_POLICY_FILES[0]) as zf:
+        weights = th.load(io.BytesIO(zf.read("policy.pth")), map_location="cpu", weights_only=True)
+    obs_rms = RunningMeanStd(shape=artefact.obs_mean.shape)
+    obs_rms.mean, obs_rms.var = artefact.obs_mean.copy(), artefact.obs_var.copy()
+    return weights, obs_rms
 
 
 def _final_weights(
@@ -479,7 +524,8 @@ class _Start:
     steps: int
     exploration: dict[str, Any] | None
     cloned: bool
-    """Whether it was cloned (or DAgger-refined) rather than PPO's random init."""
+    """Whether it was cloned, DAgger-refined or loaded (``init_policy``) rather than PPO's
+    random init."""
 
 
 def _start_of_ppo(
@@ -503,7 +549,7 @@ def _start_of_ppo(
             return _Start(data["evaluation"], int(data["steps"]), data["exploration"],
                           bool(data["cloned"]))
         return _Start(None, 0, None, False)
-    cloned = config.bc.epochs > 0 or dagger is not None
+    cloned = config.bc.epochs > 0 or dagger is not None or config.init_policy is not None
     # keep_best compares PPO's evaluations with this one: it must be of the same episodes.
     same_episodes = bc_eval is not None and config.bc.eval_episodes == config.ppo.eval_episodes
     evaluation = (
