@@ -2,7 +2,8 @@
 
     python benchmarks/bench_training.py --out DIR [--seeds 5] [--ppo-timesteps 300000]
         [--checkpoint-every 20480] [--suite-episodes 50] [--expert-episodes 30 [16 ...]]
-        [--dagger-rounds 2] [--methods bc_ppo bc_dagger_ppo scratch]
+        [--dagger-rounds 2] [--dagger-episodes-per-round 4]
+        [--methods bc_ppo bc_dagger_ppo scratch]
         [--reward-weights '{"thrust_effort": -60}']
 
 Every method trains ``WairHusky-v1`` on the robust task (``domain_randomization="robust"``:
@@ -51,6 +52,7 @@ import numpy as np
 
 from wair_gym.atomic import atomic_write_json
 from wair_gym.settings_stamp import describe_differences, read_stamp, recorded_settings, write_stamp
+from wair_gym.training.config import DAggerConfig
 
 ENV_ID = "WairHusky-v1"
 TASK = {"domain_randomization": "robust"}
@@ -69,10 +71,13 @@ DEPENDS_ON: dict[str, tuple[str, ...]] = {
     "suite_curve": ("suite_episodes",),
     "scratch": ("ppo_timesteps", "checkpoint_every"),
     "bc_ppo": ("ppo_timesteps", "checkpoint_every", "expert_episodes"),
-    "bc_dagger_ppo": ("ppo_timesteps", "checkpoint_every", "expert_episodes", "dagger_rounds"),
+    "bc_dagger_ppo": ("ppo_timesteps", "checkpoint_every", "expert_episodes", "dagger_rounds",
+                      "dagger_episodes_per_round"),
 }
 """The command-line settings each kind of artefact depends on, besides ``reward_weights`` (every
-one's, recorded only when given so that benchmarks of the plain v1 reward keep their cache)."""
+one's, recorded only when given so that benchmarks of the plain v1 reward keep their cache).
+``dagger_episodes_per_round`` is recorded only when it is not wair-train's default, for the same
+reason (runs made before the flag existed used the default)."""
 LEGACY_STAMP = "settings.json"
 """Before per-artefact stamps, one file held the settings of everything in the folder."""
 
@@ -97,6 +102,8 @@ class BenchCache:
         self.out = out
         self.settings = {k: v for k, v in vars(args).items()
                          if k not in ("out", "seeds", "methods", "reward_weights")}
+        if args.dagger_episodes_per_round == DAggerConfig.episodes_per_round:
+            del self.settings["dagger_episodes_per_round"]
         self.settings["expert_episodes"] = expert_episodes
         weights = json.loads(args.reward_weights)
         if weights:
@@ -202,7 +209,8 @@ def train(method: str, seed: int, args: argparse.Namespace, cache: BenchCache,
     else:
         argv += ["--experts", str(experts_path)]
     if method == "bc_dagger_ppo":
-        argv += ["--dagger-rounds", str(args.dagger_rounds)]
+        argv += ["--dagger-rounds", str(args.dagger_rounds),
+                 "--dagger-episodes-per-round", str(args.dagger_episodes_per_round)]
     if run.exists():
         argv.append("--resume")
     else:
@@ -347,6 +355,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="expert episodes of the expert-guided methods' datasets; several counts "
                          "train those methods once per count")
     ap.add_argument("--dagger-rounds", type=int, default=2)
+    ap.add_argument("--dagger-episodes-per-round", type=int,
+                    default=DAggerConfig.episodes_per_round)
     ap.add_argument("--reward-weights", default="{}", metavar="JSON",
                     help="reward terms replaced in training, experts and baselines (JSON object)")
     args = ap.parse_args(argv)
@@ -363,7 +373,7 @@ def main(argv: list[str] | None = None) -> int:
               f"object of reward terms{detail}", file=sys.stderr)
         return 2
     for name in ("seeds", "ppo_timesteps", "checkpoint_every", "suite_episodes", "expert_episodes",
-                 "dagger_rounds"):
+                 "dagger_rounds", "dagger_episodes_per_round"):
         for value in np.atleast_1d(getattr(args, name)):
             if value < 1:
                 print(f"bench_training: error: --{name.replace('_', '-')} must be a positive "

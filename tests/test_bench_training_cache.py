@@ -28,7 +28,7 @@ def bench() -> ModuleType:
 
 def namespace(**changes: Any) -> argparse.Namespace:
     values = {k: v for k, v in LEGACY.items() if k != "reward_weights"}
-    values.update(out="unused", seeds=5, methods=["bc_ppo"],
+    values.update(out="unused", seeds=5, methods=["bc_ppo"], dagger_episodes_per_round=4,
                   reward_weights=json.dumps(LEGACY["reward_weights"]))
     values.update(changes)
     return argparse.Namespace(**values)
@@ -168,3 +168,18 @@ def test_fewer_expert_episodes_reuse_scratch_and_keep_both_counts(
     assert not [line for line in capsys.readouterr().out.splitlines() if line.startswith("training")]
     # Nothing was evaluated again: no stamp was written for the cached curves.
     assert not stamp_path(out / "runs" / "scratch_seed0" / "suite_curve.json").exists()
+
+
+def test_dagger_episodes_per_round_is_a_setting_of_dagger_runs_only_off_its_default(
+        bench: ModuleType, tmp_path: Path) -> None:
+    """Runs made before the flag existed (the default, 4) keep their stamps; another count is a
+    DAgger run of its own settings, and BC+PPO's runs do not depend on it."""
+    cache = make_cache(bench, tmp_path, expert_episodes=16)
+    run = cache.run("bc_dagger_ppo", 0)
+    write_stamp(run, cache.want("bc_dagger_ppo"))
+    run.mkdir(parents=True)
+    assert "dagger_episodes_per_round" not in read_stamp(stamp_path(run))
+    fewer = make_cache(bench, tmp_path, expert_episodes=16, dagger_episodes_per_round=2)
+    with pytest.raises(SystemExit, match="dagger_episodes_per_round"):
+        fewer.run("bc_dagger_ppo", 0)
+    assert fewer.want("bc_ppo") == cache.want("bc_ppo")
