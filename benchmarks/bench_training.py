@@ -25,8 +25,9 @@ method, the steps each seed needed to reach 90 % of the MPC's suite success (or 
 it never did), their mean and spread, and the expert-guided methods' steps as a fraction of
 scratch's. A checkpoint only says that the target was reached by then: the evaluation before it
 was still below, so each crossing is bracketed, and the ratio is also given for crossings
-anywhere in their brackets (``--checkpoint-every`` sets how tight they are); draws the success curves with the baselines as reference lines
-(``DIR/learning_curves.png``) and writes everything to ``DIR/bench_training.json``.
+anywhere in their brackets (``--checkpoint-every`` sets how tight they are). Draws the success
+curves with the baselines as reference lines (``DIR/learning_curves.png``) and writes everything
+to ``DIR/bench_training.json``.
 
 Runs, datasets and evaluations already in ``DIR`` are reused for exactly the settings they depend
 on (:data:`DEPENDS_ON`), which each records in its settings stamp (``NAME.settings.json``,
@@ -295,12 +296,6 @@ def _metrics_of(artefacts: list[Path], args: argparse.Namespace, pool: SuiteEnvs
     rows = run_policies_episodes(policies, ENV_ID, pool.kwargs, n, SUITE_SEED,
                                  venv=pool.get(len(policies) * n))
     return [mean_metrics(r) for r in rows]
-
-
-def steps_to_target(points: list[dict[str, Any]], target: float) -> int | None:
-    """Total env steps of the first evaluation at or above ``target`` success (None: never)."""
-    bracket = target_bracket(points, target)
-    return None if bracket is None else bracket[1]
 
 
 def target_bracket(points: list[dict[str, Any]], target: float) -> tuple[int, int] | None:
