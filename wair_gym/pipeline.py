@@ -62,6 +62,10 @@ STAGES_FILE = "stages.json"
 """Per-stage records, in ``--out``."""
 STALE_DIR = "stale"
 """Where results that no longer match their settings are moved before a stage is redone."""
+QUICK_EVAL_EVERY_STEPS = 10_000
+"""The training stage's seeded evaluations during PPO (wair-train's default is for longer runs):
+the default 20,480 steps then evaluate twice, so keep_best chooses among more than the final
+policy."""
 EVAL_SEED_OFFSET = 10_000
 """The evaluation's first seed is ``seed + EVAL_SEED_OFFSET``, away from the seeds the expert
 episodes (``seed + i``) were rolled out with."""
@@ -224,7 +228,9 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
                 # The run's own evaluations (cloned, during PPO, final, references) meet as
                 # many seeded episodes as the evaluation stage's.
                 "bc.eval_episodes": int(cfg.eval_episodes),
-                "ppo.eval_episodes": int(cfg.eval_episodes)}),
+                "ppo.eval_episodes": int(cfg.eval_episodes),
+                # Short runs keep_best among more than the final policy.
+                "ppo.eval_every_steps": QUICK_EVAL_EVERY_STEPS}),
             paths={"experts": experts, "out": train_dir}, result=train_dir / "train_summary.json",
             outputs=(train_dir,), resumable=True,
         ),
