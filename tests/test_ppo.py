@@ -572,3 +572,38 @@ def test_ppo_fine_tuning_keeps_the_cloned_skill(tmp_path: Path) -> None:
     assert cloned.final_eval_return_mean > cloned.bc_eval_return_mean - 50.0
     assert cloned.final_eval_return_mean > -300.0
     assert scratch.final_eval_return_mean < cloned.final_eval_return_mean - 400.0
+
+
+def test_the_learning_rate_falls_linearly_to_its_final_value_across_a_resume(
+    tmp_path: Path,
+) -> None:
+    """``learning_rate_final``: update k (after k of the run's 4 rollouts) runs at
+    lr0 + k/4 (lr1 - lr0), also in the session that resumes the run after 2 of them; the
+    default keeps lr0 throughout."""
+    lr0, lr1 = 1e-3, 1e-4
+    config = _scratch_config(tmp_path / "run", total_timesteps=4 * ROLLOUT,
+                             checkpoint_every_steps=ROLLOUT)
+    config = config.replace(ppo=dataclasses.replace(
+        config.ppo, learning_rate=lr0, learning_rate_final=lr1))
+    used: dict[int, float] = {}
+    update = PPO.train
+
+    def recorded_update(model: PPO) -> None:
+        update(model)
+        used[model.num_timesteps] = model.policy.optimizer.param_groups[0]["lr"]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(PPO, "train", recorded_update)
+        with pytest.raises(RuntimeError, match="simulated"):
+            train(config, extra_callbacks=[Crash(after_steps=2 * ROLLOUT + 10)])
+        assert sorted(used) == [ROLLOUT, 2 * ROLLOUT]
+        train(config.replace(resume=True))
+        expected = {k * ROLLOUT: lr0 + k / 4 * (lr1 - lr0) for k in range(1, 5)}
+        assert used.keys() == expected.keys()
+        for step, lr in expected.items():
+            assert used[step] == pytest.approx(lr, rel=1e-12), step
+
+        used.clear()
+        constant = _scratch_config(tmp_path / "constant", total_timesteps=2 * ROLLOUT)
+        train(constant)
+        assert set(used.values()) == {constant.ppo.learning_rate}

@@ -220,7 +220,11 @@ class PPOConfig:
     n_epochs: int = 5
     """Optimisation passes over every rollout."""
     learning_rate: float = 3e-4
-    """Adam learning rate of PPO."""
+    """Adam learning rate of PPO (its first, with ``learning_rate_final``)."""
+    learning_rate_final: float | None = None
+    """If set, the learning rate falls linearly from ``learning_rate`` at step 0 to this at
+    ``total_timesteps`` (SB3's schedule of the remaining progress; a resumed run continues it
+    where the checkpoint was); none: constant."""
     gamma: float = 0.99
     """Discount factor (also used for the value pretraining targets)."""
     gae_lambda: float = 0.95
@@ -275,6 +279,7 @@ class PPOConfig:
         "batch_size": _integer(2, 10**8),
         "n_epochs": _integer(1, 1000),
         "learning_rate": _real(0.0, 1.0, low_inclusive=False),
+        "learning_rate_final": _optional(_real(0.0, 1.0, low_inclusive=False)),
         "gamma": _real(0.0, 1.0),
         "gae_lambda": _real(0.0, 1.0),
         "clip_range": _real(0.0, 10.0, low_inclusive=False),

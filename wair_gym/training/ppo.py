@@ -37,7 +37,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
 from stable_baselines3.common.running_mean_std import RunningMeanStd
-from stable_baselines3.common.utils import safe_mean
+from stable_baselines3.common.type_aliases import Schedule
+from stable_baselines3.common.utils import LinearSchedule, safe_mean
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from wair_gym.atomic import atomic_write, atomic_write_json
@@ -112,13 +113,21 @@ def log_hyperparameters(logger: Logger, config: TrainConfig, step: int = 0) -> N
     logger.dump(step=step)
 
 
+def learning_rate_schedule(config: PPOConfig) -> float | Schedule:
+    """PPO's learning rate: ``config.learning_rate``, or SB3's linear schedule from it to
+    ``config.learning_rate_final`` over the remaining progress (1 at step 0, 0 at the total)."""
+    if config.learning_rate_final is None:
+        return config.learning_rate
+    return LinearSchedule(config.learning_rate, config.learning_rate_final, end_fraction=1.0)
+
+
 def build_ppo(venv: VecEnv, config: PPOConfig, seed: int) -> PPO:
     """``PPO("MlpPolicy", venv)`` with separate actor and critic MLPs of ``config.net_arch``."""
     arch = list(config.net_arch)
     return PPO(
         policy="MlpPolicy",
         env=venv,
-        learning_rate=config.learning_rate,
+        learning_rate=learning_rate_schedule(config),
         n_steps=config.n_steps,
         batch_size=config.batch_size,
         n_epochs=config.n_epochs,
