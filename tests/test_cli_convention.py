@@ -277,7 +277,8 @@ def test_the_pipeline_stage_command_lines_parse_back_to_the_stage_configs(tmp_pa
         env_kwargs={"frame_skip": 20}, experts_path=str(tmp_path / "p" / "experts.npz"),
         out_dir=str(tmp_path / "p" / "train"), seed=3,
         bc=BCConfig(epochs=7, eval_episodes=2),
-        ppo=PPOConfig(total_timesteps=4096, eval_episodes=2),
+        ppo=PPOConfig(total_timesteps=4096, eval_episodes=2,
+                      eval_every_steps=pipeline.QUICK_EVAL_EVERY_STEPS),
     )
 
     args = parsed(eval_cli, "eval")
@@ -292,12 +293,15 @@ def test_the_pipeline_stage_command_lines_parse_back_to_the_stage_configs(tmp_pa
 
 def test_default_stage_settings_are_those_of_earlier_releases() -> None:
     """The settings (and so the hashes that let a rerun skip a stage) of the default pipeline are
-    keyed by the stages' flags as before: a folder made by an earlier release is not redone."""
+    keyed by the stages' flags as before: a folder made by an earlier release is not redone. The
+    one exception is the training stage's ``ppo_eval_every_steps``, recorded since wair-train's
+    default moved from 10,000 to 25,000 steps: the stage keeps evaluating every 10,000, as the
+    earlier releases' runs did, and a folder of theirs redoes its training once."""
     stages = {s.name: s for s in pipeline.plan(pipeline.PipelineConfig())}
     assert dict(stages["experts"].args) == {"env": "WairHusky-v1", "episodes": 16, "seed": 0}
     assert dict(stages["train"].args) == {
         "env": "WairHusky-v1", "seed": 0, "bc_epochs": 50, "ppo_timesteps": 20480,
-        "bc_eval_episodes": 5, "ppo_eval_episodes": 5}
+        "bc_eval_episodes": 5, "ppo_eval_episodes": 5, "ppo_eval_every_steps": 10_000}
     assert dict(stages["eval"].args) == {
         "env": "WairHusky-v1", "controller": ("none", "collocation", "mpc", "policy"),
         "slope_deg": 30.0, "mu": 0.35, "episodes": 5, "seed": 10_000}
