@@ -228,7 +228,7 @@ def main() -> None:
     # An evaluation's episodes are env steps that train nothing: PPO's own loop is the target's
     # measure, and what the default evaluations cost is printed beside it.
     no_eval = _med(ratios["PPO, defaults without evaluations"])
-    print(f"  {'PPO loop without evaluations (target >= 1.2x)':42s} {no_eval:9.2f}x")
+    print(f"  {'PPO loop, no evaluations (target >= 1.2x)':42s} {no_eval:9.2f}x")
     print(f"  {'PPO defaults, evaluations included':42s} {_med(ratios['PPO, wair-train defaults']):9.2f}x")
     same_task = _med(ratios["PPO / training-task env"])
     print(f"  {'PPO defaults / one env of the same task':42s} {same_task:9.2f}x")
