@@ -110,14 +110,9 @@ def vector_rate(n: int, kind: str, steps: int, native: bool = True, robust: bool
     return calls * n / elapsed
 
 
-def ppo_rate(
-    total_steps: int,
-    previous_defaults: bool,
-    evaluations: bool = True,
-    eval_every_steps: int | None = None,
-) -> float:
-    """Env steps per second of ``wair-train``'s PPO loop (checkpoints and, with
-    ``evaluations``, the seeded evaluation callback, every ``eval_every_steps`` if given)."""
+def ppo_rate(total_steps: int, previous_defaults: bool, eval_every_steps: int | None = None) -> float:
+    """Env steps per second of ``wair-train``'s PPO loop: checkpoints and the seeded evaluation
+    callback, every ``eval_every_steps`` (none: the default's; 0: no evaluations)."""
     import torch as th
 
     from wair_gym.training.config import PPOConfig, TrainConfig
@@ -139,9 +134,7 @@ def ppo_rate(
     env.close()
     stats = observation_stats(np.array(obs), 1e-3)
     ppo = dataclasses.replace(ppo, total_timesteps=total_steps, progress_every_steps=0)
-    if not evaluations:
-        ppo = dataclasses.replace(ppo, eval_every_steps=0)
-    elif eval_every_steps is not None:
+    if eval_every_steps is not None:
         ppo = dataclasses.replace(ppo, eval_every_steps=eval_every_steps)
     with tempfile.TemporaryDirectory() as run_dir:
         config = TrainConfig(out_dir=run_dir, ppo=ppo)
@@ -210,7 +203,7 @@ def main() -> None:
         ratios.setdefault("PPO / training-task env", []).append(ppo_default / task)
         put("PPO, defaults, evaluations every 10,000",
             ppo_rate(args.ppo_steps, False, eval_every_steps=10_000), single["random"])
-        put("PPO, defaults without evaluations", ppo_rate(args.ppo_steps, False, evaluations=False),
+        put("PPO, defaults without evaluations", ppo_rate(args.ppo_steps, False, eval_every_steps=0),
             single["random"])
         put("PPO, previous defaults", ppo_rate(args.ppo_steps // 4, True), single["random"])
 
