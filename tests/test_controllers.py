@@ -4,14 +4,22 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
 from wair_gym.controllers.base import NoThrustController, wrench_to_action
 from wair_gym.controllers.collocation import CollocationController
-from wair_gym.controllers.mpc import MPCConfig, MPCController, measured_com_state
+from wair_gym.controllers.mpc import (
+    MPCConfig,
+    MPCController,
+    measured_com_state,
+    measured_com_state_3d,
+)
+from wair_gym.envs.step_kernels import body_rpy_kernel
 from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
 from wair_gym.hrom.dynamics import wrench_world_to_body
+from wair_gym.hrom.kinematics import rotation_matrix
 from wair_gym.rotations import rot_y
 
 
@@ -105,3 +113,67 @@ def test_collocation_on_a_3d_env_replays_the_3d_plan_in_the_torso_frame() -> Non
     assert sag.plan is not None and sag.plan.body.name == "sagittal"
     with pytest.raises(ValueError, match="body_mode '3d'"):
         CollocationController(body="3d").reset(WairHuskyEnv())
+
+
+def test_the_measured_3d_state_is_the_com_and_the_euler_angles_with_their_rates() -> None:
+    env = WairHuskyEnv(body_mode="3d", slope_deg=0.0)
+    env.reset(seed=0)
+    d, torso = env.data, env.index.torso_body
+    # A known body motion: the free joint's angular velocity (body frame) and a tilt.
+    d.qpos[3:7] = [np.cos(0.1), np.sin(0.1) * 0.6, np.sin(0.1) * 0.0, np.sin(0.1) * 0.8]
+    d.qvel[0:6] = [0.3, -0.2, 0.1, 0.7, -0.4, 0.5]
+    mujoco.mj_forward(env.model, d)
+    x = measured_com_state_3d(env)
+    masses = env.model.body_mass[1:]
+    com = (d.xipos[1:] * masses[:, None]).sum(axis=0) / masses.sum()
+    np.testing.assert_allclose(x[0:3], com, atol=1e-9)
+    # The Euler angles rebuild the torso's rotation (HROM's Z-Y-X convention).
+    np.testing.assert_allclose(rotation_matrix(x[3:6]), d.xmat[torso].reshape(3, 3), atol=1e-9)
+    # Their rates are the angles' change over a short step of the same motion.
+    h = 1e-6
+    qpos = d.qpos.copy()
+    mujoco.mj_integratePos(env.model, qpos, d.qvel, h)
+    later = mujoco.MjData(env.model)
+    later.qpos[:] = qpos
+    mujoco.mj_kinematics(env.model, later)
+    ahead = np.array(body_rpy_kernel(later.xmat, torso))
+    np.testing.assert_allclose((ahead - x[3:6]) / h, x[9:12], rtol=1e-4, atol=1e-4)
+    # The sagittal state is the 3-D one's x, z, pitch and their rates on a level, unrolled body.
+    env.reset(seed=0)
+    x3, x2 = measured_com_state_3d(env), measured_com_state(env)
+    np.testing.assert_allclose(x2[[0, 1, 2, 3, 4]], x3[[0, 2, 4, 6, 8]], atol=1e-12)
+
+
+def test_a_3d_mpc_replans_the_3d_problem_at_its_own_rate() -> None:
+    env = WairHuskyEnv(body_mode="3d")
+    obs, _ = env.reset(seed=0)
+    ctl = MPCController()
+    ctl.reset(env)
+    assert ctl.plan is not None and ctl.plan.body.name == "3d"
+    steps = 12
+    for _ in range(steps):
+        obs, *_ = env.step(ctl.act(obs, env))
+    period = MPCConfig().replan_period_3d_s
+    assert len(ctl.stats.solve_times_s) == math.ceil(round(steps * env.dt / period, 9))
+    assert ctl.plan.body.name == "3d" and ctl.plan.config.start_time_s > 0.0
+    # The action is the latest plan's world wrench in the measured torso frame.
+    action = ctl.act(obs, env)
+    w = ctl.plan.thrust_at(env.time_s + ctl._lookahead)
+    rot = env.data.xmat[env.index.torso_body].reshape(3, 3)
+    np.testing.assert_allclose(action[:3] * env.force_limit_N, rot.T @ w[:3], atol=1e-5)
+    np.testing.assert_allclose(action[3:] * env.moment_limit_Nm, rot.T @ w[3:], atol=1e-5)
+    # The sagittal MPC can still be asked for there; a 3-D one needs a 3-D environment.
+    sag = MPCController(body="sagittal")
+    sag.reset(env)
+    assert sag.plan is not None and sag.plan.body.name == "sagittal"
+    with pytest.raises(ValueError, match="body_mode '3d'"):
+        MPCController(body="3d").reset(WairHuskyEnv())
+    with pytest.raises(ValueError, match="body"):
+        MPCController(body="planar")
+
+
+@pytest.mark.slow  # about 30 s of re-solves on 2 cores
+def test_the_3d_mpc_climbs_the_3d_headline() -> None:
+    info, _ = _episode(MPCController(), body_mode="3d")
+    assert info["is_success"] and not info["fell"]
+    assert info["distance_along_slope_m"] >= 1.2

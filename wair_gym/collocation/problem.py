@@ -1008,6 +1008,9 @@ def _get_solver(nlp: _Nlp, config: CollocationConfig, warm: str) -> ca.Function:
     if key not in nlp.solvers:
         opts: dict[str, Any] = {
             "print_time": False,
+            # IPOPT steps back from a trial point where a function is NaN; a quiet solve does
+            # not print CasADi's warning for each (a receding-horizon episode met thousands).
+            "show_eval_warnings": config.print_level > 0,
             "ipopt.print_level": int(config.print_level),
             "ipopt.sb": "yes",
             "ipopt.max_iter": int(config.ipopt_max_iter),

@@ -157,10 +157,15 @@ class CollocationController:
 
     def act(self, obs: np.ndarray, env: WairHuskyEnv) -> np.ndarray:
         assert self.plan is not None
-        w_world = self.planned_world_wrench(env.time_s + self._lookahead)
-        if self.plan.body.name == "3d":
-            # The EDFs turn with the torso: the world wrench in its measured frame.
-            rot = np.asarray(env.data.xmat[env.index.torso_body], dtype=float).reshape(3, 3)
-            return thrust_action(env, np.concatenate([rot.T @ w_world[:3], rot.T @ w_world[3:]]))
-        pitch = env.body_pitch_rad()
-        return thrust_action(env, sagittal_to_wrench(wrench_world_to_body(w_world, pitch)))
+        return planned_thrust_action(env, self.planned_world_wrench(env.time_s + self._lookahead))
+
+
+def planned_thrust_action(env: WairHuskyEnv, w_world: np.ndarray) -> np.ndarray:
+    """``env``'s action for a plan's world-frame thrust wrench: the sagittal [f_x, f_z, m_y]
+    rotated by the measured body pitch, or a 3-D plan's 6-D wrench rotated into the measured
+    torso frame (the EDFs turn with the torso)."""
+    if w_world.shape[0] == 6:
+        rot = np.asarray(env.data.xmat[env.index.torso_body], dtype=float).reshape(3, 3)
+        return thrust_action(env, np.concatenate([rot.T @ w_world[:3], rot.T @ w_world[3:]]))
+    pitch = env.body_pitch_rad()
+    return thrust_action(env, sagittal_to_wrench(wrench_world_to_body(w_world, pitch)))

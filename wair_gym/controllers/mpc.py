@@ -6,6 +6,10 @@ collocation problem over the next ``horizon_s`` of the scenario from there, warm
 previous solution. Between re-plans it applies the latest plan's thrust for the current time.
 Because it can be asked for the right action from any state, it is the expert for DAgger-style
 labelling, and it corrects for disturbances the open-loop plan cannot see.
+
+On a 3-D environment it re-plans the 3-D problem (``--body 3d``) from the measured 3-D state
+(COM, roll, pitch and yaw and their rates), every ``replan_period_3d_s``: the 6-D wrench's roll
+moment is the feedback that two diagonal feet cannot give about the line through them.
 """
 
 from __future__ import annotations
@@ -16,17 +20,17 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from wair_gym._validation import check_range
+from wair_gym._validation import check_choice, check_range
+from wair_gym.collocation.body import BODIES
 from wair_gym.collocation.problem import CollocationResult, solve_collocation
-from wair_gym.controllers.base import thrust_action
 from wair_gym.controllers.collocation import (
     PLAN_FRICTION_MARGIN,
     collocation_config_for,
     plan_for,
+    planned_thrust_action,
 )
 from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
-from wair_gym.hrom.dynamics import wrench_world_to_body
-from wair_gym.model.thrusters import sagittal_to_wrench
+from wair_gym.hrom.kinematics import euler_rate_matrix
 
 
 @dataclass(frozen=True)
@@ -39,7 +43,14 @@ class MPCConfig:
     intervals_per_s: float = 20.0
     """Collocation intervals per second of horizon (the full plan uses 20)."""
     replan_period_s: float = 0.2
-    """Time between re-solves, s (the median re-solve takes under half of it on 2 cores)."""
+    """Time between re-solves of the sagittal problem, s (the median re-solve takes under half
+    of it on 2 cores)."""
+    replan_period_3d_s: float = 0.05
+    """Time between re-solves of the 3-D problem, s. In two-foot stance the body tips about the
+    line through the diagonal feet within about a tenth of a second, and only the plan's roll
+    moment holds it: on the 30 deg, mu 0.35 headline re-solves every 0.2 s fell in 2 of 2
+    episodes and every 0.05 s climbed 2 of 2. A re-solve takes about 0.3 s on 2 cores, so this
+    MPC does not run in real time there (the simulation waits for it)."""
     ipopt_tol: float = 1e-6
     """IPOPT tolerance of the re-solves (looser than the offline plan's: a re-plan is refined by
     the next one)."""
@@ -60,6 +71,9 @@ class MPCConfig:
         check_range("horizon_s", self.horizon_s, 0.1, 10.0)
         check_range("intervals_per_s", self.intervals_per_s, 2.0, 200.0)
         check_range("replan_period_s", self.replan_period_s, 0.0, 10.0, low_inclusive=False)
+        check_range(
+            "replan_period_3d_s", self.replan_period_3d_s, 0.0, 10.0, low_inclusive=False
+        )
         check_range("min_horizon_s", self.min_horizon_s, 0.05, self.horizon_s)
         check_range("friction_margin", self.friction_margin, 0.0, 1.0, high_inclusive=False)
 
@@ -84,6 +98,19 @@ def measured_com_state(env: WairHuskyEnv) -> np.ndarray:
     return np.array([com[0], com[2], env.body_pitch_rad(), vel[0], vel[2], vel6[1]])
 
 
+def measured_com_state_3d(env: WairHuskyEnv) -> np.ndarray:
+    """[x, y, z, roll, pitch, yaw, their rates] of the whole robot, the 3-D HROM's state (Z-Y-X
+    Euler angles of the torso, rates from its body-frame angular velocity), from MuJoCo."""
+    m, d, torso = env.model, env.data, env.index.torso_body
+    mujoco.mj_subtreeVel(m, d)
+    com, vel = d.subtree_com[torso].copy(), d.subtree_linvel[torso].copy()
+    vel6 = np.zeros(6)
+    mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, torso, vel6, 1)  # body frame
+    euler = np.array(env._body_rpy())
+    rates = np.linalg.solve(euler_rate_matrix(euler), vel6[0:3])
+    return np.concatenate([com, euler, vel, rates])
+
+
 def measured_contacts(env: WairHuskyEnv) -> np.ndarray:
     """(4, 3) ground contact points under the feet that touch the ground (NaN for the others)."""
     out = np.full((4, 3), np.nan)
@@ -101,19 +128,33 @@ class MPCController:
     """Collocation re-solved over a receding horizon from the measured state.
 
     :param config: horizon, resolution and re-planning rate.
+    :param body: HROM form of the re-plans; None follows the environment's ``body_mode``. A 3-D
+        MPC needs a 3-D environment; the sagittal one runs on either (on a 3-D environment it
+        re-plans from the measured sagittal state and ignores roll and yaw).
     """
 
     name = "mpc"
 
-    def __init__(self, config: MPCConfig | None = None) -> None:
+    def __init__(self, config: MPCConfig | None = None, body: str | None = None) -> None:
+        if body is not None:
+            check_choice("body", body, BODIES)
         self.config = config if config is not None else MPCConfig()
+        self.body = body
         self.stats = MPCStats()
         self.plan: CollocationResult | None = None
 
     def reset(self, env: WairHuskyEnv) -> None:
-        # The receding horizon starts from the measured sagittal state (measured_com_state).
+        body = self.body if self.body is not None else env.body_mode
+        if body == "3d" and env.body_mode != "3d":
+            raise ValueError(
+                f"a 3-D MPC needs an environment with body_mode '3d', got {env.body_mode!r}"
+            )
+        self._measured_state = measured_com_state_3d if body == "3d" else measured_com_state
+        self._period_s = (
+            self.config.replan_period_3d_s if body == "3d" else self.config.replan_period_s
+        )
         self._base = collocation_config_for(
-            env, self.config.friction_margin, body="sagittal", edf_limits=self.config.edf_limits
+            env, self.config.friction_margin, body=body, edf_limits=self.config.edf_limits
         )
         # The full open-loop plan is the fall-back and the first warm start.
         self.plan = plan_for(env, self._base)
@@ -137,7 +178,7 @@ class MPCController:
         result = solve_collocation(
             cfg,
             warm_start=self.plan,
-            initial_state=measured_com_state(env),
+            initial_state=self._measured_state(env),
             params=env.params,
             current_contacts_m=measured_contacts(env),
         )
@@ -152,10 +193,8 @@ class MPCController:
         t = env.time_s
         if t + 1e-9 >= self._next_replan_s:
             self._replan(env, t)
-            self._next_replan_s += self.config.replan_period_s
+            self._next_replan_s += self._period_s
         assert self.plan is not None
-        ts, u = self.plan.times_s, self.plan.thrust_wrench
-        tq = min(max(t + self._lookahead, float(ts[0])), float(ts[-1]))
-        w_world = np.array([np.interp(tq, ts, u[:, i]) for i in range(3)])
-        pitch = env.body_pitch_rad()
-        return thrust_action(env, sagittal_to_wrench(wrench_world_to_body(w_world, pitch)))
+        ts = self.plan.times_s
+        w_world = self.plan.thrust_at(min(max(t + self._lookahead, float(ts[0])), float(ts[-1])))
+        return planned_thrust_action(env, w_world)
