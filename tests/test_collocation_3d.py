@@ -493,3 +493,22 @@ def test_lateral_footholds_are_3d_only() -> None:
         CollocationConfig(lateral_foothold_range_m=0.02)
     with pytest.raises(ValueError, match=r"lateral_foothold_range_m must be in \[0, 0.1\]"):
         CollocationConfig(body="3d", lateral_foothold_range_m=0.5)
+
+
+def test_hip_frontal_limits_off_leaves_those_rows_unbounded_and_the_default_unrecorded() -> None:
+    kept, free = build_problem(HEADLINE_3D), build_problem(HEADLINE_3D.replace(hip_frontal_limits=False))
+    kinds = np.array(kept.constraint_kinds)
+    rows = kinds == "hip_frontal"
+    assert rows.sum() > 0 and kinds.tolist() == free.constraint_kinds
+    lo, hi = np.radians(HuskyParams().hip_frontal_range_deg)
+    np.testing.assert_allclose(kept.lbg[rows], lo)
+    np.testing.assert_allclose(kept.ubg[rows], hi)
+    assert np.all(np.isneginf(free.lbg[rows])) and np.all(np.isposinf(free.ubg[rows]))
+    np.testing.assert_array_equal(kept.lbg[~rows], free.lbg[~rows])
+    np.testing.assert_array_equal(kept.ubg[~rows], free.ubg[~rows])
+    # The default is left out of the recorded settings (hashes of earlier plans hold); off is
+    # recorded and read back.
+    assert "hip_frontal_limits" not in HEADLINE_3D.to_dict()
+    off = HEADLINE_3D.replace(hip_frontal_limits=False)
+    assert CollocationConfig.from_dict(off.to_dict()) == off
+    assert CollocationConfig.from_dict(HEADLINE_3D.to_dict()) == HEADLINE_3D

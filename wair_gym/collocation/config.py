@@ -113,6 +113,9 @@ class CollocationConfig:
     """Pin the final state to the body reference (position, pitch and velocities)."""
     reach_swing_legs: bool = True
     """Keep the planned swing feet within leg reach as well (stance feet always are)."""
+    hip_frontal_limits: bool = True
+    """Body "3d": keep the hip frontal joint angles of the real legs within
+    ``HuskyParams.hip_frontal_range_deg`` at the knots (off: those rows are unbounded)."""
 
     # --- solver ---
     ipopt_max_iter: int = 500
@@ -224,6 +227,10 @@ class CollocationConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["final_time_range"] = list(self.final_time_range)
+        if self.hip_frontal_limits:
+            # Recorded only off its default, so the settings hashes of the plans made before
+            # the field existed (the same problems) stay as they were.
+            del d["hip_frontal_limits"]
         return d
 
     @classmethod

@@ -1361,6 +1361,8 @@ def _bounds(
         "edf_wrench": 0.0,
         "edf_limit": params.max_thrust_per_edf_N**2,
     }
+    if not config.hip_frontal_limits:
+        lo["hip_frontal"], hi["hip_frontal"] = -np.inf, np.inf
     lbg = np.array([lo[k] for k in nlp.g_kind])
     ubg = np.array([hi[k] for k in nlp.g_kind])
     return lbx, ubx, lbg, ubg

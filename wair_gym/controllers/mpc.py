@@ -48,9 +48,10 @@ class MPCConfig:
     replan_period_3d_s: float = 0.05
     """Time between re-solves of the 3-D problem, s. In two-foot stance the body tips about the
     line through the diagonal feet within about a tenth of a second, and only the plan's roll
-    moment holds it: on the 30 deg, mu 0.35 headline re-solves every 0.2 s fell in 2 of 2
-    episodes and every 0.05 s climbed 2 of 2. A re-solve takes about 0.3 s on 2 cores, so this
-    MPC does not run in real time there (the simulation waits for it)."""
+    moment holds it: on the 30 deg, mu 0.35 headline (seeds 0-4) re-solves every 0.2 s climbed
+    2 of 5 episodes, every 0.1 s 2 of 5 and every 0.05 s 5 of 5, the roll then within 0.055 rad.
+    A re-solve takes 0.25-0.4 s on 2 cores, so this MPC does not run in real time there (the
+    simulation waits for it)."""
     ipopt_tol: float = 1e-6
     """IPOPT tolerance of the re-solves (looser than the offline plan's: a re-plan is refined by
     the next one)."""
@@ -62,6 +63,12 @@ class MPCConfig:
     friction_margin: float = PLAN_FRICTION_MARGIN
     """Fraction of the friction coefficient the plans leave unused, as for the open-loop
     baseline (see :data:`wair_gym.controllers.collocation.PLAN_FRICTION_MARGIN`)."""
+    hip_frontal_limits: bool = False
+    """3-D re-plans keep the real legs' hip frontal joint range at their knots
+    (``CollocationConfig.hip_frontal_limits``; the open-loop plan always does). Off by default:
+    the HROM's massless legs are not the real ones, and from a body rolled by the trot the range
+    made re-plans infeasible (measured on the headline, seed 4: 11 of 49 re-solves, after which
+    it fell; with the range free, 108 of 108 solved and it climbed, as did seeds 0-3)."""
     edf_limits: bool = False
     """Plan with each EDF's thrust within its limit (``CollocationConfig.edf_limits``; off: the
     wrench environments' plans). In the per-EDF action mode the wrench reaches the EDFs through
@@ -173,6 +180,7 @@ class MPCController:
             n_intervals=max(4, round(horizon * c.intervals_per_s)),
             terminal_constraint=c.terminal_constraint,
             ipopt_tol=c.ipopt_tol,
+            hip_frontal_limits=c.hip_frontal_limits,
         )
         t0 = time.perf_counter()
         result = solve_collocation(
