@@ -106,14 +106,15 @@ def measured_com_state(env: WairHuskyEnv) -> np.ndarray:
 
 
 def measured_com_state_3d(env: WairHuskyEnv) -> np.ndarray:
-    """[x, y, z, roll, pitch, yaw, their rates] of the whole robot, the 3-D HROM's state (Z-Y-X
-    Euler angles of the torso, rates from its body-frame angular velocity), from MuJoCo."""
+    """[x, y, z, roll, pitch, yaw, vx, vy, vz, roll rate, pitch rate, yaw rate] of the whole
+    robot, the 3-D HROM's state (COM and its velocity; the torso's Z-Y-X Euler angles and their
+    rates, from its body-frame angular velocity), from MuJoCo."""
     m, d, torso = env.model, env.data, env.index.torso_body
     mujoco.mj_subtreeVel(m, d)
     com, vel = d.subtree_com[torso].copy(), d.subtree_linvel[torso].copy()
     vel6 = np.zeros(6)
     mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, torso, vel6, 1)  # body frame
-    euler = np.array(env._body_rpy())
+    euler = np.array(env.body_rpy_rad())
     rates = np.linalg.solve(euler_rate_matrix(euler), vel6[0:3])
     return np.concatenate([com, euler, vel, rates])
 

@@ -400,7 +400,11 @@ class WairHuskyEnv(gym.Env):
 
     def body_pitch_rad(self) -> float:
         """Measured body pitch (rotation about +y; nose-up on the incline is negative)."""
-        return self._body_rpy()[1]
+        return self.body_rpy_rad()[1]
+
+    def body_rpy_rad(self) -> tuple[float, float, float]:
+        """Measured torso roll, pitch and yaw (Z-Y-X Euler angles, the HROM's convention)."""
+        return body_rpy_kernel(self.data.xmat, self.index.torso_body)
 
     def config_dict(self) -> dict[str, Any]:
         """Every argument of this environment, resolved (what its config hash covers)."""
@@ -527,9 +531,6 @@ class WairHuskyEnv(gym.Env):
         """Distance of the torso COM along the slope (the step kernel's rule)."""
         p = self._torso_xipos
         return float(distance_along_slope_m(self.gait.arrays.gp, float(p[0]), float(p[2])))
-
-    def _body_rpy(self) -> tuple[float, float, float]:
-        return body_rpy_kernel(self.data.xmat, self.index.torso_body)
 
     def _apply_randomization(self) -> None:
         m, nom, r, rng = self.model, self._nominal, self.randomization, self.np_random
