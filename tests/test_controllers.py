@@ -34,6 +34,16 @@ def _episode(controller, seed: int = 0, **env_kwargs) -> tuple[dict, WairHuskyEn
     return info, env
 
 
+def _assert_acts_in_the_torso_frame(ctl, obs: np.ndarray, env: WairHuskyEnv) -> None:
+    """``ctl``'s action is its (latest) plan's world wrench at the lookahead, in the measured
+    torso frame."""
+    action = ctl.act(obs, env)
+    w = ctl.plan.thrust_at(env.time_s + ctl._lookahead)
+    rot = env.data.xmat[env.index.torso_body].reshape(3, 3)
+    np.testing.assert_allclose(action[:3] * env.force_limit_N, rot.T @ w[:3], atol=1e-5)
+    np.testing.assert_allclose(action[3:] * env.moment_limit_Nm, rot.T @ w[3:], atol=1e-5)
+
+
 def test_headline_slope_none_fails_collocation_climbs() -> None:
     none, _ = _episode(NoThrustController())
     assert not none["is_success"] and (none["fell"] or none["distance_along_slope_m"] < 0.5)
@@ -87,11 +97,7 @@ def test_collocation_on_a_3d_env_replays_the_3d_plan_in_the_torso_frame() -> Non
     assert ctl.plan is not None and ctl.plan.body.name == "3d"
     for _ in range(30):
         obs, *_ = env.step(ctl.act(obs, env))
-    action = ctl.act(obs, env)
-    w = ctl.plan.thrust_at(env.time_s + ctl._lookahead)
-    rot = env.data.xmat[env.index.torso_body].reshape(3, 3)
-    np.testing.assert_allclose(action[:3] * env.force_limit_N, rot.T @ w[:3], atol=1e-5)
-    np.testing.assert_allclose(action[3:] * env.moment_limit_Nm, rot.T @ w[3:], atol=1e-5)
+    _assert_acts_in_the_torso_frame(ctl, obs, env)
     # Per-EDF actions on the 3-D env: the four EDFs' vectors make that torso-frame wrench
     # (forces add up, moments r_i x f_i about the COM).
     edf_env = WairHuskyEnv(body_mode="3d", action_mode="edf")
@@ -157,11 +163,7 @@ def test_a_3d_mpc_replans_the_3d_problem_at_its_own_rate() -> None:
     assert len(ctl.stats.solve_times_s) == math.ceil(round(steps * env.dt / period, 9))
     assert ctl.plan.body.name == "3d" and ctl.plan.config.start_time_s > 0.0
     # The action is the latest plan's world wrench in the measured torso frame.
-    action = ctl.act(obs, env)
-    w = ctl.plan.thrust_at(env.time_s + ctl._lookahead)
-    rot = env.data.xmat[env.index.torso_body].reshape(3, 3)
-    np.testing.assert_allclose(action[:3] * env.force_limit_N, rot.T @ w[:3], atol=1e-5)
-    np.testing.assert_allclose(action[3:] * env.moment_limit_Nm, rot.T @ w[3:], atol=1e-5)
+    _assert_acts_in_the_torso_frame(ctl, obs, env)
     # The sagittal MPC can still be asked for there; a 3-D one needs a 3-D environment.
     sag = MPCController(body="sagittal")
     sag.reset(env)
