@@ -280,9 +280,11 @@ def reference_metrics(
     from wair_gym.evaluation.runner import run_episodes
 
     out: dict[str, dict[str, float]] = {}
+    # A bar per controller while progress lines are on: the 3-D MPC takes about 40 s an episode.
+    progress = log.isEnabledFor(logging.INFO)
     for name in controllers:
         controller = make_baseline(name)
-        result = run_episodes(controller, env_id, env_kwargs, episodes, seed, progress=False)
+        result = run_episodes(controller, env_id, env_kwargs, episodes, seed, progress=progress)
         out[name] = {k: v["mean"] for k, v in aggregate(result.episodes).items() if k != "episodes"}
     return out
 
