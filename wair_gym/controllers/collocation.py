@@ -130,16 +130,11 @@ class CollocationController:
         self.plan: CollocationResult | None = None
 
     def reset(self, env: WairHuskyEnv) -> None:
-        overrides: dict[str, Any] = {} if self.body is None else {"body": self.body}
-        if overrides.get("body") == "3d" and env.body_mode != "3d":
-            raise ValueError(
-                f"a 3-D collocation plan needs an environment with body_mode '3d', got "
-                f"{env.body_mode!r}"
-            )
         self.plan = plan_for(
             env,
             collocation_config_for(
-                env, self.friction_margin, edf_limits=self.edf_limits, **overrides
+                env, self.friction_margin, body=plan_body(env, self.body),
+                edf_limits=self.edf_limits,
             ),
         )
         self._lookahead = (
@@ -158,6 +153,17 @@ class CollocationController:
     def act(self, obs: np.ndarray, env: WairHuskyEnv) -> np.ndarray:
         assert self.plan is not None
         return planned_thrust_action(env, self.planned_world_wrench(env.time_s + self._lookahead))
+
+
+def plan_body(env: WairHuskyEnv, body: str | None) -> str:
+    """The HROM form a planner uses on ``env``: ``body``, or (None) the one of the environment's
+    ``body_mode``. A 3-D plan needs a 3-D environment; a sagittal plan runs on either."""
+    chosen = body if body is not None else ("3d" if env.body_mode == "3d" else "sagittal")
+    if chosen == "3d" and env.body_mode != "3d":
+        raise ValueError(
+            f"a 3-D plan needs an environment with body_mode '3d', got {env.body_mode!r}"
+        )
+    return chosen
 
 
 def planned_thrust_action(env: WairHuskyEnv, w_world: np.ndarray) -> np.ndarray:

@@ -26,6 +26,7 @@ from wair_gym.collocation.problem import CollocationResult, solve_collocation
 from wair_gym.controllers.collocation import (
     PLAN_FRICTION_MARGIN,
     collocation_config_for,
+    plan_body,
     plan_for,
     planned_thrust_action,
 )
@@ -152,11 +153,7 @@ class MPCController:
         self.plan: CollocationResult | None = None
 
     def reset(self, env: WairHuskyEnv) -> None:
-        body = self.body if self.body is not None else env.body_mode
-        if body == "3d" and env.body_mode != "3d":
-            raise ValueError(
-                f"a 3-D MPC needs an environment with body_mode '3d', got {env.body_mode!r}"
-            )
+        body = plan_body(env, self.body)
         self._measured_state = measured_com_state_3d if body == "3d" else measured_com_state
         self._period_s = (
             self.config.replan_period_3d_s if body == "3d" else self.config.replan_period_s
