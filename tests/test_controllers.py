@@ -179,3 +179,13 @@ def test_the_3d_mpc_climbs_the_3d_headline() -> None:
     info, _ = _episode(MPCController(), body_mode="3d")
     assert info["is_success"] and not info["fell"]
     assert info["distance_along_slope_m"] >= 1.2
+
+
+@pytest.mark.slow  # about 40 s of re-solves on 2 cores
+def test_the_3d_mpc_climbs_the_headline_slope_turned_20_deg_from_the_walk() -> None:
+    # Seed 1 fell (0.46 m) while the trot's support lines ignored the plan's sideways thrust.
+    ctl = MPCController()
+    info, _ = _episode(ctl, seed=1, body_mode="3d", ramp_yaw_deg=20.0)
+    assert ctl._base.ramp_yaw_deg == 20.0
+    assert info["is_success"] and not info["fell"]
+    assert info["distance_along_slope_m"] >= 1.2

@@ -80,12 +80,32 @@ def test_ground_force_tilt_is_clamped_to_the_friction_cone(env: WairHuskyEnv) ->
     assert tk._ground_force_tilt_rad(a, gp, x_flat, 1e4, 0.0) == pytest.approx(-cone)
     # On the incline the cone is about its normal, tilted back by the slope.
     x_slope = env.ramp.slope_start_m + 0.5
-    nx, nz = gk.normal_xz(gp, x_slope)
+    nx, nz = gk.normal_xz(gp, x_slope, 0.0)
     assert tk._ground_force_tilt_rad(a, gp, x_slope, -1e4, 0.0) == pytest.approx(
         math.atan2(nx, nz) + cone
     )
     # A thrust that lifts the whole robot leaves no support to place: the vertical rule.
     assert tk._ground_force_tilt_rad(a, gp, x_flat, 5.0, 2.0 * weight_N) == 0.0
+
+
+def test_thrust_across_the_walk_moves_the_support_line_beside_the_com(env: WairHuskyEnv) -> None:
+    # On the flat run-up F = (0, -f_y, m g - f_z): its line through the COM meets the ground
+    # h f_y / (m g - f_z) beside the COM's vertical projection (towards the thrust), h the COM's
+    # height; both feet of a pair move by that, so the diagonal line between them does too.
+    g, a, _ = env.trot.kernel_arrays()
+    t = 0.3
+    h = float(_mid_stance_com(env, t)[2])
+    weight_N = a.cp[tk.CP_MASS] * a.cp[tk.CP_GRAVITY]
+    assert tk._lateral_support_shift_m(g, a, t, 0.0, 0.0) == 0.0
+    for f_y in (-4.0, 3.0):
+        assert tk._lateral_support_shift_m(g, a, t, f_y, 0.0) == pytest.approx(
+            h * f_y / weight_N, rel=1e-9
+        )
+    assert tk._lateral_support_shift_m(g, a, t, 3.0, 10.0) == pytest.approx(
+        h * 3.0 / (weight_N - 10.0), rel=1e-9
+    )
+    # No further than the friction cone lets the ground force lean.
+    assert tk._lateral_support_shift_m(g, a, t, 1e4, 0.0) == pytest.approx(h * env.ramp.mu)
 
 
 def test_sagittal_body_keeps_its_footholds_unshifted() -> None:

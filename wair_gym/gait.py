@@ -31,7 +31,7 @@ import numpy as np
 from wair_gym import gait_kernels as gk
 from wair_gym._validation import check_positive, check_range
 from wair_gym.params import TROT_PAIRS, HuskyParams
-from wair_gym.terrain import RampConfig
+from wair_gym.terrain import RampConfig, YawedRamp
 
 
 @dataclass(frozen=True)
@@ -146,18 +146,25 @@ class TrotGait:
     """The trot of the paper on a :class:`~wair_gym.terrain.RampConfig` ramp.
 
     :param params: robot parameters (hip positions, leg length, COM offset).
-    :param ramp: the ramp the gait walks on.
+    :param ramp: the ramp the gait walks on. On a :class:`~wair_gym.terrain.YawedRamp` the
+        body path and the footholds are planned on its profile along the walking line
+        (``ramp.path_ramp()``, then :attr:`ramp`) and the compiled trot puts each foot on the
+        turned surface where it lands (:attr:`ground`).
     :param config: timing and geometry of the trot.
     """
 
     def __init__(
         self,
         params: HuskyParams | None = None,
-        ramp: RampConfig | None = None,
+        ramp: RampConfig | YawedRamp | None = None,
         config: TrotConfig | None = None,
     ) -> None:
         self.params = params if params is not None else HuskyParams()
-        self.ramp = ramp if ramp is not None else RampConfig()
+        if isinstance(ramp, YawedRamp):
+            self.ground = ramp
+        else:
+            self.ground = YawedRamp(ramp if ramp is not None else RampConfig())
+        self.ramp = self.ground.path_ramp()
         self.config = config if config is not None else TrotConfig()
         p = self.params
         self.body_height_m = (
@@ -186,7 +193,7 @@ class TrotGait:
             footholds[:, 1] = self._foot_y_m[leg]
             self._footholds.append(footholds)
         self._build_centre_path()
-        gp = self.ramp.ground_params.copy()  # the ramp's entries, from the ramp
+        gp = self.ground.ground_params.copy()  # the ramp's entries, from the ground
         c = self.config
         gp[gk.GP_START_S] = c.start_path_length_m
         gp[gk.GP_SPEED] = c.speed_mps
@@ -339,9 +346,9 @@ class TrotGait:
         return gk.lean_shift_m(self.arrays, int(leg), float(t_s))
 
     def ground_normal_at(self, point: np.ndarray) -> np.ndarray:
-        """Ground normal under a world point (``RampConfig.normal_at``, for plain floats: the
+        """Ground normal under a world point (of :attr:`ground`, for plain floats: the
         swing curve asks for it several times per leg and control step)."""
-        return gk.normal_at(self.arrays.gp, float(point[0]))
+        return gk.normal_at(self.arrays.gp, float(point[0]), float(point[1]))
 
     def body_acceleration(self, t_s: float) -> tuple[np.ndarray, float]:
         """(COM acceleration (3,) in m/s^2, pitch acceleration in rad/s^2) of the reference at

@@ -32,7 +32,20 @@ GP_TAN = 10
 GP_SLOPE_LENGTH = 11
 GP_SIN = 12
 GP_COS = 13
-GP_SIZE = 14
+GP_YAW_COS = 14
+GP_YAW_SIN = 15
+GP_FALL_TAN = 16
+GP_FALL_RUN = 17
+GP_NORMAL_X = 18
+GP_NORMAL_Y = 19
+GP_NORMAL_Z = 20
+GP_SIZE = 21
+"""The ramp's entries: GP_SLOPE_* to GP_COS describe its profile along the walking line y = 0
+(the path the body follows and the distance along the slope is measured on); GP_YAW_* to
+GP_NORMAL_* the surface itself, an incline whose fall line is turned by a yaw from +x
+(:class:`~wair_gym.terrain.YawedRamp`): the cosine and sine of that yaw, the tangent of the fall
+line's inclination, the incline's horizontal run along the fall line and its unit normal. On an
+unturned ramp the two descriptions are the same ramp."""
 
 DIFF_STEP_S = 1e-4
 """Base step of the reference's finite differences (velocity: 10x, acceleration: 100x)."""
@@ -81,10 +94,16 @@ def gait_arrays_at(t: np.ndarray, i: int) -> GaitArrays:
 
 # --- the ramp ---
 @kernel
-def height_m(gp: np.ndarray, x: float) -> float:
-    """Ground height under world x."""
-    xs = min(max(x, gp[GP_SLOPE_X0]), gp[GP_SLOPE_X1])
-    return (xs - gp[GP_SLOPE_X0]) * gp[GP_TAN]
+def fall_distance_m(gp: np.ndarray, x: float, y: float) -> float:
+    """Horizontal distance of the world point (x, y) from the foot line of the incline, along
+    its fall line (negative before it)."""
+    return (x - gp[GP_SLOPE_X0]) * gp[GP_YAW_COS] + y * gp[GP_YAW_SIN]
+
+
+@kernel
+def height_m(gp: np.ndarray, x: float, y: float) -> float:
+    """Ground height under the world point (x, y): flat, the incline, then a plateau."""
+    return min(max(fall_distance_m(gp, x, y), 0.0), gp[GP_FALL_RUN]) * gp[GP_FALL_TAN]
 
 
 @kernel
@@ -95,25 +114,28 @@ def distance_along_slope_m(gp: np.ndarray, x: float, z: float) -> float:
 
 
 @kernel
-def on_incline(gp: np.ndarray, x: float) -> bool:
-    """Whether world x lies over the incline."""
-    return gp[GP_SLOPE_X0] <= x <= gp[GP_SLOPE_X1]
+def on_incline(gp: np.ndarray, x: float, y: float) -> bool:
+    """Whether the world point (x, y) lies over the incline."""
+    return 0.0 <= fall_distance_m(gp, x, y) <= gp[GP_FALL_RUN]
 
 
 @kernel
-def normal_xz(gp: np.ndarray, x: float) -> tuple[float, float]:
-    """x and z of the unit ground normal under world x (its y is 0)."""
-    if on_incline(gp, x):
-        return -gp[GP_SIN], gp[GP_COS]
+def normal_xz(gp: np.ndarray, x: float, y: float) -> tuple[float, float]:
+    """x and z of the unit ground normal under the world point (x, y) (its y is 0 unless the
+    ramp is turned; the sagittal geometry of the trot uses these two)."""
+    if on_incline(gp, x, y):
+        return gp[GP_NORMAL_X], gp[GP_NORMAL_Z]
     return 0.0, 1.0
 
 
 @kernel
-def normal_at(gp: np.ndarray, x: float) -> np.ndarray:
-    """Unit ground normal under world x."""
-    nx, nz = normal_xz(gp, x)
+def normal_at(gp: np.ndarray, x: float, y: float) -> np.ndarray:
+    """Unit ground normal under the world point (x, y)."""
     n = np.empty(3)
-    n[0], n[1], n[2] = nx, 0.0, nz
+    if on_incline(gp, x, y):
+        n[0], n[1], n[2] = gp[GP_NORMAL_X], gp[GP_NORMAL_Y], gp[GP_NORMAL_Z]
+    else:
+        n[0], n[1], n[2] = 0.0, 0.0, 1.0
     return n
 
 
@@ -146,7 +168,7 @@ def ground_path_length_below_m(gp: np.ndarray, px: float, pz: float, pitch_rad: 
         elif line == 1:
             slope, offset, lo, hi = m, -m * x0, x0, x1
         else:
-            slope, offset, lo, hi = 0.0, height_m(gp, x1), x1, math.inf
+            slope, offset, lo, hi = 0.0, height_m(gp, x1, 0.0), x1, math.inf
         den = dz - slope * dx
         if abs(den) < 1e-12:
             continue
@@ -328,8 +350,8 @@ def swing_point_xyz(
     """:func:`swing_point` on scalars (no allocation: the trot evaluates it thrice per swing
     leg and step)."""
     u = min(max(u, 0.0), 1.0)
-    ax, az = normal_xz(g.gp, p0x)
-    bx, bz = normal_xz(g.gp, p1x)
+    ax, az = normal_xz(g.gp, p0x, p0y)
+    bx, bz = normal_xz(g.gp, p1x, p1y)
     nx, nz = ax + bx, az + bz
     norm = math.sqrt(nx * nx + nz * nz)
     nx, ny, nz = nx / norm, 0.0, nz / norm

@@ -84,17 +84,17 @@ class RampConfig:
         gp[gk.GP_SLOPE_LENGTH] = self.slope_length_m
         gp[gk.GP_SIN] = math.sin(a)
         gp[gk.GP_COS] = math.cos(a)
+        # The surface: this ramp unturned (YawedRamp turns it).
+        gp[gk.GP_YAW_COS], gp[gk.GP_YAW_SIN] = 1.0, 0.0
+        gp[gk.GP_FALL_TAN] = gp[gk.GP_TAN]
+        gp[gk.GP_FALL_RUN] = gp[gk.GP_SLOPE_X1] - gp[gk.GP_SLOPE_X0]
+        gp[gk.GP_NORMAL_X], gp[gk.GP_NORMAL_Y], gp[gk.GP_NORMAL_Z] = -gp[gk.GP_SIN], 0.0, gp[gk.GP_COS]
         return gp
 
-    def _ground(self, fn_name: str, x: float | np.ndarray) -> Any:
-        """A compiled ground function of world x, for a number or elementwise for an array."""
-        from wair_gym import gait_kernels as gk
-
-        fn, gp = getattr(gk, fn_name), self.ground_params
-        if np.ndim(x) == 0:
-            return fn(gp, float(x))
-        xa = np.asarray(x, dtype=float)
-        return np.array([fn(gp, float(v)) for v in xa.ravel()]).reshape(xa.shape)
+    def _ground(self, fn_name: str, x: float | np.ndarray, y: float | None = 0.0) -> Any:
+        """A compiled ground function at world x on the walking line y = 0 (``y`` None: a
+        function of x alone)."""
+        return _ground_function(self.ground_params, fn_name, x, y)
 
     def height_m(self, x: float | np.ndarray) -> float | np.ndarray:
         """Ground height under world x (the incline's top edge continues as a plateau)."""
@@ -123,7 +123,7 @@ class RampConfig:
 
     def path_length_m(self, x: float) -> float:
         """Inverse of :meth:`surface_point` for a point above world x."""
-        return float(self._ground("path_length_m", float(x)))
+        return float(self._ground("path_length_m", float(x), None))
 
     def distance_along_slope_m(self, point: np.ndarray) -> float:
         """Signed distance of a world point from the foot of the incline, measured along the slope
@@ -140,6 +140,22 @@ class RampConfig:
         return dataclasses.asdict(self)
 
 
+def _ground_function(
+    gp: np.ndarray, fn_name: str, x: float | np.ndarray, y: float | np.ndarray | None
+) -> Any:
+    """A compiled ground function of the world point (x, y) (``wair_gym.gait_kernels``; ``y``
+    None: of x alone), for numbers or elementwise for arrays (broadcast)."""
+    from wair_gym import gait_kernels as gk
+
+    fn = getattr(gk, fn_name)
+    coords = (x,) if y is None else (x, y)
+    if all(np.ndim(c) == 0 for c in coords):
+        return fn(gp, *(float(c) for c in coords))
+    arrays = np.broadcast_arrays(*(np.asarray(c, dtype=float) for c in coords))
+    values = [fn(gp, *(float(c) for c in point)) for point in zip(*(a.ravel() for a in arrays), strict=True)]
+    return np.array(values).reshape(arrays[0].shape)
+
+
 @dataclass(frozen=True)
 class YawedRamp:
     """The ramp of ``ramp`` turned about the vertical through its foot point (slope_start_m, 0, 0)
@@ -153,7 +169,9 @@ class YawedRamp:
     slope atan(tan(a) sin(yaw)). ``yaw_deg`` 0 is ``ramp`` itself, and every method then gives
     exactly what the RampConfig gives.
 
-    Only the 3-D collocation plans on a yawed ramp; the MuJoCo scene builds ``ramp`` unturned.
+    The 3-D collocation plans on it, the MuJoCo scene of a 3-D environment built with
+    ``ramp_yaw_deg`` is it, and the trot walks the profile of :meth:`path_ramp` with its feet on
+    the turned surface.
     """
 
     ramp: RampConfig
@@ -207,30 +225,34 @@ class YawedRamp:
             slope_deg=self.path_slope_deg, slope_length_m=run_m / math.cos(a_path)
         )
 
-    def _fall_distance_m(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        return (x - self.ramp.slope_start_m) * math.cos(self.yaw_rad) + y * math.sin(self.yaw_rad)
+    @functools.cached_property
+    def ground_params(self) -> np.ndarray:
+        """The compiled gait parameters' ramp entries (``wair_gym.gait_kernels.GP_*``): the
+        profile of :meth:`path_ramp` along the walking line and this turned surface."""
+        from wair_gym import gait_kernels as gk
+
+        gp = self.path_ramp().ground_params.copy()
+        if self.yaw_deg == 0.0:
+            return gp
+        a, yaw = self.ramp.slope_rad, self.yaw_rad
+        gp[gk.GP_YAW_COS], gp[gk.GP_YAW_SIN] = math.cos(yaw), math.sin(yaw)
+        gp[gk.GP_FALL_TAN] = math.tan(a)
+        gp[gk.GP_FALL_RUN] = self.ramp.slope_length_m * math.cos(a)
+        gp[gk.GP_NORMAL_X], gp[gk.GP_NORMAL_Y], gp[gk.GP_NORMAL_Z] = self.slope_normal
+        return gp
 
     def height_m(self, x: float | np.ndarray, y: float | np.ndarray) -> float | np.ndarray:
         """Ground height under the world point (x, y)."""
-        if self.yaw_deg == 0.0:
-            return self.ramp.height_m(np.asarray(x, float) + 0.0 * np.asarray(y, float))
-        top = self.ramp.slope_length_m * math.cos(self.ramp.slope_rad)
-        u = np.clip(self._fall_distance_m(np.asarray(x, float), np.asarray(y, float)), 0.0, top)
-        h = u * math.tan(self.ramp.slope_rad)
+        h = _ground_function(self.ground_params, "height_m", x, y)
         return float(h) if np.ndim(h) == 0 else h
 
     def on_incline(self, x: float, y: float) -> bool:
         """True where the world point (x, y) lies over the incline."""
-        if self.yaw_deg == 0.0:
-            return bool(self.ramp.on_incline(float(x)))
-        u = float(self._fall_distance_m(np.asarray(x, float), np.asarray(y, float)))
-        return 0.0 <= u <= self.ramp.slope_length_m * math.cos(self.ramp.slope_rad)
+        return bool(_ground_function(self.ground_params, "on_incline", float(x), float(y)))
 
     def normal_at(self, x: float, y: float) -> np.ndarray:
         """Unit ground normal under the world point (x, y)."""
-        if self.yaw_deg == 0.0:
-            return self.ramp.normal_at(float(x))
-        return self.slope_normal if self.on_incline(x, y) else np.array([0.0, 0.0, 1.0])
+        return _ground_function(self.ground_params, "normal_at", float(x), float(y))
 
     def to_dict(self) -> dict[str, Any]:
         return {"ramp": self.ramp.to_dict(), "yaw_deg": self.yaw_deg}

@@ -368,19 +368,19 @@ def _leg_jacobian(
 def _ground_below(gp: np.ndarray, foot_r: float, p: np.ndarray) -> np.ndarray:
     """Ground contact point under a foot centre (off the centre by the radius along the
     normal, then onto the surface)."""
-    n = gk.normal_at(gp, p[0])
+    n = gk.normal_at(gp, p[0], p[1])
     out = np.empty(3)
     out[0] = p[0] - foot_r * n[0]
     out[1] = p[1] - foot_r * n[1]
-    out[2] = gk.height_m(gp, out[0])
+    out[2] = gk.height_m(gp, out[0], out[1])
     return out
 
 
 @kernel
 def _below_ground(gp: np.ndarray, foot_r: float, p: np.ndarray) -> bool:
     """True if a foot sphere at this centre (world) would sink into the ground."""
-    depth = gk.height_m(gp, p[0]) - (p[2] - foot_r)
-    return depth * gk.normal_at(gp, p[0])[2] > 0.0
+    depth = gk.height_m(gp, p[0], p[1]) - (p[2] - foot_r)
+    return depth * gk.normal_at(gp, p[0], p[1])[2] > 0.0
 
 
 # --- IK helpers ---
@@ -504,7 +504,7 @@ def _ground_force_tilt_rad(
     fz = a.cp[CP_MASS] * a.cp[CP_GRAVITY] - thrust_z_N
     if fz <= 0.0:
         return 0.0  # the thrust lifts the robot: no support to place, keep the vertical rule
-    nx, nz = gk.normal_xz(gp, x)
+    nx, nz = gk.normal_xz(gp, x, 0.0)
     normal = math.atan2(nx, nz)
     cone = math.atan(a.cp[CP_MU])
     return min(max(math.atan2(fx, fz), normal - cone), normal + cone)
@@ -520,9 +520,12 @@ def _lateral_target_m(
     vel: np.ndarray,
     t_s: float,
     t_touchdown_s: float,
+    thrust_y_N: float,
+    thrust_z_N: float,
 ) -> float:
     """World y of a foothold across the path: Raibert's placement about the hip,
-    y_hip + v_y (t_td - t) + v_y T_stance / 2 + k_v v_y + k_p y."""
+    y_hip + v_y (t_td - t) + v_y T_stance / 2 + k_v v_y + k_p y, plus the support-line shift
+    across the path (:func:`_lateral_support_shift_m`)."""
     half = 0.5 * g.gp[gk.GP_HALF]
     vy = vel[1]
     hip_y = centre[1] + _mat_vec(rot, a.sagittal_hips_m[leg])[1]
@@ -532,7 +535,31 @@ def _lateral_target_m(
         + vy * half
         + a.cp[CP_LAT_VGAIN] * vy
         + a.cp[CP_LAT_PGAIN] * centre[1]
+        + _lateral_support_shift_m(g, a, t_touchdown_s, thrust_y_N, thrust_z_N)
     )
+
+
+@kernel
+def _lateral_support_shift_m(
+    g: gk.GaitArrays, a: TrotArrays, t_touchdown_s: float, thrust_y_N: float, thrust_z_N: float
+) -> float:
+    """Shift across the path of both feet of a pair that puts their diagonal support line
+    under the point where the ground force's line of action through the COM meets the ground,
+    at mid-stance: the across-the-path half of the rule of :func:`_foothold_shift_m`. The
+    ground force F = m g e_z - f_thrust leans across by F_y / F_z (at most mu, the cone's
+    edge), so its line meets the ground the COM's height times -F_y / F_z = f_thrust_y / F_z
+    beside the COM; a thrust across the walk (which a ramp turned from it asks for) would
+    otherwise tip the body about the support line."""
+    if a.ci[CI_CENTRE_ON_COM] == 0:
+        return 0.0
+    fz = a.cp[CP_MASS] * a.cp[CP_GRAVITY] - thrust_z_N
+    if fz <= 0.0:
+        return 0.0  # the thrust lifts the robot: no support to place
+    gp = g.gp
+    cx, cz, pitch = gk.centre_at(g, gk.body_path_length_m(gp, t_touchdown_s + 0.5 * gp[gk.GP_HALF]))
+    com_x, com_y, com_z = gk._com_of(g, cx, cz, pitch)
+    lean = min(max(thrust_y_N / fz, -a.cp[CP_MU]), a.cp[CP_MU])
+    return (com_z - gk.height_m(gp, com_x, com_y)) * lean
 
 
 @kernel(inline=True)
@@ -548,13 +575,14 @@ def _start_swing(
     rot: np.ndarray,
     vel: np.ndarray,
     thrust_x_N: float,
+    thrust_y_N: float,
     thrust_z_N: float,
 ) -> None:
     """Liftoff: remember where the foot leaves from and pick its foothold (``thrust_*``: the
-    applied thrust force, world x and z, N)."""
+    applied thrust force, world, N)."""
     gp = g.gp
     s.liftoff_m[leg] = _ground_below(gp, a.cp[CP_FOOT_R], site_xpos[a.foot_sites[leg]])
-    normal = gk.normal_at(gp, centre[0])
+    normal = gk.normal_at(gp, centre[0], centre[1])
     speed = vel[0] * normal[2] - vel[2] * normal[0]  # along the tangent (n_z, 0, -n_x)
     pitch = pitch_of(rot)
     hip = centre + _mat_vec(rot, a.sagittal_hips_m[leg])
@@ -574,7 +602,12 @@ def _start_swing(
             g, a, leg, t_touchdown_s, thrust_x_N, thrust_z_N
         )
         s.target_m[leg] = gk.select_foothold(g, leg, t_touchdown_s, hip_s_touchdown, speed)
-    s.target_m[leg, 1] = _lateral_target_m(g, a, leg, centre, rot, vel, t_s, t_touchdown_s)
+    # The predefined footholds have the height of the walking line's profile (y = 0): on a
+    # turned ramp the foothold is lifted to the surface where it is (nothing on an unturned one).
+    x = s.target_m[leg, 0]
+    y = _lateral_target_m(g, a, leg, centre, rot, vel, t_s, t_touchdown_s, thrust_y_N, thrust_z_N)
+    s.target_m[leg, 1] = y
+    s.target_m[leg, 2] += gk.height_m(gp, x, y) - gk.height_m(gp, x, 0.0)
 
 
 # --- stance ---
@@ -716,7 +749,7 @@ def _stance_force_targets(
         if pushing[leg]:
             legs[k] = leg
             points[k] = _ground_below(gp, cp[CP_FOOT_R], site_xpos[a.foot_sites[leg]])
-            normals[k] = gk.normal_at(gp, points[k, 0])
+            normals[k] = gk.normal_at(gp, points[k, 0], points[k, 1])
             k += 1
     forces = stance_force_fit(
         points, normals, com, wrench, (1.0 - cp[CP_CONE_MARGIN]) * cp[CP_MU], cp[CP_F_MIN],
@@ -799,7 +832,7 @@ def trot_targets(
             s.in_stance[leg] = True
             # Until it touches, reach for the ground a little into it, the foot held still in
             # the world so that it does not land sliding.
-            nx, nz = gk.normal_xz(gp, s.anchor_m[leg, 0])
+            nx, nz = gk.normal_xz(gp, s.anchor_m[leg, 0], s.anchor_m[leg, 1])
             k = foot_r - REACH_INTO_GROUND_M
             rx = s.anchor_m[leg, 0] + k * nx - centre[0]
             ry = s.anchor_m[leg, 1] - centre[1]
@@ -816,7 +849,7 @@ def trot_targets(
         if new_interval:
             _start_swing(
                 g, a, s, site_xpos, leg, t_s, end, centre, rot, vel, thrust_world[0],
-                thrust_world[2],
+                thrust_world[1], thrust_world[2],
             )
             s.early_touchdown[leg] = False
         u = (t_s - start) / (end - start)
@@ -830,12 +863,17 @@ def trot_targets(
             continue
         ty = s.target_m[leg, 1]
         if ci[CI_LAT_UPDATE] != 0:
-            ty = _lateral_target_m(g, a, leg, centre, rot, vel, t_s, end)
+            ty = _lateral_target_m(
+                g, a, leg, centre, rot, vel, t_s, end, thrust_world[1], thrust_world[2]
+            )
         lo_x, lo_y, lo_z = s.liftoff_m[leg, 0], s.liftoff_m[leg, 1], s.liftoff_m[leg, 2]
-        tx, tz = s.target_m[leg, 0], s.target_m[leg, 2]
+        tx = s.target_m[leg, 0]
+        # Moved across the path in the swing, the foothold stays on the surface (a turned ramp's
+        # rises across it).
+        tz = s.target_m[leg, 2] + (gk.height_m(gp, tx, ty) - gk.height_m(gp, tx, s.target_m[leg, 1]))
         px, py, pz = gk.swing_point_xyz(g, lo_x, lo_y, lo_z, tx, ty, tz, u)
-        n0x, n0z = gk.normal_xz(gp, lo_x)
-        n1x, n1z = gk.normal_xz(gp, tx)
+        n0x, n0z = gk.normal_xz(gp, lo_x, lo_y)
+        n1x, n1z = gk.normal_xz(gp, tx, ty)
         nx, nz = (1.0 - u) * n0x + u * n1x, (1.0 - u) * n0z + u * n1z
         nn = math.sqrt(nx * nx + nz * nz)
         nx, ny, nz = nx / nn, 0.0, nz / nn
@@ -844,7 +882,7 @@ def trot_targets(
         rz = pz + foot_r * nz - centre[2]
         _set_mat_t_vec(feet_body, leg, rot, rx, ry, rz)
         _set_mat_t_vec(swing_down, leg, rot, nx, ny, nz)
-        swing_lift[leg] = max((pz - gk.height_m(gp, px)) * nz, 0.0)
+        swing_lift[leg] = max((pz - gk.height_m(gp, px, py)) * nz, 0.0)
         du = 1e-3
         u_hi, u_lo = min(u + du, 1.0), max(u - du, 0.0)
         hx, hy, hz = gk.swing_point_xyz(g, lo_x, lo_y, lo_z, tx, ty, tz, u_hi)

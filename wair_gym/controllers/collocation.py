@@ -40,9 +40,9 @@ costs about a third more thrust."""
 def collocation_config_for(
     env: WairHuskyEnv, friction_margin: float = 0.0, **overrides: Any
 ) -> CollocationConfig:
-    """The collocation scenario that matches ``env``'s nominal ramp, gait and robot, planned
-    with the friction coefficient ``env.ramp.mu * (1 - friction_margin)`` on the HROM form of
-    ``env.body_mode`` (``overrides`` may set another ``body``)."""
+    """The collocation scenario that matches ``env``'s nominal ramp (turned as its ground is),
+    gait and robot, planned with the friction coefficient ``env.ramp.mu * (1 - friction_margin)``
+    on the HROM form of ``env.body_mode`` (``overrides`` may set another ``body``)."""
     check_range("friction_margin", friction_margin, 0.0, 1.0, high_inclusive=False)
     trot = env.gait.config
     if trot.start_path_length_m > 0.0 or trot.speed_mps <= 0.0:
@@ -56,6 +56,7 @@ def collocation_config_for(
     cfg = CollocationConfig(
         body="3d" if env.body_mode == "3d" else "sagittal",
         slope_deg=env.ramp.slope_deg,
+        ramp_yaw_deg=env.ground.yaw_deg,
         mu=env.ramp.mu * (1.0 - friction_margin),
         flat_duration_s=flat_s,
         slope_duration_s=slope_s,

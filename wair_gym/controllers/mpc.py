@@ -64,6 +64,11 @@ class MPCConfig:
     friction_margin: float = PLAN_FRICTION_MARGIN
     """Fraction of the friction coefficient the plans leave unused, as for the open-loop
     baseline (see :data:`wair_gym.controllers.collocation.PLAN_FRICTION_MARGIN`)."""
+    friction_margin_turned: float = 0.4
+    """The same on a ramp turned from the walk (``ramp_yaw_deg`` != 0). There the trot's level
+    body leans its diagonal pairs' load unevenly across the slope, and the uphill hind foot of a
+    pair slid at the edge of its cone: on 30 deg, mu 0.35 (seeds 0-4) the margin of the straight
+    ramp climbed 4 of 5 at 15 and at 20 deg of yaw, 0.4 climbed 5 of 5 at 15, 20 and 30."""
     hip_frontal_limits: bool = False
     """3-D re-plans keep the real legs' hip frontal joint range at their knots
     (``CollocationConfig.hip_frontal_limits``; the open-loop plan always does). Off by default:
@@ -84,6 +89,9 @@ class MPCConfig:
         )
         check_range("min_horizon_s", self.min_horizon_s, 0.05, self.horizon_s)
         check_range("friction_margin", self.friction_margin, 0.0, 1.0, high_inclusive=False)
+        check_range(
+            "friction_margin_turned", self.friction_margin_turned, 0.0, 1.0, high_inclusive=False
+        )
 
 
 @dataclass
@@ -129,7 +137,7 @@ def measured_contacts(env: WairHuskyEnv) -> np.ndarray:
     r = env.params.foot_radius_m
     for leg in np.flatnonzero(contacts.in_contact):
         centre = env.data.site_xpos[env.index.foot_sites[leg]]
-        out[leg] = centre - r * env.ramp.normal_at(float(centre[0]))
+        out[leg] = centre - r * env.gait.ground_normal_at(centre)
     return out
 
 
@@ -158,9 +166,9 @@ class MPCController:
         self._period_s = (
             self.config.replan_period_3d_s if body == "3d" else self.config.replan_period_s
         )
-        self._base = collocation_config_for(
-            env, self.config.friction_margin, body=body, edf_limits=self.config.edf_limits
-        )
+        c = self.config
+        margin = c.friction_margin if env.ground.yaw_deg == 0.0 else c.friction_margin_turned
+        self._base = collocation_config_for(env, margin, body=body, edf_limits=c.edf_limits)
         # The full open-loop plan is the fall-back and the first warm start.
         self.plan = plan_for(env, self._base)
         self._next_replan_s = 0.0

@@ -478,7 +478,7 @@ def post_step_kernel(
     roll, pitch, _ = body_rpy_kernel(xmat, torso_body)
     pitch_ref = gk.centre_at(gait, gk.body_path_length_m(gait.gp, time_s))[2]
     pitch_err = pitch - pitch_ref
-    height = xipos[torso_body, 2] - gk.height_m(gait.gp, xipos[torso_body, 0])
+    height = xipos[torso_body, 2] - gk.height_m(gait.gp, xipos[torso_body, 0], xipos[torso_body, 1])
     torso_touch = touching_kernel(geom1, geom2, b1_1(post, Post.IS_TORSO), is_ground)
     fell = (
         height < c.min_body_height_m

@@ -40,7 +40,7 @@ from wair_gym.model.builder import build_model
 from wair_gym.model.names import ModelIndex
 from wair_gym.model.thrusters import ThrustAllocator, applied_wrench
 from wair_gym.params import HuskyParams
-from wair_gym.terrain import RampConfig
+from wair_gym.terrain import RampConfig, YawedRamp
 
 ACTION_MODES: tuple[str, ...] = ("wrench", "edf")
 LEG_MODES: tuple[str, ...] = ("trot", "trot_residual")
@@ -153,7 +153,12 @@ class WairHuskyEnv(gym.Env):
 
     ## Arguments
     ``slope_deg`` (30), ``mu`` (0.35), ``slope_start_m`` (1.0), ``slope_length_m`` (3.0),
-    ``body_mode`` ("sagittal" | "3d"), ``action_mode`` ("wrench" | "edf"), ``leg_mode`` ("trot" |
+    ``ramp_yaw_deg`` (0; 3-D only: the ramp turned about the vertical through its foot point so
+    that its fall line points that many degrees from the walking direction +x, towards +y for a
+    positive yaw; the walk along +x then climbs a cross-slope too, see
+    :class:`~wair_gym.terrain.YawedRamp`; ``slope_deg`` stays the fall line's inclination, the
+    distance is measured along the walking line's profile and the trot keeps the body level
+    across it), ``body_mode`` ("sagittal" | "3d"), ``action_mode`` ("wrench" | "edf"), ``leg_mode`` ("trot" |
     "trot_residual"), ``control_period_s`` (0.02), ``frame_skip`` (None: from the period),
     ``reward_version`` ("v0"; the -v1 ids pass "v1"), ``reward_weights`` (mapping of term ->
     weight replacing the version's; unknown names are an error), ``reward_params``,
@@ -187,7 +192,10 @@ class WairHuskyEnv(gym.Env):
       less the applied thrust) through the COM instead of the COM's vertical projection. Two
       diagonal feet make no moment about the line through them, so with thrust the old rule
       tipped the robot (a steady 5 N forward thrust on 30 deg, mu 1.0 felled it in 6 of 6
-      seeds, now 1 of 6). The sagittal ids are bit for bit as before.
+      seeds, now 1 of 6). The sagittal ids are bit for bit as before. Then, again without a
+      bump, the support lines also follow that line of action across the path (a thrust with a
+      sideways part, as plans on a ramp turned from the walk have), and ``ramp_yaw_deg`` came;
+      the sagittal ids are still bit for bit as before.
     - v0: first release. The compiled per-step path came later without a version bump: it gives
       the same observations, rewards and infos (to floating-point round-off, tested); so did the
       single-call native step after it (bit for bit, tested against the bindings path), and the
@@ -203,6 +211,7 @@ class WairHuskyEnv(gym.Env):
         mu: float = 0.35,
         slope_start_m: float = 1.0,
         slope_length_m: float = 3.0,
+        ramp_yaw_deg: float = 0.0,
         body_mode: str = "sagittal",
         action_mode: str = "wrench",
         leg_mode: str = "trot",
@@ -240,6 +249,13 @@ class WairHuskyEnv(gym.Env):
         check_range("reset_noise_scale", reset_noise_scale, 0.0, 0.5)
         check_range("min_body_height_m", min_body_height_m, 0.0, 1.0)
         check_range("max_tilt_deg", max_tilt_deg, 0.0, 180.0, low_inclusive=False)
+        check_range("ramp_yaw_deg", ramp_yaw_deg, -45.0, 45.0)
+        if ramp_yaw_deg != 0.0 and body_mode != "3d":
+            raise ValueError(
+                f"ramp_yaw_deg must be 0 with body_mode {body_mode!r} (got {ramp_yaw_deg:g}): a "
+                "ramp turned from the walk needs body_mode '3d'"
+            )
+        self._ramp_yaw_deg = float(ramp_yaw_deg)
         self.ramp = RampConfig(
             slope_deg=slope_deg, mu=mu, slope_start_m=slope_start_m, slope_length_m=slope_length_m
         )
@@ -412,6 +428,8 @@ class WairHuskyEnv(gym.Env):
         # (so a v0 env's hash is the same as before versions existed).
         skip = ("render_mode", "width", "height", "reward_version")
         cfg = {k: v for k, v in self._kwargs.items() if k not in skip}
+        if cfg["ramp_yaw_deg"] == 0.0:  # recorded only when turned: earlier hashes hold
+            del cfg["ramp_yaw_deg"]
         cfg["params"] = self.params.to_dict()
         cfg["trot"] = self.gait.config.to_dict()
         cfg["reward_weights"] = self.weights.as_dict()
@@ -423,12 +441,14 @@ class WairHuskyEnv(gym.Env):
 
     # --- helpers ---
     def _build_scene(self, ramp: RampConfig) -> None:
-        """Compile the scene for ``ramp`` and everything tied to its model and ground."""
+        """Compile the scene for ``ramp`` (turned by ``ramp_yaw_deg``: :attr:`ground`) and
+        everything tied to its model and ground."""
         self.ramp = ramp
-        self.model = build_model(self.params, ramp, self.body_mode)
+        self.ground = YawedRamp(ramp, self._ramp_yaw_deg)
+        self.model = build_model(self.params, self.ground, self.body_mode)
         self.data = mujoco.MjData(self.model)
         self.index = ModelIndex.from_model(self.model)
-        self.gait = TrotGait(self.params, ramp, self._trot_config)
+        self.gait = TrotGait(self.params, self.ground, self._trot_config)
         self.trot = TrotController(self.model, self.params, self.gait)
         # Nominal model values that domain randomisation perturbs and every reset restores.
         self._nominal = {

@@ -64,6 +64,11 @@ class SlopeWindowRecorder:
 
     def __init__(self, env: Any) -> None:
         base = env.unwrapped
+        if base.ground.yaw_deg != 0.0:
+            raise ValueError(
+                f"the slope-window bound holds on an unturned incline; this env's ramp is turned "
+                f"{base.ground.yaw_deg:g} deg from the walk (ramp_yaw_deg must be 0)"
+            )
         self._base = base
         self._model = base.model
         # A scratch copy: the COM velocity is computed from qpos and qvel without touching the

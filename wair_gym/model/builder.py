@@ -41,7 +41,8 @@ from wair_gym.model.poses import (
     standing_body_pose,
 )
 from wair_gym.params import EDF_NAMES, LEG_NAMES, LEG_SIGN_Y, HuskyParams
-from wair_gym.terrain import RampConfig
+from wair_gym.rotations import rot_z
+from wair_gym.terrain import RampConfig, YawedRamp
 
 BASE_XML = "husky_base.xml"
 
@@ -211,32 +212,39 @@ def _add_torso(
     return torso
 
 
-def _add_ground(spec: mujoco.MjSpec, ramp: RampConfig) -> None:
-    ground = spec.find_default("ground")
+def _add_ground(spec: mujoco.MjSpec, ground: YawedRamp) -> None:
+    """The flat run-up, the incline and the plateau of ``ground.ramp`` as boxes, all turned
+    about the vertical through the foot point (slope_start_m, 0, 0) by ``ground.yaw_deg``."""
+    ramp, yaw = ground.ramp, ground.yaw_rad
+    default = spec.find_default("ground")
     t = GROUND_THICKNESS_M
-    half_w = ramp.width_m / 2.0
+    # Turned, the ramp is widened so that a walk along +x stays on it up the whole incline.
+    half_w = ramp.width_m / 2.0 + ramp.slope_length_m * abs(math.sin(yaw))
     friction = [ramp.mu, 0.005, 0.0001]
-    spec.worldbody.add_geom(
-        default=ground, name=names.GROUND_FLAT_GEOM, material="ground", friction=friction,
-        size=[ramp.flat_length_m / 2.0, half_w, t / 2.0],
-        pos=[ramp.slope_start_m - ramp.flat_length_m / 2.0, 0.0, -t / 2.0],
-    )
+    foot = np.array([ramp.slope_start_m, 0.0, 0.0])
+
+    def add(name: str, material: str, half_length: float, pos: np.ndarray, quat: np.ndarray) -> None:
+        if yaw != 0.0:  # (unturned, the numbers stay exactly the unturned ramp's)
+            pos = foot + rot_z(yaw) @ (pos - foot)
+            turned = np.empty(4)
+            mujoco.mju_mulQuat(turned, np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]), quat)
+            quat = turned
+        spec.worldbody.add_geom(
+            default=default, name=name, material=material, friction=friction,
+            size=[half_length, half_w, t / 2.0], pos=pos.tolist(), quat=quat.tolist(),
+        )
+
+    level = np.array([1.0, 0.0, 0.0, 0.0])
+    add(names.GROUND_FLAT_GEOM, "ground", ramp.flat_length_m / 2.0,
+        np.array([ramp.slope_start_m - ramp.flat_length_m / 2.0, 0.0, -t / 2.0]), level)
     # The incline box's top face runs from (slope_start_m, 0) up to the slope end; the box is
     # rotated about +y by -slope so its x axis is the slope tangent.
-    alpha = ramp.slope_rad
     mid_top = ramp.surface_point(ramp.slope_length_m / 2.0)
-    centre = mid_top - ramp.slope_normal * (t / 2.0)
-    spec.worldbody.add_geom(
-        default=ground, name=names.GROUND_INCLINE_GEOM, material="incline", friction=friction,
-        size=[ramp.slope_length_m / 2.0, half_w, t / 2.0], pos=centre.tolist(),
-        quat=quat_y(-alpha).tolist(),
-    )
+    add(names.GROUND_INCLINE_GEOM, "incline", ramp.slope_length_m / 2.0,
+        mid_top - ramp.slope_normal * (t / 2.0), quat_y(-ramp.slope_rad))
     top = ramp.surface_point(ramp.slope_length_m)
-    spec.worldbody.add_geom(
-        default=ground, name=names.GROUND_PLATEAU_GEOM, material="ground", friction=friction,
-        size=[PLATEAU_LENGTH_M / 2.0, half_w, t / 2.0],
-        pos=[top[0] + PLATEAU_LENGTH_M / 2.0, 0.0, top[2] - t / 2.0],
-    )
+    add(names.GROUND_PLATEAU_GEOM, "ground", PLATEAU_LENGTH_M / 2.0,
+        np.array([top[0] + PLATEAU_LENGTH_M / 2.0, 0.0, top[2] - t / 2.0]), level)
 
 
 def _add_actuators(spec: mujoco.MjSpec, params: HuskyParams) -> None:
@@ -305,48 +313,55 @@ def _home_pose(
     return data.qpos.copy(), data.ctrl.copy()
 
 
-def _scene_spec(params: HuskyParams, ramp: RampConfig, body_mode: str) -> mujoco.MjSpec:
+def _scene_spec(params: HuskyParams, ground: YawedRamp, body_mode: str) -> mujoco.MjSpec:
     """Everything of the scene but its ``home`` keyframe, which is computed on the compiled
     scene."""
     spec = load_base_spec()
     spec.modelname = f"husky_carbon_ramp_{body_mode}"
-    torso = _add_torso(spec, params, ramp, body_mode)
+    torso = _add_torso(spec, params, ground.path_ramp(), body_mode)
     for leg in range(len(LEG_NAMES)):
         _add_leg(spec, torso, params, leg)
-    _add_ground(spec, ramp)
+    _add_ground(spec, ground)
     _add_actuators(spec, params)
     _add_sensors(spec)
     return spec
 
 
 def _checked_scene(
-    params: HuskyParams | None, ramp: RampConfig | None, body_mode: str
-) -> tuple[HuskyParams, RampConfig]:
+    params: HuskyParams | None, ramp: RampConfig | YawedRamp | None, body_mode: str
+) -> tuple[HuskyParams, YawedRamp]:
     check_choice("body_mode", body_mode, names.BODY_MODES)
-    return (HuskyParams() if params is None else params, RampConfig() if ramp is None else ramp)
+    ground = ramp if isinstance(ramp, YawedRamp) else YawedRamp(RampConfig() if ramp is None else ramp)
+    if ground.yaw_deg != 0.0 and body_mode != "3d":
+        raise ValueError(
+            f"a ramp turned from the walk (yaw_deg={ground.yaw_deg:g}) needs body_mode '3d', got "
+            f"{body_mode!r} (the sagittal robot cannot move across the slope)"
+        )
+    return (HuskyParams() if params is None else params, ground)
 
 
 def build_spec(
     params: HuskyParams | None = None,
-    ramp: RampConfig | None = None,
+    ramp: RampConfig | YawedRamp | None = None,
     body_mode: str = "3d",
 ) -> mujoco.MjSpec:
     """The Husky Carbon ramp scene as an editable MjSpec, its ``home`` keyframe included.
 
     :param params: robot parameters (default ``HuskyParams()``).
-    :param ramp: ramp geometry and friction (default ``RampConfig()``).
+    :param ramp: ramp geometry and friction (default ``RampConfig()``); a
+        :class:`~wair_gym.terrain.YawedRamp` turns it from the walking direction (3-D only).
     :param body_mode: ``"3d"`` (free torso) or ``"sagittal"`` (torso on slide-x, slide-z, hinge-y).
     """
-    params, ramp = _checked_scene(params, ramp, body_mode)
-    spec = _scene_spec(params, ramp, body_mode)
-    qpos, ctrl = _home_pose(spec.compile(), params, ramp)
+    params, ground = _checked_scene(params, ramp, body_mode)
+    spec = _scene_spec(params, ground, body_mode)
+    qpos, ctrl = _home_pose(spec.compile(), params, ground.path_ramp())
     spec.add_key(name=names.HOME_KEY, qpos=qpos.tolist(), ctrl=ctrl.tolist())
     return spec
 
 
 def build_model(
     params: HuskyParams | None = None,
-    ramp: RampConfig | None = None,
+    ramp: RampConfig | YawedRamp | None = None,
     body_mode: str = "3d",
 ) -> mujoco.MjModel:
     """Compiled :func:`build_spec`, the same model to the bit (``tests/test_model.py``) from one
@@ -354,8 +369,8 @@ def build_model(
     the model. The last few scenes are kept (``SCENE_CACHE_SIZE``) and every call returns a copy
     of its own, so the robots of a vector env on one ramp compile it once and may each change
     their model (domain randomisation does)."""
-    params, ramp = _checked_scene(params, ramp, body_mode)
-    return copy.copy(_compiled_scene(params, ramp, body_mode))
+    params, ground = _checked_scene(params, ramp, body_mode)
+    return copy.copy(_compiled_scene(params, ground, body_mode))
 
 
 SCENE_CACHE_SIZE = 8
@@ -364,11 +379,11 @@ policies' episodes of one evaluation, several tasks of a test module)."""
 
 
 @functools.lru_cache(maxsize=SCENE_CACHE_SIZE)
-def _compiled_scene(params: HuskyParams, ramp: RampConfig, body_mode: str) -> mujoco.MjModel:
-    spec = _scene_spec(params, ramp, body_mode)
+def _compiled_scene(params: HuskyParams, ground: YawedRamp, body_mode: str) -> mujoco.MjModel:
+    spec = _scene_spec(params, ground, body_mode)
     spec.add_key(name=names.HOME_KEY)
     model = spec.compile()
-    qpos, ctrl = _home_pose(model, params, ramp)
+    qpos, ctrl = _home_pose(model, params, ground.path_ramp())
     model.key_qpos[0], model.key_ctrl[0] = qpos, ctrl
     return model
 
