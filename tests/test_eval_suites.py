@@ -34,6 +34,17 @@ def test_builtin_suites_are_the_named_settings() -> None:
         assert s.env_kwargs_resolved() == {"slope_deg": s.slope_deg, "mu": s.mu}
 
 
+def test_the_turned_suite_is_the_headline_ramp_turned_and_needs_a_3d_env(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    turned = SUITES["turned"].scenarios
+    assert [s.env_kwargs_resolved() for s in turned] == [
+        {"slope_deg": 30.0, "mu": 0.35, "ramp_yaw_deg": y} for y in (15.0, 20.0, 30.0)
+    ]
+    assert main(["--suite", "turned", "--controller", "none", "--out", str(tmp_path / "o")]) == 2
+    assert "ramp_yaw_deg must be 0 with body_mode 'sagittal'" in capsys.readouterr().err
+
+
 def test_episodes_and_seed_flags_set_every_scenario_of_a_suite() -> None:
     cfg = _config("--suite", "sweep", "--episodes", "2", "--seed", "7")
     assert {(s.episodes, s.seed) for s in cfg.suite.scenarios} == {(2, 7)}
@@ -94,7 +105,7 @@ def test_bad_suite_files_exit_2_naming_the_key(
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--suite", "headlines"], "--suite must be one of headline, robust, sweep or a .yaml file"),
+        (["--suite", "headlines"], "--suite must be one of headline, robust, sweep, turned or a .yaml file"),
         (["--suite", "missing.yaml"], "--suite file 'missing.yaml' does not exist"),
         (["--suite", "headline", "--slope-deg", "20"], "--slope-deg cannot be combined with --suite"),
         (["--seed", "-1"], "--seed must be an integer in [0, 2147483647], got -1"),

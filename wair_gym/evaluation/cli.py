@@ -75,7 +75,7 @@ class EvalConfig:
     env_id: str = "WairHusky-v1"
     """Registered environment id."""
     suite: Suite = field(default_factory=_default_suite)
-    """The scenarios: a built-in suite (headline, robust, sweep), a YAML file, or one scenario from the scenario flags."""
+    """The scenarios: a built-in suite (headline, robust, sweep, turned), a YAML file, or one scenario from the scenario flags."""
     trust_pickle: bool = False
     """Load the policies' SB3 zips and pickled normalisation (they can run code when unpickled) instead of their safe artefacts; only for run folders one trusts."""
     video: bool = False

@@ -4,7 +4,7 @@ A :class:`Scenario` is one environment setting (slope, friction, named domain ra
 disturbances the controllers are not told about, extra env keyword arguments) with its episode
 count and first seed; episode ``i`` of every controller resets with ``seed + i``, so all
 controllers meet the same episodes. A :class:`Suite` is a tuple of scenarios. :data:`SUITES`
-holds the built-in ones (``headline``, ``robust``, ``sweep``); :func:`load_suite` takes one of
+holds the built-in ones (``headline``, ``robust``, ``sweep``, ``turned``); :func:`load_suite` takes one of
 their names or a YAML file::
 
     name: steep-and-slippery
@@ -236,6 +236,16 @@ SUITES: dict[str, Suite] = {
         scenarios=(Scenario(name="robust", task="robust", slope_deg=30.0, mu=0.35, episodes=50),),
     ),
     "sweep": _sweep(),
+    "turned": Suite(
+        name="turned",
+        description="the headline ramp turned 15, 20 and 30 deg from the walk (3-D ids only: "
+        "--env WairHusky3D-v0)",
+        scenarios=tuple(
+            Scenario(name=f"turned{y:g}", slope_deg=30.0, mu=0.35, episodes=5,
+                     env_kwargs={"ramp_yaw_deg": y})
+            for y in (15.0, 20.0, 30.0)
+        ),
+    ),
 }
 """The built-in suites (``wair-eval --suite NAME``)."""
 
