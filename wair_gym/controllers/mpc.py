@@ -65,10 +65,9 @@ class MPCConfig:
     """Fraction of the friction coefficient the plans leave unused, as for the open-loop
     baseline (see :data:`wair_gym.controllers.collocation.PLAN_FRICTION_MARGIN`)."""
     friction_margin_turned: float = 0.4
-    """The same on a ramp turned from the walk (``ramp_yaw_deg`` != 0). There the trot's level
-    body leans its diagonal pairs' load unevenly across the slope, and the uphill hind foot of a
-    pair slid at the edge of its cone: on 30 deg, mu 0.35 (seeds 0-4) the margin of the straight
-    ramp climbed 4 of 5 at 15 and at 20 deg of yaw, 0.4 climbed 5 of 5 at 15, 20 and 30."""
+    """The same on a ramp turned from the walk (``ramp_yaw_deg`` != 0): on 30 deg, mu 0.35
+    (seeds 0-4) the straight ramp's margin climbed 4 of 5 at 15 and at 20 deg of yaw, 0.4
+    climbed 5 of 5 at 15, 20 and 30 (at 1.7-1.9 times the straight ramp's thrust energy)."""
     hip_frontal_limits: bool = False
     """3-D re-plans keep the real legs' hip frontal joint range at their knots
     (``CollocationConfig.hip_frontal_limits``; the open-loop plan always does). Off by default:
