@@ -107,6 +107,13 @@ def height_m(gp: np.ndarray, x: float, y: float) -> float:
 
 
 @kernel
+def cross_slope_lift_m(gp: np.ndarray, x: float, y_from: float, y_to: float) -> float:
+    """How much higher the ground is at (x, y_to) than at (x, y_from): what a foothold moved
+    across the walk gains to stay on a turned ramp's surface (exactly 0 on an unturned one)."""
+    return height_m(gp, x, y_to) - height_m(gp, x, y_from)
+
+
+@kernel
 def distance_along_slope_m(gp: np.ndarray, x: float, z: float) -> float:
     """Signed distance of a world point (x, ., z) from the foot of the incline, along its
     tangent (cos a, 0, sin a); negative before the incline."""

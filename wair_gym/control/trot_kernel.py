@@ -607,7 +607,7 @@ def _start_swing(
     x = s.target_m[leg, 0]
     y = _lateral_target_m(g, a, leg, centre, rot, vel, t_s, t_touchdown_s, thrust_y_N, thrust_z_N)
     s.target_m[leg, 1] = y
-    s.target_m[leg, 2] += gk.height_m(gp, x, y) - gk.height_m(gp, x, 0.0)
+    s.target_m[leg, 2] += gk.cross_slope_lift_m(gp, x, 0.0, y)
 
 
 # --- stance ---
@@ -870,7 +870,7 @@ def trot_targets(
         tx = s.target_m[leg, 0]
         # Moved across the path in the swing, the foothold stays on the surface (a turned ramp's
         # rises across it).
-        tz = s.target_m[leg, 2] + (gk.height_m(gp, tx, ty) - gk.height_m(gp, tx, s.target_m[leg, 1]))
+        tz = s.target_m[leg, 2] + gk.cross_slope_lift_m(gp, tx, s.target_m[leg, 1], ty)
         px, py, pz = gk.swing_point_xyz(g, lo_x, lo_y, lo_z, tx, ty, tz, u)
         n0x, n0z = gk.normal_xz(gp, lo_x, lo_y)
         n1x, n1z = gk.normal_xz(gp, tx, ty)
