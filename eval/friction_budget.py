@@ -1,0 +1,173 @@
+"""How the stance feet spend their friction: along and across the walk, asked for and got.
+
+    python eval/friction_budget.py --env WairHusky-v0 WairHusky3D-v0 --out FILE.json
+        [--controller none] [--slope-deg 15] [--mu 0.35] [--episodes 3] [--seed 0]
+        [--from-m 0.3] [--to-m 1.2]
+
+Over every control step of seeded episodes in which the torso's COM is between ``--from-m`` and
+``--to-m`` along the slope (every foot then stands on the incline), each stance foot's friction
+force divided by its normal force is split into its component along the walk (the world x axis
+projected onto the ground's tangent plane at the foot) and across it, for the force the trot's
+stance fit asked for in that step (``TrotController.last_stance_forces_N``) and for the contact
+force MuJoCo gave at its end. Prints, per environment, their means and spreads over the feet and
+steps and the share of foot-steps whose friction use is within 5 % of mu. On a slope that
+friction alone holds, the along part must average about tan(slope); what is spent across the
+walk or unevenly between the feet is what a trot loses before it slides.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CONTROLLERS = ("none", "collocation", "mpc")
+SATURATION = 0.95
+"""A foot-step counts as at its friction limit when |f_t| / f_n exceeds this fraction of mu
+(the evaluation's cone saturation level)."""
+
+
+@dataclass(frozen=True)
+class BudgetConfig:
+    out: str
+    """JSON file of the statistics and these settings (written atomically)."""
+    envs: tuple[str, ...] = ("WairHusky-v0", "WairHusky3D-v0")
+    controller: str = "none"
+    slope_deg: float = 15.0
+    mu: float = 0.35
+    episodes: int = 3
+    seed: int = 0
+    from_m: float = 0.3
+    """Start of the measured stretch: COM distance along the slope (m)."""
+    to_m: float = 1.2
+    """End of the measured stretch (m)."""
+
+
+def split_along_across(force_N: np.ndarray, normal: np.ndarray) -> tuple[float, float, float]:
+    """(normal force, friction force along the walk, across it) of ``force_N`` on a foot whose
+    ground has the unit ``normal``; along is world x projected onto the tangent plane."""
+    fn = float(force_N @ normal)
+    along_dir = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
+    along_dir /= np.linalg.norm(along_dir)
+    across_dir = np.cross(normal, along_dir)
+    return fn, float(force_N @ along_dir), float(force_N @ across_dir)
+
+
+def measure(env_id: str, cfg: BudgetConfig) -> dict[str, Any]:
+    """The statistics of one environment (see the module docstring)."""
+    import gymnasium as gym
+
+    from wair_gym.controllers import make_baseline
+
+    env = gym.make(env_id, slope_deg=cfg.slope_deg, mu=cfg.mu)
+    base = env.unwrapped
+    controller = make_baseline(cfg.controller)
+    rows: dict[str, list[float]] = {k: [] for k in (
+        "asked_along", "asked_across", "got_along", "got_across", "got_ratio")}
+    climbed = 0
+    for i in range(cfg.episodes):
+        obs, _ = env.reset(seed=cfg.seed + i)
+        controller.reset(base)
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(controller.act(obs, base))
+            done = term or trunc
+            if not cfg.from_m <= info["distance_along_slope_m"] <= cfg.to_m:
+                continue
+            contacts = base._contacts
+            asked = base.trot.last_stance_forces_N  # what this step's stance fit asked for
+            for leg in np.flatnonzero(contacts.in_contact & (contacts.normal_force_N > 1.0)):
+                foot = base.data.site_xpos[base.index.foot_sites[leg]]
+                normal = np.asarray(base.ground.normal_at(float(foot[0]), float(foot[1])))
+                fn, along, across = split_along_across(contacts.grf_world_N[leg], normal)
+                rows["got_along"].append(along / fn)
+                rows["got_across"].append(across / fn)
+                rows["got_ratio"].append(float(contacts.mu_eff[leg]))
+                if asked[leg].any():
+                    fn_a, along_a, across_a = split_along_across(asked[leg], normal)
+                    rows["asked_along"].append(along_a / fn_a)
+                    rows["asked_across"].append(across_a / fn_a)
+        climbed += bool(info["is_success"])
+    env.close()
+    arrays = {k: np.asarray(v) for k, v in rows.items()}
+    out: dict[str, Any] = {"env": env_id, "climbed": climbed, "episodes": cfg.episodes,
+                           "foot_steps": int(arrays["got_along"].size)}
+    for kind in ("asked", "got"):
+        along, across = arrays[f"{kind}_along"], arrays[f"{kind}_across"]
+        out[kind] = {"along_mean": float(along.mean()), "along_std": float(along.std()),
+                     "across_rms": float(np.sqrt(np.mean(across**2)))} if along.size else {}
+    ratio = arrays["got_ratio"]
+    out["at_limit_frac"] = float(np.mean(ratio > SATURATION * cfg.mu)) if ratio.size else 0.0
+    return out
+
+
+def check(cfg: BudgetConfig) -> None:
+    import gymnasium as gym
+
+    import wair_gym  # noqa: F401  (registers the ids)
+
+    if cfg.controller not in CONTROLLERS:
+        raise ValueError(f"--controller must be one of {', '.join(CONTROLLERS)}, got "
+                         f"{cfg.controller!r}")
+    if cfg.episodes < 1:
+        raise ValueError(f"--episodes must be a positive integer, got {cfg.episodes}")
+    if cfg.seed < 0:
+        raise ValueError(f"--seed must be a non-negative integer, got {cfg.seed}")
+    if not cfg.from_m < cfg.to_m:
+        raise ValueError(f"--from-m must be below --to-m, got {cfg.from_m} and {cfg.to_m}")
+    for env_id in cfg.envs:
+        if env_id not in gym.registry:
+            raise ValueError(f"--env {env_id!r} is not a registered id")
+        gym.make(env_id, slope_deg=cfg.slope_deg, mu=cfg.mu).close()
+
+
+def print_table(cfg: BudgetConfig, results: list[dict[str, Any]]) -> None:
+    print(f"{cfg.controller}, {cfg.slope_deg} deg, mu {cfg.mu}, COM {cfg.from_m}-{cfg.to_m} m "
+          f"along the slope, |f_t| / f_n split along and across the walk:")
+    print(f"{'env':>18} {'climbed':>8} {'asked along':>14} {'across rms':>10} "
+          f"{'got along':>14} {'across rms':>10} {'at limit':>8}")
+    for r in results:
+        a, g = r["asked"], r["got"]
+        print(f"{r['env']:>18} {r['climbed']:>4}/{r['episodes']:<3} "
+              f"{a['along_mean']:6.3f} ± {a['along_std']:5.3f} {a['across_rms']:10.3f} "
+              f"{g['along_mean']:6.3f} ± {g['along_std']:5.3f} {g['across_rms']:10.3f} "
+              f"{r['at_limit_frac']:8.2f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--env", nargs="+", default=list(BudgetConfig.envs))
+    ap.add_argument("--controller", default=BudgetConfig.controller, choices=CONTROLLERS)
+    for name in ("slope_deg", "mu", "from_m", "to_m"):
+        ap.add_argument(f"--{name.replace('_', '-')}", type=float,
+                        default=getattr(BudgetConfig, name))
+    ap.add_argument("--episodes", type=int, default=BudgetConfig.episodes)
+    ap.add_argument("--seed", type=int, default=BudgetConfig.seed)
+    args = ap.parse_args(argv)
+    cfg = BudgetConfig(out=str(Path(args.out).resolve()), envs=tuple(args.env),
+                       controller=args.controller, slope_deg=args.slope_deg, mu=args.mu,
+                       episodes=args.episodes, seed=args.seed, from_m=args.from_m,
+                       to_m=args.to_m)
+    try:
+        check(cfg)
+    except ValueError as exc:
+        print(f"friction_budget: error: {exc}", file=sys.stderr)
+        return 2
+    from wair_gym.atomic import atomic_write_json
+
+    results = [measure(env_id, cfg) for env_id in cfg.envs]
+    print_table(cfg, results)
+    if any(not r["asked"] for r in results):
+        print("(no foot-step in the measured stretch for some env: nothing to tabulate there)")
+    atomic_write_json(cfg.out, {"config": asdict(cfg), "results": results})
+    print(f"wrote {cfg.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

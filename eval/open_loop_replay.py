@@ -1,0 +1,195 @@
+"""Is a fixed thrust schedule enough? One episode's actions, replayed open loop on other episodes.
+
+    python eval/open_loop_replay.py --env WairHusky3D-v0 --controller mpc --out FILE.json
+        [--record-seed 0] [--episodes 5] [--seed 0] [--slope-deg 30] [--mu 0.35]
+        [--env-kwargs JSON] [--no-closed-loop]
+
+The controller runs closed loop on the episode seeded ``--record-seed``; every action it took is
+recorded and then replayed, step by step and without looking at the state, on the episodes
+seeded ``seed .. seed + episodes - 1`` (the last action held if an episode outlasts the record).
+The actions are the env's own (normalised, body-frame thrust wrench: the EDFs turn with the
+torso, as they do for every controller). The episodes differ only in what their seeds draw: the
+reset's joint noise (``reset_noise_scale``, 0.01 rad by default) and, with domain
+randomisation, the draws. Closed loop, the controller also meets the same episodes (unless
+``--no-closed-loop``), so the table says what feedback buys: a schedule that climbs from every
+start is one an open-loop plan could give; one that climbs only from its own start needs
+feedback.
+
+Writes the per-episode rows (``wair-eval``'s metrics) and the settings to ``--out``
+(atomically) and prints the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CONTROLLERS = ("collocation", "mpc")
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """One recording and its replays."""
+
+    out: str
+    """JSON file of the rows and these settings (written atomically)."""
+    env: str = "WairHusky3D-v0"
+    """Environment id."""
+    controller: str = "mpc"
+    """The controller whose actions are recorded."""
+    record_seed: int = 0
+    """Seed of the episode the actions are recorded on."""
+    episodes: int = 5
+    """Episodes the recording is replayed on (seeds seed .. seed + episodes - 1)."""
+    seed: int = 0
+    """Seed of the first replayed episode."""
+    slope_deg: float = 30.0
+    mu: float = 0.35
+    env_kwargs: str = "{}"
+    """Further keyword arguments of the env (JSON object)."""
+    closed_loop: bool = True
+    """Also run the controller itself on the replayed episodes."""
+
+    def make_kwargs(self) -> dict[str, Any]:
+        return {**json.loads(self.env_kwargs), "slope_deg": self.slope_deg, "mu": self.mu}
+
+
+class RecordingController:
+    """Runs ``inner`` and keeps a copy of every action it returns."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.actions: list[np.ndarray] = []
+
+    def reset(self, env: Any) -> None:
+        self.actions.clear()
+        self.inner.reset(env)
+
+    def act(self, obs: np.ndarray, env: Any) -> np.ndarray:
+        action = np.array(self.inner.act(obs, env), dtype=np.float32, copy=True)
+        self.actions.append(action)
+        return action
+
+
+class ReplayController:
+    """The recorded actions in order, whatever the state (the last one held after their end)."""
+
+    def __init__(self, actions: np.ndarray, name: str) -> None:
+        if len(actions) == 0:
+            raise ValueError("a replay needs at least one recorded action, got none")
+        self.actions = np.asarray(actions, dtype=np.float32)
+        self.name = name
+        self._step = 0
+
+    def reset(self, env: Any) -> None:
+        self._step = 0
+
+    def act(self, obs: np.ndarray, env: Any) -> np.ndarray:
+        action = self.actions[min(self._step, len(self.actions) - 1)]
+        self._step += 1
+        return action.copy()
+
+
+def check(cfg: ReplayConfig) -> None:
+    """Refuse what cannot run, before any work."""
+    import gymnasium as gym
+
+    import wair_gym  # noqa: F401  (registers the ids)
+
+    if cfg.controller not in CONTROLLERS:
+        raise ValueError(f"--controller must be one of {', '.join(CONTROLLERS)}, got "
+                         f"{cfg.controller!r}")
+    if cfg.episodes < 1:
+        raise ValueError(f"--episodes must be a positive integer, got {cfg.episodes}")
+    for name in ("seed", "record_seed"):
+        if getattr(cfg, name) < 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be a non-negative integer, got "
+                             f"{getattr(cfg, name)}")
+    if not isinstance(json.loads(cfg.env_kwargs), dict):
+        raise ValueError(f"--env-kwargs {cfg.env_kwargs!r} must be a JSON object")
+    if cfg.env not in gym.registry:
+        raise ValueError(f"--env {cfg.env!r} is not a registered id")
+    gym.make(cfg.env, **cfg.make_kwargs()).close()  # the env's own checks of its arguments
+
+
+def run(cfg: ReplayConfig) -> dict[str, Any]:
+    from wair_gym.controllers import make_baseline
+    from wair_gym.evaluation.runner import run_episodes
+
+    kwargs = cfg.make_kwargs()
+    recorder = RecordingController(make_baseline(cfg.controller))
+    recorded = run_episodes(recorder, cfg.env, kwargs, 1, cfg.record_seed, progress=False)
+    actions = np.array(recorder.actions)
+    replay = ReplayController(actions, f"{cfg.controller} replayed")
+    results = {"replayed": run_episodes(replay, cfg.env, kwargs, cfg.episodes, cfg.seed).episodes}
+    if cfg.closed_loop:
+        results["closed loop"] = run_episodes(
+            make_baseline(cfg.controller), cfg.env, kwargs, cfg.episodes, cfg.seed
+        ).episodes
+    return {"config": asdict(cfg), "recorded": {"seed": cfg.record_seed,
+                                                "steps": len(actions), **recorded.episodes[0]},
+            "episodes": results}
+
+
+def print_table(result: dict[str, Any]) -> None:
+    cfg, rec = result["config"], result["recorded"]
+    print(f"{cfg['controller']} on {cfg['env']}, {cfg['slope_deg']} deg, mu {cfg['mu']}: recorded "
+          f"on seed {rec['seed']} ({rec['steps']} steps, success {rec['success_rate']:.0f}, "
+          f"{rec['distance_along_slope_m']:.2f} m)")
+    print(f"{'seed':>4}  " + "  ".join(f"{k:>26}" for k in result["episodes"]))
+    for i in range(cfg["episodes"]):
+        cells = []
+        for rows in result["episodes"].values():
+            r = rows[i]
+            mark = "climbs" if r["success_rate"] >= 1.0 else ("falls" if r["falls"] else "short")
+            cells.append(f"{mark:>6} {r['distance_along_slope_m']:5.2f} m {r['thrust_energy']:7.0f} N2s")
+        print(f"{cfg['seed'] + i:>4}  " + "  ".join(f"{c:>26}" for c in cells))
+    for name, rows in result["episodes"].items():
+        print(f"  {name}: {sum(r['success_rate'] >= 1.0 for r in rows)}/{len(rows)} climb")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True, help="JSON file of the rows and the settings")
+    ap.add_argument("--env", default=ReplayConfig.env)
+    ap.add_argument("--controller", default=ReplayConfig.controller, choices=CONTROLLERS)
+    ap.add_argument("--record-seed", type=int, default=ReplayConfig.record_seed)
+    ap.add_argument("--episodes", type=int, default=ReplayConfig.episodes)
+    ap.add_argument("--seed", type=int, default=ReplayConfig.seed)
+    ap.add_argument("--slope-deg", type=float, default=ReplayConfig.slope_deg)
+    ap.add_argument("--mu", type=float, default=ReplayConfig.mu)
+    ap.add_argument("--env-kwargs", default=ReplayConfig.env_kwargs, metavar="JSON")
+    ap.add_argument("--closed-loop", action=argparse.BooleanOptionalAction,
+                    default=ReplayConfig.closed_loop)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    cfg = ReplayConfig(out=str(Path(args.out).resolve()), env=args.env,
+                       controller=args.controller, record_seed=args.record_seed,
+                       episodes=args.episodes, seed=args.seed, slope_deg=args.slope_deg,
+                       mu=args.mu, env_kwargs=args.env_kwargs, closed_loop=args.closed_loop)
+    try:
+        check(cfg)
+    except (ValueError, json.JSONDecodeError) as exc:
+        print(f"open_loop_replay: error: {exc}", file=sys.stderr)
+        return 2
+    from wair_gym.atomic import atomic_write_json
+
+    result = run(cfg)
+    print_table(result)
+    atomic_write_json(cfg.out, result)
+    print(f"wrote {cfg.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
