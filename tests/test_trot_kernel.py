@@ -162,6 +162,43 @@ def numba_cache_dir_unchanged() -> bool:
     return str(_jit.cache_dir()) != numba.config.CACHE_DIR
 
 
+def test_a_first_compile_ticks_until_it_is_marked_done(tmp_path, monkeypatch, capsys) -> None:
+    import time
+
+    ticker = _jit.CompileTicker(interval_s=0.05)
+    time.sleep(0.33)
+    ticker.stop()
+    ticks = capsys.readouterr().err.splitlines()
+    assert 3 <= len(ticks) <= 7
+    assert all(t.startswith("wair-gym: still compiling (") for t in ticks)
+    time.sleep(0.15)
+    assert capsys.readouterr().err == ""  # stopped: no more ticks
+    # Past its limit a ticker goes quiet by itself.
+    quiet = _jit.CompileTicker(interval_s=0.02, limit_s=0.05)
+    time.sleep(0.3)
+    assert len(capsys.readouterr().err.splitlines()) <= 3
+    assert not quiet._thread.is_alive()
+    # The first use of an uncompiled installation starts one; marking it compiled stops it.
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    _jit._writable_cache_dir.cache_clear()
+    monkeypatch.setattr(_jit, "_notice_start", None)
+    monkeypatch.setattr(_jit, "_ticker", None)
+    try:
+        _jit.first_use_notice()
+        assert _jit._ticker is not None
+        running = _jit._ticker
+        _jit.mark_compiled()
+        assert _jit._ticker is None and not running._thread.is_alive()
+        err = capsys.readouterr().err
+        assert "compiling the environment's kernels" in err and "compiled and cached" in err
+        monkeypatch.setattr(_jit, "_notice_start", None)
+        _jit.first_use_notice()  # compiled now: no notice, no ticker
+        assert _jit._ticker is None and capsys.readouterr().err == ""
+    finally:
+        monkeypatch.undo()
+        _jit._writable_cache_dir.cache_clear()
+
+
 def test_a_kernel_group_of_its_own_recompiles_alone(tmp_path, monkeypatch) -> None:
     (tmp_path / "step.py").write_text("@kernel\ndef f(): pass\n")
     (tmp_path / "terms.py").write_text('KERNEL_GROUP = "terms"\n@kernel\ndef g(): pass\n')

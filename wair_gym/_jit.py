@@ -8,7 +8,7 @@ so the tests of those classes test the compiled code.
 
 Compiled code is cached on disk with numba's own cache (``cache=True``), so only the first use
 of an installation compiles (about a minute on 2 cores; :func:`first_use_notice` says so on the
-terminal). Kernels call kernels of other modules and numba compiles the callees into the caller,
+terminal, and :class:`CompileTicker` every 15 s after that). Kernels call kernels of other modules and numba compiles the callees into the caller,
 but numba's cache checks only the caller's own source file; so the cache lives in a folder named
 after a hash of all the package's kernel modules (:func:`cache_dir`): editing any of them starts
 a new folder and a stale entry never runs. Modules whose kernels call no others' (the reward
@@ -25,6 +25,7 @@ import hashlib
 import os
 import re
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -103,12 +104,46 @@ def _numba_cache_dir(path: Path) -> Iterator[None]:
 
 _COMPILED_MARK = "compiled"
 _notice_start: float | None = None
+TICK_INTERVAL_S = 15.0
+"""How often a first compile says it is still at work."""
+TICK_LIMIT_S = 600.0
+"""The ticks stop after this long even if no step has finished (a process that compiled and
+never stepped, or one that stalled elsewhere, should not keep printing)."""
+
+
+class CompileTicker:
+    """Prints ``wair-gym: still compiling (N s)`` on stderr every ``interval_s`` from a daemon
+    thread, until :meth:`stop` or ``limit_s``: the first compile takes about a minute, and a
+    terminal that stays silent that long looks hung."""
+
+    def __init__(self, interval_s: float = TICK_INTERVAL_S, limit_s: float = TICK_LIMIT_S) -> None:
+        self.interval_s, self.limit_s = float(interval_s), float(limit_s)
+        self._stop = threading.Event()
+        self._start = time.perf_counter()
+        self._thread = threading.Thread(target=self._run, name="wair-gym-compile-ticker",
+                                        daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            elapsed = time.perf_counter() - self._start
+            if elapsed > self.limit_s:
+                return
+            print(f"wair-gym: still compiling ({elapsed:.0f} s)", file=sys.stderr, flush=True)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+_ticker: CompileTicker | None = None
+"""The first compile's ticker, while it runs."""
 
 
 def first_use_notice() -> None:
     """Say on the terminal, once per process, that the kernels are about to be compiled when
     this installation has not compiled them yet (the first step then takes about a minute)."""
-    global _notice_start
+    global _notice_start, _ticker
     if _notice_start is not None:
         return
     _notice_start = time.perf_counter()
@@ -121,10 +156,15 @@ def first_use_notice() -> None:
         f"cores, once per installation; {where})",
         file=sys.stderr, flush=True,
     )
+    _ticker = CompileTicker()
 
 
 def mark_compiled() -> None:
     """Record that this installation's kernels are compiled and cached (after a first step)."""
+    global _ticker
+    if _ticker is not None:
+        _ticker.stop()
+        _ticker = None
     path = _writable_cache_dir()
     if path is None or (path / _COMPILED_MARK).is_file():
         return
