@@ -18,12 +18,15 @@ walk or unevenly between the feet is what a trot loses before it slides.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from wair_gym.cli_args import Flags, report
 
 CONTROLLERS = ("none", "collocation", "mpc")
 SATURATION = 0.95
@@ -36,15 +39,40 @@ class BudgetConfig:
     out: str
     """JSON file of the statistics and these settings (written atomically)."""
     envs: tuple[str, ...] = ("WairHusky-v0", "WairHusky3D-v0")
+    """Environment ids, each measured on the same seeded episodes."""
     controller: str = "none"
+    """The thrust: none (the trot alone), collocation or mpc."""
     slope_deg: float = 15.0
+    """Inclination of the ramp (deg)."""
     mu: float = 0.35
+    """Friction coefficient of the ramp."""
     episodes: int = 3
+    """Episodes per environment (seeds seed .. seed + episodes - 1)."""
     seed: int = 0
+    """Seed of the first episode."""
     from_m: float = 0.3
     """Start of the measured stretch: COM distance along the slope (m)."""
     to_m: float = 1.2
     """End of the measured stretch (m)."""
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got "
+                             f"{self.controller!r}")
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be a positive integer, got {self.episodes}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed}")
+        if not self.from_m < self.to_m:
+            raise ValueError(f"from_m must be below the stretch's end (--to-m), got {self.from_m} "
+                             f"and {self.to_m}")
+        if not self.envs:
+            raise ValueError("envs must name at least one environment id, got none")
+
+
+FLAGS = Flags(BudgetConfig, names={"envs": "--env"}, choices={"controller": CONTROLLERS},
+              metavars={"out": "FILE", "envs": "ID"})
+"""The config's flags (``slope_deg`` -> ``--slope-deg``)."""
 
 
 def split_along_across(force_N: np.ndarray, normal: np.ndarray) -> tuple[float, float, float]:
@@ -106,19 +134,11 @@ def measure(env_id: str, cfg: BudgetConfig) -> dict[str, Any]:
 
 
 def check(cfg: BudgetConfig) -> None:
+    """Refuse an environment that cannot run, before any work (the config checked the rest)."""
     import gymnasium as gym
 
     import wair_gym  # noqa: F401  (registers the ids)
 
-    if cfg.controller not in CONTROLLERS:
-        raise ValueError(f"--controller must be one of {', '.join(CONTROLLERS)}, got "
-                         f"{cfg.controller!r}")
-    if cfg.episodes < 1:
-        raise ValueError(f"--episodes must be a positive integer, got {cfg.episodes}")
-    if cfg.seed < 0:
-        raise ValueError(f"--seed must be a non-negative integer, got {cfg.seed}")
-    if not cfg.from_m < cfg.to_m:
-        raise ValueError(f"--from-m must be below --to-m, got {cfg.from_m} and {cfg.to_m}")
     for env_id in cfg.envs:
         if env_id not in gym.registry:
             raise ValueError(f"--env {env_id!r} is not a registered id")
@@ -139,25 +159,15 @@ def print_table(cfg: BudgetConfig, results: list[dict[str, Any]]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--env", nargs="+", default=list(BudgetConfig.envs))
-    ap.add_argument("--controller", default=BudgetConfig.controller, choices=CONTROLLERS)
-    for name in ("slope_deg", "mu", "from_m", "to_m"):
-        ap.add_argument(f"--{name.replace('_', '-')}", type=float,
-                        default=getattr(BudgetConfig, name))
-    ap.add_argument("--episodes", type=int, default=BudgetConfig.episodes)
-    ap.add_argument("--seed", type=int, default=BudgetConfig.seed)
+    ap = argparse.ArgumentParser(prog="friction_budget", description=__doc__.splitlines()[0])
+    FLAGS.add_to(ap)
     args = ap.parse_args(argv)
-    cfg = BudgetConfig(out=str(Path(args.out).resolve()), envs=tuple(args.env),
-                       controller=args.controller, slope_deg=args.slope_deg, mu=args.mu,
-                       episodes=args.episodes, seed=args.seed, from_m=args.from_m,
-                       to_m=args.to_m)
     try:
+        cfg = FLAGS.build(args)
+        cfg = dataclasses.replace(cfg, out=str(Path(cfg.out).resolve()))
         check(cfg)
     except ValueError as exc:
-        print(f"friction_budget: error: {exc}", file=sys.stderr)
-        return 2
+        return report("friction_budget", str(exc))
     from wair_gym.atomic import atomic_write_json
 
     results = [measure(env_id, cfg) for env_id in cfg.envs]

@@ -22,13 +22,15 @@ Writes the per-episode rows (``wair-eval``'s metrics) and the settings to ``--ou
 from __future__ import annotations
 
 import argparse
-import json
+import dataclasses
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from wair_gym.cli_args import Flags, report
 
 CONTROLLERS = ("collocation", "mpc")
 
@@ -50,14 +52,32 @@ class ReplayConfig:
     seed: int = 0
     """Seed of the first replayed episode."""
     slope_deg: float = 30.0
+    """Inclination of the ramp (deg)."""
     mu: float = 0.35
-    env_kwargs: str = "{}"
-    """Further keyword arguments of the env (JSON object)."""
+    """Friction coefficient of the ramp."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Further keyword arguments of the env (a JSON object)."""
     closed_loop: bool = True
     """Also run the controller itself on the replayed episodes."""
 
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got "
+                             f"{self.controller!r}")
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be a positive integer, got {self.episodes}")
+        for name in ("seed", "record_seed"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got "
+                                 f"{getattr(self, name)}")
+
     def make_kwargs(self) -> dict[str, Any]:
-        return {**json.loads(self.env_kwargs), "slope_deg": self.slope_deg, "mu": self.mu}
+        return {**self.env_kwargs, "slope_deg": self.slope_deg, "mu": self.mu}
+
+
+FLAGS = Flags(ReplayConfig, choices={"controller": CONTROLLERS},
+              metavars={"out": "FILE", "env": "ID", "env_kwargs": "JSON"})
+"""The config's flags (``record_seed`` -> ``--record-seed``)."""
 
 
 class RecordingController:
@@ -98,22 +118,11 @@ class ReplayController:
 
 
 def check(cfg: ReplayConfig) -> None:
-    """Refuse what cannot run, before any work."""
+    """Refuse an environment that cannot run, before any work (the config checked the rest)."""
     import gymnasium as gym
 
     import wair_gym  # noqa: F401  (registers the ids)
 
-    if cfg.controller not in CONTROLLERS:
-        raise ValueError(f"--controller must be one of {', '.join(CONTROLLERS)}, got "
-                         f"{cfg.controller!r}")
-    if cfg.episodes < 1:
-        raise ValueError(f"--episodes must be a positive integer, got {cfg.episodes}")
-    for name in ("seed", "record_seed"):
-        if getattr(cfg, name) < 0:
-            raise ValueError(f"--{name.replace('_', '-')} must be a non-negative integer, got "
-                             f"{getattr(cfg, name)}")
-    if not isinstance(json.loads(cfg.env_kwargs), dict):
-        raise ValueError(f"--env-kwargs {cfg.env_kwargs!r} must be a JSON object")
     if cfg.env not in gym.registry:
         raise ValueError(f"--env {cfg.env!r} is not a registered id")
     gym.make(cfg.env, **cfg.make_kwargs()).close()  # the env's own checks of its arguments
@@ -155,33 +164,16 @@ def print_table(result: dict[str, Any]) -> None:
         print(f"  {name}: {sum(r['success_rate'] >= 1.0 for r in rows)}/{len(rows)} climb")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", required=True, help="JSON file of the rows and the settings")
-    ap.add_argument("--env", default=ReplayConfig.env)
-    ap.add_argument("--controller", default=ReplayConfig.controller, choices=CONTROLLERS)
-    ap.add_argument("--record-seed", type=int, default=ReplayConfig.record_seed)
-    ap.add_argument("--episodes", type=int, default=ReplayConfig.episodes)
-    ap.add_argument("--seed", type=int, default=ReplayConfig.seed)
-    ap.add_argument("--slope-deg", type=float, default=ReplayConfig.slope_deg)
-    ap.add_argument("--mu", type=float, default=ReplayConfig.mu)
-    ap.add_argument("--env-kwargs", default=ReplayConfig.env_kwargs, metavar="JSON")
-    ap.add_argument("--closed-loop", action=argparse.BooleanOptionalAction,
-                    default=ReplayConfig.closed_loop)
-    return ap
-
-
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    cfg = ReplayConfig(out=str(Path(args.out).resolve()), env=args.env,
-                       controller=args.controller, record_seed=args.record_seed,
-                       episodes=args.episodes, seed=args.seed, slope_deg=args.slope_deg,
-                       mu=args.mu, env_kwargs=args.env_kwargs, closed_loop=args.closed_loop)
+    ap = argparse.ArgumentParser(prog="open_loop_replay", description=__doc__.splitlines()[0])
+    FLAGS.add_to(ap)
+    args = ap.parse_args(argv)
     try:
+        cfg = FLAGS.build(args)
+        cfg = dataclasses.replace(cfg, out=str(Path(cfg.out).resolve()))
         check(cfg)
-    except (ValueError, json.JSONDecodeError) as exc:
-        print(f"open_loop_replay: error: {exc}", file=sys.stderr)
-        return 2
+    except ValueError as exc:
+        return report("open_loop_replay", str(exc))
     from wair_gym.atomic import atomic_write_json
 
     result = run(cfg)

@@ -65,7 +65,7 @@ def test_replay_gives_the_recorded_actions_in_order_and_holds_the_last(olr: Modu
     (["--episodes", "0"], "--episodes must be a positive integer, got 0"),
     (["--record-seed", "-1"], "--record-seed must be a non-negative integer, got -1"),
     (["--env", "NoSuchEnv-v0"], "--env 'NoSuchEnv-v0' is not a registered id"),
-    (["--env-kwargs", "[1]"], "must be a JSON object"),
+    (["--env-kwargs", "[1]"], "--env-kwargs must be a mapping"),
     (["--slope-deg", "95"], "slope_deg must be in"),
 ])
 def test_bad_input_is_refused_before_any_work(olr: ModuleType, tmp_path: Path,
