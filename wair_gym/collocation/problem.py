@@ -83,6 +83,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from wair_gym import gait_kernels as gk
 from wair_gym._validation import check_finite
 from wair_gym.collocation.body import SAGITTAL, BodyForm, Hrom, body_form
 from wair_gym.collocation.config import CollocationConfig
@@ -237,7 +238,7 @@ def _on_ground(
     n = plan.times_s.size
     if ground.yaw_deg == 0.0:
         return plan, np.zeros(n), np.zeros(n)
-    path = ground.path_ramp()
+    gp = ground.ground_params
     feet = plan.foot_pos_m.copy()
     normals = np.zeros_like(feet)
     pitch_full = -math.radians(ground.path_slope_deg)
@@ -252,7 +253,7 @@ def _on_ground(
             y = float(feet[i, leg, 1]) + gait.body_height_m * math.tan(roll)
             # A stance foot on the surface there, a swing foot as high above it as planned.
             feet[i, leg, 1] = y
-            feet[i, leg, 2] += float(ground.height_m(x, y)) - float(path.height_m(x))
+            feet[i, leg, 2] += gk.cross_slope_lift_m(gp, x, 0.0, y)
             normals[i, leg] = ground.normal_at(x, y)
     blend = plan.pitch_rad / pitch_full if pitch_full != 0.0 else np.zeros(n)
     blend_rate = plan.pitch_rate_radps / pitch_full if pitch_full != 0.0 else np.zeros(n)
