@@ -22,11 +22,13 @@ import dataclasses
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
+from wair_gym._validation import Rule, choice_rule, real_rule
 from wair_gym.cli_args import Flags, report
+from wair_gym.quantities import episodes_rule, gym_env_id_rule, mu_rule, seed_rule, slope_deg_rule
 
 CONTROLLERS = ("none", "collocation", "mpc")
 SATURATION = 0.95
@@ -55,14 +57,17 @@ class BudgetConfig:
     to_m: float = 1.2
     """End of the measured stretch (m)."""
 
+    RULES: ClassVar[dict[str, Rule]] = {
+        "controller": choice_rule(CONTROLLERS), "slope_deg": slope_deg_rule, "mu": mu_rule,
+        "episodes": episodes_rule, "seed": seed_rule, "from_m": real_rule(None),
+        "to_m": real_rule(None),
+    }
+    """The project's rule of each quantity (:mod:`wair_gym.quantities`), by field."""
+
     def __post_init__(self) -> None:
-        if self.controller not in CONTROLLERS:
-            raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got "
-                             f"{self.controller!r}")
-        if self.episodes < 1:
-            raise ValueError(f"episodes must be a positive integer, got {self.episodes}")
-        if self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed}")
+        for name, rule in self.RULES.items():
+            object.__setattr__(self, name, rule(name, getattr(self, name)))
+        object.__setattr__(self, "envs", tuple(gym_env_id_rule("envs", e) for e in self.envs))
         if not self.from_m < self.to_m:
             raise ValueError(f"from_m must be below the stretch's end (--to-m), got {self.from_m} "
                              f"and {self.to_m}")
@@ -134,14 +139,11 @@ def measure(env_id: str, cfg: BudgetConfig) -> dict[str, Any]:
 
 
 def check(cfg: BudgetConfig) -> None:
-    """Refuse an environment that cannot run, before any work (the config checked the rest)."""
+    """Refuse an environment its arguments do not make, before any work (the config checked
+    each value)."""
     import gymnasium as gym
 
-    import wair_gym  # noqa: F401  (registers the ids)
-
     for env_id in cfg.envs:
-        if env_id not in gym.registry:
-            raise ValueError(f"--env {env_id!r} is not a registered id")
         gym.make(env_id, slope_deg=cfg.slope_deg, mu=cfg.mu).close()
 
 

@@ -26,11 +26,20 @@ import dataclasses
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
+from wair_gym._validation import Rule, boolean_rule, choice_rule
 from wair_gym.cli_args import Flags, report
+from wair_gym.quantities import (
+    env_kwargs_rule,
+    episodes_rule,
+    gym_env_id_rule,
+    mu_rule,
+    seed_rule,
+    slope_deg_rule,
+)
 
 CONTROLLERS = ("collocation", "mpc")
 
@@ -60,16 +69,16 @@ class ReplayConfig:
     closed_loop: bool = True
     """Also run the controller itself on the replayed episodes."""
 
+    RULES: ClassVar[dict[str, Rule]] = {
+        "env": gym_env_id_rule, "controller": choice_rule(CONTROLLERS), "record_seed": seed_rule,
+        "episodes": episodes_rule, "seed": seed_rule, "slope_deg": slope_deg_rule, "mu": mu_rule,
+        "env_kwargs": env_kwargs_rule, "closed_loop": boolean_rule,
+    }
+    """The project's rule of each quantity (:mod:`wair_gym.quantities`), by field."""
+
     def __post_init__(self) -> None:
-        if self.controller not in CONTROLLERS:
-            raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got "
-                             f"{self.controller!r}")
-        if self.episodes < 1:
-            raise ValueError(f"episodes must be a positive integer, got {self.episodes}")
-        for name in ("seed", "record_seed"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got "
-                                 f"{getattr(self, name)}")
+        for name, rule in self.RULES.items():
+            object.__setattr__(self, name, rule(name, getattr(self, name)))
 
     def make_kwargs(self) -> dict[str, Any]:
         return {**self.env_kwargs, "slope_deg": self.slope_deg, "mu": self.mu}
@@ -118,13 +127,10 @@ class ReplayController:
 
 
 def check(cfg: ReplayConfig) -> None:
-    """Refuse an environment that cannot run, before any work (the config checked the rest)."""
+    """Refuse an environment its arguments do not make, before any work (the config checked
+    each value)."""
     import gymnasium as gym
 
-    import wair_gym  # noqa: F401  (registers the ids)
-
-    if cfg.env not in gym.registry:
-        raise ValueError(f"--env {cfg.env!r} is not a registered id")
     gym.make(cfg.env, **cfg.make_kwargs()).close()  # the env's own checks of its arguments
 
 

@@ -69,12 +69,12 @@ def test_a_climb_held_by_friction_spends_tan_slope_along_the_walk(fb: ModuleType
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--episodes", "0"], "--episodes must be a positive integer, got 0"),
+    (["--episodes", "0"], "--episodes must be an integer in [1, 100000], got 0"),
     (["--from-m", "1.0", "--to-m", "0.5"], "--from-m must be below the stretch's end (--to-m), "
                                            "got 1.0 and 0.5"),
     (["--env"], "--env must name at least one environment id, got none"),
-    (["--env", "NoSuchEnv-v0"], "--env 'NoSuchEnv-v0' is not a registered id"),
-    (["--mu", "-1"], "mu"),
+    (["--env", "NoSuchEnv-v0"], "--env 'NoSuchEnv-v0' is not a registered Gymnasium id"),
+    (["--mu", "-1"], "--mu must be in (0, 2], got -1.0"),
 ])
 def test_bad_input_is_refused_before_any_work(fb: ModuleType, tmp_path: Path,
                                               capsys: pytest.CaptureFixture[str],

@@ -62,11 +62,12 @@ def test_replay_gives_the_recorded_actions_in_order_and_holds_the_last(olr: Modu
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--episodes", "0"], "--episodes must be a positive integer, got 0"),
-    (["--record-seed", "-1"], "--record-seed must be a non-negative integer, got -1"),
-    (["--env", "NoSuchEnv-v0"], "--env 'NoSuchEnv-v0' is not a registered id"),
+    (["--episodes", "0"], "--episodes must be an integer in [1, 100000], got 0"),
+    (["--record-seed", "-1"], "--record-seed must be an integer in [0, 2147483647], got -1"),
+    (["--env", "NoSuchEnv-v0"], "--env 'NoSuchEnv-v0' is not a registered Gymnasium id"),
     (["--env-kwargs", "[1]"], "--env-kwargs must be a mapping"),
-    (["--slope-deg", "95"], "slope_deg must be in"),
+    (["--slope-deg", "95"], "--slope-deg must be in [0, 80], got 95.0"),
+    (["--env-kwargs", '{"ramp_yaw_deg": 20}', "--env", "WairHusky-v0"], "ramp_yaw_deg"),
 ])
 def test_bad_input_is_refused_before_any_work(olr: ModuleType, tmp_path: Path,
                                               capsys: pytest.CaptureFixture[str],
