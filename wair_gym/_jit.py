@@ -8,8 +8,9 @@ so the tests of those classes test the compiled code.
 
 Compiled code is cached on disk with numba's own cache (``cache=True``), so only the first use
 of an installation compiles (about a minute on 2 cores; :func:`first_use_notice` says so on the
-terminal, and :class:`CompileTicker` every 15 s after that). Kernels call kernels of other modules and numba compiles the callees into the caller,
-but numba's cache checks only the caller's own source file; so the cache lives in a folder named
+terminal, and :class:`CompileTicker` every 15 s after that). Kernels call kernels of other
+modules and numba compiles the callees into the caller, but numba's cache checks only the
+caller's own source file; so the cache lives in a folder named
 after a hash of all the package's kernel modules (:func:`cache_dir`): editing any of them starts
 a new folder and a stale entry never runs. Modules whose kernels call no others' (the reward
 terms) form groups of their own (``KERNEL_GROUP``), so editing them recompiles only them. The folder is under ``NUMBA_CACHE_DIR`` when that is
