@@ -93,6 +93,7 @@ def split_along_across(force_N: np.ndarray, normal: np.ndarray) -> tuple[float, 
 def measure(env_id: str, cfg: BudgetConfig) -> dict[str, Any]:
     """The statistics of one environment (see the module docstring)."""
     import gymnasium as gym
+    from tqdm import tqdm
 
     from wair_gym.controllers import make_baseline
 
@@ -102,7 +103,7 @@ def measure(env_id: str, cfg: BudgetConfig) -> dict[str, Any]:
     rows: dict[str, list[float]] = {k: [] for k in (
         "asked_along", "asked_across", "got_along", "got_across", "got_ratio")}
     climbed = 0
-    for i in range(cfg.episodes):
+    for i in tqdm(range(cfg.episodes), desc=f"{env_id} {cfg.controller}", leave=False):
         obs, _ = env.reset(seed=cfg.seed + i)
         controller.reset(base)
         done = False

@@ -140,7 +140,9 @@ def run(cfg: ReplayConfig) -> dict[str, Any]:
 
     kwargs = cfg.make_kwargs()
     recorder = RecordingController(make_baseline(cfg.controller))
-    recorded = run_episodes(recorder, cfg.env, kwargs, 1, cfg.record_seed, progress=False)
+    print(f"open_loop_replay: recording {cfg.controller} on {cfg.env}, seed {cfg.record_seed} "
+          "(a 3-D MPC episode takes 30-50 s on 2 cores)", flush=True)
+    recorded = run_episodes(recorder, cfg.env, kwargs, 1, cfg.record_seed)
     actions = np.array(recorder.actions)
     replay = ReplayController(actions, f"{cfg.controller} replayed")
     results = {"replayed": run_episodes(replay, cfg.env, kwargs, cfg.episodes, cfg.seed).episodes}
