@@ -31,9 +31,6 @@ from wair_gym.cli_args import Flags, report
 from wair_gym.quantities import episodes_rule, gym_env_id_rule, mu_rule, seed_rule, slope_deg_rule
 
 CONTROLLERS = ("none", "collocation", "mpc")
-SATURATION = 0.95
-"""A foot-step counts as at its friction limit when |f_t| / f_n exceeds this fraction of mu
-(the evaluation's cone saturation level)."""
 
 
 @dataclass(frozen=True)
@@ -96,6 +93,7 @@ def measure(env_id: str, cfg: BudgetConfig) -> dict[str, Any]:
     from tqdm import tqdm
 
     from wair_gym.controllers import make_baseline
+    from wair_gym.evaluation.metrics import CONE_SATURATION_LEVEL
 
     env = gym.make(env_id, slope_deg=cfg.slope_deg, mu=cfg.mu)
     base = env.unwrapped
@@ -135,7 +133,10 @@ def measure(env_id: str, cfg: BudgetConfig) -> dict[str, Any]:
         out[kind] = {"along_mean": float(along.mean()), "along_std": float(along.std()),
                      "across_rms": float(np.sqrt(np.mean(across**2)))} if along.size else {}
     ratio = arrays["got_ratio"]
-    out["at_limit_frac"] = float(np.mean(ratio > SATURATION * cfg.mu)) if ratio.size else 0.0
+    # At the limit as the evaluation's cone saturation counts it.
+    out["at_limit_frac"] = (
+        float(np.mean(ratio > CONE_SATURATION_LEVEL * cfg.mu)) if ratio.size else 0.0
+    )
     return out
 
 
@@ -155,6 +156,10 @@ def print_table(cfg: BudgetConfig, results: list[dict[str, Any]]) -> None:
           f"{'got along':>14} {'across rms':>10} {'at limit':>8}")
     for r in results:
         a, g = r["asked"], r["got"]
+        if not a or not g:
+            print(f"{r['env']:>18} {r['climbed']:>4}/{r['episodes']:<3} no foot-step in the "
+                  "measured stretch")
+            continue
         print(f"{r['env']:>18} {r['climbed']:>4}/{r['episodes']:<3} "
               f"{a['along_mean']:6.3f} ± {a['along_std']:5.3f} {a['across_rms']:10.3f} "
               f"{g['along_mean']:6.3f} ± {g['along_std']:5.3f} {g['across_rms']:10.3f} "
@@ -175,8 +180,6 @@ def main(argv: list[str] | None = None) -> int:
 
     results = [measure(env_id, cfg) for env_id in cfg.envs]
     print_table(cfg, results)
-    if any(not r["asked"] for r in results):
-        print("(no foot-step in the measured stretch for some env: nothing to tabulate there)")
     atomic_write_json(cfg.out, {"config": asdict(cfg), "results": results})
     print(f"wrote {cfg.out}")
     return 0

@@ -68,6 +68,17 @@ def test_a_climb_held_by_friction_spends_tan_slope_along_the_walk(fb: ModuleType
     assert result["asked"]["across_rms"] == 0.0
 
 
+def test_a_stretch_no_robot_reaches_is_reported_not_tabulated(fb: ModuleType, tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]
+                                                             ) -> None:
+    out = tmp_path / "budget.json"
+    assert fb.main(["--env", "WairHusky-v0", "--slope-deg", "10", "--mu", "1.0", "--episodes", "1",
+                    "--from-m", "5", "--to-m", "6", "--out", str(out)]) == 0
+    (result,) = json.loads(out.read_text())["results"]
+    assert result["foot_steps"] == 0 and result["asked"] == result["got"] == {}
+    assert "no foot-step in the measured stretch" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize(("argv", "message"), [
     (["--episodes", "0"], "--episodes must be an integer in [1, 100000], got 0"),
     (["--from-m", "1.0", "--to-m", "0.5"], "--from-m must be below the stretch's end (--to-m), "

@@ -169,7 +169,7 @@ def test_a_first_compile_ticks_until_it_is_marked_done(tmp_path, monkeypatch, ca
     time.sleep(0.33)
     ticker.stop()
     ticks = capsys.readouterr().err.splitlines()
-    assert 3 <= len(ticks) <= 7
+    assert 2 <= len(ticks) <= 7  # 6 on an idle machine; a loaded one wakes the thread late
     assert all(t.startswith("wair-gym: still compiling (") for t in ticks)
     time.sleep(0.15)
     assert capsys.readouterr().err == ""  # stopped: no more ticks
