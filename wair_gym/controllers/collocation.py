@@ -36,6 +36,19 @@ the trot in MuJoCo would have no friction left to correct its speed: every distu
 slow the body for good, and on the 30 deg, mu 0.35 slope it slides back. Planning with 0.8 mu
 costs about a third more thrust."""
 
+PLAN_FRICTION_MARGIN_3D = 0.5
+"""The same for a 3-D plan. Balanced on two diagonal point feet, the 3-D trot spends friction
+across the walk too (0.13-0.16 of each stance foot's normal force on the headline, measured by
+``eval/friction_budget.py``), which the plan does not model. On ``WairHusky3D-v2`` at 30 deg,
+mu 0.35, the open-loop plan climbed 0/10, 8/10, 9/10 and 10/10 of seeds 0-9 with margins 0.2,
+0.35, 0.4 and 0.5 (thrust energy about 890 N^2 s at 0.4, 1,070 at 0.5)."""
+
+
+def default_friction_margin(body: str) -> float:
+    """The open-loop plan's friction margin for an HROM form ("sagittal" or "3d")."""
+    check_choice("body", body, BODIES)
+    return PLAN_FRICTION_MARGIN_3D if body == "3d" else PLAN_FRICTION_MARGIN
+
 
 def collocation_config_for(
     env: WairHuskyEnv, friction_margin: float = 0.0, **overrides: Any
@@ -101,8 +114,9 @@ class CollocationController:
     :param lookahead_s: how far ahead of the current time the plan is sampled. Default: half a
         control step (the action holds over the step) plus the EDF spool-up time constant, which
         the first-order lag would otherwise add as delay.
-    :param friction_margin: fraction of the friction coefficient the plan leaves unused (see
-        :data:`PLAN_FRICTION_MARGIN`); 0 plans with the ground's own mu, as the paper does.
+    :param friction_margin: fraction of the friction coefficient the plan leaves unused; 0 plans
+        with the ground's own mu, as the paper does. None: :func:`default_friction_margin` of the
+        plan's HROM form (:data:`PLAN_FRICTION_MARGIN`, :data:`PLAN_FRICTION_MARGIN_3D`).
     :param body: HROM form of the plan; None follows the environment's ``body_mode``. A 3-D
         plan needs a 3-D environment; a sagittal plan runs on either.
     :param edf_limits: plan with each EDF's thrust within its limit
@@ -117,26 +131,28 @@ class CollocationController:
     def __init__(
         self,
         lookahead_s: float | None = None,
-        friction_margin: float = PLAN_FRICTION_MARGIN,
+        friction_margin: float | None = None,
         body: str | None = None,
         edf_limits: bool = False,
     ) -> None:
-        check_range("friction_margin", friction_margin, 0.0, 1.0, high_inclusive=False)
+        if friction_margin is not None:
+            check_range("friction_margin", friction_margin, 0.0, 1.0, high_inclusive=False)
         if body is not None:
             check_choice("body", body, BODIES)
         self.lookahead_s = lookahead_s
-        self.friction_margin = float(friction_margin)
+        self.friction_margin = None if friction_margin is None else float(friction_margin)
         self.body = body
         self.edf_limits = bool(edf_limits)
         self.plan: CollocationResult | None = None
 
     def reset(self, env: WairHuskyEnv) -> None:
+        body = plan_body(env, self.body)
+        margin = (
+            self.friction_margin if self.friction_margin is not None
+            else default_friction_margin(body)
+        )
         self.plan = plan_for(
-            env,
-            collocation_config_for(
-                env, self.friction_margin, body=plan_body(env, self.body),
-                edf_limits=self.edf_limits,
-            ),
+            env, collocation_config_for(env, margin, body=body, edf_limits=self.edf_limits)
         )
         self._lookahead = (
             self.lookahead_s

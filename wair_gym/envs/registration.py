@@ -4,10 +4,16 @@ from __future__ import annotations
 
 import gymnasium as gym
 
+from wair_gym.gait import TrotConfig
+
 CONTROL_HZ = 50
 EPISODE_S = 8.0
 """The paper's plan takes 6 s to climb 1.5 m along the slope; 2 s more leaves room to finish."""
 MAX_EPISODE_STEPS = int(EPISODE_S * CONTROL_HZ)
+FOOTHOLD_SPACING_3D_V2_M = 0.01
+"""WairHusky3D-v2's foothold grid: the 5 cm grid of the earlier ids rounds the trot's foothold, which
+follows its hip when the hip trails the reference, to whole 5 cm steps from the plan's (the plan
+climbs 5/10 of seeds 0-9 on it, 10/10 on the 1 cm grid)."""
 
 ENV_IDS: dict[str, dict[str, object]] = {
     # The paper's task: sagittal-plane robot, the policy commands the COM thrust wrench (fx, fz, my).
@@ -29,6 +35,14 @@ ENV_IDS.update({
     env_id.replace("-v0", "-v1"): {**kwargs, "reward_version": "v1"}
     for env_id, kwargs in list(ENV_IDS.items())
 })
+
+
+# -v2 of the 3-D body: v1's reward, and a trot that steps on the footholds the collocation plan
+# assumes, on a 1 cm grid (the env's Version History says why).
+ENV_IDS["WairHusky3D-v2"] = {
+    **ENV_IDS["WairHusky3D-v1"], "centre_footholds_on_com": False,
+    "trot": TrotConfig(foothold_spacing_m=FOOTHOLD_SPACING_3D_V2_M),
+}
 
 
 def register_envs() -> None:

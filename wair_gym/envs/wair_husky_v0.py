@@ -14,7 +14,7 @@ from gymnasium import spaces
 from wair_gym._jit import first_use_notice
 from wair_gym._mjnative import step_layout
 from wair_gym._validation import check_choice, check_range
-from wair_gym.control.trot import TrotController
+from wair_gym.control.trot import TrotController, TrotControllerConfig
 from wair_gym.envs.batch import StepBatch, layout_placeholder
 from wair_gym.envs.contacts import FootContacts, FootContactSensor
 from wair_gym.envs.randomization import DomainRandomization, sensor_noise_std
@@ -166,6 +166,10 @@ class WairHuskyEnv(gym.Env):
     name, "nominal" or "robust", a mapping or a
     :class:`~wair_gym.envs.randomization.DomainRandomization`: ground, robot, pushes and sensor
     noise, all drawn from the env's seeded generator), ``params`` (:class:`HuskyParams`), ``trot`` (:class:`TrotConfig`),
+    ``centre_footholds_on_com`` (None: on for the 3-D body; False: the trot steps on the gait's
+    planned footholds, those the collocation plan assumes, instead of moving them along and
+    across the path so that its diagonal support lines cross the ground force's line of action
+    through the COM; see :class:`~wair_gym.control.trot.TrotControllerConfig`),
     ``thrust_to_weight`` (overrides params), ``residual_limit_rad`` (0.2), ``reset_noise_scale``
     (0.01), ``render_mode`` (None | "rgb_array" | "human"), ``width``/``height`` (480 x 360).
 
@@ -182,6 +186,15 @@ class WairHuskyEnv(gym.Env):
     against bare MuJoCo physics.
 
     ## Version History
+    - WairHusky3D-v2: the 3-D body with v1's reward, whose trot steps on the footholds the
+      collocation plan assumes (``centre_footholds_on_com=False``) on a 1 cm grid
+      (``trot=TrotConfig(foothold_spacing_m=0.01)``; passing ``trot`` replaces it). The v0/v1 3-D
+      trot moves each foothold along the path (by a whole 5 cm grid step, 4-10 cm measured on
+      the headline) so that its support lines cross the line of action of the ground force; the
+      plan's thrust moments hold the roll about those lines for footholds where the feet are not,
+      and the open-loop 3-D plan fell at the foot of the incline in every episode (0/20). With
+      the plan's footholds it climbs the headline (README, "the 3-D collocation"); the MPC climbs
+      either. The sagittal ids have no such rule and no v2.
     - v1: the reward values efficiency the way the paper does. The thrust-effort term (the
       paper's J) weighs -20 instead of -0.2 (``REWARD_VERSIONS``), so an efficient climb's
       thrust costs about a sixth of its progress reward instead of 0.1 %: under v0, PPO
@@ -224,6 +237,7 @@ class WairHuskyEnv(gym.Env):
         domain_randomization: dict[str, Any] | DomainRandomization | None = None,
         params: HuskyParams | None = None,
         trot: TrotConfig | None = None,
+        centre_footholds_on_com: bool | None = None,
         thrust_to_weight: float | None = None,
         residual_limit_rad: float = 0.2,
         reset_noise_scale: float = 0.01,
@@ -254,6 +268,10 @@ class WairHuskyEnv(gym.Env):
             raise ValueError(
                 f"ramp_yaw_deg must be 0 with body_mode {body_mode!r} (got {ramp_yaw_deg:g}): a "
                 "ramp turned from the walk needs body_mode '3d'"
+            )
+        if centre_footholds_on_com is not None and not isinstance(centre_footholds_on_com, bool):
+            raise ValueError(
+                f"centre_footholds_on_com must be True, False or None, got {centre_footholds_on_com!r}"
             )
         self._ramp_yaw_deg = float(ramp_yaw_deg)
         self.ramp = RampConfig(
@@ -430,6 +448,8 @@ class WairHuskyEnv(gym.Env):
         cfg = {k: v for k, v in self._kwargs.items() if k not in skip}
         if cfg["ramp_yaw_deg"] == 0.0:  # recorded only when turned: earlier hashes hold
             del cfg["ramp_yaw_deg"]
+        if cfg["centre_footholds_on_com"] is None:  # likewise, recorded only when set
+            del cfg["centre_footholds_on_com"]
         cfg["params"] = self.params.to_dict()
         cfg["trot"] = self.gait.config.to_dict()
         cfg["reward_weights"] = self.weights.as_dict()
@@ -449,7 +469,10 @@ class WairHuskyEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self.index = ModelIndex.from_model(self.model)
         self.gait = TrotGait(self.params, self.ground, self._trot_config)
-        self.trot = TrotController(self.model, self.params, self.gait)
+        self.trot = TrotController(
+            self.model, self.params, self.gait,
+            TrotControllerConfig(centre_footholds_on_com=self._kwargs["centre_footholds_on_com"]),
+        )
         # Nominal model values that domain randomisation perturbs and every reset restores.
         self._nominal = {
             "geom_friction": self.model.geom_friction.copy(),

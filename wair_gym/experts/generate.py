@@ -326,6 +326,7 @@ def generate(cfg: ExpertGenConfig, progress: bool = True) -> ExpertDataset:
     for spec, arrays, outcome in results:
         parts.append(episode_dataset(arrays))
         episodes_meta.append({**asdict(spec), **outcome})
+    from wair_gym.controllers.collocation import default_friction_margin
     from wair_gym.controllers.mpc import MPCConfig
 
     meta = dataset_metadata(
@@ -333,7 +334,10 @@ def generate(cfg: ExpertGenConfig, progress: bool = True) -> ExpertDataset:
         package_version=wair_gym.__version__,
         generator=asdict(cfg),
         experts=list(cfg.experts),
-        expert_settings={"mpc": asdict(MPCConfig())},
+        expert_settings={
+            "mpc": asdict(MPCConfig()),
+            "collocation": {"friction_margin": default_friction_margin(env.unwrapped.body_mode)},
+        },
         episodes=episodes_meta,
         generation_time_s=time.perf_counter() - t0,
     )
