@@ -84,8 +84,9 @@ class TrotControllerConfig:
     liftoff, kept inside the friction cone; see ``trot_kernel._foothold_shift_m``). None: only for the free
     (3-D) body, which would tip about the line through two diagonal feet; the sagittal body
     cannot tip that way, and its stance forces balance the pitch. False on the free body (the
-    ``WairHusky3D-v2`` id): the feet land where the collocation plan assumes them, and an open-loop
-    plan's thrust moments hold the roll about the lines through them."""
+    ``WairHusky3D-v2`` id): along the path the feet land where the collocation plan assumes them,
+    and an open-loop plan's thrust moments hold the roll about the lines through them; the
+    sideways half of the rule (``trot_kernel._lateral_support_shift_m``) stays on the free body."""
 
     foothold_source: str = "plan"
     """``"measured"``: pick each foothold at liftoff with the velocity heuristic on the measured

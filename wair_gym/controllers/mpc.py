@@ -67,7 +67,10 @@ class MPCConfig:
     friction_margin_turned: float = 0.4
     """The same on a ramp turned from the walk (``ramp_yaw_deg`` != 0): on 30 deg, mu 0.35
     (seeds 0-4) the straight ramp's margin climbed 4 of 5 at 15 and at 20 deg of yaw, 0.4
-    climbed 5 of 5 at 15, 20 and 30 (at 1.7-1.9 times the straight ramp's thrust energy)."""
+    climbed 5 of 5 at 15, 20 and 30 (at 1.7-1.9 times the straight ramp's thrust energy) with
+    ``WairHusky3D-v0``'s trot, 0.5 only 2 of 5 at 30. ``WairHusky3D-v2``'s trot, which keeps the
+    plan's footholds along the path, climbs 5 of 5 at 15 and 20 with 0.4, but at 30 only with
+    0.5 (5 of 5; 0 of 5 with 0.4, 0 of 3 with 0.3)."""
     hip_frontal_limits: bool = False
     """3-D re-plans keep the real legs' hip frontal joint range at their knots
     (``CollocationConfig.hip_frontal_limits``; the open-loop plan always does). Off by default:

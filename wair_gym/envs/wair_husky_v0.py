@@ -166,10 +166,10 @@ class WairHuskyEnv(gym.Env):
     name, "nominal" or "robust", a mapping or a
     :class:`~wair_gym.envs.randomization.DomainRandomization`: ground, robot, pushes and sensor
     noise, all drawn from the env's seeded generator), ``params`` (:class:`HuskyParams`), ``trot`` (:class:`TrotConfig`),
-    ``centre_footholds_on_com`` (None: on for the 3-D body; False: the trot steps on the gait's
-    planned footholds, those the collocation plan assumes, instead of moving them along and
-    across the path so that its diagonal support lines cross the ground force's line of action
-    through the COM; see :class:`~wair_gym.control.trot.TrotControllerConfig`),
+    ``centre_footholds_on_com`` (None: on for the 3-D body; False: along the path the trot steps
+    on the gait's planned footholds, those the collocation plan assumes, instead of moving them
+    so that its diagonal support lines cross the ground force's line of action through the COM;
+    see :class:`~wair_gym.control.trot.TrotControllerConfig`),
     ``thrust_to_weight`` (overrides params), ``residual_limit_rad`` (0.2), ``reset_noise_scale``
     (0.01), ``render_mode`` (None | "rgb_array" | "human"), ``width``/``height`` (480 x 360).
 
