@@ -550,9 +550,9 @@ def _lateral_support_shift_m(
     edge), so its line meets the ground the COM's height times -F_y / F_z = f_thrust_y / F_z
     beside the COM; a thrust across the walk (which a ramp turned from it asks for) would
     otherwise tip the body about the support line. The free body always follows it, also with
-    the along-the-path half off (``centre_footholds_on_com=False``): a plan's thrust moments
-    assume the footholds along the path, and on a ramp turned 30 deg from the walk the 3-D MPC
-    fell in 5 of 5 episodes without this half."""
+    the along-the-path half off (``centre_footholds_on_com=False``, ``WairHusky3D-v2``): there the
+    open-loop plan climbed 2 of 5 episodes on each of the ramps turned 15 and 20 deg from the
+    walk with it, none without."""
     if a.ci[CI_SAGITTAL] != 0:
         return 0.0
     fz = a.cp[CP_MASS] * a.cp[CP_GRAVITY] - thrust_z_N

@@ -39,9 +39,10 @@ costs about a third more thrust."""
 PLAN_FRICTION_MARGIN_3D = 0.5
 """The same for a 3-D plan. Balanced on two diagonal point feet, the 3-D trot spends friction
 across the walk too (0.13-0.16 of each stance foot's normal force on the headline, measured by
-``eval/friction_budget.py``), which the plan does not model. On ``WairHusky3D-v2`` at 30 deg,
-mu 0.35, the open-loop plan climbed 0/10, 8/10, 9/10 and 10/10 of seeds 0-9 with margins 0.2,
-0.35, 0.4 and 0.5 (thrust energy about 890 N^2 s at 0.4, 1,070 at 0.5)."""
+``eval/friction_budget.py``), which the plan does not model. On ``WairHusky3D-v2``'s footholds at
+30 deg, mu 0.35 (measured before v2 kept the sideways support rule), the open-loop plan climbed
+0 of seeds 0-4 with margin 0.2, and 8, 9 and 10 of seeds 0-9 with 0.35, 0.4 and 0.5 (thrust
+energy about 890 N^2 s at 0.4, 1,070 at 0.5); on v2 itself, 19 of seeds 0-19 with 0.5."""
 
 
 def default_friction_margin(body: str) -> float:

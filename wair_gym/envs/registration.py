@@ -11,9 +11,9 @@ EPISODE_S = 8.0
 """The paper's plan takes 6 s to climb 1.5 m along the slope; 2 s more leaves room to finish."""
 MAX_EPISODE_STEPS = int(EPISODE_S * CONTROL_HZ)
 FOOTHOLD_SPACING_3D_V2_M = 0.01
-"""WairHusky3D-v2's foothold grid: the 5 cm grid of the earlier ids rounds the trot's foothold, which
-follows its hip when the hip trails the reference, to whole 5 cm steps from the plan's (the plan
-climbs 5/10 of seeds 0-9 on it, 10/10 on the 1 cm grid)."""
+"""WairHusky3D-v2's foothold grid: the 5 cm grid of the earlier ids rounds the trot's foothold,
+which follows its hip when the hip trails the reference, to whole 5 cm steps from the plan's
+(with plan margin 0.5 the open-loop plan climbed 5 of seeds 0-9 on it, 10 on the 1 cm grid)."""
 
 ENV_IDS: dict[str, dict[str, object]] = {
     # The paper's task: sagittal-plane robot, the policy commands the COM thrust wrench (fx, fz, my).
