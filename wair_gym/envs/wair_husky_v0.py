@@ -273,6 +273,7 @@ class WairHuskyEnv(gym.Env):
             raise ValueError(
                 f"centre_footholds_on_com must be True, False or None, got {centre_footholds_on_com!r}"
             )
+        self._centre_footholds_on_com = centre_footholds_on_com
         self._ramp_yaw_deg = float(ramp_yaw_deg)
         self.ramp = RampConfig(
             slope_deg=slope_deg, mu=mu, slope_start_m=slope_start_m, slope_length_m=slope_length_m
@@ -471,7 +472,7 @@ class WairHuskyEnv(gym.Env):
         self.gait = TrotGait(self.params, self.ground, self._trot_config)
         self.trot = TrotController(
             self.model, self.params, self.gait,
-            TrotControllerConfig(centre_footholds_on_com=self._kwargs["centre_footholds_on_com"]),
+            TrotControllerConfig(centre_footholds_on_com=self._centre_footholds_on_com),
         )
         # Nominal model values that domain randomisation perturbs and every reset restores.
         self._nominal = {
