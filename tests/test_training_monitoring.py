@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _tb import scalars
+from stable_baselines3.common.logger import configure
 
 from wair_gym.experts.generate import ExpertGenConfig, generate
 from wair_gym.training import exploration
 from wair_gym.training.config import BCConfig, PPOConfig, TrainConfig
-from wair_gym.training.monitoring import Snapshot, no_worse
+from wair_gym.training.monitoring import SeededEvalCallback, Snapshot, better, no_worse
 from wair_gym.training.pipeline import _final_weights, train
 
 ENV_KWARGS = {"slope_deg": 10.0, "max_episode_steps": 24}
@@ -131,6 +132,56 @@ def test_no_worse_than_the_start() -> None:
     low = _m(0.5, 600.0, 2.0, 1.0)
     assert no_worse(_m(0.7, 900.0, 1.0, 2.0), low)  # more successes count first
     assert no_worse({"return": 3.0}, {"return": 2.0}) and not no_worse({"return": 1.0}, {"return": 2.0})
+
+
+def test_better_ranks_by_return_or_by_success_then_thrust() -> None:
+    best = _m(0.9, 400.0, 2.0, 10.0)
+    costlier_but_more_return = _m(0.9, 500.0, 2.0, 11.0)
+    assert better(costlier_but_more_return, best)  # the default: the return decides
+    assert not better(costlier_but_more_return, best, by="success")
+    assert better(_m(0.9, 390.0, 1.0, 5.0), best, by="success")  # as many, less thrust
+    assert not better(_m(0.9, 400.0, 3.0, 20.0), best, by="success")  # a tie is not better
+    assert better(_m(0.92, 900.0, 1.0, 1.0), best, by="success")  # more successes count first
+    assert not better(_m(0.88, 100.0, 3.0, 30.0), best, by="success")
+    # Envs without the task's measures rank by return either way.
+    assert better({"return": 3.0}, {"return": 2.0}, by="success")
+    assert not better({"return": 1.0}, {"return": 2.0}, by="success")
+
+
+class _Listed:
+    """Stands in for the Evaluator: hands out the given evaluations in turn."""
+
+    def __init__(self, results: list[dict[str, float]]) -> None:
+        self.results = list(results)
+
+    def __call__(self, model: object, normalizer: object) -> dict[str, float]:
+        return self.results.pop(0)
+
+
+@pytest.mark.parametrize(("by", "kept"), [("return", 192), ("success", 128)])
+def test_the_callback_keeps_the_best_evaluation_by_its_ranking(by: str, kept: int) -> None:
+    from wair_gym.training.envs import make_vec_env, running_normalizer
+    from wair_gym.training.ppo import build_ppo
+
+    venv = make_vec_env("Pendulum-v1", {}, 1, "dummy")
+    normalizer = running_normalizer(venv, 0.99)
+    model = build_ppo(normalizer, PPOConfig(n_envs=1, n_steps=64, batch_size=64), seed=0)
+    start = Snapshot(0, _m(0.8, 300.0, 2.0, 5.0), {}, normalizer.obs_rms.copy())
+    evaluations = [
+        _m(0.7, 200.0, 2.0, 9.0),  # fewer successes than the start: never kept
+        _m(0.9, 350.0, 2.0, 6.0),
+        _m(0.9, 450.0, 2.0, 7.0),  # as many successes, more thrust, more return
+        _m(0.9, 360.0, 2.0, 6.5),
+    ]
+    callback = SeededEvalCallback(_Listed(evaluations), normalizer, 0,  # type: ignore[arg-type]
+                                  start=start, keep_best_by=by)
+    model.set_logger(configure(None, []))
+    callback.init_callback(model)
+    for step in (64, 128, 192, 256):
+        model.num_timesteps = callback.num_timesteps = step
+        callback.evaluate()
+    assert callback.best is not None and callback.best.step == kept
+    venv.close()
 
 
 class _Evals:

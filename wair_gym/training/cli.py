@@ -41,6 +41,7 @@ from wair_gym.training.config import (
     ACTIVATIONS,
     DAGGER_EXPERTS,
     DEVICES,
+    KEEP_BEST_ORDERS,
     LOSSES,
     SECTIONS,
     VEC_ENV_KINDS,
@@ -53,7 +54,7 @@ if TYPE_CHECKING:
 
 _CHOICES: dict[str, tuple[str, ...]] = {
     "loss": LOSSES, "activation": ACTIVATIONS, "vec_env": VEC_ENV_KINDS, "device": DEVICES,
-    "expert": DAGGER_EXPERTS,
+    "expert": DAGGER_EXPERTS, "keep_best_by": KEEP_BEST_ORDERS,
 }
 """Names of the str fields, shown in --help (the config's rules check them)."""
 _SECTION_TITLES: dict[str, str] = {"bc": "behaviour cloning", "ppo": "PPO", "dagger": "DAgger"}

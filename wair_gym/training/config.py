@@ -43,6 +43,8 @@ LOSSES: tuple[str, ...] = ("nll", "mse")
 VEC_ENV_KINDS: tuple[str, ...] = ("batched", "dummy", "subproc")
 ACTIVATIONS: tuple[str, ...] = ("tanh", "relu")
 DEVICES: tuple[str, ...] = ("cpu", "cuda", "auto")
+KEEP_BEST_ORDERS: tuple[str, ...] = ("return", "success")
+"""How keep_best ranks the evaluations no worse than the start (wair_gym.training.monitoring.better)."""
 POLICY_KINDS: tuple[str, ...] = ("final", "bc", "dagger", "latest")
 """The policies a run folder holds: after PPO, after cloning, after DAgger, the last checkpoint;
 any checkpoint is also named by the steps its weights were trained on (:func:`checkpoint_kind`)."""
@@ -253,10 +255,15 @@ class PPOConfig:
     the starting policy, every evaluation, the final policy and the reference controllers;
     0 = none)."""
     keep_best: bool = True
-    """Fine-tuning a cloned policy: the final policy is the best evaluation (by return) that is no
-    worse than the cloned one (more successes, or as many with no more thrust energy and no
+    """Fine-tuning a cloned policy: the final policy is the best evaluation (ranked by
+    ``keep_best_by``) that is no worse than the cloned one (more successes, or as many with no more thrust energy and no
     smaller smallest normal force; wair_gym.training.monitoring.no_worse), the cloned policy
     itself when PPO never matched it. False, or PPO from scratch: the last weights."""
+    keep_best_by: str = "return"
+    """How keep_best ranks the evaluations no worse than the start: 'return' (the most return)
+    or 'success' (the most successes, then the least thrust energy; for envs without those
+    metrics, the return). The reward prices success, thrust and contact together; 'success'
+    ranks by the task's own measures, success first."""
     reference_controllers: tuple[str, ...] = ("collocation", "mpc")
     """Model-based controllers evaluated on the same episodes, drawn as reference lines next to
     the policy's evaluations in TensorBoard (WairHusky ids; empty = none)."""
@@ -292,6 +299,7 @@ class PPOConfig:
         "eval_every_steps": _integer(0, 10**10),
         "eval_episodes": _integer(0, 10_000),
         "keep_best": _boolean,
+        "keep_best_by": _choice(KEEP_BEST_ORDERS),
         "reference_controllers": _names(("collocation", "mpc")),
         "progress_every_steps": _integer(0, 10**10),
         "vec_env": _choice(VEC_ENV_KINDS),

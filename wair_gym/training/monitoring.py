@@ -176,6 +176,17 @@ def no_worse(candidate: dict[str, float], start: dict[str, float]) -> bool:
     )
 
 
+def better(candidate: dict[str, float], best: dict[str, float], by: str = "return") -> bool:
+    """Whether an evaluation ranks above the best so far: by its return (``by="return"``), or
+    (``by="success"``) by its successes, then by less thrust energy; the return where the env
+    reports no success rate."""
+    if by == "success" and "success_rate" in candidate:
+        if candidate["success_rate"] != best["success_rate"]:
+            return candidate["success_rate"] > best["success_rate"]
+        return candidate["thrust_energy"] < best["thrust_energy"]
+    return candidate["return"] > best["return"]
+
+
 @dataclass
 class Snapshot:
     """A policy's weights and observation statistics at an evaluation, with its result."""
@@ -190,7 +201,7 @@ class SeededEvalCallback(BaseCallback):
     """Every ``every_steps`` env steps (at a rollout's start, i.e. after the last update), the
     :class:`Evaluator`'s episodes, written as ``eval/<metric>``, and once more at the end. With
     ``start`` (the starting policy, evaluated) :attr:`best` is the best of it and the evaluated
-    weights that are :func:`no_worse` than it, by return.
+    weights that are :func:`no_worse` than it, ranked by :func:`better` with ``keep_best_by``.
 
     :param best: the best an earlier session of the run found (a resumed run), if better than
         ``start``.
@@ -206,9 +217,11 @@ class SeededEvalCallback(BaseCallback):
         start: Snapshot | None = None,
         best: Snapshot | None = None,
         candidates_dir: Path | None = None,
+        keep_best_by: str = "return",
     ) -> None:
         super().__init__()
         self.evaluator, self.normalizer, self.every_steps = evaluator, normalizer, every_steps
+        self.keep_best_by = keep_best_by
         self.start = start
         self.candidates_dir = candidates_dir
         self._last = -1
@@ -237,7 +250,7 @@ class SeededEvalCallback(BaseCallback):
         if (
             self.start is not None and self.best is not None
             and no_worse(means, self.start.metrics)
-            and means["return"] > self.best.metrics["return"]
+            and better(means, self.best.metrics, self.keep_best_by)
         ):
             self.best = Snapshot(
                 self._last, means, copy.deepcopy(self.model.policy.state_dict()),

@@ -397,6 +397,7 @@ def _train(
             evaluator, normalizer, cfg.eval_every_steps, start=start_snapshot,
             best=None if earlier is None else Snapshot(*earlier),
             candidates_dir=None if start_snapshot is None else run_dir / CANDIDATES_DIR,
+            keep_best_by=cfg.keep_best_by,
         )
         if earlier is not None:
             log.info("the best evaluation before the interruption (step %d) stays a candidate",
