@@ -1,0 +1,166 @@
+"""Success against thrust energy, one point per controller, from ``wair-eval`` results: how a set
+of trained policies (one per training seed, say) stands against the planners and a target.
+
+    python eval/success_vs_thrust.py --out FILE.png [--reference mpc] [--min-success 0.96]
+        [--max-thrust-ratio 1.3] DIR [DIR ...]
+
+Each ``DIR`` is one scenario's ``wair-eval --out`` folder (its ``metrics.json``); folders of the
+same episodes can be drawn together (the policies of two evaluations, say). The target region
+(success at least ``--min-success``, thrust energy at most ``--max-thrust-ratio`` times the
+``--reference`` controller's) is shaded; the policies outside it are labelled by their run
+folder, and the policies' mean and spread are drawn. Prints a row
+per controller and the policies' mean and spread, and how many are in the target region.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+POLICY_PREFIX = "policy:"
+
+
+@dataclass(frozen=True)
+class Point:
+    """One controller's mean success and thrust energy on the episodes."""
+
+    name: str
+    success_rate: float
+    thrust_energy: float
+
+    @property
+    def is_policy(self) -> bool:
+        return self.name.startswith(POLICY_PREFIX)
+
+
+def read_points(dirs: list[Path]) -> list[Point]:
+    """Every controller of the folders' ``metrics.json``, in order, each name once (a name met
+    again must have the same values: the same controller on the same episodes)."""
+    points: dict[str, Point] = {}
+    for d in dirs:
+        path = Path(d) / "metrics.json"
+        if not path.is_file():
+            raise ValueError(f"{str(d)!r} has no metrics.json (a wair-eval --out folder of one "
+                             "scenario is needed)")
+        for name, metrics in json.loads(path.read_text()).items():
+            if "success_rate" not in metrics or "thrust_energy" not in metrics:
+                raise ValueError(f"{str(path)!r}: {name!r} has no success_rate and thrust_energy "
+                                 "(a folder of several scenarios? pass one scenario's folder)")
+            p = Point(name, metrics["success_rate"]["mean"], metrics["thrust_energy"]["mean"])
+            if name in points and points[name] != p:
+                raise ValueError(f"{name!r} differs between the folders: {points[name]} and {p}")
+            points[name] = p
+    return list(points.values())
+
+
+def in_target(p: Point, reference: Point, min_success: float, max_thrust_ratio: float) -> bool:
+    """Whether ``p`` climbs at least ``min_success`` with at most ``max_thrust_ratio`` times
+    the reference's thrust energy."""
+    # Success rates are counts over the episodes: a float's last bit must not decide.
+    return (p.success_rate >= min_success - 1e-9
+            and p.thrust_energy <= max_thrust_ratio * reference.thrust_energy)
+
+
+def draw(points: list[Point], reference: Point, min_success: float, max_thrust_ratio: float,
+         out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.0, 4.8))
+    limit = max_thrust_ratio * reference.thrust_energy
+    right = 1.1 * max(max(p.thrust_energy for p in points), limit)
+    ax.axhline(100 * min_success, color="0.5", lw=0.8, zorder=1)
+    ax.axvline(limit, color="0.5", lw=0.8, zorder=1)
+    ax.fill_between([0.0, limit], 100 * min_success, 101, color="tab:green", alpha=0.12,
+                    zorder=1, label=f"target: >= {100 * min_success:.0f} %, <= "
+                                    f"{max_thrust_ratio:g} x {reference.name}'s thrust")
+    policies = [p for p in points if p.is_policy]
+    if policies:
+        ax.scatter([p.thrust_energy for p in policies], [100 * p.success_rate for p in policies],
+                   color="tab:blue", zorder=3, label=f"trained policies ({len(policies)})")
+        success = np.array([100 * p.success_rate for p in policies])
+        energy = np.array([p.thrust_energy for p in policies])
+        ax.errorbar([energy.mean()], [success.mean()], xerr=[energy.std()], yerr=[success.std()],
+                    fmt="D", color="navy", capsize=3, zorder=4, label="their mean +- std")
+        for p in (p for p in policies
+                  if not in_target(p, reference, min_success, max_thrust_ratio)):
+            ax.annotate(p.name.split(":")[1], (p.thrust_energy, 100 * p.success_rate),
+                        textcoords="offset points", xytext=(4, 3), fontsize=7, color="tab:blue")
+    for p in points:
+        if not p.is_policy:
+            ax.scatter([p.thrust_energy], [100 * p.success_rate], marker="s", color="tab:red",
+                       zorder=3)
+            ax.annotate(p.name, (p.thrust_energy, 100 * p.success_rate),
+                        textcoords="offset points", xytext=(5, -10), fontsize=8, color="tab:red")
+    ax.set_xlim(0.0, right)
+    ax.set_ylim(min(100 * p.success_rate for p in points) - 5, 101)
+    ax.set_xlabel("thrust energy [N^2 s]")
+    ax.set_ylabel("success [%]")
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(out)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="success_vs_thrust", description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("dirs", nargs="+", metavar="DIR", help="wair-eval --out folders")
+    parser.add_argument("--out", required=True, help="PNG file to write (atomically)")
+    parser.add_argument("--reference", default="mpc", help="the controller the thrust is measured against")
+    parser.add_argument("--min-success", type=float, default=0.96, help="least success of the target")
+    parser.add_argument("--max-thrust-ratio", type=float, default=1.3,
+                        help="most thrust energy of the target, as a multiple of the reference's")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if not 0.0 <= args.min_success <= 1.0:
+            raise ValueError(f"--min-success must be in [0, 1], got {args.min_success}")
+        if not args.max_thrust_ratio > 0.0:
+            raise ValueError(f"--max-thrust-ratio must be positive, got {args.max_thrust_ratio}")
+        if not str(args.out).endswith(".png"):
+            raise ValueError(f"--out must be a .png file, got {args.out!r}")
+        points = read_points([Path(d) for d in args.dirs])
+        by_name = {p.name: p for p in points}
+        if args.reference not in by_name:
+            raise ValueError(f"--reference {args.reference!r} is not among the controllers: "
+                             f"{', '.join(by_name)}")
+    except ValueError as exc:
+        print(f"success_vs_thrust: error: {exc}", file=sys.stderr)
+        return 2
+    reference = by_name[args.reference]
+    for p in points:
+        mark = "in the target" if p.is_policy and in_target(
+            p, reference, args.min_success, args.max_thrust_ratio) else ""
+        print(f"{p.name:32s} {100 * p.success_rate:5.0f} % {p.thrust_energy:8.1f} N^2 s "
+              f"{p.thrust_energy / reference.thrust_energy:5.2f} x {reference.name}  {mark}")
+    policies = [p for p in points if p.is_policy]
+    if policies:
+        success = np.array([p.success_rate for p in policies])
+        ratio = np.array([p.thrust_energy for p in policies]) / reference.thrust_energy
+        inside = sum(in_target(p, reference, args.min_success, args.max_thrust_ratio)
+                     for p in policies)
+        print(f"{len(policies)} policies: success {100 * success.mean():.1f} +- "
+              f"{100 * success.std():.1f} %, thrust {ratio.mean():.2f} +- {ratio.std():.2f} x "
+              f"{reference.name}'s ({ratio.min():.2f}-{ratio.max():.2f}); {inside} in the target")
+    draw(points, reference, args.min_success, args.max_thrust_ratio, Path(args.out))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
