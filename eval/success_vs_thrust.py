@@ -1,8 +1,10 @@
-"""Success against thrust energy, one point per controller, from ``wair-eval`` results: how a set
-of trained policies (one per training seed, say) stands against the planners and a target.
+"""Success against thrust energy for every controller of wair-eval results, the target shaded.
 
-    python eval/success_vs_thrust.py --out FILE.png [--reference mpc] [--min-success 0.96]
-        [--max-thrust-ratio 1.3] DIR [DIR ...]
+How a set of trained policies (one per training seed, say) stands against the planners and a
+target:
+
+    python eval/success_vs_thrust.py --out FILE.png --results DIR [DIR ...] [--reference mpc]
+        [--min-success 0.96] [--max-thrust-ratio 1.3]
 
 Each ``DIR`` is one scenario's ``wair-eval --out`` folder (its ``metrics.json``); folders of the
 same episodes can be drawn together (the policies of two evaluations, say). The target region
@@ -15,6 +17,7 @@ per controller and the policies' mean and spread, and how many are in the target
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from dataclasses import dataclass
@@ -22,7 +25,39 @@ from pathlib import Path
 
 import numpy as np
 
+from wair_gym.cli_args import Flags, report
+
 POLICY_PREFIX = "policy:"
+
+
+@dataclass(frozen=True)
+class PlotConfig:
+    """One figure of success against thrust energy."""
+
+    out: str
+    """PNG file to write (atomically)."""
+    results: tuple[str, ...] = ()
+    """wair-eval --out folders, one scenario each, all of the same episodes."""
+    reference: str = "mpc"
+    """The controller whose thrust energy the target is measured against."""
+    min_success: float = 0.96
+    """Least success of the target (a fraction)."""
+    max_thrust_ratio: float = 1.3
+    """Most thrust energy of the target, as a multiple of the reference's."""
+
+    def __post_init__(self) -> None:
+        if not self.results:
+            raise ValueError("results must name at least one wair-eval folder, got none")
+        if not 0.0 <= self.min_success <= 1.0:
+            raise ValueError(f"min_success must be in [0, 1], got {self.min_success}")
+        if not self.max_thrust_ratio > 0.0:
+            raise ValueError(f"max_thrust_ratio must be positive, got {self.max_thrust_ratio}")
+        if not self.out.endswith(".png"):
+            raise ValueError(f"out must be a .png file, got {self.out!r}")
+
+
+FLAGS = Flags(PlotConfig, metavars={"out": "FILE.png", "results": "DIR"})
+"""The config's flags (``min_success`` -> ``--min-success``)."""
 
 
 @dataclass(frozen=True)
@@ -112,53 +147,37 @@ def draw(points: list[Point], reference: Point, min_success: float, max_thrust_r
     tmp.replace(out)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="success_vs_thrust", description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("dirs", nargs="+", metavar="DIR", help="wair-eval --out folders")
-    parser.add_argument("--out", required=True, help="PNG file to write (atomically)")
-    parser.add_argument("--reference", default="mpc", help="the controller the thrust is measured against")
-    parser.add_argument("--min-success", type=float, default=0.96, help="least success of the target")
-    parser.add_argument("--max-thrust-ratio", type=float, default=1.3,
-                        help="most thrust energy of the target, as a multiple of the reference's")
-    return parser
-
-
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    ap = argparse.ArgumentParser(prog="success_vs_thrust", description=__doc__.splitlines()[0])
+    FLAGS.add_to(ap)
+    args = ap.parse_args(argv)
     try:
-        if not 0.0 <= args.min_success <= 1.0:
-            raise ValueError(f"--min-success must be in [0, 1], got {args.min_success}")
-        if not args.max_thrust_ratio > 0.0:
-            raise ValueError(f"--max-thrust-ratio must be positive, got {args.max_thrust_ratio}")
-        if not str(args.out).endswith(".png"):
-            raise ValueError(f"--out must be a .png file, got {args.out!r}")
-        points = read_points([Path(d) for d in args.dirs])
+        cfg = FLAGS.build(args)
+        cfg = dataclasses.replace(cfg, out=str(Path(cfg.out).resolve()))
+        points = read_points([Path(d) for d in cfg.results])
         by_name = {p.name: p for p in points}
-        if args.reference not in by_name:
-            raise ValueError(f"--reference {args.reference!r} is not among the controllers: "
+        if cfg.reference not in by_name:
+            raise ValueError(f"--reference {cfg.reference!r} is not among the controllers: "
                              f"{', '.join(by_name)}")
     except ValueError as exc:
-        print(f"success_vs_thrust: error: {exc}", file=sys.stderr)
-        return 2
-    reference = by_name[args.reference]
+        return report("success_vs_thrust", str(exc))
+    reference = by_name[cfg.reference]
     for p in points:
         mark = "in the target" if p.is_policy and in_target(
-            p, reference, args.min_success, args.max_thrust_ratio) else ""
+            p, reference, cfg.min_success, cfg.max_thrust_ratio) else ""
         print(f"{p.name:32s} {100 * p.success_rate:5.0f} % {p.thrust_energy:8.1f} N^2 s "
               f"{p.thrust_energy / reference.thrust_energy:5.2f} x {reference.name}  {mark}")
     policies = [p for p in points if p.is_policy]
     if policies:
         success = np.array([p.success_rate for p in policies])
         ratio = np.array([p.thrust_energy for p in policies]) / reference.thrust_energy
-        inside = sum(in_target(p, reference, args.min_success, args.max_thrust_ratio)
+        inside = sum(in_target(p, reference, cfg.min_success, cfg.max_thrust_ratio)
                      for p in policies)
         print(f"{len(policies)} policies: success {100 * success.mean():.1f} +- "
               f"{100 * success.std():.1f} %, thrust {ratio.mean():.2f} +- {ratio.std():.2f} x "
               f"{reference.name}'s ({ratio.min():.2f}-{ratio.max():.2f}); {inside} in the target")
-    draw(points, reference, args.min_success, args.max_thrust_ratio, Path(args.out))
-    print(f"wrote {args.out}")
+    draw(points, reference, cfg.min_success, cfg.max_thrust_ratio, Path(cfg.out))
+    print(f"wrote {cfg.out}")
     return 0
 
 

@@ -30,7 +30,7 @@ def test_the_target_is_counted_at_its_edges_and_drawn(svt: ModuleType, tmp_path:
     b = _metrics(tmp_path / "b", {"mpc": (0.76, 300.0), "policy:seed2:final": (1.0, 391.0),
                                   "policy:seed3:final": (0.98, 330.0)})
     out = tmp_path / "plot.png"
-    assert svt.main([str(a), str(b), "--out", str(out)]) == 0
+    assert svt.main(["--results", str(a), str(b), "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     # 96 % exactly and 1.3 x 300 exactly are in; 94 % and 391 N^2 s are not.
     assert "4 policies: success 97.0 +- 2.2 %" in printed and "2 in the target" in printed
@@ -46,11 +46,12 @@ def test_bad_input_is_refused_with_one_line(svt: ModuleType, tmp_path: Path,
     other = _metrics(tmp_path / "other", {"mpc": (0.70, 250.0)})
     out = str(tmp_path / "plot.png")
     cases = [
-        ([str(tmp_path / "missing"), "--out", out], "has no metrics.json"),
-        ([str(a), "--out", out, "--reference", "lqr"], "--reference 'lqr' is not among"),
-        ([str(a), str(other), "--out", out], "'mpc' differs between the folders"),
-        ([str(a), "--out", out, "--min-success", "1.5"], "--min-success must be in [0, 1]"),
-        ([str(a), "--out", str(tmp_path / "plot.svg")], "--out must be a .png file"),
+        (["--results", str(tmp_path / "missing"), "--out", out], "has no metrics.json"),
+        (["--results", str(a), "--out", out, "--reference", "lqr"], "--reference 'lqr' is not among"),
+        (["--results", str(a), str(other), "--out", out], "'mpc' differs between the folders"),
+        (["--results", str(a), "--out", out, "--min-success", "1.5"], "--min-success must be in [0, 1]"),
+        (["--results", str(a), "--out", str(tmp_path / "plot.svg")], "--out must be a .png file"),
+        (["--out", out], "--results must name at least one"),
     ]
     for argv, message in cases:
         assert svt.main(argv) == 2

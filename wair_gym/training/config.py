@@ -256,9 +256,10 @@ class PPOConfig:
     0 = none)."""
     keep_best: bool = True
     """Fine-tuning a cloned policy: the final policy is the best evaluation (ranked by
-    ``keep_best_by``) that is no worse than the cloned one (more successes, or as many with no more thrust energy and no
-    smaller smallest normal force; wair_gym.training.monitoring.no_worse), the cloned policy
-    itself when PPO never matched it. False, or PPO from scratch: the last weights."""
+    ``keep_best_by``) that is no worse than the cloned one (more successes, or as many with no
+    more thrust energy and no smaller smallest normal force;
+    wair_gym.training.monitoring.no_worse), the cloned policy itself when PPO never matched it.
+    False, or PPO from scratch: the last weights."""
     keep_best_by: str = "return"
     """How keep_best ranks the evaluations no worse than the start: 'return' (the most return)
     or 'success' (the most successes, then the least thrust energy; for envs without those
