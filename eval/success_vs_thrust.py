@@ -6,12 +6,13 @@ target:
     python eval/success_vs_thrust.py --out FILE.png --results DIR [DIR ...] [--reference mpc]
         [--min-success 0.96] [--max-thrust-ratio 1.3]
 
-Each ``DIR`` is one scenario's ``wair-eval --out`` folder (its ``metrics.json``); folders of the
-same episodes can be drawn together (the policies of two evaluations, say). The target region
-(success at least ``--min-success``, thrust energy at most ``--max-thrust-ratio`` times the
-``--reference`` controller's) is shaded; the policies outside it are labelled by their run
-folder, and the policies' mean and spread are drawn. Prints a row
-per controller and the policies' mean and spread, and how many are in the target region.
+Each ``DIR`` is one scenario's ``wair-eval --out`` folder (its ``metrics.json``). Folders of the
+same episodes can be drawn together (the policies of two evaluations, say); a controller found
+in two of them must have the same results there. The target region (success at least
+``--min-success``, thrust energy at most ``--max-thrust-ratio`` times the ``--reference``
+controller's) is shaded, the policies outside it are labelled by their run folder, and the
+policies' mean and spread are drawn. Prints a row per controller, the policies' mean and
+spread, and how many of them are in the target region.
 """
 
 from __future__ import annotations
