@@ -126,17 +126,15 @@ def draw(points: list[Point], reference: Point, min_success: float, max_thrust_r
         ax.errorbar([energy.mean()], [success.mean()], xerr=[energy.std()], yerr=[success.std()],
                     fmt="D", color="navy", capsize=3, zorder=4, label="their mean +- std")
         # Points closer than a label's size share one label.
-        labels: dict[tuple[float, float], list[str]] = {}
+        labels: dict[tuple[int, int], tuple[Point, list[str]]] = {}
         for p in policies:
             if not in_target(p, reference, min_success, max_thrust_ratio):
                 spot = (round(p.thrust_energy / (0.03 * right)), round(100 * p.success_rate))
-                labels.setdefault(spot, []).append(p.name.split(":")[1])
-        for p in policies:
-            spot = (round(p.thrust_energy / (0.03 * right)), round(100 * p.success_rate))
-            if spot in labels:
-                ax.annotate(", ".join(labels.pop(spot)), (p.thrust_energy, 100 * p.success_rate),
-                            textcoords="offset points", xytext=(-6, -10), fontsize=7,
-                            color="tab:blue")
+                labels.setdefault(spot, (p, []))[1].append(p.name.split(":")[1])
+        for first, names in labels.values():
+            ax.annotate(", ".join(names), (first.thrust_energy, 100 * first.success_rate),
+                        textcoords="offset points", xytext=(-6, -10), fontsize=7,
+                        color="tab:blue")
     for p in points:
         if not p.is_policy:
             ax.scatter([p.thrust_energy], [100 * p.success_rate], marker="s", color="tab:red",
