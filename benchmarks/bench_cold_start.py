@@ -6,7 +6,11 @@ Each measurement is a new Python process with ``NUMBA_CACHE_DIR`` pointing at a 
 run: empty for the cold one, the one the cold process filled for the warm ones. The target is
 at most 15 s cold on 2 cores.
 
-    python benchmarks/bench_cold_start.py [--warm-runs 3]
+``--also-opt LEVEL`` adds, right after the default cold start, a cold start with numba's
+``NUMBA_OPT=LEVEL`` (LLVM's optimisation level; 0: none) on another empty cache, and prints its
+ratio to the default: how much of the first compile is LLVM's optimisation.
+
+    python benchmarks/bench_cold_start.py [--warm-runs 3] [--also-opt 0]
 """
 
 from __future__ import annotations
@@ -32,8 +36,13 @@ print(json.dumps({"import_s": t1 - t0, "make_reset_s": t2 - t1, "step_s": t3 - t
 """
 
 
-def run(cache: str) -> dict[str, float]:
+OPT_LEVELS = ("0", "1", "2", "3")
+
+
+def run(cache: str, opt: str | None = None) -> dict[str, float]:
     env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+    if opt is not None:
+        env["NUMBA_OPT"] = opt
     out = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True,
                          check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -42,18 +51,30 @@ def run(cache: str) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--warm-runs", type=int, default=3)
+    ap.add_argument("--also-opt", default=None, help=f"one of {', '.join(OPT_LEVELS)}")
     args = ap.parse_args()
     if args.warm_runs < 1:
         raise SystemExit(f"--warm-runs must be a positive integer, got {args.warm_runs}")
+    if args.also_opt is not None and args.also_opt not in OPT_LEVELS:
+        raise SystemExit(f"--also-opt must be one of {', '.join(OPT_LEVELS)}, got {args.also_opt!r}")
     with tempfile.TemporaryDirectory() as cache:
         cold = run(cache)
         warm = [run(cache) for _ in range(args.warm_runs)]
+    rows = [("cold (empty cache)", cold)]
+    if args.also_opt is not None:
+        with tempfile.TemporaryDirectory() as cache:
+            rows.append((f"cold, NUMBA_OPT={args.also_opt}", run(cache, args.also_opt)))
     best = min(warm, key=lambda w: w["total_s"])
-    for name, r in [("cold (empty cache)", cold), (f"warm (best of {len(warm)})", best)]:
+    rows.append((f"warm (best of {len(warm)})", best))
+    for name, r in rows:
         print(f"{name:22s} import {r['import_s']:5.1f} s  make+reset {r['make_reset_s']:5.1f} s  "
               f"first step {r['step_s']:5.1f} s  total {r['total_s']:5.1f} s")
     print(f"{'cold / warm':22s} {cold['total_s'] / best['total_s']:.0f}x   "
           f"(target: cold at most 15 s; measured {cold['total_s']:.0f} s)")
+    if args.also_opt is not None:
+        other = rows[1][1]
+        print(f"{'NUMBA_OPT=' + args.also_opt + ' / default':22s} "
+              f"{other['total_s'] / cold['total_s']:.2f}   (cold start at that level over the default)")
 
 
 if __name__ == "__main__":
