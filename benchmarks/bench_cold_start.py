@@ -6,9 +6,10 @@ Each measurement is a new Python process with ``NUMBA_CACHE_DIR`` pointing at a 
 run: empty for the cold one, the one the cold process filled for the warm ones. The target is
 at most 15 s cold on 2 cores.
 
-``--also-opt LEVEL`` adds, right after the default cold start, a cold start with numba's
-``NUMBA_OPT=LEVEL`` (LLVM's optimisation level; 0: none) on another empty cache, and prints its
-ratio to the default: how much of the first compile is LLVM's optimisation.
+``--also-opt LEVEL`` adds, after the warm runs, a cold start with numba's ``NUMBA_OPT=LEVEL``
+(LLVM's optimisation level; 0: none) on another empty cache, and prints its ratio to the first
+cold start (at the level this shell gives, numba's default 3 unless set): how much of the first
+compile is LLVM's optimisation.
 
     python benchmarks/bench_cold_start.py [--warm-runs 3] [--also-opt 0]
 """
@@ -61,9 +62,11 @@ def main() -> None:
         cold = run(cache)
         warm = [run(cache) for _ in range(args.warm_runs)]
     rows = [("cold (empty cache)", cold)]
+    opt_cold = None
     if args.also_opt is not None:
         with tempfile.TemporaryDirectory() as cache:
-            rows.append((f"cold, NUMBA_OPT={args.also_opt}", run(cache, args.also_opt)))
+            opt_cold = run(cache, args.also_opt)
+        rows.append((f"cold, NUMBA_OPT={args.also_opt}", opt_cold))
     best = min(warm, key=lambda w: w["total_s"])
     rows.append((f"warm (best of {len(warm)})", best))
     for name, r in rows:
@@ -71,10 +74,9 @@ def main() -> None:
               f"first step {r['step_s']:5.1f} s  total {r['total_s']:5.1f} s")
     print(f"{'cold / warm':22s} {cold['total_s'] / best['total_s']:.0f}x   "
           f"(target: cold at most 15 s; measured {cold['total_s']:.0f} s)")
-    if args.also_opt is not None:
-        other = rows[1][1]
-        print(f"{'NUMBA_OPT=' + args.also_opt + ' / default':22s} "
-              f"{other['total_s'] / cold['total_s']:.2f}   (cold start at that level over the default)")
+    if opt_cold is not None:
+        print(f"{'NUMBA_OPT=' + args.also_opt + ' / first':22s} "
+              f"{opt_cold['total_s'] / cold['total_s']:.2f}   (its cold start over the first one)")
 
 
 if __name__ == "__main__":
