@@ -8,8 +8,9 @@ zero thrust, the same start states), each round measures, in this order:
   taking the rest as Python;
 * the two compiled calls alone, driven step by step without the env's Python (only they are
   timed): the env's rate if it had no Python at all;
-* the env's Python alone: its steps with both compiled calls replaced by no-ops (the caches
-  are then the Python's own, which is why it comes out cheaper than in sequence);
+* the env's Python alone: its steps with both compiled calls replaced by no-ops, back to back
+  and then with an untimed ``mj_step`` of another MjData between two steps (what the Python
+  costs after the physics has had the CPU's caches, as in a real step);
 * bare ``mj_step`` replaying the same episodes.
 
 The ratios to bare are the single-env target's measure (at least 0.8).
@@ -91,22 +92,36 @@ def compiled_alone(env: gym.Env, episodes: list[Episode]) -> tuple[float, float]
     return 1e6 * elapsed / steps, worst
 
 
-def python_alone(env: gym.Env, steps: int) -> float:
+def python_alone(env: gym.Env, steps: int, physics_between: bool = False) -> float:
     """us per step of the env's Python with both compiled calls replaced by no-ops (the state
-    does not move, so no episode ends)."""
-    batch = env.unwrapped._batch
+    does not move, so no episode ends); ``physics_between``: an untimed ``mj_step`` of another
+    MjData of the same model (a control step's worth) before each step."""
+    base = env.unwrapped
+    batch = base._batch
+    other = mujoco.MjData(base.model)
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
     env.reset(seed=0)
     env.step(zero)
+    mujoco.mj_setState(base.model, other, _state(base), mujoco.mjtState.mjSTATE_INTEGRATION)
     batch.run = batch.finish = lambda lo, hi: None
+    elapsed = 0.0
     try:
-        t0 = time.perf_counter()
         for _ in range(steps):
+            if physics_between:
+                mujoco.mj_step(base.model, other, nstep=base.frame_skip)
+            t0 = time.perf_counter()
             env.step(zero)
-        elapsed = time.perf_counter() - t0
+            elapsed += time.perf_counter() - t0
     finally:
         del batch.run, batch.finish
     return 1e6 * elapsed / steps
+
+
+def _state(base: Any) -> np.ndarray:
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    state = np.empty(mujoco.mj_stateSize(base.model, spec))
+    mujoco.mj_getState(base.model, base.data, state, spec)
+    return state
 
 
 def main() -> None:
@@ -123,19 +138,21 @@ def main() -> None:
     episodes = _record(env, args.steps, first_seed=100)
     print(f"WairHusky-v0, {SLOPE_DEG:g} deg, {args.steps} replayed steps a measurement (us per step)")
     print(f"  {'round':5s} {'step':>7s} {'compiled':>9s} {'rewards':>8s} {'Python':>7s} "
-          f"{'Python alone':>13s} {'compiled alone':>15s} {'bare':>7s} {'step/bare':>10s} "
-          f"{'compiled alone/bare':>20s}")
+          f"{'Python alone':>13s} {'after mj_step':>14s} {'compiled alone':>15s} {'bare':>7s} "
+          f"{'step/bare':>10s} {'compiled alone/bare':>20s}")
     worst = 0.0
     for r in range(args.rounds):
         step_us, compiled_us, rewards_us = split_step(env, episodes)
         alone_us, diff = compiled_alone(env, episodes)
         python_us = python_alone(env, args.steps)
+        python_after_us = python_alone(env, args.steps, physics_between=True)
         bare, _ = bare_rate(env, episodes)
         bare_us = 1e6 / bare
         worst = max(worst, diff)
         print(f"  {r + 1:5d} {step_us:7.1f} {compiled_us:9.1f} {rewards_us:8.1f} "
-              f"{step_us - compiled_us - rewards_us:7.1f} {python_us:13.1f} {alone_us:15.1f} "
-              f"{bare_us:7.1f} {bare_us / step_us:10.2f} {bare_us / alone_us:20.2f}", flush=True)
+              f"{step_us - compiled_us - rewards_us:7.1f} {python_us:13.1f} {python_after_us:14.1f} "
+              f"{alone_us:15.1f} {bare_us:7.1f} {bare_us / step_us:10.2f} "
+              f"{bare_us / alone_us:20.2f}", flush=True)
     print(f"  (compiled alone replays the episodes to a final-state difference of {worst:.1e}; "
           "target: step/bare at least 0.8)")
     env.close()

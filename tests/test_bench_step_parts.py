@@ -47,6 +47,7 @@ def test_python_alone_leaves_the_compiled_calls_in_place(parts, recorded) -> Non
     env, episodes = recorded
     batch = env.unwrapped._batch
     assert parts.python_alone(env, 20) > 0.0
+    assert parts.python_alone(env, 20, physics_between=True) > 0.0
     assert "run" not in vars(batch) and "finish" not in vars(batch)
     env.reset(seed=0)
     obs, *_ = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
