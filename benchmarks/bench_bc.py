@@ -17,6 +17,7 @@ import time
 
 import torch as th
 
+from wair_gym.cli_args import command_summary
 from wair_gym.training.bc import behaviour_clone
 from wair_gym.training.config import BCConfig, PPOConfig
 from wair_gym.training.envs import frozen_normalizer, make_vec_env, observation_stats
@@ -42,7 +43,7 @@ def transitions_per_s(threads: int, epochs: int, episodes: int, repeats: int) ->
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--epochs", type=int, default=20)
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=3)

@@ -23,6 +23,8 @@ import subprocess
 import sys
 import tempfile
 
+from wair_gym.cli_args import command_summary
+
 PROBE = """
 import json, time
 t0 = time.perf_counter()
@@ -50,7 +52,7 @@ def run(cache: str, opt: str | None = None) -> dict[str, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--warm-runs", type=int, default=3)
     ap.add_argument("--also-opt", default=None, help=f"one of {', '.join(OPT_LEVELS)}")
     args = ap.parse_args()

@@ -22,6 +22,7 @@ import time
 import numpy as np
 from scipy.optimize import minimize
 
+from wair_gym.cli_args import command_summary
 from wair_gym.collocation import CollocationConfig, build_problem, solve_collocation
 
 
@@ -127,7 +128,7 @@ def compare(n_intervals: int, horizon_s: float, maxiter: int) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--repeats", type=int, default=3, help="headline solves")
     ap.add_argument("--body", choices=("sagittal", "3d"), default="sagittal", help="HROM form")
     ap.add_argument("--ramp-yaw-deg", type=float, default=0.0, help="fall line from the walk (3d)")

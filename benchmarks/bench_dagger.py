@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from wair_gym.atomic import atomic_write_report_json
+from wair_gym.cli_args import command_summary
 from wair_gym.controllers.base import Controller
 from wair_gym.controllers.mpc import MPCController
 from wair_gym.controllers.policy import PolicyController
@@ -50,7 +51,7 @@ def success(controller: Controller, args: argparse.Namespace) -> dict[str, float
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--experts", required=True, help="expert dataset (.npz) of WairHusky-v0")
     ap.add_argument("--out", required=True, help="folder for the training run and the results")
     ap.add_argument("--rounds", type=int, default=3)

@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 import wair_gym  # noqa: F401  (registers the ids)
+from wair_gym.cli_args import command_summary
 
 Episode = tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 """(seed, physics state after reset, ctrl and applied forces of every control step, final
@@ -219,7 +220,7 @@ def main() -> None:
     # One BLAS thread per worker process (they inherit this): two workers on two cores.
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--slope-deg", type=float, default=10.0,
                     help="slope of the env-vs-bare comparison (10: the trot walks the episodes "

@@ -17,12 +17,13 @@ from dataclasses import replace
 
 import numpy as np
 
+from wair_gym.cli_args import command_summary
 from wair_gym.controllers.mpc import MPCConfig, MPCController
 from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--slope-deg", type=float, default=30.0)
     ap.add_argument("--mu", type=float, default=0.35)
     ap.add_argument("--episodes", type=int, default=2)

@@ -17,6 +17,7 @@ from importlib import resources
 
 import mujoco
 
+from wair_gym.cli_args import command_summary
 from wair_gym.control.trot import TrotController
 from wair_gym.gait import TrotConfig, TrotGait
 from wair_gym.model.builder import build_model
@@ -84,7 +85,7 @@ def ant_v5(steps: int, repeats: int) -> float:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=command_summary(__doc__))
     parser.add_argument("--steps", type=int, default=3000, help="physics steps per run")
     parser.add_argument("--repeats", type=int, default=3, help="runs per case (best is kept)")
     args = parser.parse_args(argv)

@@ -35,6 +35,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_env import Episode, _record, _time_env, _warm_up, bare_rate
 
 import wair_gym  # noqa: F401  (registers the ids)
+from wair_gym.cli_args import command_summary
 
 SLOPE_DEG = 10.0
 
@@ -125,7 +126,7 @@ def _state(base: Any) -> np.ndarray:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--steps", type=int, default=3000, help="replayed env steps per measurement")
     args = ap.parse_args()

@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from wair_gym.atomic import atomic_write_json
+from wair_gym.cli_args import command_summary
 from wair_gym.settings_stamp import describe_differences, read_stamp, recorded_settings, write_stamp
 from wair_gym.training.config import DAggerConfig
 
@@ -339,7 +340,7 @@ def plot(curves: dict[str, dict[int, list[dict[str, Any]]]], refs: dict[str, dic
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--out", required=True)
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)

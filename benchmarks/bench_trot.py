@@ -17,11 +17,12 @@ import time
 import mujoco
 import numpy as np
 
+from wair_gym.cli_args import command_summary
 from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=command_summary(__doc__))
     parser.add_argument("--steps", type=int, default=2000)
     args = parser.parse_args()
     env = WairHuskyEnv(slope_deg=30.0, mu=1.0)

@@ -44,6 +44,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_env import _record, _time_env, _warm_up, bare_rate
 
 import wair_gym  # noqa: F401  (registers the ids)
+from wair_gym.cli_args import command_summary
 from wair_gym.training.config import TrainConfig
 
 SLOPE_DEG = 10.0
@@ -159,7 +160,7 @@ def _med(values: list[float]) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--steps", type=int, default=3000, help="env steps per measurement")
     ap.add_argument("--ppo-steps", type=int, default=102400, help="PPO env steps per measurement")

@@ -18,6 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from wair_gym.atomic import atomic_write_json
+from wair_gym.cli_args import command_summary
 from wair_gym.controllers.base import Controller
 from wair_gym.controllers.collocation import CollocationController
 from wair_gym.controllers.mpc import MPCConfig, MPCController
@@ -41,7 +42,7 @@ def controller(name: str, edf_limits: bool) -> Controller:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--out", default="results/edf_limits")
     ap.add_argument("--episodes", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)

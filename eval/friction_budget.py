@@ -27,7 +27,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from wair_gym._validation import Rule, choice_rule, real_rule
-from wair_gym.cli_args import Flags, report
+from wair_gym.cli_args import Flags, command_summary, report
 from wair_gym.quantities import episodes_rule, gym_env_id_rule, mu_rule, seed_rule, slope_deg_rule
 
 CONTROLLERS = ("none", "collocation", "mpc")
@@ -167,7 +167,7 @@ def print_table(cfg: BudgetConfig, results: list[dict[str, Any]]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="friction_budget", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="friction_budget", description=command_summary(__doc__))
     FLAGS.add_to(ap)
     args = ap.parse_args(argv)
     try:

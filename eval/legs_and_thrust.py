@@ -25,6 +25,7 @@ import numpy as np
 
 import wair_gym  # noqa: F401  (registers the ids)
 from wair_gym.atomic import atomic_write_json
+from wair_gym.cli_args import command_summary
 from wair_gym.controllers import BASELINES, make_baseline
 from wair_gym.controllers.base import Controller
 from wair_gym.controllers.policy import PolicyController
@@ -111,7 +112,7 @@ def episode(env: gym.Env, controller: Controller, seed: int) -> dict[str, float]
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--out", default="results/legs_and_thrust")
     ap.add_argument("--env", default="WairHuskyResidual-v1", help="environment of the planners")
     ap.add_argument("--controller", nargs="*", default=["collocation", "mpc"], choices=BASELINES)

@@ -31,7 +31,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from wair_gym._validation import Rule, boolean_rule, choice_rule
-from wair_gym.cli_args import Flags, report
+from wair_gym.cli_args import Flags, command_summary, report
 from wair_gym.quantities import (
     env_kwargs_rule,
     episodes_rule,
@@ -173,7 +173,7 @@ def print_table(result: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="open_loop_replay", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="open_loop_replay", description=command_summary(__doc__))
     FLAGS.add_to(ap)
     args = ap.parse_args(argv)
     try:

@@ -32,6 +32,8 @@ from typing import Any
 
 import gymnasium as gym
 
+from wair_gym.cli_args import command_summary
+
 ENV_ID = "WairHusky-v1"
 NOMINAL_MU = 0.35
 """The friction every planner plans for (the robust task's nominal ramp)."""
@@ -193,7 +195,7 @@ def print_table(draws: list[dict[str, float]], results: dict[str, list[str]]) ->
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--out", required=True, help="JSON file of the rows and the settings")
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)

@@ -8,6 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from wair_gym.cli_args import command_summary
 from wair_gym.evaluation.cli import main as evaluate
 
 CASES: dict[str, list[str]] = {
@@ -19,7 +20,7 @@ CASES: dict[str, list[str]] = {
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=command_summary(__doc__))
     ap.add_argument("--out", default="results/robustness")
     ap.add_argument("--episodes", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)

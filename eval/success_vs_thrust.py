@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wair_gym.cli_args import Flags, report
+from wair_gym.cli_args import Flags, command_summary, report
 
 POLICY_PREFIX = "policy:"
 
@@ -155,7 +155,7 @@ def draw(points: list[Point], reference: Point, min_success: float, max_thrust_r
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="success_vs_thrust", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="success_vs_thrust", description=command_summary(__doc__))
     FLAGS.add_to(ap)
     args = ap.parse_args(argv)
     try:

@@ -6,6 +6,7 @@ locked, and the pipeline's stage command lines parse back to the stages' configs
 from __future__ import annotations
 
 import argparse
+import ast
 import contextlib
 import re
 import shlex
@@ -20,7 +21,7 @@ from typing import Any
 import pytest
 
 from wair_gym import export, pipeline, sweep_cli
-from wair_gym.cli_args import Flags, argv_tokens, parser_flags
+from wair_gym.cli_args import Flags, argv_tokens, command_summary, parser_flags
 from wair_gym.collocation import cli as collocation_cli
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.evaluation import cli as eval_cli
@@ -413,3 +414,24 @@ def test_feasibility_cells_keep_their_names_and_take_env_kwargs() -> None:
     config = feasibility_cli.config_from_args(args)
     assert config.env_kwargs == {"frame_skip": 20}
     assert cell_settings(config, 30.0, 0.35, None).key() != "3c494192494f3149"
+
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPTS = sorted(
+    p for folder in ("benchmarks", "eval", "wair_gym")
+    for p in (REPO / folder).rglob("*.py") if "command_summary(__doc__)" in p.read_text()
+)
+
+
+def test_command_summary_is_the_docstrings_first_paragraph_as_plain_text() -> None:
+    doc = "The ``wair-x`` command: one paragraph\nwrapped over two lines.\n\nDetails."
+    assert command_summary(doc) == "The wair-x command: one paragraph\nwrapped over two lines."
+    with pytest.raises(ValueError, match="no docstring"):
+        command_summary(None)
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: str(p.relative_to(REPO)))
+def test_every_scripts_help_description_is_a_whole_sentence(script: Path) -> None:
+    # A description cut at the docstring's first line break ends mid-sentence.
+    doc = ast.get_docstring(ast.parse(script.read_text()), clean=False)
+    assert command_summary(doc).rstrip().endswith("."), script.name

@@ -44,6 +44,14 @@ def plain_text(text: str) -> str:
     return re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text).replace("`", "")
 
 
+def command_summary(doc: str | None) -> str:
+    """A script's module docstring as its --help description: the first paragraph, plain text
+    (its first line alone would stop mid-sentence where the paragraph wraps)."""
+    if not doc or not doc.strip():
+        raise ValueError("command_summary: the module has no docstring to describe it")
+    return plain_text(doc.strip().split("\n\n")[0])
+
+
 def plain_help(text: str) -> str:
     """:func:`plain_text` with ``%`` escaped, for a flag's help (argparse formats it)."""
     return plain_text(text).replace("%", "%%")

@@ -42,7 +42,7 @@ from typing import Any, Literal, get_args
 
 from wair_gym._validation import integer_rule
 from wair_gym.atomic import atomic_write_json
-from wair_gym.cli_args import Flags, argv_tokens, plain_text, report
+from wair_gym.cli_args import Flags, argv_tokens, command_summary, report
 from wair_gym.collocation import cli as collocation_cli
 from wair_gym.config_hash import config_hash, to_jsonable
 from wair_gym.evaluation import cli as eval_cli
@@ -504,7 +504,7 @@ FLAGS = Flags(PipelineConfig, names={"env_id": "--env"},
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="wair-pipeline",
-        description=plain_text(__doc__.splitlines()[0]) + " --out is locked while a run writes it.",
+        description=command_summary(__doc__) + " --out is locked while a run writes it.",
     )
     FLAGS.add_to(ap)
     return ap

@@ -23,7 +23,7 @@ from typing import Any
 
 import yaml
 
-from wair_gym.cli_args import check_seeds, fail, plain_text
+from wair_gym.cli_args import check_seeds, command_summary, fail
 from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
 from wair_gym.output_dir import OutputDir
 from wair_gym.quantities import (
@@ -47,7 +47,7 @@ from wair_gym.sweeps import (
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="wair-sweep",
-                                 description=plain_text(__doc__.splitlines()[0]))
+                                 description=command_summary(__doc__))
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--out", required=True, type=Path, metavar="DIR",
                         help="output folder, created; locked while a run writes it (required)")

@@ -18,7 +18,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from wair_gym.cli_args import Flags, add_flag, fail, plain_text
+from wair_gym.cli_args import Flags, add_flag, command_summary, fail
 from wair_gym.evaluation.feasibility import MAP_CONTROLLERS, FeasibilityConfig, run_map
 from wair_gym.output_dir import OutputDir
 from wair_gym.training.config import POLICY_KIND_METAVAR
@@ -35,7 +35,7 @@ FLAGS = Flags(
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="wair-feasibility",
-        description=plain_text(__doc__.splitlines()[0]) + " The output folder is locked while a run writes it.",
+        description=command_summary(__doc__) + " The output folder is locked while a run writes it.",
     )
     FLAGS.add_to(ap)
     add_flag(ap, "--quiet", action="store_true", default=False,
