@@ -28,20 +28,25 @@ Episode = tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 physics state)."""
 
 
+def physics_state(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """``data``'s integration state (what ``mj_setState`` restores), a new array."""
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    state = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data, state, spec)
+    return state
+
+
 def _record(env: gym.Env, steps: int, first_seed: int) -> list[Episode]:
     """Step ``env`` ``steps`` times with zero thrust over episodes seeded from ``first_seed``,
     untimed, recording what the bare loop replays."""
     base = env.unwrapped
-    spec = mujoco.mjtState.mjSTATE_INTEGRATION
-    state = np.empty(mujoco.mj_stateSize(base.model, spec))
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
     episodes: list[Episode] = []
     left = steps
     while left > 0:
         seed = first_seed + len(episodes)
         env.reset(seed=seed)
-        mujoco.mj_getState(base.model, base.data, state, spec)
-        start, ctrls, forces = state.copy(), [], []
+        start, ctrls, forces = physics_state(base.model, base.data), [], []
         for _ in range(left):
             _, _, term, trunc, _ = env.step(zero)
             ctrls.append(base.data.ctrl.copy())
@@ -49,8 +54,8 @@ def _record(env: gym.Env, steps: int, first_seed: int) -> list[Episode]:
             if term or trunc:
                 break
         left -= len(ctrls)
-        mujoco.mj_getState(base.model, base.data, state, spec)
-        episodes.append((seed, start, np.array(ctrls), np.array(forces), state.copy()))
+        episodes.append((seed, start, np.array(ctrls), np.array(forces),
+                         physics_state(base.model, base.data)))
     return episodes
 
 
@@ -59,8 +64,6 @@ def _time_env(env: gym.Env, episodes: list[Episode]) -> tuple[float, float]:
     only ``env.step`` is timed), and the largest difference from their recorded final states
     (0: the env is deterministic and the replay below is its physics)."""
     base = env.unwrapped
-    spec = mujoco.mjtState.mjSTATE_INTEGRATION
-    end = np.empty(mujoco.mj_stateSize(base.model, spec))
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
     steps, elapsed, worst = 0, 0.0, 0.0
     step = env.step
@@ -72,7 +75,7 @@ def _time_env(env: gym.Env, episodes: list[Episode]) -> tuple[float, float]:
             step(zero)
         elapsed += time.perf_counter() - t0
         steps += n
-        mujoco.mj_getState(base.model, base.data, end, spec)
+        end = physics_state(base.model, base.data)
         worst = max(worst, float(np.max(np.abs(end - final))))
     return steps / elapsed, worst
 
@@ -105,7 +108,6 @@ def bare_rate(env: gym.Env, episodes: list) -> tuple[float, float]:
     model, data = base.model, mujoco.MjData(base.model)
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
     steps, elapsed, worst = 0, 0.0, 0.0
-    end = np.empty(mujoco.mj_stateSize(model, spec))
     for _, start, ctrls, forces, final in episodes:
         mujoco.mj_setState(model, data, start, spec)
         t0 = time.perf_counter()
@@ -115,7 +117,7 @@ def bare_rate(env: gym.Env, episodes: list) -> tuple[float, float]:
             mujoco.mj_step(model, data, nstep=base.frame_skip)
         elapsed += time.perf_counter() - t0
         steps += len(ctrls)
-        mujoco.mj_getState(model, data, end, spec)
+        end = physics_state(model, data)
         worst = max(worst, float(np.max(np.abs(end - final))))
     return steps / elapsed, worst
 

@@ -32,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from bench_env import Episode, _record, _time_env, _warm_up, bare_rate
+from bench_env import Episode, _record, _time_env, _warm_up, bare_rate, physics_state
 
 import wair_gym  # noqa: F401  (registers the ids)
 from wair_gym.cli_args import command_summary
@@ -72,8 +72,6 @@ def compiled_alone(env: gym.Env, episodes: list[Episode]) -> tuple[float, float]
     states from the episodes' (0: these are the env's own steps)."""
     base = env.unwrapped
     batch, row = base._batch, base._row
-    spec = mujoco.mjtState.mjSTATE_INTEGRATION
-    end = np.empty(mujoco.mj_stateSize(base.model, spec))
     zero = np.zeros(env.action_space.shape)
     steps, elapsed, worst = 0, 0.0, 0.0
     for seed, _, ctrls, _, final in episodes:
@@ -88,7 +86,7 @@ def compiled_alone(env: gym.Env, episodes: list[Episode]) -> tuple[float, float]
             base._advance(int(batch.status[row]), float(batch.slip_m[row]), batch.obs[row],
                           float(batch.distance_after_m[row]))
         steps += len(ctrls)
-        mujoco.mj_getState(base.model, base.data, end, spec)
+        end = physics_state(base.model, base.data)
         worst = max(worst, float(np.max(np.abs(end - final))))
     return 1e6 * elapsed / steps, worst
 
@@ -103,7 +101,8 @@ def python_alone(env: gym.Env, steps: int, physics_between: bool = False) -> flo
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
     env.reset(seed=0)
     env.step(zero)
-    mujoco.mj_setState(base.model, other, _state(base), mujoco.mjtState.mjSTATE_INTEGRATION)
+    mujoco.mj_setState(base.model, other, physics_state(base.model, base.data),
+                      mujoco.mjtState.mjSTATE_INTEGRATION)
     batch.run = batch.finish = lambda lo, hi: None
     elapsed = 0.0
     try:
@@ -117,12 +116,6 @@ def python_alone(env: gym.Env, steps: int, physics_between: bool = False) -> flo
         del batch.run, batch.finish
     return 1e6 * elapsed / steps
 
-
-def _state(base: Any) -> np.ndarray:
-    spec = mujoco.mjtState.mjSTATE_INTEGRATION
-    state = np.empty(mujoco.mj_stateSize(base.model, spec))
-    mujoco.mj_getState(base.model, base.data, state, spec)
-    return state
 
 
 def main() -> None:
