@@ -17,7 +17,7 @@ import time
 
 import torch as th
 
-from wair_gym.cli_args import command_summary
+from wair_gym.cli.flags import command_summary
 from wair_gym.training.bc import behaviour_clone
 from wair_gym.training.config import BCConfig, PPOConfig
 from wair_gym.training.envs import frozen_normalizer, make_vec_env, observation_stats

@@ -23,7 +23,7 @@ import subprocess
 import sys
 import tempfile
 
-from wair_gym.cli_args import command_summary
+from wair_gym.cli.flags import command_summary
 
 PROBE = """
 import json, time

@@ -22,7 +22,7 @@ import time
 import numpy as np
 from scipy.optimize import minimize
 
-from wair_gym.cli_args import command_summary
+from wair_gym.cli.flags import command_summary
 from wair_gym.collocation import CollocationConfig, build_problem, solve_collocation
 
 

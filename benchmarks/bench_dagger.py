@@ -18,13 +18,13 @@ import json
 from pathlib import Path
 from typing import Any
 
-from wair_gym.atomic import atomic_write_report_json
-from wair_gym.cli_args import command_summary
+from wair_gym.cli.flags import command_summary
+from wair_gym.cli.train import main as train_main
 from wair_gym.controllers.base import Controller
 from wair_gym.controllers.mpc import MPCController
 from wair_gym.controllers.policy import PolicyController
 from wair_gym.evaluation.runner import run_episodes
-from wair_gym.training.cli import main as train_main
+from wair_gym.runs.atomic import atomic_write_report_json
 
 ENV_ID = "WairHusky-v0"
 EVAL_SEED_OFFSET = 10_000

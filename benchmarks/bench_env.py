@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 
 import wair_gym  # noqa: F401  (registers the ids)
-from wair_gym.cli_args import command_summary
+from wair_gym.cli.flags import command_summary
 
 Episode = tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 """(seed, physics state after reset, ctrl and applied forces of every control step, final

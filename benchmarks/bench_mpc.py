@@ -17,9 +17,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from wair_gym.cli_args import command_summary
+from wair_gym.cli.flags import command_summary
 from wair_gym.controllers.mpc import MPCConfig, MPCController
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.envs.wair_husky import WairHuskyEnv
 
 
 def main() -> None:

@@ -17,13 +17,13 @@ from importlib import resources
 
 import mujoco
 
-from wair_gym.cli_args import command_summary
-from wair_gym.control.trot import TrotController
-from wair_gym.gait import TrotConfig, TrotGait
+from wair_gym.cli.flags import command_summary
+from wair_gym.core.params import HuskyParams
+from wair_gym.core.terrain import RampConfig
+from wair_gym.gait.schedule import TrotConfig, TrotGait
+from wair_gym.gait.trot import TrotController
 from wair_gym.model.builder import build_model
 from wair_gym.model.names import BODY_MODES, ModelIndex
-from wair_gym.params import HuskyParams
-from wair_gym.terrain import RampConfig
 
 CONTROL_PERIOD_S = 0.02
 

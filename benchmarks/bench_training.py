@@ -31,7 +31,7 @@ to ``DIR/bench_training.json``.
 
 Runs, datasets and evaluations already in ``DIR`` are reused for exactly the settings they depend
 on (:data:`DEPENDS_ON`), which each records in its settings stamp (``NAME.settings.json``,
-:mod:`wair_gym.settings_stamp`). The expert-guided runs and the experts' dataset carry their
+:mod:`wair_gym.runs.settings_stamp`). The expert-guided runs and the experts' dataset carry their
 expert-episode count in their names (``runs/bc_ppo_16ep_seed0``, ``experts_16ep.npz``), so runs
 with other counts sit beside them while scratch's runs and every suite evaluation are shared. A
 training run or a dataset stamped with other settings (say another ``--ppo-timesteps``) is
@@ -51,9 +51,14 @@ from typing import Any
 
 import numpy as np
 
-from wair_gym.atomic import atomic_write_json
-from wair_gym.cli_args import command_summary
-from wair_gym.settings_stamp import describe_differences, read_stamp, recorded_settings, write_stamp
+from wair_gym.cli.flags import command_summary
+from wair_gym.runs.atomic import atomic_write_json
+from wair_gym.runs.settings_stamp import (
+    describe_differences,
+    read_stamp,
+    recorded_settings,
+    write_stamp,
+)
 from wair_gym.training.config import DAggerConfig
 
 ENV_ID = "WairHusky-v1"
@@ -180,7 +185,7 @@ def baselines(args: argparse.Namespace, cache: BenchCache) -> dict[str, dict[str
 def experts(args: argparse.Namespace, cache: BenchCache) -> Path:
     path = cache.experts()
     if not path.is_file():
-        from wair_gym.experts.generate import main as experts_main
+        from wair_gym.cli.experts import main as experts_main
 
         write_stamp(path, cache.want("experts"))
         rc = experts_main(["--env", ENV_ID, "--env-kwargs", json.dumps(task_kwargs(args)),
@@ -194,7 +199,7 @@ def experts(args: argparse.Namespace, cache: BenchCache) -> Path:
 
 def train(method: str, seed: int, args: argparse.Namespace, cache: BenchCache,
           experts_path: Path | None) -> Path:
-    from wair_gym.training.cli import main as train_main
+    from wair_gym.cli.train import main as train_main
 
     run = cache.run(method, seed)
     if (run / "train_summary.json").is_file():
@@ -280,9 +285,9 @@ class SuiteEnvs:
 def _metrics_of(artefacts: list[Path], args: argparse.Namespace, pool: SuiteEnvs) -> list[dict[str, float]]:
     """Mean suite metrics of each policy, all run in one vector env (a block of robots each),
     each loaded from its safe artefact (nothing unpickled)."""
-    from wair_gym.config_hash import to_jsonable
+    from wair_gym.core.config_hash import to_jsonable
     from wair_gym.evaluation.policy_eval import run_policies_episodes
-    from wair_gym.policy_artefact import load_artefact
+    from wair_gym.runs.policy_artefact import load_artefact
     from wair_gym.training.monitoring import mean_metrics
 
     policies = []

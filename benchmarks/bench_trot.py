@@ -17,8 +17,8 @@ import time
 import mujoco
 import numpy as np
 
-from wair_gym.cli_args import command_summary
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.cli.flags import command_summary
+from wair_gym.envs.wair_husky import WairHuskyEnv
 
 
 def main() -> None:

@@ -44,7 +44,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_env import _record, _time_env, _warm_up, bare_rate
 
 import wair_gym  # noqa: F401  (registers the ids)
-from wair_gym.cli_args import command_summary
+from wair_gym.cli.flags import command_summary
 from wair_gym.training.config import TrainConfig
 
 SLOPE_DEG = 10.0

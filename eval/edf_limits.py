@@ -17,12 +17,12 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from wair_gym.atomic import atomic_write_json
-from wair_gym.cli_args import command_summary
+from wair_gym.cli.flags import command_summary
 from wair_gym.controllers.base import Controller
 from wair_gym.controllers.collocation import CollocationController
 from wair_gym.controllers.mpc import MPCConfig, MPCController
 from wair_gym.evaluation.runner import run_episodes
+from wair_gym.runs.atomic import atomic_write_json
 
 VARIANTS: dict[str, tuple[str, bool]] = {
     "wrench": ("WairHusky-v1", False),

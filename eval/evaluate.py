@@ -10,7 +10,7 @@ Every option is described by ``--help``; see wair_gym.evaluation for the Python 
 
 import sys
 
-from wair_gym.evaluation.cli import main
+from wair_gym.cli.evaluate import main
 
 if __name__ == "__main__":
     sys.exit(main())

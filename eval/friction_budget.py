@@ -26,9 +26,15 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from wair_gym._validation import Rule, choice_rule, real_rule
-from wair_gym.cli_args import Flags, command_summary, report
-from wair_gym.quantities import episodes_rule, gym_env_id_rule, mu_rule, seed_rule, slope_deg_rule
+from wair_gym.cli.flags import Flags, command_summary, report
+from wair_gym.core.quantities import (
+    episodes_rule,
+    gym_env_id_rule,
+    mu_rule,
+    seed_rule,
+    slope_deg_rule,
+)
+from wair_gym.core.validation import Rule, choice_rule, real_rule
 
 CONTROLLERS = ("none", "collocation", "mpc")
 
@@ -59,7 +65,7 @@ class BudgetConfig:
         "episodes": episodes_rule, "seed": seed_rule, "from_m": real_rule(None),
         "to_m": real_rule(None),
     }
-    """The project's rule of each quantity (:mod:`wair_gym.quantities`), by field."""
+    """The project's rule of each quantity (:mod:`wair_gym.core.quantities`), by field."""
 
     def __post_init__(self) -> None:
         for name, rule in self.RULES.items():
@@ -176,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         check(cfg)
     except ValueError as exc:
         return report("friction_budget", str(exc))
-    from wair_gym.atomic import atomic_write_json
+    from wair_gym.runs.atomic import atomic_write_json
 
     results = [measure(env_id, cfg) for env_id in cfg.envs]
     print_table(cfg, results)

@@ -8,7 +8,7 @@ The planners run on ``--env`` (their leg residuals are zero, so on ``WairHuskyRe
 they are the thrust-only controllers they are on ``WairHusky-v1``); a policy runs on the
 environment it was trained on, with the same ramp. Writes ``DIR/episodes.json`` (every
 episode's metrics, bound and leg statistics), ``DIR/summary.json`` (means per controller) and
-``DIR/config.json`` through :class:`wair_gym.output_dir.OutputDir`, and prints one line per
+``DIR/config.json`` through :class:`wair_gym.runs.output_dir.OutputDir`, and prints one line per
 controller.
 """
 
@@ -24,15 +24,15 @@ import gymnasium as gym
 import numpy as np
 
 import wair_gym  # noqa: F401  (registers the ids)
-from wair_gym.atomic import atomic_write_json
-from wair_gym.cli_args import command_summary
+from wair_gym.cli.flags import command_summary
 from wair_gym.controllers import BASELINES, make_baseline
 from wair_gym.controllers.base import Controller
 from wair_gym.controllers.policy import PolicyController
+from wair_gym.core.quantities import episodes_rule, mu_rule, seed_rule, slope_deg_rule
 from wair_gym.evaluation.metrics import EpisodeMetrics, aggregate
 from wair_gym.evaluation.thrust_bound import SlopeWindowRecorder
-from wair_gym.output_dir import OutputDir, OutputDirError
-from wair_gym.quantities import episodes_rule, mu_rule, seed_rule, slope_deg_rule
+from wair_gym.runs.atomic import atomic_write_json
+from wair_gym.runs.output_dir import OutputDir, OutputDirError
 
 EXTRA = ("bound_N2s", "stepwise_bound_N2s", "window_s", "window_energy_N2s", "energy_over_bound", "mean_abs_residual_rad",
          "max_abs_residual_rad", "joint_torque_peak_frac", "pitch_error_deg", "body_height_m")

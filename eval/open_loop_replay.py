@@ -30,9 +30,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from wair_gym._validation import Rule, boolean_rule, choice_rule
-from wair_gym.cli_args import Flags, command_summary, report
-from wair_gym.quantities import (
+from wair_gym.cli.flags import Flags, command_summary, report
+from wair_gym.core.quantities import (
     env_kwargs_rule,
     episodes_rule,
     gym_env_id_rule,
@@ -40,6 +39,7 @@ from wair_gym.quantities import (
     seed_rule,
     slope_deg_rule,
 )
+from wair_gym.core.validation import Rule, boolean_rule, choice_rule
 
 CONTROLLERS = ("collocation", "mpc")
 
@@ -74,7 +74,7 @@ class ReplayConfig:
         "episodes": episodes_rule, "seed": seed_rule, "slope_deg": slope_deg_rule, "mu": mu_rule,
         "env_kwargs": env_kwargs_rule, "closed_loop": boolean_rule,
     }
-    """The project's rule of each quantity (:mod:`wair_gym.quantities`), by field."""
+    """The project's rule of each quantity (:mod:`wair_gym.core.quantities`), by field."""
 
     def __post_init__(self) -> None:
         for name, rule in self.RULES.items():
@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         check(cfg)
     except ValueError as exc:
         return report("open_loop_replay", str(exc))
-    from wair_gym.atomic import atomic_write_json
+    from wair_gym.runs.atomic import atomic_write_json
 
     result = run(cfg)
     print_table(result)

@@ -8,7 +8,7 @@ there at all, and which controllers and policies fail it.
 Episode ``i`` is ``wair-eval --task robust``'s episode seeded ``seed + i`` (the benchmark's
 suite). Its draws are read from the environment after its reset: slope, ground friction, torso
 mass and thrust gain (as scales of the nominal robot's) and the EDFs' time constant. From first
-principles (:mod:`wair_gym.statics`) the quasi-static bound: the smallest thrust that holds the
+principles (:mod:`wair_gym.core.statics`) the quasi-static bound: the smallest thrust that holds the
 robot, of that mass, on that slope with that friction, against the most the four EDFs give
 (``max_total_thrust_N`` times the gain); and the friction shortfall the planners do not know of
 (they plan for mu 0.35 and the nominal mass). Pushes are not in the bound: they are drawn step
@@ -32,7 +32,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from wair_gym.cli_args import command_summary
+from wair_gym.cli.flags import command_summary
 
 ENV_ID = "WairHusky-v1"
 NOMINAL_MU = 0.35
@@ -85,7 +85,7 @@ def policy_artefact(given: str) -> Path:
 
 def episode_draws(cfg: FailuresConfig) -> list[dict[str, float]]:
     """Each episode's draws and its quasi-static thrust bound."""
-    from wair_gym.statics import friction_shortfall_N, minimum_static_thrust
+    from wair_gym.core.statics import friction_shortfall_N, minimum_static_thrust
 
     nominal = gym.make(ENV_ID).unwrapped
     torso = nominal.index.torso_body
@@ -135,7 +135,7 @@ def outcomes(cfg: FailuresConfig) -> dict[str, list[str]]:
     from wair_gym.controllers import make_baseline
     from wair_gym.evaluation.policy_eval import run_policies_episodes
     from wair_gym.evaluation.runner import run_episodes
-    from wair_gym.policy_artefact import load_artefact
+    from wair_gym.runs.policy_artefact import load_artefact
 
     kwargs = env_kwargs(cfg)
     result: dict[str, list[str]] = {}
@@ -224,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, json.JSONDecodeError) as exc:
         print(f"robust_failures: error: {exc}", file=sys.stderr)
         return 2
-    from wair_gym.atomic import atomic_write_json
+    from wair_gym.runs.atomic import atomic_write_json
 
     draws = episode_draws(cfg)
     results = outcomes(cfg)

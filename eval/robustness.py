@@ -8,8 +8,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from wair_gym.cli_args import command_summary
-from wair_gym.evaluation.cli import main as evaluate
+from wair_gym.cli.evaluate import main as evaluate
+from wair_gym.cli.flags import command_summary
 
 CASES: dict[str, list[str]] = {
     "nominal": [],

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wair_gym.cli_args import Flags, command_summary, report
+from wair_gym.cli.flags import Flags, command_summary, report
 
 POLICY_PREFIX = "policy:"
 

@@ -17,7 +17,7 @@ TINY_TRAINING: dict[str, Any] = {
 
 def train_tiny(run_dir: Path, seed: int) -> Path:
     from wair_gym.training.config import TrainConfig
-    from wair_gym.training.pipeline import train
+    from wair_gym.training.run import train
 
     train(TrainConfig.from_dict({**TINY_TRAINING, "seed": seed, "out_dir": str(run_dir)}))
     return run_dir

@@ -27,13 +27,13 @@ from wair_gym.training.pendulum_expert import (
     pendulum_expert_action,
     record_pendulum_dataset,
 )
-from wair_gym.training.pipeline import (
+from wair_gym.training.ppo import build_ppo, save_model, save_normalizer
+from wair_gym.training.run import (
     BC_NORMALIZER,
     BC_POLICY,
     load_policy,
     policy_action,
 )
-from wair_gym.training.ppo import build_ppo, save_model, save_normalizer
 
 EVAL_SEEDS = tuple(range(1000, 1010))
 GAMMA = 0.99

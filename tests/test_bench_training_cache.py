@@ -13,9 +13,9 @@ from typing import Any
 import pytest
 from _scripts import load_script
 
-from wair_gym.atomic import atomic_write_json
-from wair_gym.config_hash import config_hash
-from wair_gym.settings_stamp import read_stamp, stamp_path, write_stamp
+from wair_gym.core.config_hash import config_hash
+from wair_gym.runs.atomic import atomic_write_json
+from wair_gym.runs.settings_stamp import read_stamp, stamp_path, write_stamp
 
 LEGACY = {"checkpoint_every": 8192, "dagger_rounds": 2, "expert_episodes": 30,
           "ppo_timesteps": 150000, "reward_weights": {"thrust_effort": -60}, "suite_episodes": 50}

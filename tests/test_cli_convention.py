@@ -20,16 +20,17 @@ from typing import Any
 
 import pytest
 
-from wair_gym import export, pipeline, sweep_cli
-from wair_gym.cli_args import Flags, argv_tokens, command_summary, parser_flags
-from wair_gym.collocation import cli as collocation_cli
+from wair_gym.cli import collocate as collocation_cli
+from wair_gym.cli import evaluate as eval_cli
+from wair_gym.cli import experts as generate
+from wair_gym.cli import export, pipeline
+from wair_gym.cli import feasibility as feasibility_cli
+from wair_gym.cli import sweep as sweep_cli
+from wair_gym.cli import train as train_cli
+from wair_gym.cli.flags import Flags, argv_tokens, command_summary, parser_flags
 from wair_gym.collocation.config import CollocationConfig
-from wair_gym.evaluation import cli as eval_cli
-from wair_gym.evaluation import feasibility_cli
 from wair_gym.evaluation.suites import Scenario
-from wair_gym.experts import generate
 from wair_gym.experts.generate import ExpertGenConfig
-from wair_gym.training import cli as train_cli
 from wair_gym.training.config import BCConfig, PPOConfig, TrainConfig
 
 
@@ -220,7 +221,7 @@ def test_an_out_that_cannot_take_results_is_one_line_before_work(
 
 HOLDER = textwrap.dedent("""
     import sys
-    from wair_gym.output_dir import OutputDir, OutputFile
+    from wair_gym.runs.output_dir import OutputDir, OutputFile
     path, kind = sys.argv[1], sys.argv[2]
     held = (OutputFile if kind == "file" else OutputDir)(path).open()
     print("locked", flush=True)

@@ -8,15 +8,15 @@ import math
 import numpy as np
 import pytest
 
-from wair_gym.control.kinematics import LegKinematics
-from wair_gym.control.stance import StanceForceConfig, friction_cone_rays, stance_forces
 from wair_gym.controllers.collocation import CollocationController
+from wair_gym.core.params import GRAVITY_MPS2, HuskyParams
+from wair_gym.core.rotations import rot_y
+from wair_gym.core.terrain import RampConfig
 from wair_gym.envs.contacts import FootContactSensor
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
-from wair_gym.gait import TrotConfig, TrotGait
-from wair_gym.params import GRAVITY_MPS2, HuskyParams
-from wair_gym.rotations import rot_y
-from wair_gym.terrain import RampConfig
+from wair_gym.envs.wair_husky import WairHuskyEnv
+from wair_gym.gait.schedule import TrotConfig, TrotGait
+from wair_gym.gait.stance import StanceForceConfig, friction_cone_rays, stance_forces
+from wair_gym.model.kinematics import LegKinematics
 
 PARAMS = HuskyParams()
 WEIGHT_N = PARAMS.total_mass_kg * GRAVITY_MPS2

@@ -27,10 +27,10 @@ from wair_gym.collocation.analysis import (
     stance_samples,
 )
 from wair_gym.collocation.problem import build_time_grid, contact_switch_times
-from wair_gym.gait import TrotGait
+from wair_gym.core.params import GRAVITY_MPS2
+from wair_gym.core.statics import minimum_static_thrust
+from wair_gym.gait.schedule import TrotGait
 from wair_gym.hrom import LegState, foot_position_m
-from wair_gym.params import GRAVITY_MPS2
-from wair_gym.statics import minimum_static_thrust
 
 HEADLINE = CollocationConfig()
 

@@ -13,11 +13,11 @@ import pytest
 from wair_gym.collocation import CollocationConfig, build_problem, solve_collocation, summarize
 from wair_gym.collocation.body import BODY_3D, body_form
 from wair_gym.collocation.footholds import lateral_footholds, stance_runs
+from wair_gym.core.params import GRAVITY_MPS2, LEG_SIGN_Y, HuskyParams
+from wair_gym.core.statics import minimum_static_thrust
+from wair_gym.core.terrain import RampConfig, YawedRamp
 from wair_gym.hrom import Hrom3D, rotation_matrix
 from wair_gym.hrom.kinematics import euler_rate_matrix
-from wair_gym.params import GRAVITY_MPS2, LEG_SIGN_Y, HuskyParams
-from wair_gym.statics import minimum_static_thrust
-from wair_gym.terrain import RampConfig, YawedRamp
 
 HEADLINE_3D = CollocationConfig(body="3d")
 YAW_DEG = 20.0

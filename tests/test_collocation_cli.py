@@ -11,15 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wair_gym.collocation.cli import EXIT_BAD_INPUT, EXIT_REFUSED, EXIT_SOLVER_FAILED, main
-from wair_gym.output_dir import LOCK_FILE
+from wair_gym.cli.collocate import EXIT_BAD_INPUT, EXIT_REFUSED, EXIT_SOLVER_FAILED, main
+from wair_gym.runs.output_dir import LOCK_FILE
 
 
 def _command() -> list[str]:
     script = Path(sys.executable).with_name("wair-collocate")
     if script.exists():
         return [str(script)]
-    return [sys.executable, "-m", "wair_gym.collocation.cli"]
+    return [sys.executable, "-m", "wair_gym.cli.collocate"]
 
 
 def _run(args: list[str]) -> subprocess.CompletedProcess[str]:

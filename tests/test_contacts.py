@@ -8,12 +8,12 @@ import mujoco
 import numpy as np
 import pytest
 
+from wair_gym.core.params import GRAVITY_MPS2, HuskyParams
+from wair_gym.core.terrain import RampConfig
 from wair_gym.envs.contacts import FootContactSensor, touching_kernel
 from wair_gym.model.builder import build_model
 from wair_gym.model.names import ModelIndex
 from wair_gym.model.poses import place_standing
-from wair_gym.params import GRAVITY_MPS2, HuskyParams
-from wair_gym.terrain import RampConfig
 
 PARAMS = HuskyParams()
 
@@ -116,7 +116,7 @@ def _reference_read(model: mujoco.MjModel, data: mujoco.MjData, idx: ModelIndex)
 def test_compiled_read_matches_mujocos_per_contact_functions(body_mode: str) -> None:
     # Walking with random thrust gives contacts on both sides of every pair, sliding feet and
     # feet touching down and lifting off.
-    from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+    from wair_gym.envs.wair_husky import WairHuskyEnv
 
     env = WairHuskyEnv(slope_deg=25.0, body_mode=body_mode)
     env.reset(seed=4)

@@ -16,11 +16,11 @@ from wair_gym.controllers.mpc import (
     measured_com_state,
     measured_com_state_3d,
 )
+from wair_gym.core.rotations import rot_y
 from wair_gym.envs.step_kernels import body_rpy_kernel
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.hrom.dynamics import wrench_world_to_body
 from wair_gym.hrom.kinematics import rotation_matrix
-from wair_gym.rotations import rot_y
 
 
 def _episode(controller, seed: int = 0, **env_kwargs) -> tuple[dict, WairHuskyEnv]:

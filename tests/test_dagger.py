@@ -20,14 +20,14 @@ import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
+from wair_gym.cli.train import build_parser, config_from_args, main
 from wair_gym.controllers.base import Controller
 from wair_gym.controllers.mpc import MPCController
 from wair_gym.controllers.policy import PolicyController
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.core.field_docs import field_docs
+from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.experts.dataset import ExpertDataset
 from wair_gym.experts.generate import ExpertGenConfig, generate
-from wair_gym.field_docs import field_docs
-from wair_gym.training.cli import build_parser, config_from_args, main
 from wair_gym.training.config import (
     BCConfig,
     DAggerConfig,
@@ -50,8 +50,8 @@ from wair_gym.training.dagger import (
     run_dagger,
 )
 from wair_gym.training.envs import frozen_normalizer, make_vec_env, observation_stats
-from wair_gym.training.pipeline import load_policy, policy_action
 from wair_gym.training.ppo import build_ppo
+from wair_gym.training.run import load_policy, policy_action
 
 ENV_ID = "WairHusky-v1"
 ENV_KWARGS = {"slope_deg": 10.0, "max_episode_steps": 20}
@@ -387,7 +387,7 @@ def test_wair_train_runs_dagger_with_the_mpc_in_worker_processes(
     # Resumed from a PPO checkpoint (the model then holds the checkpoint's weights), keep_best
     # falls back to the DAgger policy PPO started from, not to the cloned one.
     from wair_gym.training.dagger import read_dagger_result
-    from wair_gym.training.pipeline import start_weights
+    from wair_gym.training.run import start_weights
 
     checkpoint_model = PPO.load(out / "bc_policy.zip", device="cpu")
     with th.no_grad():

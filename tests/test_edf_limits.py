@@ -19,7 +19,7 @@ from wair_gym.collocation.analysis import edf_commands
 from wair_gym.controllers.base import edf_to_action, thrust_action
 from wair_gym.controllers.collocation import CollocationController
 from wair_gym.controllers.mpc import MPCController
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.model.thrusters import ThrustAllocator
 
 WEAK = CollocationConfig(thrust_to_weight=0.3, mu=0.28)
@@ -131,7 +131,7 @@ def test_3d_limited_plan_is_made_by_edfs_within_their_limits() -> None:
 
 def test_cli_reports_each_edfs_peak_command(tmp_path: Path) -> None:
     script = Path(sys.executable).with_name("wair-collocate")
-    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "wair_gym.collocation.cli"]
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "wair_gym.cli.collocate"]
     out = tmp_path / "run"
     proc = subprocess.run(
         [*cmd, "--edf-limits", "--thrust-to-weight", "0.3", "--mu", "0.28", "--n-intervals", "60",

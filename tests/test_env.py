@@ -14,7 +14,7 @@ import pytest
 
 import wair_gym
 from wair_gym.envs.rewards import REWARD_TERMS
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.envs.wair_husky import WairHuskyEnv
 
 
 def _rollout(env: gym.Env, actions: np.ndarray, seed: int) -> list[tuple]:

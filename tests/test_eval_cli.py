@@ -9,14 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from wair_gym.evaluation.cli import main
+from wair_gym.cli.evaluate import main
 from wair_gym.evaluation.metrics import METRIC_NAMES
 
 
 def test_eval_writes_metrics_for_every_controller(tmp_path: Path) -> None:
     out = tmp_path / "eval"
     proc = subprocess.run(
-        [sys.executable, "-m", "wair_gym.evaluation.cli", "--controller", "none", "collocation",
+        [sys.executable, "-m", "wair_gym.cli.evaluate", "--controller", "none", "collocation",
          "--slope-deg", "10", "--episodes", "2", "--seed", "0", "--out", str(out), "--quiet"],
         capture_output=True, text=True, timeout=600,
     )

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 import wair_gym  # noqa: F401  (registers the ids)
-from wair_gym.evaluation import cli
-from wair_gym.evaluation.cli import main
+from wair_gym.cli import evaluate as cli
+from wair_gym.cli.evaluate import main
 from wair_gym.evaluation.video import read_video
-from wair_gym.output_dir import LOCK_FILE, MANIFEST, STAGING_DIR
+from wair_gym.runs.output_dir import LOCK_FILE, MANIFEST, STAGING_DIR
 
 TWO_RAMPS = """\
 name: two-ramps
@@ -145,7 +145,7 @@ def test_a_second_process_on_the_same_folder_is_refused(
     holder = subprocess.Popen(
         [sys.executable, "-c", textwrap.dedent(f"""
             import sys, time
-            from wair_gym.output_dir import OutputDir
+            from wair_gym.runs.output_dir import OutputDir
             with OutputDir({str(out)!r}):
                 print("locked", flush=True)
                 sys.stdin.read()

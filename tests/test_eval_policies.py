@@ -10,12 +10,12 @@ from pathlib import Path
 import pytest
 import torch as th
 
+from wair_gym.cli import evaluate as cli
+from wair_gym.cli.evaluate import main
+from wair_gym.cli.train import main as train
 from wair_gym.controllers.policy import PolicyController
-from wair_gym.evaluation import cli
-from wair_gym.evaluation.cli import main
 from wair_gym.evaluation.policy_files import PolicySpec, name_policies, resolve_policy
 from wair_gym.evaluation.runner import run_episodes
-from wair_gym.training.cli import main as train
 
 TINY_RUN = [
     "--env", "WairHusky-v1", "--bc-epochs", "0", "--experts", "none", "--seed", "1",
@@ -30,9 +30,9 @@ TINY_RUN = [
 def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """Two training runs in folders of the same name: a/run (PPO from scratch, 128 steps) and
     b/run, the same run with its final weights changed."""
-    from wair_gym.export import main as export
-    from wair_gym.training.pipeline import FINAL_POLICY, load_policy
+    from wair_gym.cli.export import main as export
     from wair_gym.training.ppo import save_model
+    from wair_gym.training.run import FINAL_POLICY, load_policy
 
     root = tmp_path_factory.mktemp("runs")
     a, b = root / "a" / "run", root / "b" / "run"

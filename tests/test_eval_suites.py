@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from wair_gym.cli.evaluate import build_parser, config_from_args, main
 from wair_gym.envs.randomization import ROBUST
-from wair_gym.evaluation.cli import build_parser, config_from_args, main
 from wair_gym.evaluation.suites import SUITES, Scenario, load_suite
 
 

@@ -9,8 +9,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from wair_gym.cli.experts import main
 from wair_gym.experts.dataset import ExpertDataset
-from wair_gym.experts.generate import ExpertGenConfig, episode_specs, generate, main
+from wair_gym.experts.generate import ExpertGenConfig, episode_specs, generate
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +65,7 @@ def test_experts_climb_slopes_friction_cannot_hold(dataset: tuple[ExpertDataset,
 def test_behaviour_cloning_reproduces_expert_actions(
     dataset: tuple[ExpertDataset, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from wair_gym.training.cli import main as train_main
+    from wair_gym.cli.train import main as train_main
 
     _, path = dataset
     out = tmp_path / "run"

@@ -50,7 +50,7 @@ def test_3d_dataset_holds_6d_wrenches_and_replays(dataset: tuple[ExpertDataset, 
 
 
 def test_cloning_on_3d_experts(dataset: tuple[ExpertDataset, Path], tmp_path: Path) -> None:
-    from wair_gym.training.cli import main as train_main
+    from wair_gym.cli.train import main as train_main
 
     _, path = dataset
     out = tmp_path / "run"

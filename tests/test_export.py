@@ -14,12 +14,12 @@ import pytest
 from _policy_run import ENV_ID, ENV_KWARGS, PolicyRun, copy_run
 from _scripts import REPO, load_script
 
+from wair_gym.cli.export import main as export_main
+from wair_gym.cli.export import run_exported
 from wair_gym.controllers.policy import PolicyController
 from wair_gym.evaluation.runner import run_episodes
-from wair_gym.export import main as export_main
-from wair_gym.export import run_exported
-from wair_gym.policy_artefact import load_artefact, weights_path
-from wair_gym.training.pipeline import load_policy, policy_action
+from wair_gym.runs.policy_artefact import load_artefact, weights_path
+from wair_gym.training.run import load_policy, policy_action
 
 EXAMPLE = REPO / "examples" / "run_onnx.py"
 
@@ -129,4 +129,4 @@ def test_console_script_is_declared() -> None:
     from importlib.metadata import entry_points
 
     (ep,) = [e for e in entry_points(group="console_scripts") if e.name == "wair-export"]
-    assert ep.value == "wair_gym.export:main"
+    assert ep.value == "wair_gym.cli.export:main"

@@ -17,6 +17,8 @@ from pathlib import Path
 import pytest
 from _tiny_training import train_tiny
 
+from wair_gym.cli.feasibility import main
+from wair_gym.core.params import HuskyParams
 from wair_gym.evaluation.feasibility import (
     CELLS_DIR,
     FeasibilityConfig,
@@ -25,8 +27,6 @@ from wair_gym.evaluation.feasibility import (
     run_map,
     thrust_limit_boundary_deg,
 )
-from wair_gym.evaluation.feasibility_cli import main
-from wair_gym.params import HuskyParams
 
 G = 9.81
 THRUST_TO_WEIGHT = 0.3
@@ -172,7 +172,7 @@ def _command() -> list[str]:
     script = Path(sys.executable).with_name("wair-feasibility")
     if script.exists():
         return [str(script)]
-    return [sys.executable, "-m", "wair_gym.evaluation.feasibility_cli"]
+    return [sys.executable, "-m", "wair_gym.cli.feasibility"]
 
 
 def _flags(out: Path) -> list[str]:
@@ -237,7 +237,7 @@ def test_mujoco_cells_the_trot_alone_cannot_climb_above_the_friction_angle(
 
 
 def test_a_policy_cell_is_keyed_by_the_policys_weights(tmp_path: Path) -> None:
-    from wair_gym.training.pipeline import policy_files
+    from wair_gym.training.run import policy_files
 
     run_a = train_tiny(tmp_path / "a", seed=0)
     run_b = train_tiny(tmp_path / "b", seed=1)

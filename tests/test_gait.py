@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from wair_gym.gait import TrotConfig, TrotGait
-from wair_gym.params import TROT_PAIRS, HuskyParams
-from wair_gym.rotations import rot_y
-from wair_gym.terrain import RampConfig
+from wair_gym.core.params import TROT_PAIRS, HuskyParams
+from wair_gym.core.rotations import rot_y
+from wair_gym.core.terrain import RampConfig
+from wair_gym.gait.schedule import TrotConfig, TrotGait
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from wair_gym.core.params import GRAVITY_MPS2, HuskyParams
 from wair_gym.hrom import (
     Hrom3D,
     HromSagittal,
@@ -20,7 +21,6 @@ from wair_gym.hrom import (
     wrench_world_to_body,
 )
 from wair_gym.hrom.kinematics import rot_x, rot_y, rot_z
-from wair_gym.params import GRAVITY_MPS2, HuskyParams
 
 PARAMS = HuskyParams()
 

@@ -28,3 +28,15 @@ def test_wheel_install_finds_its_assets(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, check=True,
                          capture_output=True, text=True, timeout=300)
     assert str(target) in out.stdout  # the installed copy, not the source tree
+
+
+def test_every_package_is_listed_in_pyproject() -> None:
+    """pyproject.toml lists the packages by hand (for the assets mapping): a new folder under
+    wair_gym/ that is not listed would be missing from a wheel."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {
+        ".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "wair_gym").rglob("__init__.py")
+    }
+    assert found - listed == set(), f"packages missing from pyproject.toml: {sorted(found - listed)}"

@@ -10,7 +10,16 @@ import pytest
 from numba import njit
 from scipy.optimize import nnls
 
-from wair_gym.control.kinematics import (
+from wair_gym.core.params import LEG_NAMES, HuskyParams
+from wair_gym.core.rotations import rot_x, rot_y
+from wair_gym.gait.stance import (
+    StanceForceConfig,
+    friction_cone_rays,
+    nnls_solve,
+    stance_force_fit,
+    stance_forces,
+)
+from wair_gym.model.kinematics import (
     IK_HF_RANGE,
     IK_HS_RANGE,
     IK_K_RANGE,
@@ -20,15 +29,6 @@ from wair_gym.control.kinematics import (
     fk_leg,
     ik_leg,
 )
-from wair_gym.control.stance import (
-    StanceForceConfig,
-    friction_cone_rays,
-    nnls_solve,
-    stance_force_fit,
-    stance_forces,
-)
-from wair_gym.params import LEG_NAMES, HuskyParams
-from wair_gym.rotations import rot_x, rot_y
 
 KIN = LegKinematics(HuskyParams())
 TOL = 1e-9  # the slack of the IK's limit checks

@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 
+from wair_gym.core.params import EDF_NAMES, GRAVITY_MPS2, LEG_NAMES, LEG_SIGN_Y, HuskyParams
+from wair_gym.core.terrain import RampConfig
 from wair_gym.model import names
 from wair_gym.model.builder import build_model, build_spec, export_mjcf
 from wair_gym.model.names import ModelIndex
-from wair_gym.params import EDF_NAMES, GRAVITY_MPS2, LEG_NAMES, LEG_SIGN_Y, HuskyParams
-from wair_gym.terrain import RampConfig
 
 PARAMS = HuskyParams()
 RAMP = RampConfig(slope_deg=30.0, mu=0.35)
@@ -120,7 +120,7 @@ def _foot_in_torso(model: mujoco.MjModel, idx: ModelIndex, leg: int, q: np.ndarr
 
 def test_joint_sign_conventions(scene) -> None:
     """HF positive abducts (foot away from the midline), HS positive moves the foot backward,
-    K positive bends the tibia backward (knee forward): the conventions of wair_gym.params."""
+    K positive bends the tibia backward (knee forward): the conventions of wair_gym.core.params."""
     model, idx = scene
     base = np.array([0.0, -0.9, 1.4])
     for leg in range(len(LEG_NAMES)):

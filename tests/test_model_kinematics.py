@@ -6,11 +6,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from wair_gym.control.kinematics import LegKinematics
+from wair_gym.core.params import LEG_NAMES, HuskyParams
+from wair_gym.core.terrain import RampConfig
 from wair_gym.model.builder import build_model
+from wair_gym.model.kinematics import LegKinematics
 from wair_gym.model.names import BODY_MODES, ModelIndex
-from wair_gym.params import LEG_NAMES, HuskyParams
-from wair_gym.terrain import RampConfig
 
 PARAMS = HuskyParams()
 KIN = LegKinematics(PARAMS)

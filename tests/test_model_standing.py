@@ -12,13 +12,13 @@ import mujoco
 import numpy as np
 import pytest
 
+from wair_gym.core.params import GRAVITY_MPS2, HuskyParams
+from wair_gym.core.statics import holds_without_thrust
+from wair_gym.core.terrain import RampConfig
 from wair_gym.envs.contacts import foot_contacts
 from wair_gym.model.builder import build_model
 from wair_gym.model.names import BODY_MODES, ModelIndex
 from wair_gym.model.poses import hold_targets, place_standing, standing_body_pose
-from wair_gym.params import GRAVITY_MPS2, HuskyParams
-from wair_gym.statics import holds_without_thrust
-from wair_gym.terrain import RampConfig
 
 PARAMS = HuskyParams()
 MU = 0.35

@@ -11,8 +11,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from wair_gym import _mjnative as native
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym._compiled import mjnative as native
+from wair_gym.envs.wair_husky import WairHuskyEnv
 
 
 def test_layout_is_found_here() -> None:
@@ -105,7 +105,7 @@ def test_a_non_finite_action_changes_nothing_on_either_path() -> None:
 
 def test_the_switch_turns_the_native_step_off() -> None:
     code = (
-        "import wair_gym._mjnative as n, wair_gym.envs.wair_husky_v0 as w;"
+        "import wair_gym._compiled.mjnative as n, wair_gym.envs.wair_husky as w;"
         "print(n.step_layout() is None, not w.WairHuskyEnv()._batch.native)"
     )
     out = subprocess.run(

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from wair_gym.params import GRAVITY_MPS2, HuskyParams
-from wair_gym.statics import friction_shortfall_N, holds_without_thrust, minimum_static_thrust
-from wair_gym.terrain import RampConfig
+from wair_gym.core.params import GRAVITY_MPS2, HuskyParams
+from wair_gym.core.statics import friction_shortfall_N, holds_without_thrust, minimum_static_thrust
+from wair_gym.core.terrain import RampConfig
 
 
 def test_published_numbers_are_the_defaults() -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from wair_gym.pipeline import (
+from wair_gym.cli.pipeline import (
     STAGES_FILE,
     PipelineConfig,
     StageRecord,
@@ -24,8 +24,8 @@ from wair_gym.pipeline import (
 
 TINY = ["--slope-deg", "10", "--expert-episodes", "2", "--bc-epochs", "2", "--ppo-timesteps", "64",
         "--eval-episodes", "1"]
-TRAIN_CLI = "wair_gym.training.cli"
-EVAL_CLI = "wair_gym.evaluation.cli"
+TRAIN_CLI = "wair_gym.cli.train"
+EVAL_CLI = "wair_gym.cli.evaluate"
 
 
 def _argv(out: Path, *changes: str) -> list[str]:

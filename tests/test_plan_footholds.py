@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import wair_gym
-from wair_gym.control import trot_kernel as tk
 from wair_gym.controllers import collocation as coll
-from wair_gym.gait import TrotConfig
+from wair_gym.gait import trot_kernel as tk
+from wair_gym.gait.schedule import TrotConfig
 
 
 def _liftoff_offsets_m(env_id: str, duration_s: float) -> list[float]:

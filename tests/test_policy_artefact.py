@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 from _policy_run import ENV_ID, PolicyRun, copy_run, malicious_pickle
 
-from wair_gym.config_hash import config_hash
+from wair_gym.cli.evaluate import main as eval_main
 from wair_gym.controllers.policy import PolicyController
-from wair_gym.evaluation.cli import main as eval_main
-from wair_gym.policy_artefact import load_artefact, weights_path
+from wair_gym.core.config_hash import config_hash
+from wair_gym.runs.policy_artefact import load_artefact, weights_path
 from wair_gym.training.config import load_config
-from wair_gym.training.pipeline import CONFIG_FILE, load_policy, policy_action
+from wair_gym.training.run import CONFIG_FILE, load_policy, policy_action
 
 
 def test_every_saved_policy_has_an_artefact(policy_run: PolicyRun) -> None:
@@ -67,7 +67,7 @@ def test_artefact_acts_as_sb3_on_recorded_observations(policy_run: PolicyRun) ->
 def test_pendulum_env_action_is_rescale_action_inverted(tmp_path: Path) -> None:
     from stable_baselines3 import PPO
 
-    from wair_gym.policy_artefact import from_sb3
+    from wair_gym.runs.policy_artefact import from_sb3
     from wair_gym.training.envs import (
         env_action_space,
         make_vec_env,
@@ -118,7 +118,7 @@ def _malicious_zip(original: Path, dest: Path, marker: Path) -> None:
 
 def _eval(run: Path, out: Path, *flags: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "wair_gym.evaluation.cli", "--controller", "policy",
+        [sys.executable, "-m", "wair_gym.cli.evaluate", "--controller", "policy",
          "--policy", str(run), "--slope-deg", "20", "--mu", "0.5", "--episodes", "1",
          "--out", str(out), "--quiet", *flags],
         capture_output=True, text=True, timeout=600,

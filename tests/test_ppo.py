@@ -18,11 +18,18 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from wair_gym.cli.train import build_parser, config_from_args
 from wair_gym.experts.dataset import ExpertDataset
-from wair_gym.training.cli import build_parser, config_from_args
 from wair_gym.training.config import BCConfig, PPOConfig, TrainConfig, load_config
 from wair_gym.training.pendulum_expert import PENDULUM_ID, record_pendulum_dataset
-from wair_gym.training.pipeline import (
+from wair_gym.training.ppo import (
+    CHECKPOINT_DIR,
+    LATEST,
+    latest_checkpoint,
+    save_model,
+    tensorboard_key,
+)
+from wair_gym.training.run import (
     BC_POLICY,
     CONFIG_FILE,
     FINAL_NORMALIZER,
@@ -32,13 +39,6 @@ from wair_gym.training.pipeline import (
     load_policy,
     policy_action,
     train,
-)
-from wair_gym.training.ppo import (
-    CHECKPOINT_DIR,
-    LATEST,
-    latest_checkpoint,
-    save_model,
-    tensorboard_key,
 )
 
 ROLLOUT = 256

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from _scripts import load_script
 
+from wair_gym.core.params import GRAVITY_MPS2, HuskyParams
 from wair_gym.envs.randomization import ROBUST
-from wair_gym.params import GRAVITY_MPS2, HuskyParams
 
 
 @pytest.fixture(scope="module")

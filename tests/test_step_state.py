@@ -22,7 +22,7 @@ from wair_gym.envs.step_kernels import (
     post_step_views,
 )
 from wair_gym.envs.vector import WairHuskyVectorEnv
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.envs.wair_husky import WairHuskyEnv
 
 _ADDRESS = 0  # a view table row starts with the array's address
 
@@ -122,8 +122,8 @@ def test_no_config_default_lives_in_a_compiled_module() -> None:
 
 
 def test_every_trot_row_holds_the_mujoco_array_of_its_name() -> None:
-    from wair_gym.control import trot_kernel as tk
     from wair_gym.envs.step_kernels import PRE_MJ
+    from wair_gym.gait import trot_kernel as tk
 
     env = WairHuskyEnv(slope_deg=10.0)
     for k, name in enumerate(tk.TrotMj._fields):

@@ -12,10 +12,10 @@ import pytest
 
 import wair_gym  # noqa: F401  (registers the ids)
 from wair_gym.controllers import make_baseline
+from wair_gym.core.params import GRAVITY_MPS2, HuskyParams
+from wair_gym.core.statics import minimum_static_thrust, thrust_energy_lower_bound_N2s
 from wair_gym.evaluation.metrics import EpisodeMetrics
 from wair_gym.evaluation.thrust_bound import SlopeWindowRecorder
-from wair_gym.params import GRAVITY_MPS2, HuskyParams
-from wair_gym.statics import minimum_static_thrust, thrust_energy_lower_bound_N2s
 
 
 def test_bound_by_hand_on_the_headline_slope() -> None:

@@ -8,6 +8,9 @@ import mujoco
 import numpy as np
 import pytest
 
+from wair_gym.core.params import HuskyParams
+from wair_gym.core.statics import friction_shortfall_N, minimum_static_thrust
+from wair_gym.core.terrain import RampConfig
 from wair_gym.model.builder import build_model
 from wair_gym.model.names import BODY_MODES, ModelIndex
 from wair_gym.model.poses import place_standing
@@ -17,9 +20,6 @@ from wair_gym.model.thrusters import (
     applied_wrench,
     sagittal_to_wrench,
 )
-from wair_gym.params import HuskyParams
-from wair_gym.statics import friction_shortfall_N, minimum_static_thrust
-from wair_gym.terrain import RampConfig
 
 PARAMS = HuskyParams()
 ALLOC = ThrustAllocator(PARAMS)

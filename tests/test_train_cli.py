@@ -17,9 +17,9 @@ import pytest
 import yaml
 from _tb import assert_steps_increase, scalar_steps
 
+from wair_gym.cli.train import build_parser, config_from_args, main
+from wair_gym.core.field_docs import field_docs
 from wair_gym.experts.dataset import ExpertDataset
-from wair_gym.field_docs import field_docs
-from wair_gym.training.cli import build_parser, config_from_args, main
 from wair_gym.training.config import (
     BCConfig,
     PPOConfig,
@@ -29,7 +29,7 @@ from wair_gym.training.config import (
 )
 from wair_gym.training.envs import observation_stats
 from wair_gym.training.pendulum_expert import PENDULUM_ID, record_pendulum_dataset
-from wair_gym.training.pipeline import load_policy
+from wair_gym.training.run import load_policy
 
 TINY = [
     "--env", PENDULUM_ID, "--seed", "3", "--bc-epochs", "3", "--bc-eval-episodes", "1",
@@ -48,7 +48,7 @@ def experts_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_cli_runs_end_to_end_in_a_subprocess(experts_path: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = subprocess.run(
-        [sys.executable, "-m", "wair_gym.training.cli", "--experts", str(experts_path),
+        [sys.executable, "-m", "wair_gym.cli.train", "--experts", str(experts_path),
          "--out", str(out), *TINY],
         capture_output=True, text=True, timeout=300,
     )
@@ -81,7 +81,7 @@ LONG_RUN = [
 
 def _start_training(experts: Path, out: Path, *flags: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-m", "wair_gym.training.cli", "--experts", str(experts), "--out", str(out),
+        [sys.executable, "-m", "wair_gym.cli.train", "--experts", str(experts), "--out", str(out),
          *LONG_RUN, *flags],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
@@ -141,8 +141,8 @@ def test_a_run_resumed_from_a_checkpoint_falls_back_to_its_cloned_policy(
     import torch
     from stable_baselines3 import PPO
 
-    from wair_gym.training.pipeline import load_normalizer, start_weights
     from wair_gym.training.ppo import latest_checkpoint
+    from wair_gym.training.run import load_normalizer, start_weights
 
     out = tmp_path / "run"
     assert main(["--experts", str(experts_path), "--out", str(out), *TINY]) == 0
@@ -171,8 +171,8 @@ def test_a_resumed_run_still_chooses_among_the_best_evaluations_before_its_check
     from stable_baselines3 import PPO
 
     from wair_gym.training.candidates import CANDIDATES_DIR, save_candidate
-    from wair_gym.training.pipeline import load_normalizer
     from wair_gym.training.ppo import checkpoint_files
+    from wair_gym.training.run import load_normalizer
 
     out = tmp_path / "run"
     assert main(["--experts", str(experts_path), "--out", str(out), *TINY]) == 0
@@ -222,7 +222,7 @@ def test_run_killed_before_its_first_checkpoint_resumes_from_its_cloned_policy(
 
 def test_console_script_is_declared() -> None:
     (ep,) = [e for e in entry_points(group="console_scripts") if e.name == "wair-train"]
-    assert ep.value == "wair_gym.training.cli:main"
+    assert ep.value == "wair_gym.cli.train:main"
 
 
 @pytest.mark.parametrize(
@@ -428,7 +428,7 @@ def test_ppo_starts_from_another_runs_final_policy(experts_path: Path, tmp_path:
     import torch
     from stable_baselines3 import PPO
 
-    from wair_gym.training.pipeline import load_normalizer
+    from wair_gym.training.run import load_normalizer
 
     first = tmp_path / "first"
     assert main(["--experts", str(experts_path), "--out", str(first), *TINY]) == 0
@@ -450,7 +450,7 @@ def test_ppo_starts_from_another_runs_final_policy(experts_path: Path, tmp_path:
     np.testing.assert_array_equal(a.mean, b.mean)
     np.testing.assert_allclose(a.var, b.var, rtol=1e-6)  # the artefact stores them as float64
     # Resumed from a checkpoint, keep_best falls back to that same policy.
-    from wair_gym.training.pipeline import start_weights
+    from wair_gym.training.run import start_weights
 
     fallback, fallback_rms = start_weights(second, PPO.load(first / "bc_policy.zip"), b, True,
                                            None, config)

@@ -15,7 +15,7 @@ from wair_gym.experts.generate import ExpertGenConfig, generate
 from wair_gym.training import exploration
 from wair_gym.training.config import BCConfig, PPOConfig, TrainConfig
 from wair_gym.training.monitoring import SeededEvalCallback, Snapshot, better, no_worse
-from wair_gym.training.pipeline import _final_weights, train
+from wair_gym.training.run import _final_weights, train
 
 ENV_KWARGS = {"slope_deg": 10.0, "max_episode_steps": 24}
 

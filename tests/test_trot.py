@@ -10,12 +10,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from wair_gym.control.trot import TrotController, TrotControllerConfig, body_pitch_rad
-from wair_gym.gait import TrotConfig, TrotGait
+from wair_gym.core.params import HuskyParams
+from wair_gym.core.terrain import RampConfig
+from wair_gym.gait.schedule import TrotConfig, TrotGait
+from wair_gym.gait.trot import TrotController, TrotControllerConfig, body_pitch_rad
 from wair_gym.model.builder import build_model
 from wair_gym.model.names import BODY_MODES, ModelIndex
-from wair_gym.params import HuskyParams
-from wair_gym.terrain import RampConfig
 
 PARAMS = HuskyParams()
 CONTROL_PERIOD_S = 0.02  # the Gymnasium environments' control step

@@ -7,12 +7,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from wair_gym import _jit
-from wair_gym import gait_kernels as gk
-from wair_gym.control import trot_kernel as tk
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
-from wair_gym.gait import TrotGait
-from wair_gym.terrain import RampConfig
+from wair_gym._compiled import jit as _jit
+from wair_gym.core.terrain import RampConfig
+from wair_gym.envs.wair_husky import WairHuskyEnv
+from wair_gym.gait import kernels as gk
+from wair_gym.gait import trot_kernel as tk
+from wair_gym.gait.schedule import TrotGait
 
 
 @pytest.fixture(scope="module", params=["sagittal", "3d"])
@@ -225,4 +225,4 @@ def test_the_reward_terms_call_no_kernels_of_the_step() -> None:
         node.module for node in ast.walk(ast.parse(inspect.getsource(rewards)))
         if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("wair_gym")
     }
-    assert imported <= {"wair_gym._jit", "wair_gym.envs.reward_config"}
+    assert imported <= {"wair_gym._compiled.jit", "wair_gym.envs.reward_config"}

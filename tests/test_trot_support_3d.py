@@ -13,10 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from wair_gym import gait_kernels as gk
-from wair_gym.control import trot_kernel as tk
 from wair_gym.controllers.base import thrust_action
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.envs.wair_husky import WairHuskyEnv
+from wair_gym.gait import kernels as gk
+from wair_gym.gait import trot_kernel as tk
 
 
 @pytest.fixture(scope="module")

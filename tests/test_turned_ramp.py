@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 from wair_gym.controllers.collocation import collocation_config_for
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.core.params import HuskyParams
+from wair_gym.core.terrain import RampConfig, YawedRamp
+from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.evaluation.thrust_bound import SlopeWindowRecorder
 from wair_gym.model import names
 from wair_gym.model.builder import build_model
-from wair_gym.params import HuskyParams
-from wair_gym.terrain import RampConfig, YawedRamp
 
 RAMP = RampConfig(slope_deg=30.0, mu=0.35)
 YAW_DEG = 20.0

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from numba import njit
 
-from wair_gym import gait_kernels as gk
-from wair_gym._views import ViewTable, b1_1, f4_1, f8_1, f8_2, f8_3, i4_1, i8_1, i8_2
-from wair_gym.control import trot_kernel as tk
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym._compiled.views import ViewTable, b1_1, f4_1, f8_1, f8_2, f8_3, i4_1, i8_1, i8_2
+from wair_gym.envs.wair_husky import WairHuskyEnv
+from wair_gym.gait import kernels as gk
+from wair_gym.gait import trot_kernel as tk
 
 
 @njit

@@ -8,7 +8,7 @@ Every option is described by ``--help``; see wair_gym.training for the Python AP
 
 import sys
 
-from wair_gym.training.cli import main
+from wair_gym.cli.train import main
 
 if __name__ == "__main__":
     sys.exit(main())

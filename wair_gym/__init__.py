@@ -4,9 +4,9 @@ Importing the package registers the Gymnasium ids ``WairHusky-v0``, ``WairHusky3
 ``WairHuskyResidual-v0`` and ``WairHuskyEDF-v0``.
 """
 
+from wair_gym.core.params import HuskyParams
+from wair_gym.core.terrain import RampConfig
 from wair_gym.envs.registration import ENV_IDS, register_envs
-from wair_gym.params import HuskyParams
-from wair_gym.terrain import RampConfig
 
 __version__ = "0.1.0"
 

@@ -24,11 +24,11 @@ from scipy.optimize import linprog
 
 from wair_gym.collocation.hermite_simpson import collocation_defects
 from wair_gym.collocation.problem import NG, CollocationResult, moment_bound_Nm
+from wair_gym.core.params import EDF_NAMES, GRAVITY_MPS2, LEG_NAMES
+from wair_gym.core.statics import friction_shortfall_N, minimum_static_thrust
 from wair_gym.hrom.dynamics import N_LEGS
 from wair_gym.hrom.kinematics import leg_state_from_foot, sagittal_hip_from_com_m
 from wair_gym.model.thrusters import ThrustAllocator
-from wair_gym.params import EDF_NAMES, GRAVITY_MPS2, LEG_NAMES
-from wair_gym.statics import friction_shortfall_N, minimum_static_thrust
 
 NO_THRUST_CHOICE = (
     "cone-friendliest: for the planned motion with u_e = 0, the stance GRFs that produce the same "

@@ -27,10 +27,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from wair_gym.gait import GaitPlan
+from wair_gym.core.params import GRAVITY_MPS2, LEG_SIGN_Y, HuskyParams
+from wair_gym.gait.schedule import GaitPlan
 from wair_gym.hrom.dynamics import N_LEGS, Hrom3D, HromSagittal
 from wair_gym.hrom.kinematics import hip_frontal_angle_sx, rotation_matrix, rotation_matrix_sx
-from wair_gym.params import GRAVITY_MPS2, LEG_SIGN_Y, HuskyParams
 
 BODIES = ("sagittal", "3d")
 """Names of the body forms, as ``CollocationConfig.body`` takes them."""

@@ -6,12 +6,12 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from wair_gym._validation import check_choice, check_range
 from wair_gym.collocation.body import BODIES
-from wair_gym.gait import TrotConfig
-from wair_gym.params import HuskyParams
-from wair_gym.quantities import mu_rule, slope_deg_rule
-from wair_gym.terrain import RampConfig, YawedRamp
+from wair_gym.core.params import HuskyParams
+from wair_gym.core.quantities import mu_rule, slope_deg_rule
+from wair_gym.core.terrain import RampConfig, YawedRamp
+from wair_gym.core.validation import check_choice, check_range
+from wair_gym.gait.schedule import TrotConfig
 
 # Extra incline and flat ground beyond what the body travels, so the leading feet always land on
 # the ramp's own surfaces (the hips reach about 0.25 m ahead of the body centre).

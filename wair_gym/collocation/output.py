@@ -7,7 +7,6 @@ from typing import Any
 
 import numpy as np
 
-from wair_gym.atomic import atomic_savez, atomic_write_report_json
 from wair_gym.collocation.analysis import (
     body_frame_wrench,
     leg_states,
@@ -16,9 +15,10 @@ from wair_gym.collocation.analysis import (
 )
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.problem import CollocationResult
-from wair_gym.gait import TrotGait
+from wair_gym.core.params import EDF_NAMES, LEG_NAMES, HuskyParams
+from wair_gym.gait.schedule import TrotGait
 from wair_gym.hrom.dynamics import N_LEGS, wrench_world_to_body
-from wair_gym.params import EDF_NAMES, LEG_NAMES, HuskyParams
+from wair_gym.runs.atomic import atomic_savez, atomic_write_report_json
 
 
 def solution_arrays(result: CollocationResult) -> dict[str, np.ndarray]:

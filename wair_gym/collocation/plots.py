@@ -11,7 +11,6 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
 
-from wair_gym.atomic import atomic_savefig
 from wair_gym.collocation.analysis import (
     NoThrustGrfs,
     friction_usage,
@@ -19,8 +18,9 @@ from wair_gym.collocation.analysis import (
     stance_samples,
 )
 from wair_gym.collocation.problem import CollocationResult
+from wair_gym.core.params import LEG_NAMES
 from wair_gym.hrom.dynamics import N_LEGS, wrench_world_to_body
-from wair_gym.params import LEG_NAMES
+from wair_gym.runs.atomic import atomic_savefig
 
 _LEG_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple")
 _THRUST_SCALE_M_PER_N = 0.012

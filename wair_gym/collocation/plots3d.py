@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from wair_gym.atomic import atomic_savefig
 from wair_gym.collocation.analysis import body_frame_wrench, friction_usage, stance_samples
 from wair_gym.collocation.plots import _LEG_COLOURS, _per_leg_series, _shade_slope
 from wair_gym.collocation.problem import CollocationResult
+from wair_gym.core.params import LEG_NAMES
 from wair_gym.hrom.dynamics import N_LEGS
-from wair_gym.params import LEG_NAMES
+from wair_gym.runs.atomic import atomic_savefig
 
 _THRUST_SCALE_M_PER_N = 0.012
 _GRF_SCALE_M_PER_N = 0.004

@@ -83,8 +83,6 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from wair_gym import gait_kernels as gk
-from wair_gym._validation import check_finite
 from wair_gym.collocation.body import SAGITTAL, BodyForm, Hrom, body_form
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.footholds import (
@@ -98,13 +96,15 @@ from wair_gym.collocation.hermite_simpson import (
     hermite_state,
     simpson_quadrature,
 )
-from wair_gym.gait import GaitPlan, TrotConfig, TrotGait
+from wair_gym.core.params import EDF_NAMES, GRAVITY_MPS2, HuskyParams
+from wair_gym.core.statics import friction_shortfall_N, minimum_static_thrust
+from wair_gym.core.terrain import RampConfig, YawedRamp
+from wair_gym.core.validation import check_finite
+from wair_gym.gait import kernels as gk
+from wair_gym.gait.schedule import GaitPlan, TrotConfig, TrotGait
 from wair_gym.hrom.dynamics import N_LEGS
 from wair_gym.hrom.kinematics import rotation_matrix, sagittal_hip_from_com_m
 from wair_gym.model.thrusters import ThrustAllocator
-from wair_gym.params import EDF_NAMES, GRAVITY_MPS2, HuskyParams
-from wair_gym.statics import friction_shortfall_N, minimum_static_thrust
-from wair_gym.terrain import RampConfig, YawedRamp
 
 NX = SAGITTAL.nx
 """Sagittal state [x, z, pitch, vx, vz, pitch_rate] of the COM (m, m, rad, m/s, m/s, rad/s); the

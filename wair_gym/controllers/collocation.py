@@ -16,13 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from wair_gym._validation import check_choice, check_range
 from wair_gym.collocation.body import BODIES
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.problem import CollocationResult, solve_collocation
-from wair_gym.config_hash import config_hash
 from wair_gym.controllers.base import thrust_action
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.core.config_hash import config_hash
+from wair_gym.core.validation import check_choice, check_range
+from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.hrom.dynamics import wrench_world_to_body
 from wair_gym.model.thrusters import sagittal_to_wrench
 

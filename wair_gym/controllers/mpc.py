@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from wair_gym._validation import check_choice, check_range
 from wair_gym.collocation.body import BODIES
 from wair_gym.collocation.problem import CollocationResult, solve_collocation
 from wair_gym.controllers.collocation import (
@@ -30,7 +29,8 @@ from wair_gym.controllers.collocation import (
     plan_for,
     planned_thrust_action,
 )
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.core.validation import check_choice, check_range
+from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.hrom.kinematics import euler_rate_matrix
 
 

@@ -7,21 +7,21 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.envs.wair_husky import WairHuskyEnv
 
 if TYPE_CHECKING:
     from stable_baselines3 import PPO
     from stable_baselines3.common.policies import BasePolicy
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from wair_gym.policy_artefact import PolicyArtefact
+    from wair_gym.runs.policy_artefact import PolicyArtefact
 
 
 class PolicyController:
     """Deterministic actions of the policy saved in a training run folder, with the observation
     normalisation it was trained with.
 
-    By default the run's safe artefact is loaded (:mod:`wair_gym.policy_artefact`: weights and
+    By default the run's safe artefact is loaded (:mod:`wair_gym.runs.policy_artefact`: weights and
     JSON, nothing unpickled); a folder that holds only the SB3 zip and pickles is refused unless
     ``trust_pickle``, which loads those instead (they can run code when unpickled).
 
@@ -40,8 +40,8 @@ class PolicyController:
         trust_pickle: bool = False,
         env_id: str | None = None,
     ) -> None:
-        from wair_gym.policy_artefact import load_artefact
-        from wair_gym.training.pipeline import load_policy, policy_files, untrusted_pickles
+        from wair_gym.runs.policy_artefact import load_artefact
+        from wair_gym.training.run import load_policy, policy_files, untrusted_pickles
 
         self.name = "policy" if which == "final" else f"policy_{which}"
         files = policy_files(run_dir, which)
@@ -55,7 +55,7 @@ class PolicyController:
             return
         if env_id is not None:
             from wair_gym.training.config import load_config
-            from wair_gym.training.pipeline import CONFIG_FILE
+            from wair_gym.training.run import CONFIG_FILE
 
             config_path = files.run / CONFIG_FILE
             trained_on = load_config(config_path).env_id if config_path.is_file() else None
@@ -85,7 +85,7 @@ class PolicyController:
     def weights_hash(self) -> str:
         """A hash of the weights and observation statistics this controller acts with (a
         retrained run is another policy)."""
-        from wair_gym.config_hash import config_hash
+        from wair_gym.core.config_hash import config_hash
 
         if self.artefact is not None:
             a = self.artefact
@@ -107,7 +107,7 @@ class PolicyController:
     def act(self, obs: np.ndarray, env: WairHuskyEnv) -> np.ndarray:
         if self.artefact is not None:
             return np.asarray(self.artefact.deterministic_action(obs), dtype=np.float32)
-        from wair_gym.training.pipeline import policy_action
+        from wair_gym.training.run import policy_action
 
         assert self.model is not None and self.vecnorm is not None
         return np.asarray(policy_action(self.model, self.vecnorm, obs), dtype=np.float32)

@@ -1,6 +1,6 @@
 """The step of N robots at once: their kernel inputs and outputs stacked, one compiled call.
 
-A :class:`StepBatch` holds, for N robots (:class:`~wair_gym.envs.wair_husky_v0.WairHuskyEnv`
+A :class:`StepBatch` holds, for N robots (:class:`~wair_gym.envs.wair_husky.WairHuskyEnv`
 instances, each with its own MuJoCo model and data), every array the step kernels read or write
 as one array with a leading robot axis. Each robot's own arrays (``ROW_ARRAYS``: its view tables,
 step constants, previous action, applied thrust, contacts, stance feet, reward terms) are rows of
@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING, Any
 import mujoco
 import numpy as np
 
-from wair_gym._jit import mark_compiled
-from wair_gym._mjnative import LAYOUT_SIZE
+from wair_gym._compiled.jit import mark_compiled
+from wair_gym._compiled.mjnative import LAYOUT_SIZE
 from wair_gym.envs.rewards import StepQuantities, weighted_terms_of_rows
 from wair_gym.envs.step_kernels import (
     ATTITUDE_PITCH_ERROR,
@@ -33,7 +33,7 @@ _first_run = True
 """No step has run in this process yet (the first one compiles the kernels, or loads them)."""
 
 if TYPE_CHECKING:
-    from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+    from wair_gym.envs.wair_husky import WairHuskyEnv
 
 ROW_ARRAYS: tuple[str, ...] = (
     "_pre_table",

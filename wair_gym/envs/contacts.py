@@ -13,7 +13,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from wair_gym._jit import kernel
+from wair_gym._compiled.jit import kernel
 from wair_gym.model.contact_pairs import foot_ground_pair
 
 _EPS_N = 1e-9

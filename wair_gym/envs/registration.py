@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from wair_gym.gait import TrotConfig
+from wair_gym.gait.schedule import TrotConfig
 
 CONTROL_HZ = 50
 EPISODE_S = 8.0
@@ -52,7 +52,7 @@ def register_envs() -> None:
             continue
         gym.register(
             id=env_id,
-            entry_point="wair_gym.envs.wair_husky_v0:WairHuskyEnv",
+            entry_point="wair_gym.envs.wair_husky:WairHuskyEnv",
             vector_entry_point="wair_gym.envs.vector:WairHuskyVectorEnv",
             max_episode_steps=MAX_EPISODE_STEPS,
             kwargs=dict(kwargs),

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from wair_gym._validation import check_finite, check_range, dataclass_from_mapping
+from wair_gym.core.validation import check_finite, check_range, dataclass_from_mapping
 
 
 @dataclass(frozen=True)

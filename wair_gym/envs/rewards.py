@@ -23,7 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from wair_gym._jit import kernel
+from wair_gym._compiled.jit import kernel
 from wair_gym.envs.reward_config import REWARD_PARAMS, RewardParams, RewardWeights
 
 KERNEL_GROUP = "rewards"

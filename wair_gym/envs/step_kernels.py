@@ -1,4 +1,4 @@
-"""The compiled arithmetic of one :class:`~wair_gym.envs.wair_husky_v0.WairHuskyEnv` step.
+"""The compiled arithmetic of one :class:`~wair_gym.envs.wair_husky.WairHuskyEnv` step.
 
 A step makes two calls: before the physics, :func:`pre_step_kernel` turns the action into EDF
 commands (:func:`thrust_command_kernel`), runs the trot controller and writes its servo targets
@@ -7,10 +7,10 @@ warnings, the foot contacts, the applied thrust, the attitude and fall checks, w
 terms need (:mod:`wair_gym.envs.rewards` computes them, in NumPy, for the whole batch) and the
 observation. The environment class holds the arrays these kernels read and documents
 what each quantity means; it hands them over as two view tables
-(:class:`~wair_gym._views.ViewTable`, laid out by :func:`pre_step_views` and
+(:class:`~wair_gym._compiled.views.ViewTable`, laid out by :func:`pre_step_views` and
 :func:`post_step_views`), since about a hundred separate arguments cost more to pass than the
 arithmetic done with them. Where MuJoCo's C step can be called from compiled code
-(:mod:`wair_gym._mjnative`), :func:`batch_step_kernel` makes the two calls and the physics
+(:mod:`wair_gym._compiled.mjnative`), :func:`batch_step_kernel` makes the two calls and the physics
 between them in one, otherwise the environment calls ``mujoco.mj_step`` between them.
 """
 
@@ -22,23 +22,23 @@ from enum import IntEnum
 import mujoco
 import numpy as np
 
-from wair_gym import gait_kernels as gk
-from wair_gym._jit import kernel
-from wair_gym._mjnative import (
+from wair_gym._compiled.jit import kernel
+from wair_gym._compiled.mjnative import (
     native_contact_geoms,
     native_contacts,
     native_efc_force,
     native_mj_step,
     native_warning_numbers,
 )
-from wair_gym._views import ViewTable, b1_1, f4_1, f8_1, f8_2, i4_1, i8_1, i8_2
-from wair_gym.control import trot_kernel as tk
+from wair_gym._compiled.views import ViewTable, b1_1, f4_1, f8_1, f8_2, i4_1, i8_1, i8_2
 from wair_gym.envs.contacts import (
     CONTACTS_OK,
     FootContacts,
     foot_contacts_kernel,
     touching_kernel,
 )
+from wair_gym.gait import kernels as gk
+from wair_gym.gait import trot_kernel as tk
 from wair_gym.model.thrusters import allocate_kernel, applied_wrench_kernel
 
 # MuJoCo warnings that mean the simulation is no longer trustworthy (it auto-resets on BADQACC).
@@ -535,7 +535,7 @@ def batch_step_kernel(
 ) -> None:
     """A whole step of the active robots among rows ``lo`` to ``hi - 1`` of a batch:
     :func:`pre_step_kernel`, ``frame_skip`` MuJoCo steps through the C library
-    (:mod:`wair_gym._mjnative`) and :func:`post_step_kernel`. The layers are one function, not
+    (:mod:`wair_gym._compiled.mjnative`) and :func:`post_step_kernel`. The layers are one function, not
     three, because numba optimises and generates a callee's code again inside every caller
     (measured: a separate whole-step layer cost 7 % of the first compile). The inputs are stacked per robot (view tables (N, rows, ROW_SIZE), layout vectors
     (N, LAYOUT_SIZE), actions (N, n), times, distances, :data:`STEP_CONSTANTS` records), the

@@ -19,7 +19,7 @@ from wair_gym.envs.step_kernels import (
     STEP_SUCCESS,
     THRUST_SATURATED,
 )
-from wair_gym.envs.wair_husky_v0 import RENDER_MODES, WairHuskyEnv
+from wair_gym.envs.wair_husky import RENDER_MODES, WairHuskyEnv
 
 AUTORESET_MODES: tuple[str, ...] = (
     AutoresetMode.NEXT_STEP.value, AutoresetMode.SAME_STEP.value, AutoresetMode.DISABLED.value,
@@ -38,7 +38,7 @@ class WairHuskyVectorEnv(VectorEnv):
     r"""``num_envs`` WairHusky robots stepped together: ``gymnasium.make_vec(id, num_envs=N,
     vectorization_mode="vector_entry_point", **env_kwargs)``.
 
-    Every robot is a :class:`~wair_gym.envs.wair_husky_v0.WairHuskyEnv` made with the same
+    Every robot is a :class:`~wair_gym.envs.wair_husky.WairHuskyEnv` made with the same
     keyword arguments (its class docstring is the manual of spaces, rewards, episode ends and
     arguments); robot ``i`` gives exactly what that environment gives alone with the same seed
     and actions (tested against ``gymnasium.vector.SyncVectorEnv``). What differs is the step:

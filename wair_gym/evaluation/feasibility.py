@@ -3,7 +3,7 @@ and walked.
 
 Every cell of a grid of slopes and friction coefficients gets
 
-* the statics (:mod:`wair_gym.statics`): the minimum static thrust, whether friction alone holds
+* the statics (:mod:`wair_gym.core.statics`): the minimum static thrust, whether friction alone holds
   the body (slope <= arctan(mu)) and whether the fans can give that thrust at all;
 * the paper's collocation plan of the cell (``CollocationConfig(slope_deg, mu)``, the scenario of
   ``wair-collocate``): found, refused by the statics before solving, or not found by IPOPT;
@@ -30,12 +30,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.optimize import brentq
 
-from wair_gym._validation import check_choice, check_range
-from wair_gym.atomic import atomic_write_json, atomic_write_text
-from wair_gym.config_hash import config_hash, to_jsonable
-from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
-from wair_gym.params import HuskyParams
-from wair_gym.quantities import (
+from wair_gym.core.config_hash import config_hash, to_jsonable
+from wair_gym.core.params import HuskyParams
+from wair_gym.core.quantities import (
     MU_RANGE,
     SLOPE_RANGE_DEG,
     env_kwargs_rule,
@@ -44,7 +41,10 @@ from wair_gym.quantities import (
     seed_rule,
     wair_env_id_rule,
 )
-from wair_gym.statics import friction_shortfall_N, holds_without_thrust, minimum_static_thrust
+from wair_gym.core.statics import friction_shortfall_N, holds_without_thrust, minimum_static_thrust
+from wair_gym.core.validation import check_choice, check_range
+from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
+from wair_gym.runs.atomic import atomic_write_json, atomic_write_text
 
 if TYPE_CHECKING:
     from wair_gym.controllers.base import Controller

@@ -14,13 +14,13 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.lines import Line2D
 
-from wair_gym.atomic import atomic_savefig
 from wair_gym.evaluation.feasibility import (
     MapResult,
     friction_angle_boundary_deg,
     minimum_thrust_fraction,
     thrust_limit_boundary_deg,
 )
+from wair_gym.runs.atomic import atomic_savefig
 
 _BACKGROUND_POINTS = 160
 """Resolution of the analytic background along each axis (it is cheap: closed-form statics)."""

@@ -10,8 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from wair_gym.atomic import atomic_write
 from wair_gym.evaluation.runner import ControllerResult
+from wair_gym.runs.atomic import atomic_write
 
 _STYLES = ("-", "--", ":", "-.")
 """Line styles cycled with the colours: two controllers with the same trajectory (collocation and

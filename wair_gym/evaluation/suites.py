@@ -32,20 +32,20 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import yaml
 
-from wair_gym._validation import (
-    Rule,
-    choice_rule,
-    optional_rule,
-    real_rule,
-)
-from wair_gym.envs.randomization import TASKS, DomainRandomization
-from wair_gym.quantities import (
+from wair_gym.core.quantities import (
     env_kwargs_rule,
     episodes_rule,
     mu_rule,
     seed_rule,
     slope_deg_rule,
 )
+from wair_gym.core.validation import (
+    Rule,
+    choice_rule,
+    optional_rule,
+    real_rule,
+)
+from wair_gym.envs.randomization import TASKS, DomainRandomization
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 

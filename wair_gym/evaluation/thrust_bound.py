@@ -1,6 +1,6 @@
 """The least thrust energy an episode could have spent, from what the robot did in it.
 
-:func:`wair_gym.statics.thrust_energy_lower_bound_N2s` holds over any window in which every
+:func:`wair_gym.core.statics.thrust_energy_lower_bound_N2s` holds over any window in which every
 ground contact lies on the incline. :class:`SlopeWindowRecorder` finds that window in a MuJoCo
 episode (the last stretch of control steps, up to the episode's end, with every foot past the
 foot of the incline and no contact with the flat run-up or the plateau), measures the whole
@@ -17,7 +17,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from wair_gym.statics import thrust_energy_lower_bound_N2s
+from wair_gym.core.statics import thrust_energy_lower_bound_N2s
 
 
 @dataclass(frozen=True)

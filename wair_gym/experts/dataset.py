@@ -19,9 +19,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from wair_gym._validation import check_range
-from wair_gym.atomic import atomic_write
-from wair_gym.config_hash import env_config_hash, to_jsonable
+from wair_gym.core.config_hash import env_config_hash, to_jsonable
+from wair_gym.core.validation import check_range
+from wair_gym.runs.atomic import atomic_write
 
 SCHEMA_VERSION = 1
 DEFAULT_EXPERTS_PATH = "results/experts.npz"
@@ -44,7 +44,7 @@ def _space_summary(space: gym.Space) -> dict[str, Any]:
 
 def dataset_metadata(env: gym.Env, **extra: Any) -> dict[str, Any]:
     """Metadata that ties a dataset to the environment that produced it."""
-    from wair_gym.config_hash import env_config
+    from wair_gym.core.config_hash import env_config
 
     cfg = env_config(env)
     return {

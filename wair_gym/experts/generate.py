@@ -13,15 +13,12 @@ The episode loop (:func:`labelled_episode`: the expert labels every visited stat
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import multiprocessing as mp
-import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from multiprocessing.pool import Pool
-from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
 import gymnasium as gym
@@ -29,16 +26,9 @@ import numpy as np
 from tqdm import tqdm
 
 import wair_gym
-from wair_gym._validation import check_choice, check_range, integer_rule
-from wair_gym.atomic import atomic_write_json
-from wair_gym.cli_args import Flags, add_flag, report
-from wair_gym.config_hash import config_hash
 from wair_gym.controllers.base import Controller
-from wair_gym.envs.randomization import TASKS
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
-from wair_gym.experts.dataset import DEFAULT_EXPERTS_PATH, ExpertDataset, dataset_metadata
-from wair_gym.output_dir import OutputFile
-from wair_gym.quantities import (
+from wair_gym.core.config_hash import config_hash
+from wair_gym.core.quantities import (
     env_kwargs_rule,
     episodes_rule,
     mu_rule,
@@ -46,6 +36,9 @@ from wair_gym.quantities import (
     slope_deg_rule,
     wair_env_id_rule,
 )
+from wair_gym.core.validation import check_choice, check_range, integer_rule
+from wair_gym.envs.wair_husky import WairHuskyEnv
+from wair_gym.experts.dataset import DEFAULT_EXPERTS_PATH, ExpertDataset, dataset_metadata
 
 EXPERTS: tuple[str, ...] = ("collocation", "mpc")
 T = TypeVar("T")
@@ -346,68 +339,3 @@ def generate(cfg: ExpertGenConfig, progress: bool = True) -> ExpertDataset:
     ds.save(cfg.out)
     env.close()
     return ds
-
-
-FLAGS = Flags(
-    ExpertGenConfig,
-    names={"env_id": "--env"},
-    aliases={"slope_deg_range": ("--slope-range",), "action_noise_std": ("--action-noise",)},
-    choices={"experts": EXPERTS},
-    metavars={"out": "PATH", "env_id": "ID"},
-    help_extra={"env_kwargs": " As a JSON object, e.g. '{\"reward_weights\": "
-                "{\"thrust_effort\": -40}}'; merged over --task."},
-)
-"""The config's flags (``episodes`` -> ``--episodes``; the older ``--slope-range`` and
-``--action-noise`` still work)."""
-
-
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="wair-experts", description="Roll out the collocation and MPC experts and save "
-        "observations, clean expert actions, rewards and episode boundaries. The dataset file "
-        "is locked while a run writes it."
-    )
-    FLAGS.add_to(ap)
-    add_flag(ap, "--task", default="nominal", metavar="{" + ",".join(TASKS) + "}",
-             help="named domain randomisation of the environment (the experts are not told "
-             "its draws)")
-    add_flag(ap, "--quiet", action="store_true", default=False, help="no progress bar")
-    return ap
-
-
-def config_from_args(args: argparse.Namespace) -> ExpertGenConfig:
-    """The run's config; ValueError naming the flag that is wrong."""
-    check_choice("--task", args.task, tuple(TASKS))
-    values = FLAGS.values(args)
-    task = {} if args.task == "nominal" else {"domain_randomization": args.task}
-    values["env_kwargs"] = {**task, **values["env_kwargs"]}
-    try:
-        return ExpertGenConfig(**values)
-    except ValueError as exc:
-        raise ValueError(FLAGS.name_flags(str(exc))) from exc
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        cfg = config_from_args(args)
-        out = OutputFile(cfg.out).open()
-    except ValueError as exc:  # OutputDirError included
-        return report(parser.prog, str(exc))
-    with out:
-        ds = generate(cfg, progress=not args.quiet)
-        summary = {
-            "transitions": len(ds),
-            "episodes": ds.n_episodes,
-            "success_rate": float(np.mean([e["is_success"] for e in ds.metadata["episodes"]])),
-            "out": str(Path(cfg.out)),
-        }
-        atomic_write_json(Path(cfg.out).with_suffix(".summary.json"), summary)
-    print(f"wair-experts: {summary['transitions']} transitions in {summary['episodes']} episodes "
-          f"(expert success {summary['success_rate']:.0%}) -> {cfg.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

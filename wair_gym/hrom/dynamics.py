@@ -40,12 +40,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from wair_gym.core.params import GRAVITY_MPS2, HuskyParams
 from wair_gym.hrom.kinematics import (
     euler_rate_matrix_inverse_sx,
     euler_rate_matrix_sx,
     rotation_matrix_sx,
 )
-from wair_gym.params import GRAVITY_MPS2, HuskyParams
 
 N_LEGS = 4
 

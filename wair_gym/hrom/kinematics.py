@@ -26,9 +26,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from wair_gym._validation import check_positive
-from wair_gym.params import HuskyParams
-from wair_gym.rotations import rot_x, rot_y, rot_z
+from wair_gym.core.params import HuskyParams
+from wair_gym.core.rotations import rot_x, rot_y, rot_z
+from wair_gym.core.validation import check_positive
 
 
 def rotation_matrix(euler_rad: np.ndarray) -> np.ndarray:

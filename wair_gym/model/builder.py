@@ -29,9 +29,12 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from wair_gym._validation import check_choice
-from wair_gym.control.kinematics import LegKinematics
+from wair_gym.core.params import EDF_NAMES, LEG_NAMES, LEG_SIGN_Y, HuskyParams
+from wair_gym.core.rotations import rot_z
+from wair_gym.core.terrain import RampConfig, YawedRamp
+from wair_gym.core.validation import check_choice
 from wair_gym.model import names
+from wair_gym.model.kinematics import LegKinematics
 from wair_gym.model.names import ModelIndex
 from wair_gym.model.poses import (
     PLATEAU_LENGTH_M,
@@ -40,9 +43,6 @@ from wair_gym.model.poses import (
     root_qpos,
     standing_body_pose,
 )
-from wair_gym.params import EDF_NAMES, LEG_NAMES, LEG_SIGN_Y, HuskyParams
-from wair_gym.rotations import rot_z
-from wair_gym.terrain import RampConfig, YawedRamp
 
 BASE_XML = "husky_base.xml"
 
@@ -349,7 +349,7 @@ def build_spec(
 
     :param params: robot parameters (default ``HuskyParams()``).
     :param ramp: ramp geometry and friction (default ``RampConfig()``); a
-        :class:`~wair_gym.terrain.YawedRamp` turns it from the walking direction (3-D only).
+        :class:`~wair_gym.core.terrain.YawedRamp` turns it from the walking direction (3-D only).
     :param body_mode: ``"3d"`` (free torso) or ``"sagittal"`` (torso on slide-x, slide-z, hinge-y).
     """
     params, ground = _checked_scene(params, ramp, body_mode)

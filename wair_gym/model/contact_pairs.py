@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from wair_gym._jit import kernel
+from wair_gym._compiled.jit import kernel
 
 
 @kernel

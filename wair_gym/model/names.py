@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from wair_gym.params import EDF_NAMES, LEG_NAMES
+from wair_gym.core.params import EDF_NAMES, LEG_NAMES
 
 BODY_MODES: tuple[str, ...] = ("3d", "sagittal")
 """``"3d"``: torso on a free joint. ``"sagittal"``: torso on slide-x, slide-z and hinge-y joints

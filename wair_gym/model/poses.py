@@ -13,11 +13,11 @@ import math
 import mujoco
 import numpy as np
 
-from wair_gym._validation import check_range
-from wair_gym.control.kinematics import LegKinematics
+from wair_gym.core.params import LEG_NAMES, HuskyParams
+from wair_gym.core.terrain import RampConfig
+from wair_gym.core.validation import check_range
+from wair_gym.model.kinematics import LegKinematics
 from wair_gym.model.names import ModelIndex
-from wair_gym.params import LEG_NAMES, HuskyParams
-from wair_gym.terrain import RampConfig
 
 PLATEAU_LENGTH_M = 1.0
 """Length of the flat plateau after the top of the incline (the scene's last ground box)."""

@@ -33,10 +33,10 @@ import casadi as ca
 import mujoco
 import numpy as np
 
-from wair_gym._jit import kernel
-from wair_gym._validation import check_positive
+from wair_gym._compiled.jit import kernel
+from wair_gym.core.params import EDF_NAMES, HuskyParams
+from wair_gym.core.validation import check_positive
 from wair_gym.model.names import ModelIndex
-from wair_gym.params import EDF_NAMES, HuskyParams
 
 SAGITTAL_ROWS: tuple[int, int, int] = (0, 2, 4)
 """Rows of the 6-D wrench [fx, fy, fz, mx, my, mz] that form the sagittal wrench [fx, fz, my]."""

@@ -1,7 +1,7 @@
 """Training pipeline: behaviour cloning on stable-baselines3's own policy, then PPO fine-tuning.
 
 ``train(TrainConfig(...))`` (or ``wair-train``) runs both stages and writes a run folder;
-evaluation reads its policies' safe artefacts (``wair_gym.policy_artefact``), while
+evaluation reads its policies' safe artefacts (``wair_gym.runs.policy_artefact``), while
 ``load_policy(run_dir)`` and ``policy_action(model, vecnorm, obs)`` unpickle and run the SB3
 files of a trusted run; a run stopped by SIGINT or SIGTERM raises ``Interrupted`` after saving a
 checkpoint.
@@ -17,7 +17,7 @@ from wair_gym.training.config import (
 )
 from wair_gym.training.envs import make_env, make_vec_env
 from wair_gym.training.interrupt import Interrupted
-from wair_gym.training.pipeline import TrainResult, load_policy, policy_action, train
+from wair_gym.training.run import TrainResult, load_policy, policy_action, train
 
 __all__ = [
     "BCConfig",

@@ -34,7 +34,7 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import VecNormalize
 
-from wair_gym._validation import check_range
+from wair_gym.core.validation import check_range
 from wair_gym.experts.dataset import ExpertDataset
 from wair_gym.training.config import BCConfig
 
@@ -97,7 +97,7 @@ class BCResult:
     history: tuple[BCEpoch, ...] = field(default_factory=tuple)
 
     def to_dict(self) -> dict[str, Any]:
-        from wair_gym.config_hash import to_jsonable
+        from wair_gym.core.config_hash import to_jsonable
 
         return to_jsonable(self)
 

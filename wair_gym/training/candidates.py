@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 
-from wair_gym.atomic import atomic_write
+from wair_gym.runs.atomic import atomic_write
 from wair_gym.training.tb_events import aborted_dir
 
 CANDIDATES_DIR = "best_evaluations"

@@ -21,23 +21,23 @@ from typing import Any, ClassVar
 
 import yaml
 
-from wair_gym._validation import Rule, check_choice
-from wair_gym._validation import boolean_rule as _boolean
-from wair_gym._validation import choice_rule as _choice
-from wair_gym._validation import integer_rule as _integer
-from wair_gym._validation import optional_rule as _optional
-from wair_gym._validation import real_rule as _real
-from wair_gym.atomic import atomic_write_text
-from wair_gym.config_hash import to_jsonable
-from wair_gym.envs.registration import ENV_IDS
-from wair_gym.experts.dataset import DEFAULT_EXPERTS_PATH
-from wair_gym.quantities import (
+from wair_gym.core.config_hash import to_jsonable
+from wair_gym.core.quantities import (
     MU_RANGE,
     SLOPE_RANGE_DEG,
     env_kwargs_rule,
     gym_env_id_rule,
     seed_rule,
 )
+from wair_gym.core.validation import Rule, check_choice
+from wair_gym.core.validation import boolean_rule as _boolean
+from wair_gym.core.validation import choice_rule as _choice
+from wair_gym.core.validation import integer_rule as _integer
+from wair_gym.core.validation import optional_rule as _optional
+from wair_gym.core.validation import real_rule as _real
+from wair_gym.envs.registration import ENV_IDS
+from wair_gym.experts.dataset import DEFAULT_EXPERTS_PATH
+from wair_gym.runs.atomic import atomic_write_text
 
 LOSSES: tuple[str, ...] = ("nll", "mse")
 VEC_ENV_KINDS: tuple[str, ...] = ("batched", "dummy", "subproc")

@@ -34,7 +34,7 @@ Files in the run folder, written only when a round has completed::
     dagger_summary.json           the round records and step counts (DAggerResult)
     dagger_policy.zip             the policy after the last round, and beside it
     dagger_vecnormalize.pkl       its (unchanged) observation normalisation
-    dagger_policy.{json,safetensors}  the same policy as a safe artefact (wair_gym.policy_artefact)
+    dagger_policy.{json,safetensors}  the same policy as a safe artefact (wair_gym.runs.policy_artefact)
 
 The dataset is the commit point: it is written after the round's policy, so a run interrupted at
 any moment resumes from the last round the dataset holds, with that round's policy, and relabels
@@ -62,11 +62,10 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import VecNormalize
 
-from wair_gym.atomic import atomic_write_json
-from wair_gym.config_hash import to_jsonable
 from wair_gym.controllers.base import Controller
 from wair_gym.controllers.policy import PolicyController
-from wair_gym.envs.wair_husky_v0 import WairHuskyEnv
+from wair_gym.core.config_hash import to_jsonable
+from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.experts.dataset import ExpertDataset
 from wair_gym.experts.generate import (
     cached_env,
@@ -77,6 +76,7 @@ from wair_gym.experts.generate import (
     run_jobs,
     worker_pool,
 )
+from wair_gym.runs.atomic import atomic_write_json
 from wair_gym.training.bc import behaviour_clone
 from wair_gym.training.config import DAggerConfig, TrainConfig
 from wair_gym.training.ppo import save_model, save_policy

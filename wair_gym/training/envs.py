@@ -27,7 +27,7 @@ from stable_baselines3.common.vec_env import (
     VecNormalize,
 )
 
-from wair_gym._validation import check_choice
+from wair_gym.core.validation import check_choice
 from wair_gym.training.vec_adapter import GymVectorAdapter
 
 # VecNormalize's default clip: a feature beyond 10 std of the dataset is far off the data anyway.

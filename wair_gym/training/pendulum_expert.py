@@ -19,7 +19,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from wair_gym._validation import check_range
+from wair_gym.core.validation import check_range
 from wair_gym.experts.dataset import ExpertDataset, dataset_metadata
 
 PENDULUM_ID = "Pendulum-v1"

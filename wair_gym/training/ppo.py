@@ -41,9 +41,9 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import LinearSchedule, safe_mean
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from wair_gym.atomic import atomic_write, atomic_write_json
-from wair_gym.config_hash import config_hash
-from wair_gym.policy_artefact import ACTIVATION_MODULES, from_sb3, save_artefact
+from wair_gym.core.config_hash import config_hash
+from wair_gym.runs.atomic import atomic_write, atomic_write_json
+from wair_gym.runs.policy_artefact import ACTIVATION_MODULES, from_sb3, save_artefact
 from wair_gym.training.config import SECTIONS, PPOConfig, TrainConfig, save_config
 from wair_gym.training.envs import env_action_space
 from wair_gym.training.interrupt import Interrupted, StopOnRequest, StopSignals
@@ -175,7 +175,7 @@ def save_policy(
     num_timesteps: int | None = None,
 ) -> Path:
     """Write the SB3 model zip and the pickled normalisation (what resuming loads), and beside
-    them the safe artefact (what evaluation and export load; :mod:`wair_gym.policy_artefact`).
+    them the safe artefact (what evaluation and export load; :mod:`wair_gym.runs.policy_artefact`).
     Returns the artefact's JSON path.
 
     :param num_timesteps: PPO steps of the weights, when not the model's own (the final policy

@@ -31,7 +31,7 @@ from tensorboard.backend.event_processing.event_file_loader import RawEventFileL
 from tensorboard.compat.proto.event_pb2 import Event
 from tensorboard.summary.writer.record_writer import RecordWriter
 
-from wair_gym.atomic import atomic_write_bytes
+from wair_gym.runs.atomic import atomic_write_bytes
 
 ABORTED_PREFIX = "aborted-"
 EVENT_FILE_GLOB = "events.out.tfevents.*"

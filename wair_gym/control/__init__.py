@@ -1,1 +1,0 @@
-"""Leg kinematics and the scripted trot controller that tracks the gait in MuJoCo."""
