@@ -231,7 +231,7 @@ def train(method: str, seed: int, args: argparse.Namespace, cache: BenchCache,
 def curve(run: Path, args: argparse.Namespace, pool: SuiteEnvs,
           bench: BenchCache) -> list[dict[str, Any]]:
     """Suite metrics of the run's starting policy and of every checkpoint, by total env steps."""
-    from wair_gym.training.ppo import artefact_path
+    from wair_gym.runs.run_folder import artefact_path
 
     cache = run / "suite_curve.json"
     points: dict[str, Any] = json.loads(cache.read_text()) if bench.fresh(cache, "suite_curve") else {}

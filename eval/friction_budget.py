@@ -27,14 +27,9 @@ from typing import Any, ClassVar
 import numpy as np
 
 from wair_gym.cli.flags import Flags, command_summary, report
-from wair_gym.core.quantities import (
-    episodes_rule,
-    gym_env_id_rule,
-    mu_rule,
-    seed_rule,
-    slope_deg_rule,
-)
+from wair_gym.core.quantities import episodes_rule, mu_rule, seed_rule, slope_deg_rule
 from wair_gym.core.validation import Rule, choice_rule, real_rule
+from wair_gym.envs.registration import gym_env_id_rule
 
 CONTROLLERS = ("none", "collocation", "mpc")
 

@@ -34,12 +34,12 @@ from wair_gym.cli.flags import Flags, command_summary, report
 from wair_gym.core.quantities import (
     env_kwargs_rule,
     episodes_rule,
-    gym_env_id_rule,
     mu_rule,
     seed_rule,
     slope_deg_rule,
 )
 from wair_gym.core.validation import Rule, boolean_rule, choice_rule
+from wair_gym.envs.registration import gym_env_id_rule
 
 CONTROLLERS = ("collocation", "mpc")
 

@@ -73,7 +73,7 @@ def policy_artefact(given: str) -> Path:
     if not ckpts:
         raise ValueError(f"--policy {given!r} is neither a policy artefact nor a run folder with "
                          "PPO checkpoints")
-    from wair_gym.training.ppo import artefact_path
+    from wair_gym.runs.run_folder import artefact_path
 
     artefact = artefact_path(ckpts[-1])
     if not artefact.is_file():

@@ -14,10 +14,11 @@ import torch as th
 from stable_baselines3 import PPO
 
 from wair_gym.runs.policy_artefact import load_artefact
+from wair_gym.runs.run_folder import FINAL_NORMALIZER, FINAL_POLICY, artefact_path, load_normalizer
 from wair_gym.training.config import BCConfig, PPOConfig, TrainConfig
 from wair_gym.training.envs import make_vec_env
-from wair_gym.training.ppo import artefact_path, save_policy
-from wair_gym.training.run import FINAL_NORMALIZER, FINAL_POLICY, load_normalizer, train
+from wair_gym.training.ppo import save_policy
+from wair_gym.training.run import train
 
 ENV_ID = "WairHusky-v1"
 ENV_KWARGS = {"slope_deg": 20.0, "mu": 0.5}

@@ -19,6 +19,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
 from wair_gym.experts.dataset import ExpertDataset
+from wair_gym.runs.run_folder import BC_NORMALIZER, BC_POLICY, load_policy, policy_action
 from wair_gym.training.bc import BCResult, behaviour_clone, discounted_returns
 from wair_gym.training.config import BCConfig, PPOConfig
 from wair_gym.training.envs import frozen_normalizer, make_env, make_vec_env, observation_stats
@@ -28,12 +29,6 @@ from wair_gym.training.pendulum_expert import (
     record_pendulum_dataset,
 )
 from wair_gym.training.ppo import build_ppo, save_model, save_normalizer
-from wair_gym.training.run import (
-    BC_NORMALIZER,
-    BC_POLICY,
-    load_policy,
-    policy_action,
-)
 
 EVAL_SEEDS = tuple(range(1000, 1010))
 GAMMA = 0.99

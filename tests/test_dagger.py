@@ -28,6 +28,7 @@ from wair_gym.core.field_docs import field_docs
 from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.experts.dataset import ExpertDataset
 from wair_gym.experts.generate import ExpertGenConfig, generate
+from wair_gym.runs.run_folder import DAGGER_POLICY, load_policy, policy_action
 from wair_gym.training.config import (
     BCConfig,
     DAggerConfig,
@@ -39,7 +40,6 @@ from wair_gym.training.config import (
 )
 from wair_gym.training.dagger import (
     DAGGER_DATASET,
-    DAGGER_POLICY,
     DAGGER_SUMMARY,
     DAggerResult,
     LearnerWithExpertMixture,
@@ -51,7 +51,6 @@ from wair_gym.training.dagger import (
 )
 from wair_gym.training.envs import frozen_normalizer, make_vec_env, observation_stats
 from wair_gym.training.ppo import build_ppo
-from wair_gym.training.run import load_policy, policy_action
 
 ENV_ID = "WairHusky-v1"
 ENV_KWARGS = {"slope_deg": 10.0, "max_episode_steps": 20}

@@ -31,8 +31,8 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """Two training runs in folders of the same name: a/run (PPO from scratch, 128 steps) and
     b/run, the same run with its final weights changed."""
     from wair_gym.cli.export import main as export
+    from wair_gym.runs.run_folder import FINAL_POLICY, load_policy
     from wair_gym.training.ppo import save_model
-    from wair_gym.training.run import FINAL_POLICY, load_policy
 
     root = tmp_path_factory.mktemp("runs")
     a, b = root / "a" / "run", root / "b" / "run"

@@ -19,7 +19,7 @@ from wair_gym.cli.export import run_exported
 from wair_gym.controllers.policy import PolicyController
 from wair_gym.evaluation.runner import run_episodes
 from wair_gym.runs.policy_artefact import load_artefact, weights_path
-from wair_gym.training.run import load_policy, policy_action
+from wair_gym.runs.run_folder import load_policy, policy_action
 
 EXAMPLE = REPO / "examples" / "run_onnx.py"
 

@@ -237,7 +237,7 @@ def test_mujoco_cells_the_trot_alone_cannot_climb_above_the_friction_angle(
 
 
 def test_a_policy_cell_is_keyed_by_the_policys_weights(tmp_path: Path) -> None:
-    from wair_gym.training.run import policy_files
+    from wair_gym.runs.run_folder import policy_files
 
     run_a = train_tiny(tmp_path / "a", seed=0)
     run_b = train_tiny(tmp_path / "b", seed=1)

@@ -21,8 +21,8 @@ from wair_gym.cli.evaluate import main as eval_main
 from wair_gym.controllers.policy import PolicyController
 from wair_gym.core.config_hash import config_hash
 from wair_gym.runs.policy_artefact import load_artefact, weights_path
+from wair_gym.runs.run_folder import CONFIG_FILE, load_policy, policy_action
 from wair_gym.training.config import load_config
-from wair_gym.training.run import CONFIG_FILE, load_policy, policy_action
 
 
 def test_every_saved_policy_has_an_artefact(policy_run: PolicyRun) -> None:
@@ -68,12 +68,8 @@ def test_pendulum_env_action_is_rescale_action_inverted(tmp_path: Path) -> None:
     from stable_baselines3 import PPO
 
     from wair_gym.runs.policy_artefact import from_sb3
-    from wair_gym.training.envs import (
-        env_action_space,
-        make_vec_env,
-        running_normalizer,
-        to_env_action,
-    )
+    from wair_gym.runs.run_folder import to_env_action
+    from wair_gym.training.envs import env_action_space, make_vec_env, running_normalizer
 
     venv = running_normalizer(make_vec_env("Pendulum-v1", {}, 2, "dummy"), 0.99)
     model = PPO("MlpPolicy", venv, n_steps=32, batch_size=32, n_epochs=1, seed=1,

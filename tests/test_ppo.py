@@ -20,26 +20,21 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from wair_gym.cli.train import build_parser, config_from_args
 from wair_gym.experts.dataset import ExpertDataset
-from wair_gym.training.config import BCConfig, PPOConfig, TrainConfig, load_config
-from wair_gym.training.pendulum_expert import PENDULUM_ID, record_pendulum_dataset
-from wair_gym.training.ppo import (
-    CHECKPOINT_DIR,
-    LATEST,
-    latest_checkpoint,
-    save_model,
-    tensorboard_key,
-)
-from wair_gym.training.run import (
+from wair_gym.runs.run_folder import (
     BC_POLICY,
+    CHECKPOINT_DIR,
     CONFIG_FILE,
     FINAL_NORMALIZER,
     FINAL_POLICY,
-    SUMMARY,
-    TrainResult,
+    LATEST,
+    latest_checkpoint,
     load_policy,
     policy_action,
-    train,
 )
+from wair_gym.training.config import BCConfig, PPOConfig, TrainConfig, load_config
+from wair_gym.training.pendulum_expert import PENDULUM_ID, record_pendulum_dataset
+from wair_gym.training.ppo import save_model, tensorboard_key
+from wair_gym.training.run import SUMMARY, TrainResult, train
 
 ROLLOUT = 256
 

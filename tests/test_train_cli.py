@@ -20,6 +20,7 @@ from _tb import assert_steps_increase, scalar_steps
 from wair_gym.cli.train import build_parser, config_from_args, main
 from wair_gym.core.field_docs import field_docs
 from wair_gym.experts.dataset import ExpertDataset
+from wair_gym.runs.run_folder import load_policy
 from wair_gym.training.config import (
     BCConfig,
     PPOConfig,
@@ -29,7 +30,6 @@ from wair_gym.training.config import (
 )
 from wair_gym.training.envs import observation_stats
 from wair_gym.training.pendulum_expert import PENDULUM_ID, record_pendulum_dataset
-from wair_gym.training.run import load_policy
 
 TINY = [
     "--env", PENDULUM_ID, "--seed", "3", "--bc-epochs", "3", "--bc-eval-episodes", "1",
@@ -141,8 +141,8 @@ def test_a_run_resumed_from_a_checkpoint_falls_back_to_its_cloned_policy(
     import torch
     from stable_baselines3 import PPO
 
-    from wair_gym.training.ppo import latest_checkpoint
-    from wair_gym.training.run import load_normalizer, start_weights
+    from wair_gym.runs.run_folder import latest_checkpoint, load_normalizer
+    from wair_gym.training.run import start_weights
 
     out = tmp_path / "run"
     assert main(["--experts", str(experts_path), "--out", str(out), *TINY]) == 0
@@ -170,9 +170,8 @@ def test_a_resumed_run_still_chooses_among_the_best_evaluations_before_its_check
     import torch
     from stable_baselines3 import PPO
 
+    from wair_gym.runs.run_folder import checkpoint_files, load_normalizer
     from wair_gym.training.candidates import CANDIDATES_DIR, save_candidate
-    from wair_gym.training.ppo import checkpoint_files
-    from wair_gym.training.run import load_normalizer
 
     out = tmp_path / "run"
     assert main(["--experts", str(experts_path), "--out", str(out), *TINY]) == 0
@@ -428,7 +427,7 @@ def test_ppo_starts_from_another_runs_final_policy(experts_path: Path, tmp_path:
     import torch
     from stable_baselines3 import PPO
 
-    from wair_gym.training.run import load_normalizer
+    from wair_gym.runs.run_folder import load_normalizer
 
     first = tmp_path / "first"
     assert main(["--experts", str(experts_path), "--out", str(first), *TINY]) == 0

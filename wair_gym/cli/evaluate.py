@@ -41,8 +41,8 @@ from wair_gym.cli.flags import Flags, add_flag, plain_help, plain_text
 from wair_gym.controllers import BASELINES, make_baseline
 from wair_gym.controllers.base import Controller
 from wair_gym.core.field_docs import field_docs
-from wair_gym.core.quantities import wair_env_id_rule
 from wair_gym.envs.randomization import TASKS
+from wair_gym.envs.registration import wair_env_id_rule
 from wair_gym.evaluation.policy_files import (
     PolicySpec,
     name_policies,
@@ -54,7 +54,7 @@ from wair_gym.evaluation.runner import ControllerResult, run_episodes
 from wair_gym.evaluation.suites import SUITES, Scenario, Suite, load_suite
 from wair_gym.runs.atomic import atomic_write_json, atomic_write_text
 from wair_gym.runs.output_dir import OutputDir
-from wair_gym.training.config import POLICY_KIND_METAVAR, check_policy_kind
+from wair_gym.runs.run_folder import POLICY_KIND_METAVAR, check_policy_kind
 
 CONTROLLERS: tuple[str, ...] = (*BASELINES, "policy")
 """Names --controller takes; ``policy`` marks where the --policy ones run."""

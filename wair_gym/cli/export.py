@@ -37,7 +37,7 @@ from wair_gym.core.field_docs import field_docs
 from wair_gym.core.validation import check_choice
 from wair_gym.runs.atomic import atomic_write
 from wair_gym.runs.output_dir import OutputFile
-from wair_gym.training.config import POLICY_KIND_METAVAR, check_policy_kind
+from wair_gym.runs.run_folder import POLICY_KIND_METAVAR, check_policy_kind
 
 if TYPE_CHECKING:
     from wair_gym.runs.policy_artefact import PolicyArtefact
@@ -84,15 +84,10 @@ def artefact_of_run(cfg: ExportConfig) -> PolicyArtefact:
     from its SB3 files."""
     from wair_gym.core.config_hash import config_hash
     from wair_gym.runs.policy_artefact import from_sb3, load_artefact
+    from wair_gym.runs.run_folder import CONFIG_FILE, load_policy, policy_files, untrusted_pickles
     from wair_gym.training.config import load_config
     from wair_gym.training.envs import env_action_space
-    from wair_gym.training.run import (
-        CONFIG_FILE,
-        SUMMARY,
-        load_policy,
-        policy_files,
-        untrusted_pickles,
-    )
+    from wair_gym.training.run import SUMMARY
 
     files = policy_files(cfg.run_dir, cfg.policy_kind)
     if cfg.format != "safe" and files.artefact.is_file():
@@ -196,7 +191,7 @@ def export(cfg: ExportConfig, progress: bool = True) -> tuple[Path, float | None
     """Write the export of ``cfg``; returns its path and, for onnx and torchscript, the largest
     action difference from the artefact on the probe observations."""
     from wair_gym.runs.policy_artefact import save_artefact
-    from wair_gym.training.run import policy_files
+    from wair_gym.runs.run_folder import policy_files
 
     artefact = artefact_of_run(cfg)
     if cfg.format == "safe":

@@ -21,7 +21,7 @@ from pathlib import Path
 from wair_gym.cli.flags import Flags, add_flag, command_summary, fail
 from wair_gym.evaluation.feasibility import MAP_CONTROLLERS, FeasibilityConfig, run_map
 from wair_gym.runs.output_dir import OutputDir
-from wair_gym.training.config import POLICY_KIND_METAVAR
+from wair_gym.runs.run_folder import POLICY_KIND_METAVAR
 
 FLAGS = Flags(
     FeasibilityConfig,

@@ -52,9 +52,9 @@ from wair_gym.core.quantities import (
     mu_rule,
     seed_rule,
     slope_deg_rule,
-    wair_env_id_rule,
 )
 from wair_gym.core.validation import integer_rule
+from wair_gym.envs.registration import wair_env_id_rule
 from wair_gym.runs.atomic import atomic_write_json
 from wair_gym.runs.output_dir import OutputDir
 

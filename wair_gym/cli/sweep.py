@@ -24,13 +24,8 @@ from typing import Any
 import yaml
 
 from wair_gym.cli.flags import check_seeds, command_summary, fail
-from wair_gym.core.quantities import (
-    env_kwargs_rule,
-    episodes_rule,
-    mu_rule,
-    slope_deg_rule,
-    wair_env_id_rule,
-)
+from wair_gym.core.quantities import env_kwargs_rule, episodes_rule, mu_rule, slope_deg_rule
+from wair_gym.envs.registration import wair_env_id_rule
 from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
 from wair_gym.runs.output_dir import OutputDir
 from wair_gym.sweeps.jobs import (
@@ -140,7 +135,7 @@ def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def _variants(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
-    from wair_gym.training.config import read_config_file
+    from wair_gym.runs.run_folder import read_config_file
 
     over = _overrides(args.set)
     if not args.config:

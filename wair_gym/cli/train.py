@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING
 from wair_gym.cli.flags import Flags, add_flag, fail, plain_text, report
 from wair_gym.core.field_docs import field_docs
 from wair_gym.runs.output_dir import LOCK_FILE, OutputDir, OutputDirError
+from wair_gym.runs.run_folder import read_config_file
 from wair_gym.training.config import (
     ACTIVATIONS,
     DAGGER_EXPERTS,
@@ -46,7 +47,6 @@ from wair_gym.training.config import (
     SECTIONS,
     VEC_ENV_KINDS,
     TrainConfig,
-    read_config_file,
 )
 
 if TYPE_CHECKING:
@@ -186,8 +186,8 @@ def _train_and_report(config: TrainConfig, args: argparse.Namespace) -> int:
         format="%(asctime)s %(message)s",
         datefmt="%H:%M:%S",
     )
+    from wair_gym.runs.run_folder import latest_checkpoint
     from wair_gym.training.interrupt import Interrupted
-    from wair_gym.training.ppo import latest_checkpoint
     from wair_gym.training.run import SUMMARY, train
 
     try:

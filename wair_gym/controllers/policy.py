@@ -41,7 +41,7 @@ class PolicyController:
         env_id: str | None = None,
     ) -> None:
         from wair_gym.runs.policy_artefact import load_artefact
-        from wair_gym.training.run import load_policy, policy_files, untrusted_pickles
+        from wair_gym.runs.run_folder import load_policy, policy_files, untrusted_pickles
 
         self.name = "policy" if which == "final" else f"policy_{which}"
         files = policy_files(run_dir, which)
@@ -54,11 +54,10 @@ class PolicyController:
             self.artefact = load_artefact(files.artefact, env_id=env_id)
             return
         if env_id is not None:
-            from wair_gym.training.config import load_config
-            from wair_gym.training.run import CONFIG_FILE
+            from wair_gym.runs.run_folder import CONFIG_FILE, read_config_file
 
             config_path = files.run / CONFIG_FILE
-            trained_on = load_config(config_path).env_id if config_path.is_file() else None
+            trained_on = read_config_file(config_path).get("env_id") if config_path.is_file() else None
             if trained_on is not None and trained_on != env_id:
                 raise ValueError(f"run config {str(config_path)!r}: the policy was trained on "
                                  f"{trained_on}, not {env_id}")
@@ -107,7 +106,7 @@ class PolicyController:
     def act(self, obs: np.ndarray, env: WairHuskyEnv) -> np.ndarray:
         if self.artefact is not None:
             return np.asarray(self.artefact.deterministic_action(obs), dtype=np.float32)
-        from wair_gym.training.run import policy_action
+        from wair_gym.runs.run_folder import policy_action
 
         assert self.model is not None and self.vecnorm is not None
         return np.asarray(policy_action(self.model, self.vecnorm, obs), dtype=np.float32)

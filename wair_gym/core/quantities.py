@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from wair_gym.core.validation import Rule, check_choice, integer_rule, mapping_rule, real_rule
+from wair_gym.core.validation import Rule, integer_rule, mapping_rule, real_rule
 
 MAX_SEED = 2**31 - 1
 """Largest seed (numpy and torch both take any value up to it)."""
@@ -42,26 +42,5 @@ def env_kwargs_rule(name: str, value: Any) -> dict[str, Any]:
     return mapping_rule(name, value)
 
 
-def wair_env_id_rule(name: str, value: Any) -> str:
-    """A WairHusky environment id (the model-based controllers and experts need one)."""
-    from wair_gym.envs.registration import ENV_IDS
-
-    return str(check_choice(name, value, tuple(ENV_IDS)))
 
 
-def gym_env_id_rule(name: str, value: Any) -> str:
-    """Any registered Gymnasium id (training also works on other continuous-action envs)."""
-    import gymnasium as gym
-
-    import wair_gym  # noqa: F401  (registers the WairHusky ids)
-
-    if not isinstance(value, str) or not value.strip():
-        raise ValueError(f"{name} must be a non-empty string, got {value!r}")
-    if value not in gym.registry:
-        from wair_gym.envs.registration import ENV_IDS
-
-        raise ValueError(
-            f"{name} {value!r} is not a registered Gymnasium id (the WairHusky ids: "
-            f"{', '.join(ENV_IDS)})"
-        )
-    return value

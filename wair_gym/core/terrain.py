@@ -70,12 +70,12 @@ class RampConfig:
 
     @functools.cached_property
     def ground_params(self) -> np.ndarray:
-        """The ramp's entries of the compiled gait parameters (``wair_gym.gait.kernels.GP_*``;
-        the others zero): what the compiled ground functions read, here and in the step."""
+        """The ground's parameter vector (:mod:`wair_gym.core.ground`): what the compiled ground
+        functions read, here and (as the first entries of the gait's vector) in the step."""
         # Compiled code, imported when first needed so that importing the package stays light.
-        from wair_gym.gait import kernels as gk
+        from wair_gym.core import ground as gk
 
-        gp = np.zeros(gk.GP_SIZE)
+        gp = np.zeros(gk.GROUND_SIZE)
         a = self.slope_rad
         gp[gk.GP_SLOPE_X0] = self.slope_start_m
         gp[gk.GP_SLOPE_X1] = self.slope_end_x_m
@@ -128,7 +128,7 @@ class RampConfig:
     def distance_along_slope_m(self, point: np.ndarray) -> float:
         """Signed distance of a world point from the foot of the incline, measured along the slope
         tangent (negative before the incline)."""
-        from wair_gym.gait.kernels import distance_along_slope_m
+        from wair_gym.core.ground import distance_along_slope_m
 
         p = np.asarray(point, dtype=float)
         return float(distance_along_slope_m(self.ground_params, p[0], p[2]))
@@ -143,9 +143,9 @@ class RampConfig:
 def _ground_function(
     gp: np.ndarray, fn_name: str, x: float | np.ndarray, y: float | np.ndarray | None
 ) -> Any:
-    """A compiled ground function of the world point (x, y) (``wair_gym.gait.kernels``; ``y``
+    """A compiled ground function of the world point (x, y) (:mod:`wair_gym.core.ground`; ``y``
     None: of x alone), for numbers or elementwise for arrays (broadcast)."""
-    from wair_gym.gait import kernels as gk
+    from wair_gym.core import ground as gk
 
     fn = getattr(gk, fn_name)
     coords = (x,) if y is None else (x, y)
@@ -227,9 +227,9 @@ class YawedRamp:
 
     @functools.cached_property
     def ground_params(self) -> np.ndarray:
-        """The compiled gait parameters' ramp entries (``wair_gym.gait.kernels.GP_*``): the
-        profile of :meth:`path_ramp` along the walking line and this turned surface."""
-        from wair_gym.gait import kernels as gk
+        """The ground's parameter vector (:mod:`wair_gym.core.ground`): the profile of
+        :meth:`path_ramp` along the walking line and this turned surface."""
+        from wair_gym.core import ground as gk
 
         gp = self.path_ramp().ground_params.copy()
         if self.yaw_deg == 0.0:

@@ -11,7 +11,7 @@ threads in disjoint ranges (the kernels hold no lock). There is one step, for bo
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import mujoco
 import numpy as np
@@ -32,8 +32,22 @@ from wair_gym.envs.step_kernels import (
 _first_run = True
 """No step has run in this process yet (the first one compiles the kernels, or loads them)."""
 
-if TYPE_CHECKING:
-    from wair_gym.envs.wair_husky import WairHuskyEnv
+
+
+class Robot(Protocol):
+    """What the batch needs of a robot (a :class:`~wair_gym.envs.wair_husky.WairHuskyEnv`): its
+    spaces, its MuJoCo model and data, the arrays of ``ROW_ARRAYS`` as attributes, and a way to
+    rebind its view tables after they moved into the batch."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    action_space: Any
+    observation_space: Any
+    _native: bool
+    _batch: StepBatch | None
+    _row: int
+
+    def _bind_views(self) -> None: ...
 
 ROW_ARRAYS: tuple[str, ...] = (
     "_pre_table",
@@ -76,12 +90,12 @@ class StepBatch:
         if not isinstance(n, int | np.integer) or n < 1:
             raise ValueError(f"a step batch needs at least one robot, got n={n!r}")
         self.n = int(n)
-        self.robots: list[WairHuskyEnv | None] = [None] * self.n
+        self.robots: list[Robot | None] = [None] * self.n
         self.arrays: dict[str, np.ndarray] = {}
         self._terms_args: dict[tuple[int, int], tuple[Any, ...]] = {}
         self.native = True
 
-    def attach(self, robot: WairHuskyEnv, row: int) -> None:
+    def attach(self, robot: Robot, row: int) -> None:
         """Make ``robot``'s ``ROW_ARRAYS`` row ``row`` of this batch (their values copied) and
         rebind its view tables to the new memory."""
         if self.robots[row] is not None:
@@ -103,7 +117,7 @@ class StepBatch:
         robot._bind_views()
         self.native = all(r is None or r._native for r in self.robots)
 
-    def _allocate(self, robot: WairHuskyEnv) -> None:
+    def _allocate(self, robot: Robot) -> None:
         n = self.n
         for name in ROW_ARRAYS:
             own = getattr(robot, name)

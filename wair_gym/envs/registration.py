@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 
+from wair_gym.core.validation import check_choice
 from wair_gym.gait.schedule import TrotConfig
 
 CONTROL_HZ = 50
@@ -57,3 +60,21 @@ def register_envs() -> None:
             max_episode_steps=MAX_EPISODE_STEPS,
             kwargs=dict(kwargs),
         )
+
+
+def wair_env_id_rule(name: str, value: Any) -> str:
+    """A WairHusky environment id (the model-based controllers and experts need one)."""
+    return str(check_choice(name, value, tuple(ENV_IDS)))
+
+
+def gym_env_id_rule(name: str, value: Any) -> str:
+    """Any registered Gymnasium id (training also works on other continuous-action envs)."""
+    register_envs()
+    if not isinstance(value, str) or not value.strip():
+        raise ValueError(f"{name} must be a non-empty string, got {value!r}")
+    if value not in gym.registry:
+        raise ValueError(
+            f"{name} {value!r} is not a registered Gymnasium id (the WairHusky ids: "
+            f"{', '.join(ENV_IDS)})"
+        )
+    return value

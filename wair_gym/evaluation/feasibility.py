@@ -39,10 +39,10 @@ from wair_gym.core.quantities import (
     episodes_rule,
     mu_rule,
     seed_rule,
-    wair_env_id_rule,
 )
 from wair_gym.core.statics import friction_shortfall_N, holds_without_thrust, minimum_static_thrust
 from wair_gym.core.validation import check_choice, check_range
+from wair_gym.envs.registration import wair_env_id_rule
 from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
 from wair_gym.runs.atomic import atomic_write_json, atomic_write_text
 
@@ -99,7 +99,7 @@ class FeasibilityConfig:
     """Output folder: cells/, feasibility.json, cells.csv, feasibility.png."""
 
     def __post_init__(self) -> None:
-        from wair_gym.training.config import check_policy_kind
+        from wair_gym.runs.run_folder import check_policy_kind
 
         check_range("slope_min_deg", self.slope_min_deg, *SLOPE_RANGE_DEG)
         check_range("slope_max_deg", self.slope_max_deg, self.slope_min_deg, SLOPE_RANGE_DEG[1])

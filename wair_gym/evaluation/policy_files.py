@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from wair_gym.training.config import check_policy_kind, checkpoint_kind
+from wair_gym.runs.run_folder import check_policy_kind, checkpoint_kind
 
 
 @dataclass(frozen=True)
@@ -35,7 +35,7 @@ def _run_files(run: Path) -> dict[str, tuple[str, ...]]:
     training pipeline's names."""
     # Imported here: the training pipeline brings torch and SB3 (seconds), which a folder
     # argument or a bad argument does not need.
-    from wair_gym.training.run import policy_files as run_policy_files
+    from wair_gym.runs.run_folder import policy_files as run_policy_files
 
     out = {}
     for kind in ("final", "bc", "dagger"):
@@ -54,7 +54,7 @@ def resolve_policy(given: str, default_kind: str) -> PolicySpec:
     path = path.resolve()
     if path.is_dir():
         return PolicySpec(given, str(path), check_policy_kind("--policy-kind", default_kind))
-    from wair_gym.training.ppo import (
+    from wair_gym.runs.run_folder import (
         CHECKPOINT_DIR,
         LATEST,
         artefact_path,
@@ -92,8 +92,8 @@ def policy_files(spec: PolicySpec, trust_pickle: bool) -> tuple[str, ...]:
     """The files a policy loads from, for messages: its safe artefact (JSON, then weights), or
     with ``trust_pickle`` its pickles (weights, then normalisation statistics); the manifest when
     the latest checkpoint's cannot be read."""
-    from wair_gym.training.ppo import CHECKPOINT_DIR, LATEST
-    from wair_gym.training.run import policy_files as run_policy_files
+    from wair_gym.runs.run_folder import CHECKPOINT_DIR, LATEST
+    from wair_gym.runs.run_folder import policy_files as run_policy_files
 
     try:
         f = run_policy_files(spec.run_dir, spec.kind)

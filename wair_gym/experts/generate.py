@@ -34,9 +34,9 @@ from wair_gym.core.quantities import (
     mu_rule,
     seed_rule,
     slope_deg_rule,
-    wair_env_id_rule,
 )
 from wair_gym.core.validation import check_choice, check_range, integer_rule
+from wair_gym.envs.registration import wair_env_id_rule
 from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.experts.dataset import DEFAULT_EXPERTS_PATH, ExpertDataset, dataset_metadata
 

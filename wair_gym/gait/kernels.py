@@ -1,11 +1,12 @@
-"""Compiled geometry of the ramp and the trot: the per-time functions of :class:`TrotGait`.
+"""Compiled geometry of the trot: the per-time functions of :class:`TrotGait`.
 
 :class:`~wair_gym.gait.schedule.TrotGait` keeps its tables and settings in plain arrays
 (:class:`GaitArrays`) and calls these kernels, and so does the compiled trot controller, which
 evaluates the gait several times per leg and control step. Everything here is a function of
 those arrays and of time; nothing holds state.
 
-``gp`` is the gait's parameter vector, indexed by the ``GP_*`` constants below.
+``gp`` is the gait's parameter vector, indexed by the ``GP_*`` constants: the ground's entries
+first (:mod:`wair_gym.core.ground`, whose functions take the vector too), then the gait's.
 """
 
 from __future__ import annotations
@@ -17,35 +18,17 @@ import numpy as np
 
 from wair_gym._compiled.jit import kernel
 from wair_gym._compiled.views import f8_1, f8_2, f8_3, i8_1
+from wair_gym.core.ground import (  # the ground's entries of the parameter vector, and its functions
+    GROUND_SIZE,
+    ground_path_length_below_m,
+    normal_xz,
+)
 
-GP_START_S = 0
-GP_SPEED = 1
-GP_CYCLE = 2
-GP_HALF = 3
-GP_SWING_HEIGHT = 4
-GP_VELOCITY_GAIN = 5
-GP_LEAN = 6
-GP_SLOPE_X0 = 7
-GP_SLOPE_X1 = 8
-GP_SLOPE_RAD = 9
-GP_TAN = 10
-GP_SLOPE_LENGTH = 11
-GP_SIN = 12
-GP_COS = 13
-GP_YAW_COS = 14
-GP_YAW_SIN = 15
-GP_FALL_TAN = 16
-GP_FALL_RUN = 17
-GP_NORMAL_X = 18
-GP_NORMAL_Y = 19
-GP_NORMAL_Z = 20
-GP_SIZE = 21
-"""The ramp's entries: GP_SLOPE_* to GP_COS describe its profile along the walking line y = 0
-(the path the body follows and the distance along the slope is measured on); GP_YAW_* to
-GP_NORMAL_* the surface itself, an incline whose fall line is turned by a yaw from +x
-(:class:`~wair_gym.core.terrain.YawedRamp`): the cosine and sine of that yaw, the tangent of the fall
-line's inclination, the incline's horizontal run along the fall line and its unit normal. On an
-unturned ramp the two descriptions are the same ramp."""
+GP_START_S, GP_SPEED, GP_CYCLE, GP_HALF, GP_SWING_HEIGHT, GP_VELOCITY_GAIN, GP_LEAN, GP_SIZE = range(
+    GROUND_SIZE, GROUND_SIZE + 8
+)
+"""The gait's own entries of the parameter vector, after the ground's (:mod:`wair_gym.core.ground`):
+the start path length, speed, cycle and stance durations, swing height, velocity gain and lean."""
 
 DIFF_STEP_S = 1e-4
 """Base step of the reference's finite differences (velocity: 10x, acceleration: 100x)."""
@@ -90,102 +73,6 @@ def gait_arrays_at(t: np.ndarray, i: int) -> GaitArrays:
         f8_1(t, i), f8_1(t, i + 1), f8_1(t, i + 2), f8_1(t, i + 3), f8_1(t, i + 4),
         f8_1(t, i + 5), f8_2(t, i + 6), i8_1(t, i + 7), f8_1(t, i + 8), f8_3(t, i + 9),
     )
-
-
-# --- the ramp ---
-@kernel
-def fall_distance_m(gp: np.ndarray, x: float, y: float) -> float:
-    """Horizontal distance of the world point (x, y) from the foot line of the incline, along
-    its fall line (negative before it)."""
-    return (x - gp[GP_SLOPE_X0]) * gp[GP_YAW_COS] + y * gp[GP_YAW_SIN]
-
-
-@kernel
-def height_m(gp: np.ndarray, x: float, y: float) -> float:
-    """Ground height under the world point (x, y): flat, the incline, then a plateau."""
-    return min(max(fall_distance_m(gp, x, y), 0.0), gp[GP_FALL_RUN]) * gp[GP_FALL_TAN]
-
-
-@kernel
-def cross_slope_lift_m(gp: np.ndarray, x: float, y_from: float, y_to: float) -> float:
-    """How much higher the ground is at (x, y_to) than at (x, y_from): what a foothold moved
-    across the walk gains to stay on a turned ramp's surface (exactly 0 on an unturned one)."""
-    return height_m(gp, x, y_to) - height_m(gp, x, y_from)
-
-
-@kernel
-def distance_along_slope_m(gp: np.ndarray, x: float, z: float) -> float:
-    """Signed distance of a world point (x, ., z) from the foot of the incline, along its
-    tangent (cos a, 0, sin a); negative before the incline."""
-    return (x - gp[GP_SLOPE_X0]) * gp[GP_COS] + z * gp[GP_SIN]
-
-
-@kernel
-def on_incline(gp: np.ndarray, x: float, y: float) -> bool:
-    """Whether the world point (x, y) lies over the incline."""
-    return 0.0 <= fall_distance_m(gp, x, y) <= gp[GP_FALL_RUN]
-
-
-@kernel
-def normal_xz(gp: np.ndarray, x: float, y: float) -> tuple[float, float]:
-    """x and z of the unit ground normal under the world point (x, y) (its y is 0 unless the
-    ramp is turned; the sagittal geometry of the trot uses these two)."""
-    if on_incline(gp, x, y):
-        return gp[GP_NORMAL_X], gp[GP_NORMAL_Z]
-    return 0.0, 1.0
-
-
-@kernel
-def normal_at(gp: np.ndarray, x: float, y: float) -> np.ndarray:
-    """Unit ground normal under the world point (x, y)."""
-    n = np.empty(3)
-    if on_incline(gp, x, y):
-        n[0], n[1], n[2] = gp[GP_NORMAL_X], gp[GP_NORMAL_Y], gp[GP_NORMAL_Z]
-    else:
-        n[0], n[1], n[2] = 0.0, 0.0, 1.0
-    return n
-
-
-@kernel
-def path_length_m(gp: np.ndarray, x: float) -> float:
-    """Ground path length from the foot of the incline of the ground point under world x."""
-    x0, x1 = gp[GP_SLOPE_X0], gp[GP_SLOPE_X1]
-    if x < x0:
-        return x - x0
-    if x <= x1:
-        return (x - x0) / gp[GP_COS]
-    return gp[GP_SLOPE_LENGTH] + (x - x1)
-
-
-@kernel
-def ground_path_length_below_m(gp: np.ndarray, px: float, pz: float, pitch_rad: float) -> float:
-    """Ground path length where the body's down axis (pitched by ``pitch_rad``) through the
-    point (px, ., pz) meets the ground: the footprint of a hip.
-
-    The ground is three lines z = slope x + offset over x-ranges; the footprint is the nearest
-    crossing of the ray p + lam down (lam >= 0) inside its line's range."""
-    # -R_y(pitch)[:, 2]
-    dx, dz = -math.sin(pitch_rad), -math.cos(pitch_rad)
-    x0, x1 = gp[GP_SLOPE_X0], gp[GP_SLOPE_X1]
-    m = gp[GP_TAN]
-    best = math.inf
-    for line in range(3):
-        if line == 0:
-            slope, offset, lo, hi = 0.0, 0.0, -math.inf, x0
-        elif line == 1:
-            slope, offset, lo, hi = m, -m * x0, x0, x1
-        else:
-            slope, offset, lo, hi = 0.0, height_m(gp, x1, 0.0), x1, math.inf
-        den = dz - slope * dx
-        if abs(den) < 1e-12:
-            continue
-        lam = (slope * px + offset - pz) / den
-        x = px + lam * dx
-        if lam >= 0.0 and lo - 1e-12 <= x <= hi + 1e-12:
-            best = min(best, lam)
-    if not math.isfinite(best):  # the point is under the ground: use the point itself
-        return path_length_m(gp, px)
-    return path_length_m(gp, px + best * dx)
 
 
 # --- contact schedule ---

@@ -193,7 +193,8 @@ class TrotGait:
             footholds[:, 1] = self._foot_y_m[leg]
             self._footholds.append(footholds)
         self._build_centre_path()
-        gp = self.ground.ground_params.copy()  # the ramp's entries, from the ground
+        gp = np.zeros(gk.GP_SIZE)
+        gp[: gk.GROUND_SIZE] = self.ground.ground_params  # the ground's entries come first
         c = self.config
         gp[gk.GP_START_S] = c.start_path_length_m
         gp[gk.GP_SPEED] = c.speed_mps

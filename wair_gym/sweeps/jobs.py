@@ -123,8 +123,8 @@ def train_jobs(
     """Every variant x seed; run folders ``out/runs/<variant>__seed<s>``. The configs are built
     (and so checked) here, before any run starts, and a folder that already holds a run is
     refused unless the variant resumes it."""
+    from wair_gym.runs.run_folder import CONFIG_FILE
     from wair_gym.training.config import TrainConfig
-    from wair_gym.training.run import CONFIG_FILE
 
     jobs = []
     for name, base in variants.items():

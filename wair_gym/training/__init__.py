@@ -7,6 +7,7 @@ files of a trusted run; a run stopped by SIGINT or SIGTERM raises ``Interrupted`
 checkpoint.
 """
 
+from wair_gym.runs.run_folder import load_policy, policy_action
 from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone, discounted_returns
 from wair_gym.training.config import (
     BCConfig,
@@ -17,7 +18,7 @@ from wair_gym.training.config import (
 )
 from wair_gym.training.envs import make_env, make_vec_env
 from wair_gym.training.interrupt import Interrupted
-from wair_gym.training.run import TrainResult, load_policy, policy_action, train
+from wair_gym.training.run import TrainResult, train
 
 __all__ = [
     "BCConfig",

@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,22 +21,17 @@ from typing import Any, ClassVar
 import yaml
 
 from wair_gym.core.config_hash import to_jsonable
-from wair_gym.core.quantities import (
-    MU_RANGE,
-    SLOPE_RANGE_DEG,
-    env_kwargs_rule,
-    gym_env_id_rule,
-    seed_rule,
-)
+from wair_gym.core.quantities import MU_RANGE, SLOPE_RANGE_DEG, env_kwargs_rule, seed_rule
 from wair_gym.core.validation import Rule, check_choice
 from wair_gym.core.validation import boolean_rule as _boolean
 from wair_gym.core.validation import choice_rule as _choice
 from wair_gym.core.validation import integer_rule as _integer
 from wair_gym.core.validation import optional_rule as _optional
 from wair_gym.core.validation import real_rule as _real
-from wair_gym.envs.registration import ENV_IDS
+from wair_gym.envs.registration import ENV_IDS, gym_env_id_rule
 from wair_gym.experts.dataset import DEFAULT_EXPERTS_PATH
 from wair_gym.runs.atomic import atomic_write_text
+from wair_gym.runs.run_folder import read_config_file
 
 LOSSES: tuple[str, ...] = ("nll", "mse")
 VEC_ENV_KINDS: tuple[str, ...] = ("batched", "dummy", "subproc")
@@ -45,34 +39,12 @@ ACTIVATIONS: tuple[str, ...] = ("tanh", "relu")
 DEVICES: tuple[str, ...] = ("cpu", "cuda", "auto")
 KEEP_BEST_ORDERS: tuple[str, ...] = ("return", "success")
 """How keep_best ranks the evaluations no worse than the start (wair_gym.training.monitoring.better)."""
-POLICY_KINDS: tuple[str, ...] = ("final", "bc", "dagger", "latest")
-"""The policies a run folder holds: after PPO, after cloning, after DAgger, the last checkpoint;
-any checkpoint is also named by the steps its weights were trained on (:func:`checkpoint_kind`)."""
-_CHECKPOINT_KIND = re.compile(r"ckpt_(\d+)")
-POLICY_KIND_METAVAR = "{" + ",".join(POLICY_KINDS) + ",ckpt_<steps>}"
-"""How a command line shows the policy kinds."""
 
 
-def checkpoint_kind(steps: int) -> str:
-    """The policy kind of the checkpoint whose weights were trained on ``steps`` env steps."""
-    return f"ckpt_{int(steps)}"
 
 
-def checkpoint_steps(kind: str) -> int | None:
-    """The steps of a :func:`checkpoint_kind` (None for the named kinds)."""
-    found = _CHECKPOINT_KIND.fullmatch(kind) if isinstance(kind, str) else None
-    return None if found is None else int(found.group(1))
 
 
-def check_policy_kind(name: str, value: Any) -> str:
-    """``value`` if it names a policy of a run folder (one of POLICY_KINDS or ``ckpt_<steps>``),
-    else a one-line ValueError naming ``name``."""
-    if value in POLICY_KINDS or checkpoint_steps(value) is not None:
-        return value
-    raise ValueError(
-        f"{name} must be one of {', '.join(POLICY_KINDS)} or ckpt_<steps> (a checkpoint); "
-        f"got {value!r}"
-    )
 DAGGER_EXPERTS: tuple[str, ...] = ("mpc", "collocation")
 
 
@@ -524,18 +496,6 @@ def save_config(config: TrainConfig, path: str | os.PathLike[str]) -> Path:
     return atomic_write_text(path, text)
 
 
-def read_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The mapping in a YAML config file, as written (fields it leaves out are absent)."""
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"config file {str(p)!r} does not exist")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f"config file {str(p)!r} is not valid YAML: {exc}") from exc
-    if data is not None and not isinstance(data, Mapping):
-        raise ValueError(f"config file {str(p)!r} must hold a mapping, got {type(data).__name__}")
-    return dict(data or {})
 
 
 def load_config(path: str | os.PathLike[str]) -> TrainConfig:

@@ -77,6 +77,7 @@ from wair_gym.experts.generate import (
     worker_pool,
 )
 from wair_gym.runs.atomic import atomic_write_json
+from wair_gym.runs.run_folder import DAGGER_NORMALIZER, DAGGER_POLICY
 from wair_gym.training.bc import behaviour_clone
 from wair_gym.training.config import DAggerConfig, TrainConfig
 from wair_gym.training.ppo import save_model, save_policy
@@ -85,8 +86,6 @@ log = logging.getLogger("wair_gym.training")
 
 DAGGER_DATASET = "dagger_dataset.npz"
 DAGGER_SUMMARY = "dagger_summary.json"
-DAGGER_POLICY = "dagger_policy.zip"
-DAGGER_NORMALIZER = "dagger_vecnormalize.pkl"
 ROUNDS_DIR = "dagger"
 AGREEMENT_TOLERANCE = 0.1
 """Largest per-component difference (normalised action units, i.e. 5 % of the range) at which the

@@ -153,8 +153,3 @@ def observation_stats(observations: np.ndarray, std_min: float) -> RunningMeanSt
     return rms
 
 
-def to_env_action(action_unit: np.ndarray, space: gym.spaces.Box) -> np.ndarray:
-    """Map an action in [-1, 1] to ``space`` (the inverse of the normalisation of the dataset)."""
-    a = np.clip(np.asarray(action_unit, dtype=np.float64), -1.0, 1.0)
-    low, high = space.low.astype(np.float64), space.high.astype(np.float64)
-    return (low + 0.5 * (a + 1.0) * (high - low)).astype(space.dtype)

@@ -22,9 +22,7 @@ weights: the steps of the rollouts they were updated on, never steps collected a
 
 from __future__ import annotations
 
-import json
 import logging
-import re
 import time
 from collections import deque
 from collections.abc import Iterator, Mapping, Sequence
@@ -44,6 +42,13 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from wair_gym.core.config_hash import config_hash
 from wair_gym.runs.atomic import atomic_write, atomic_write_json
 from wair_gym.runs.policy_artefact import ACTIVATION_MODULES, from_sb3, save_artefact
+from wair_gym.runs.run_folder import (
+    CHECKPOINT_DIR,
+    LATEST,
+    Checkpoint,
+    artefact_path,
+    checkpoint_files,
+)
 from wair_gym.training.config import SECTIONS, PPOConfig, TrainConfig, save_config
 from wair_gym.training.envs import env_action_space
 from wair_gym.training.interrupt import Interrupted, StopOnRequest, StopSignals
@@ -57,8 +62,6 @@ _KEY_RENAMES: tuple[tuple[str, str], ...] = (
     ("time/", "charts/"),
 )
 
-CHECKPOINT_DIR = "checkpoints"
-LATEST = "latest.json"
 
 
 def tensorboard_key(key: str) -> str:
@@ -157,13 +160,6 @@ def save_normalizer(normalizer: VecNormalize, path: str | Path) -> Path:
     return atomic_write(path, lambda tmp: normalizer.save(str(tmp)))
 
 
-def artefact_path(model_path: str | Path) -> Path:
-    """The safe artefact's JSON beside an SB3 model zip: ``final_policy.zip`` ->
-    ``final_policy.json``, ``ppo_<steps>_steps.zip`` -> ``ppo_<steps>_steps_policy.json`` (that
-    checkpoint's ``.json`` is its manifest); the weights are beside it as ``.safetensors``."""
-    p = Path(model_path)
-    stem = p.stem if p.stem.endswith("_policy") else f"{p.stem}_policy"
-    return p.with_name(f"{stem}.json")
 
 
 def save_policy(
@@ -192,15 +188,6 @@ def save_policy(
     return save_artefact(artefact, artefact_path(model_path))
 
 
-@dataclass(frozen=True)
-class Checkpoint:
-    """A complete checkpoint on disk."""
-
-    num_timesteps: int
-    """Environment steps of the rollouts the weights were trained on."""
-    model_path: Path
-    normalizer_path: Path
-    manifest_path: Path
 
 
 @dataclass(frozen=True)
@@ -240,26 +227,8 @@ def _as_of(model: PPO, normalizer: VecNormalize, state: TrainingState | None) ->
         model.ep_info_buffer = now.ep_info_buffer
 
 
-def checkpoint_files(run_dir: str | Path, steps: int) -> tuple[Path, Path, Path]:
-    """The model zip, normalisation pickle and manifest of a run's checkpoint whose weights were
-    trained on ``steps`` environment steps (whether or not they exist)."""
-    stem = Path(run_dir) / CHECKPOINT_DIR / f"ppo_{int(steps):010d}_steps"
-    return (stem.with_name(f"{stem.name}.zip"), stem.with_name(f"{stem.name}_vecnormalize.pkl"),
-            stem.with_name(f"{stem.name}.json"))
 
 
-def checkpoint_steps_of(path: str | Path) -> int | None:
-    """The steps of the checkpoint ``path`` is one of the files of (:func:`checkpoint_files` and
-    its safe artefact), or None."""
-    p = Path(path)
-    found = re.match(r"ppo_(\d+)_steps", p.name)
-    if found is None:
-        return None
-    steps = int(found.group(1))
-    model_path, norm_path, manifest_path = checkpoint_files(p.parent.parent, steps)
-    artefact = artefact_path(model_path)
-    files = (model_path, norm_path, manifest_path, artefact, artefact.with_suffix(".safetensors"))
-    return steps if p in files else None
 
 
 def save_checkpoint(
@@ -293,26 +262,6 @@ def save_checkpoint(
     return Checkpoint(steps, model_path, norm_path, manifest_path)
 
 
-def latest_checkpoint(run_dir: str | Path) -> Checkpoint | None:
-    """The checkpoint named by ``latest.json``, or None if the run has none yet."""
-    ckpt_dir = Path(run_dir) / CHECKPOINT_DIR
-    latest = ckpt_dir / LATEST
-    if not latest.is_file():
-        return None
-    try:
-        manifest = json.loads(latest.read_text())
-        ckpt = Checkpoint(
-            int(manifest["num_timesteps"]),
-            ckpt_dir / manifest["model"],
-            ckpt_dir / manifest["vecnormalize"],
-            latest,
-        )
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"checkpoint manifest {str(latest)!r} is unreadable: {exc}") from exc
-    for p in (ckpt.model_path, ckpt.normalizer_path):
-        if not p.is_file():
-            raise ValueError(f"checkpoint manifest {str(latest)!r} names missing file {p.name!r}")
-    return ckpt
 
 
 class CheckpointCallback(BaseCallback):

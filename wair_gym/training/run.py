@@ -57,44 +57,41 @@ import dataclasses
 import io
 import json
 import logging
-import pickle
 import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Logger
-from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.running_mean_std import RunningMeanStd
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import VecNormalize
 
 from wair_gym.core.config_hash import to_jsonable
 from wair_gym.experts.dataset import ExpertDataset
 from wair_gym.runs.atomic import atomic_write_json
 from wair_gym.runs.policy_artefact import load_artefact
-from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone
-from wair_gym.training.candidates import CANDIDATES_DIR, load_candidate, set_aside_candidates
-from wair_gym.training.config import (
-    TrainConfig,
-    check_policy_kind,
-    checkpoint_steps,
-    config_differences,
-    load_config,
-    save_config,
-)
-from wair_gym.training.dagger import (
+from wair_gym.runs.run_folder import (
+    BC_NORMALIZER,
+    BC_POLICY,
+    CHECKPOINT_DIR,
+    CONFIG_FILE,
     DAGGER_NORMALIZER,
     DAGGER_POLICY,
-    DAggerResult,
-    read_dagger_result,
-    run_dagger,
+    FINAL_NORMALIZER,
+    FINAL_POLICY,
+    artefact_path,
+    latest_checkpoint,
+    load_normalizer,
 )
+from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone
+from wair_gym.training.candidates import CANDIDATES_DIR, load_candidate, set_aside_candidates
+from wair_gym.training.config import TrainConfig, config_differences, load_config, save_config
+from wair_gym.training.dagger import DAggerResult, read_dagger_result, run_dagger
 from wair_gym.training.envs import (
     OBS_CLIP,
     frozen_normalizer,
@@ -102,7 +99,6 @@ from wair_gym.training.envs import (
     make_vec_env,
     observation_stats,
     running_normalizer,
-    to_env_action,
 )
 from wair_gym.training.exploration import choose_log_std
 from wair_gym.training.interrupt import StopSignals
@@ -116,27 +112,12 @@ from wair_gym.training.monitoring import (
     record_metrics,
     reference_metrics,
 )
-from wair_gym.training.ppo import (
-    CHECKPOINT_DIR,
-    artefact_path,
-    build_ppo,
-    checkpoint_files,
-    finetune,
-    latest_checkpoint,
-    log_hyperparameters,
-    make_logger,
-    save_policy,
-)
+from wair_gym.training.ppo import build_ppo, finetune, log_hyperparameters, make_logger, save_policy
 from wair_gym.training.tb_events import set_aside_events
 
 log = logging.getLogger("wair_gym.training")
 
-CONFIG_FILE = "config.yaml"
-BC_POLICY = "bc_policy.zip"
-BC_NORMALIZER = "bc_vecnormalize.pkl"
 BC_SUMMARY = "bc_summary.json"
-FINAL_POLICY = "final_policy.zip"
-FINAL_NORMALIZER = "vecnormalize.pkl"
 SUMMARY = "train_summary.json"
 TB_DIR = "tb"
 INIT_POLICY_FILES = (FINAL_POLICY, artefact_path(FINAL_POLICY).name)
@@ -248,21 +229,6 @@ def _load_dataset(config: TrainConfig) -> ExpertDataset | None:
         raw_env.close()
 
 
-def load_normalizer(path: Path, venv: VecEnv | None, training: bool = False) -> VecNormalize:
-    """Saved statistics, frozen (evaluation, fine-tuning the clone) or, with ``training``, still
-    running (PPO from scratch without a dataset); rewards are never normalised."""
-    if not path.is_file():
-        raise FileNotFoundError(f"normalisation statistics {str(path)!r} do not exist")
-    with path.open("rb") as f:
-        normalizer = pickle.load(f)
-    if not isinstance(normalizer, VecNormalize):
-        raise ValueError(f"{str(path)!r} does not hold a VecNormalize")
-    # Set from the run's kind rather than trusted from the pickle.
-    normalizer.training = training
-    normalizer.norm_reward = False
-    if venv is not None:
-        normalizer.set_venv(venv)
-    return normalizer
 
 
 def train(config: TrainConfig, *, extra_callbacks: Sequence[BaseCallback] = ()) -> TrainResult:
@@ -621,105 +587,11 @@ def _read_bc_summary(run_dir: Path) -> tuple[BCResult | None, dict[str, float] |
 
 
 
-@dataclass(frozen=True)
-class PolicyFiles:
-    """The files of one of a run's policies."""
-
-    run: Path
-    """The run folder."""
-    model: Path
-    """SB3 model zip (unpickled when loaded)."""
-    normalizer: Path
-    """Pickled VecNormalize statistics."""
-    artefact: Path
-    """The safe artefact's JSON (its weights beside it)."""
 
 
-def policy_files(run_dir: str | Path, which: str = "final") -> PolicyFiles:
-    """Where a run keeps its ``which`` policy: 'final' (after PPO), 'bc' (after cloning),
-    'dagger' (after DAgger), 'latest' (last checkpoint) or 'ckpt_<steps>' (the checkpoint
-    trained on that many steps); nothing is loaded."""
-    check_policy_kind("which", which)
-    run = Path(run_dir)
-    if not run.is_dir():
-        raise ValueError(f"run_dir {str(run)!r} is not a folder")
-    steps = checkpoint_steps(which)
-    if steps is not None:
-        model_path, norm_path, _ = checkpoint_files(run, steps)
-        if not model_path.is_file() and not artefact_path(model_path).is_file():
-            raise FileNotFoundError(f"run {str(run)!r} has no checkpoint of {steps} steps "
-                                    f"({model_path.name})")
-    elif which == "latest":
-        ckpt = latest_checkpoint(run)
-        if ckpt is None:
-            raise FileNotFoundError(f"run {str(run)!r} has no checkpoint")
-        model_path, norm_path = ckpt.model_path, ckpt.normalizer_path
-    elif which == "bc":
-        model_path, norm_path = run / BC_POLICY, run / BC_NORMALIZER
-    elif which == "dagger":
-        model_path, norm_path = run / DAGGER_POLICY, run / DAGGER_NORMALIZER
-    else:
-        model_path, norm_path = run / FINAL_POLICY, run / FINAL_NORMALIZER
-    return PolicyFiles(run, model_path, norm_path, artefact_path(model_path))
 
 
-def untrusted_pickles(files: PolicyFiles) -> ValueError | FileNotFoundError:
-    """The refusal for a policy whose safe artefact is missing: it names the artefact and what
-    to do (trust the pickles, or convert them once with ``wair-export``)."""
-    if not files.model.is_file():
-        return FileNotFoundError(f"policy artefact {str(files.artefact)!r} does not exist (nor "
-                                 f"{files.model.name})")
-    return ValueError(
-        f"policy artefact {str(files.artefact)!r} does not exist, only the pickles "
-        f"{files.model.name} and {files.normalizer.name}, which can run code when loaded: pass "
-        f"--trust-pickle if you trust the folder, or convert them once with "
-        f"wair-export {files.run!s} --format safe --trust-pickle"
-    )
 
 
-def load_policy(
-    run_dir: str | Path, which: str = "final", venv: VecEnv | None = None
-) -> tuple[PPO, VecNormalize]:
-    """Load a run's SB3 policy and its observation normalisation. Both are unpickled, which can
-    run code: for folders one did not write, load the safe artefact instead
-    (:func:`policy_files`, :func:`~wair_gym.runs.policy_artefact.load_artefact`).
-
-    :param run_dir: a run folder written by :func:`train`.
-    :param which: 'final' (after PPO), 'bc' (after cloning), 'dagger' (after DAgger) or
-        'latest' (last checkpoint).
-    :param venv: optional vector env to attach to the returned VecNormalize (not needed by
-        :func:`policy_action`).
-    :return: ``(model, vecnormalize)`` with ``training=False, norm_reward=False``.
-    """
-    files = policy_files(run_dir, which)
-    if not files.model.is_file():
-        raise FileNotFoundError(f"policy {str(files.model)!r} does not exist")
-    normalizer = load_normalizer(files.normalizer, venv)
-    model = PPO.load(files.model, device="cpu")
-    return model, normalizer
 
 
-def policy_action(
-    model: PPO | BasePolicy,
-    normalizer: VecNormalize,
-    obs: np.ndarray,
-    action_space: gym.spaces.Box | None = None,
-) -> np.ndarray:
-    """The policy's deterministic action for one observation (or a batch, first axis).
-
-    Observations are the raw ones the environment returns; they are normalised here with the
-    run's frozen statistics. The action is in the normalised space [-1, 1] (what WairHusky envs
-    take) unless ``action_space`` is given, in which case it is mapped affinely into that Box
-    (e.g. Pendulum's [-2, 2] N m).
-    """
-    o = np.asarray(obs, dtype=np.float32)
-    shape = model.observation_space.shape
-    single = o.shape == shape
-    if not single and o.shape[1:] != shape:
-        raise ValueError(f"obs must have shape {shape} or (N, *{shape}), got {o.shape}")
-    batch = o[None] if single else o
-    normed = normalizer.normalize_obs(batch)
-    action, _ = model.predict(normed, deterministic=True)
-    if action_space is not None:
-        action = to_env_action(action, action_space)
-    return action[0] if single else action
