@@ -14,8 +14,8 @@ import pytest
 from _tiny_training import TINY_TRAINING
 
 from wair_gym.cli.sweep import main
+from wair_gym.sweeps import jobs as sweeps
 from wair_gym.sweeps.jobs import eval_jobs, run_eval_job, run_jobs, run_train_job, train_jobs
-from wair_gym.sweeps.jobs import jobs as sweeps
 
 SCENARIOS = {"slope20": {"slope_deg": 20.0, "mu": 0.35}, "slope30": {"slope_deg": 30.0, "mu": 0.35}}
 SEEDS = (0, 7)

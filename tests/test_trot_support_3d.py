@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from wair_gym.controllers.base import thrust_action
+from wair_gym.core import ground as gd
 from wair_gym.envs.wair_husky import WairHuskyEnv
-from wair_gym.gait import kernels as gk
 from wair_gym.gait import trot_kernel as tk
 
 
@@ -80,7 +80,7 @@ def test_ground_force_tilt_is_clamped_to_the_friction_cone(env: WairHuskyEnv) ->
     assert tk._ground_force_tilt_rad(a, gp, x_flat, 1e4, 0.0) == pytest.approx(-cone)
     # On the incline the cone is about its normal, tilted back by the slope.
     x_slope = env.ramp.slope_start_m + 0.5
-    nx, nz = gk.normal_xz(gp, x_slope, 0.0)
+    nx, nz = gd.normal_xz(gp, x_slope, 0.0)
     assert tk._ground_force_tilt_rad(a, gp, x_slope, -1e4, 0.0) == pytest.approx(
         math.atan2(nx, nz) + cone
     )

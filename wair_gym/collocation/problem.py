@@ -96,11 +96,11 @@ from wair_gym.collocation.hermite_simpson import (
     hermite_state,
     simpson_quadrature,
 )
+from wair_gym.core import ground as gd
 from wair_gym.core.params import EDF_NAMES, GRAVITY_MPS2, HuskyParams
 from wair_gym.core.statics import friction_shortfall_N, minimum_static_thrust
 from wair_gym.core.terrain import RampConfig, YawedRamp
 from wair_gym.core.validation import check_finite
-from wair_gym.gait import kernels as gk
 from wair_gym.gait.schedule import GaitPlan, TrotConfig, TrotGait
 from wair_gym.hrom.dynamics import N_LEGS
 from wair_gym.hrom.kinematics import rotation_matrix, sagittal_hip_from_com_m
@@ -253,7 +253,7 @@ def _on_ground(
             y = float(feet[i, leg, 1]) + gait.body_height_m * math.tan(roll)
             # A stance foot on the surface there, a swing foot as high above it as planned.
             feet[i, leg, 1] = y
-            feet[i, leg, 2] += gk.cross_slope_lift_m(gp, x, 0.0, y)
+            feet[i, leg, 2] += gd.cross_slope_lift_m(gp, x, 0.0, y)
             normals[i, leg] = ground.normal_at(x, y)
     blend = plan.pitch_rad / pitch_full if pitch_full != 0.0 else np.zeros(n)
     blend_rate = plan.pitch_rate_radps / pitch_full if pitch_full != 0.0 else np.zeros(n)

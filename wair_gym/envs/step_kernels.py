@@ -31,6 +31,7 @@ from wair_gym._compiled.mjnative import (
     native_warning_numbers,
 )
 from wair_gym._compiled.views import ViewTable, b1_1, f4_1, f8_1, f8_2, i4_1, i8_1, i8_2
+from wair_gym.core import ground as gd
 from wair_gym.envs.contacts import (
     CONTACTS_OK,
     FootContacts,
@@ -436,7 +437,7 @@ def post_step_kernel(
     torso_body, dt_s, max_tilt_rad = c.torso_body, c.dt_s, c.max_tilt_rad
     gait = gk.gait_arrays_at(post, POST_GAIT)
     p = xipos[torso_body]
-    distance_after_m = gk.distance_along_slope_m(gait.gp, p[0], p[2])
+    distance_after_m = gd.distance_along_slope_m(gait.gp, p[0], p[2])
     status = STEP_OK
     for k in range(PHYSICS_WARNING_IDS.shape[0]):
         count = warning_number[PHYSICS_WARNING_IDS[k]]
@@ -478,7 +479,7 @@ def post_step_kernel(
     roll, pitch, _ = body_rpy_kernel(xmat, torso_body)
     pitch_ref = gk.centre_at(gait, gk.body_path_length_m(gait.gp, time_s))[2]
     pitch_err = pitch - pitch_ref
-    height = xipos[torso_body, 2] - gk.height_m(gait.gp, xipos[torso_body, 0], xipos[torso_body, 1])
+    height = xipos[torso_body, 2] - gd.height_m(gait.gp, xipos[torso_body, 0], xipos[torso_body, 1])
     torso_touch = touching_kernel(geom1, geom2, b1_1(post, Post.IS_TORSO), is_ground)
     fell = (
         height < c.min_body_height_m

@@ -13,6 +13,7 @@ from gymnasium import spaces
 
 from wair_gym._compiled.jit import first_use_notice
 from wair_gym._compiled.mjnative import step_layout
+from wair_gym.core.ground import distance_along_slope_m
 from wair_gym.core.params import HuskyParams
 from wair_gym.core.terrain import RampConfig, YawedRamp
 from wair_gym.core.validation import check_choice, check_range
@@ -35,7 +36,6 @@ from wair_gym.envs.step_kernels import (
     post_step_views,
     pre_step_views,
 )
-from wair_gym.gait.kernels import distance_along_slope_m
 from wair_gym.gait.schedule import TrotConfig, TrotGait
 from wair_gym.gait.trot import TrotController, TrotControllerConfig
 from wair_gym.model.builder import build_model

@@ -25,7 +25,7 @@ class PolicySpec:
     run_dir: str
     """Its training run folder (absolute)."""
     kind: str
-    """Which of the run's policies (wair_gym.training.config.check_policy_kind)."""
+    """Which of the run's policies (wair_gym.runs.run_folder.check_policy_kind)."""
     name: str = ""
     """Its name in every output (set by :func:`name_policies`)."""
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from wair_gym._compiled.jit import kernel
 from wair_gym._compiled.views import f8_1, f8_2, f8_3, i8_1
-from wair_gym.core.ground import (  # the ground's entries of the parameter vector, and its functions
+from wair_gym.core.ground import (
     GROUND_SIZE,
     ground_path_length_below_m,
     normal_xz,

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from wair_gym.core import ground as gd
 from wair_gym.core.params import TROT_PAIRS, HuskyParams
 from wair_gym.core.terrain import RampConfig, YawedRamp
 from wair_gym.core.validation import check_positive, check_range
@@ -194,7 +195,7 @@ class TrotGait:
             self._footholds.append(footholds)
         self._build_centre_path()
         gp = np.zeros(gk.GP_SIZE)
-        gp[: gk.GROUND_SIZE] = self.ground.ground_params  # the ground's entries come first
+        gp[: gd.GROUND_SIZE] = self.ground.ground_params  # the ground's entries come first
         c = self.config
         gp[gk.GP_START_S] = c.start_path_length_m
         gp[gk.GP_SPEED] = c.speed_mps
@@ -301,7 +302,7 @@ class TrotGait:
     def ground_path_length_below_m(self, point: np.ndarray, pitch_rad: float) -> float:
         """Ground path length of the point where the body's down axis through ``point`` meets the
         ground (the footprint of a hip)."""
-        return gk.ground_path_length_below_m(
+        return gd.ground_path_length_below_m(
             self.arrays.gp, float(point[0]), float(point[2]), float(pitch_rad)
         )
 
@@ -349,7 +350,7 @@ class TrotGait:
     def ground_normal_at(self, point: np.ndarray) -> np.ndarray:
         """Ground normal under a world point (of :attr:`ground`, for plain floats: the
         swing curve asks for it several times per leg and control step)."""
-        return gk.normal_at(self.arrays.gp, float(point[0]), float(point[1]))
+        return gd.normal_at(self.arrays.gp, float(point[0]), float(point[1]))
 
     def body_acceleration(self, t_s: float) -> tuple[np.ndarray, float]:
         """(COM acceleration (3,) in m/s^2, pitch acceleration in rad/s^2) of the reference at

@@ -26,6 +26,7 @@ import numpy as np
 
 from wair_gym._compiled.jit import kernel
 from wair_gym._compiled.views import b1_1, f8_1, f8_2, i8_1, i8_2
+from wair_gym.core import ground as gd
 from wair_gym.gait import kernels as gk
 from wair_gym.gait.stance import stance_force_fit
 from wair_gym.model.contact_pairs import foot_ground_pair
@@ -368,19 +369,19 @@ def _leg_jacobian(
 def _ground_below(gp: np.ndarray, foot_r: float, p: np.ndarray) -> np.ndarray:
     """Ground contact point under a foot centre (off the centre by the radius along the
     normal, then onto the surface)."""
-    n = gk.normal_at(gp, p[0], p[1])
+    n = gd.normal_at(gp, p[0], p[1])
     out = np.empty(3)
     out[0] = p[0] - foot_r * n[0]
     out[1] = p[1] - foot_r * n[1]
-    out[2] = gk.height_m(gp, out[0], out[1])
+    out[2] = gd.height_m(gp, out[0], out[1])
     return out
 
 
 @kernel
 def _below_ground(gp: np.ndarray, foot_r: float, p: np.ndarray) -> bool:
     """True if a foot sphere at this centre (world) would sink into the ground."""
-    depth = gk.height_m(gp, p[0], p[1]) - (p[2] - foot_r)
-    return depth * gk.normal_at(gp, p[0], p[1])[2] > 0.0
+    depth = gd.height_m(gp, p[0], p[1]) - (p[2] - foot_r)
+    return depth * gd.normal_at(gp, p[0], p[1])[2] > 0.0
 
 
 # --- IK helpers ---
@@ -484,8 +485,8 @@ def _foothold_shift_m(
     # down axis, as the hips' footprints) of the body point at the mean hip-sagittal x.
     hip_x = g.com_offset[0] - a.cp[CP_COM_LEAD]
     px, pz = cx + math.cos(pitch) * hip_x, cz - math.sin(pitch) * hip_x
-    crossing = gk.ground_path_length_below_m(gp, px, pz, pitch)
-    support = gk.ground_path_length_below_m(gp, com_x, com_z, tilt) - crossing
+    crossing = gd.ground_path_length_below_m(gp, px, pz, pitch)
+    support = gd.ground_path_length_below_m(gp, com_x, com_z, tilt) - crossing
     return support - gk.lean_shift_m(g, leg, t_mid_s)
 
 
@@ -504,7 +505,7 @@ def _ground_force_tilt_rad(
     fz = a.cp[CP_MASS] * a.cp[CP_GRAVITY] - thrust_z_N
     if fz <= 0.0:
         return 0.0  # the thrust lifts the robot: no support to place, keep the vertical rule
-    nx, nz = gk.normal_xz(gp, x, 0.0)
+    nx, nz = gd.normal_xz(gp, x, 0.0)
     normal = math.atan2(nx, nz)
     cone = math.atan(a.cp[CP_MU])
     return min(max(math.atan2(fx, fz), normal - cone), normal + cone)
@@ -562,7 +563,7 @@ def _lateral_support_shift_m(
     cx, cz, pitch = gk.centre_at(g, gk.body_path_length_m(gp, t_touchdown_s + 0.5 * gp[gk.GP_HALF]))
     com_x, com_y, com_z = gk._com_of(g, cx, cz, pitch)
     lean = min(max(thrust_y_N / fz, -a.cp[CP_MU]), a.cp[CP_MU])
-    return (com_z - gk.height_m(gp, com_x, com_y)) * lean
+    return (com_z - gd.height_m(gp, com_x, com_y)) * lean
 
 
 @kernel(inline=True)
@@ -585,11 +586,11 @@ def _start_swing(
     applied thrust force, world, N)."""
     gp = g.gp
     s.liftoff_m[leg] = _ground_below(gp, a.cp[CP_FOOT_R], site_xpos[a.foot_sites[leg]])
-    normal = gk.normal_at(gp, centre[0], centre[1])
+    normal = gd.normal_at(gp, centre[0], centre[1])
     speed = vel[0] * normal[2] - vel[2] * normal[0]  # along the tangent (n_z, 0, -n_x)
     pitch = pitch_of(rot)
     hip = centre + _mat_vec(rot, a.sagittal_hips_m[leg])
-    hip_s = gk.ground_path_length_below_m(gp, hip[0], hip[2], pitch)
+    hip_s = gd.ground_path_length_below_m(gp, hip[0], hip[2], pitch)
     if a.ci[CI_PLAN_SOURCE] != 0:
         # The plan's foothold for the hip where it will really be: the reference hip at
         # touchdown, moved back by how far the measured hip trails the reference now.
@@ -610,7 +611,7 @@ def _start_swing(
     x = s.target_m[leg, 0]
     y = _lateral_target_m(g, a, leg, centre, rot, vel, t_s, t_touchdown_s, thrust_y_N, thrust_z_N)
     s.target_m[leg, 1] = y
-    s.target_m[leg, 2] += gk.cross_slope_lift_m(gp, x, 0.0, y)
+    s.target_m[leg, 2] += gd.cross_slope_lift_m(gp, x, 0.0, y)
 
 
 # --- stance ---
@@ -752,7 +753,7 @@ def _stance_force_targets(
         if pushing[leg]:
             legs[k] = leg
             points[k] = _ground_below(gp, cp[CP_FOOT_R], site_xpos[a.foot_sites[leg]])
-            normals[k] = gk.normal_at(gp, points[k, 0], points[k, 1])
+            normals[k] = gd.normal_at(gp, points[k, 0], points[k, 1])
             k += 1
     forces = stance_force_fit(
         points, normals, com, wrench, (1.0 - cp[CP_CONE_MARGIN]) * cp[CP_MU], cp[CP_F_MIN],
@@ -835,7 +836,7 @@ def trot_targets(
             s.in_stance[leg] = True
             # Until it touches, reach for the ground a little into it, the foot held still in
             # the world so that it does not land sliding.
-            nx, nz = gk.normal_xz(gp, s.anchor_m[leg, 0], s.anchor_m[leg, 1])
+            nx, nz = gd.normal_xz(gp, s.anchor_m[leg, 0], s.anchor_m[leg, 1])
             k = foot_r - REACH_INTO_GROUND_M
             rx = s.anchor_m[leg, 0] + k * nx - centre[0]
             ry = s.anchor_m[leg, 1] - centre[1]
@@ -873,10 +874,10 @@ def trot_targets(
         tx = s.target_m[leg, 0]
         # Moved across the path in the swing, the foothold stays on the surface (a turned ramp's
         # rises across it).
-        tz = s.target_m[leg, 2] + gk.cross_slope_lift_m(gp, tx, s.target_m[leg, 1], ty)
+        tz = s.target_m[leg, 2] + gd.cross_slope_lift_m(gp, tx, s.target_m[leg, 1], ty)
         px, py, pz = gk.swing_point_xyz(g, lo_x, lo_y, lo_z, tx, ty, tz, u)
-        n0x, n0z = gk.normal_xz(gp, lo_x, lo_y)
-        n1x, n1z = gk.normal_xz(gp, tx, ty)
+        n0x, n0z = gd.normal_xz(gp, lo_x, lo_y)
+        n1x, n1z = gd.normal_xz(gp, tx, ty)
         nx, nz = (1.0 - u) * n0x + u * n1x, (1.0 - u) * n0z + u * n1z
         nn = math.sqrt(nx * nx + nz * nz)
         nx, ny, nz = nx / nn, 0.0, nz / nn
@@ -885,7 +886,7 @@ def trot_targets(
         rz = pz + foot_r * nz - centre[2]
         _set_mat_t_vec(feet_body, leg, rot, rx, ry, rz)
         _set_mat_t_vec(swing_down, leg, rot, nx, ny, nz)
-        swing_lift[leg] = max((pz - gk.height_m(gp, px, py)) * nz, 0.0)
+        swing_lift[leg] = max((pz - gd.height_m(gp, px, py)) * nz, 0.0)
         du = 1e-3
         u_hi, u_lo = min(u + du, 1.0), max(u - du, 0.0)
         hx, hy, hz = gk.swing_point_xyz(g, lo_x, lo_y, lo_z, tx, ty, tz, u_hi)
