@@ -303,7 +303,7 @@ def _outputs_from_the_python_api(env: WairHuskyEnv, d_before: float) -> dict:
         xmat.T @ [0.0, 0.0, -1.0], d.sensordata[idx.gyro_adr:idx.gyro_adr + 3],
         d.sensordata[idx.linvel_adr:idx.linvel_adr + 3], d.qpos[idx.leg_qpos_adr.ravel()],
         d.qvel[idx.leg_dof_adr.ravel()], [np.sin(phase), np.cos(phase)], c.in_contact,
-        env._prev_action, [env.ramp.slope_rad],
+        env._state["prev_action"], [env.ramp.slope_rad],
     ])
     obs = np.clip(obs, env.observation_space.low, env.observation_space.high).astype(np.float32)
     return {"contacts": c, "stance": stance, "wrench": wrench, "raw": raw, "obs": obs,

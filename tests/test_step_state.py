@@ -12,9 +12,12 @@ import numpy as np
 import pytest
 
 import wair_gym
-from wair_gym.envs.batch import ROW_ARRAYS
+from wair_gym.envs.batch import ROW_ARRAYS, STATE_ROWS
+from wair_gym.envs.contacts import FootContacts
 from wair_gym.envs.step_kernels import (
     POST_FIELDS,
+    ROBOT_STATE,
+    STATE,
     POST_MJDATA_FIELDS,
     POST_MJMODEL_FIELDS,
     STEP_CONSTANTS,
@@ -36,10 +39,8 @@ def _own_post_arrays(env: WairHuskyEnv) -> dict[str, np.ndarray]:
         "geom_bodyid": sensor.geom_bodyid, "body_rootid": sensor.body_rootid,
         "thrust_actuators": idx.thrust_actuators, "edf_sites": idx.edf_sites,
         "leg_qpos_adr": env._leg_qpos, "leg_dof_adr": env._leg_dof, "obs_low": env._obs_low64,
-        "obs_high": env._obs_high64, "warnings_seen": env._warnings_seen,
-        "prev_action": env._prev_action, "applied_wrench": env._applied_wrench,
-        **env._contacts._asdict(), "stance": env._stance, "stance_plan": env._stance_plan,
-        "attitude": env._attitude,
+        "obs_high": env._obs_high64,
+        **{name: env._state[name] for name in POST_FIELDS if name in STATE},
     }
 
 
@@ -75,6 +76,9 @@ def test_the_batch_rows_are_the_robots_arrays() -> None:
     for i, robot in enumerate(venv.robots):
         for name in ROW_ARRAYS:
             mine, stacked = getattr(robot, name), venv.batch[name][i]
+            assert np.shares_memory(mine, stacked) and mine.shape == stacked.shape, name
+        for name in STATE_ROWS:
+            mine, stacked = robot._state[name], venv.batch[name][i]
             assert np.shares_memory(mine, stacked) and mine.shape == stacked.shape, name
     venv.robots[1].weights = venv.robots[1].weights.__class__(progress=1.0)
     assert venv.batch["_weights_vec"][1][0] == 1.0 and venv.batch["_weights_vec"][0][0] == 10.0
@@ -137,9 +141,9 @@ def test_every_named_pre_step_row_holds_the_array_of_its_name() -> None:
     env = WairHuskyEnv(slope_deg=10.0, leg_mode="trot_residual")
     expected = {
         "pseudo_inverse": env._pseudo_inverse, "ctrl": env.data.ctrl,
-        "thrust_ctrl": env._thrust_ctrl, "applied_wrench": env._applied_wrench,
-        "residual_joints": env._residual_joints, "leg_ctrl": env._leg_ctrl,
-        "prev_action": env._prev_action, "edf_command_fraction": env._edf_command_fraction,
+        "thrust_ctrl": env._thrust_ctrl, "residual_joints": env._residual_joints,
+        "leg_ctrl": env._leg_ctrl,
+        **{name: env._state[name] for name in PRE_FIELDS if name in STATE},
     }
     assert set(expected) == set(PRE_FIELDS)
     for name in PRE_FIELDS:
@@ -153,3 +157,47 @@ def test_every_named_pre_step_row_holds_the_array_of_its_name() -> None:
     with pytest.raises(ValueError, match=r"needs the arrays \['ctrl'\]"):
         pre_step_views(gait, trot_arrays, trot_state, mj,
                        **{k: v for k, v in expected.items() if k != "ctrl"})
+
+
+def test_the_state_is_declared_once_and_every_view_follows_it() -> None:
+    """Every declared array is allocated with its declared shape and dtype, is a row of the view
+    tables of the kernels it names, and the foot contacts' fields are declared state."""
+    from wair_gym.envs.step_kernels import PRE_FIELDS, StepQuantities
+
+    env = WairHuskyEnv(slope_deg=10.0, body_mode="3d", leg_mode="trot_residual")
+    assert set(env._state) == set(STATE) and len(STATE) == len(ROBOT_STATE)
+    dims = {"action": env.action_space.shape[0], "edfs": 4, "legs": 4, "warnings": 4}
+    for a in ROBOT_STATE:
+        array = env._state[a.name]
+        want = tuple(dims[d] if isinstance(d, str) else d for d in a.shape) or (1,)
+        assert array.shape == want and array.dtype == np.dtype(a.dtype), a.name
+        assert ("pre" in a.kernels) == (a.name in PRE_FIELDS), a.name
+        assert ("post" in a.kernels) == (a.name in POST_FIELDS), a.name
+        assert ("rewards" in a.kernels) == (a.name in StepQuantities._fields), a.name
+    assert set(FootContacts._fields) <= set(STATE)
+
+
+def test_each_state_name_reaches_its_own_memory_in_the_reward_quantities() -> None:
+    """A distinct value written into each declared array of a robot shows up under the same
+    name in the quantities the reward terms read, and nowhere else: a swap of two same-shaped
+    arrays (the stance feet and the planned ones, say) fails here."""
+    venv = WairHuskyVectorEnv(num_envs=2, slope_deg=10.0)
+    robot = venv.robots[1]
+    names = [a.name for a in ROBOT_STATE if "rewards" in a.kernels]
+    written, n_bool = {}, 0
+    for k, name in enumerate(names):
+        array = robot._state[name]
+        # A pattern of its own per name (booleans too: no two arrays hold the same values).
+        index = np.arange(array.size).reshape(array.shape)
+        if array.dtype == bool:
+            array[...] = (index + n_bool) % 2 == 0
+            n_bool += 1
+        else:
+            array[...] = index + 100 * (k + 1)
+        written[name] = array.copy()
+    assert len({w.tobytes() + w.dtype.str.encode() for w in written.values()}) == len(names)
+    q = venv.batch._step_quantities(0, 2)
+    for name in names:
+        seen = np.asarray(getattr(q, name))
+        assert np.array_equal(seen[1].reshape(written[name].shape), written[name]), name
+        assert not seen[0].any(), name

@@ -54,8 +54,9 @@ def test_local_sweep_rows_are_the_runners_episodes(local_eval: list[dict[str, An
 def test_the_plain_path_does_not_import_ray(tmp_path: Path) -> None:
     code = (
         "import sys\n"
-        "from wair_gym import sweeps, sweep_cli\n"
-        "from wair_gym.evaluation import feasibility, feasibility_cli\n"
+        "from wair_gym.sweeps import jobs as sweeps\n"
+        "from wair_gym.cli import feasibility as feasibility_cli, sweep as sweep_cli\n"
+        "from wair_gym.evaluation import feasibility\n"
         "run = sweeps.run_jobs(len, [[1], [1, 2]], 'local', progress=False)\n"
         "assert run.rows == [1, 2], run.rows\n"
         "assert 'ray' not in sys.modules\n"

@@ -3,8 +3,9 @@
 A :class:`StepBatch` holds, for N robots (:class:`~wair_gym.envs.wair_husky.WairHuskyEnv`
 instances, each with its own MuJoCo model and data), every array the step kernels read or write
 as one array with a leading robot axis. Each robot's own arrays (``ROW_ARRAYS``: its view tables,
-step constants, previous action, applied thrust, contacts, stance feet, reward terms) are rows of
-those, so the robot and the batch see the same memory. The single environment is a batch of one;
+step constants, reward weights and terms; ``STATE_ROWS``: its declared step state,
+:data:`~wair_gym.envs.step_kernels.ROBOT_STATE`) are rows of those, so the robot and the batch
+see the same memory. The single environment is a batch of one;
 the vector environment (:mod:`wair_gym.envs.vector`) is a batch of N whose rows are stepped by
 threads in disjoint ranges (the kernels hold no lock). There is one step, for both.
 """
@@ -18,12 +19,13 @@ import numpy as np
 
 from wair_gym._compiled.jit import mark_compiled
 from wair_gym._compiled.mjnative import LAYOUT_SIZE
-from wair_gym.envs.rewards import StepQuantities, weighted_terms_of_rows
+from wair_gym.envs.rewards import weighted_terms_of_rows
 from wair_gym.envs.step_kernels import (
-    ATTITUDE_PITCH_ERROR,
-    ATTITUDE_ROLL,
+    ROBOT_STATE,
+    STATE,
     STEP_FELL,
     THRUST_NOT_FINITE,
+    StepQuantities,
     batch_step_kernel,
     post_step_kernel,
     pre_step_kernel,
@@ -36,14 +38,16 @@ _first_run = True
 
 class Robot(Protocol):
     """What the batch needs of a robot (a :class:`~wair_gym.envs.wair_husky.WairHuskyEnv`): its
-    spaces, its MuJoCo model and data, the arrays of ``ROW_ARRAYS`` as attributes, and a way to
-    rebind its view tables after they moved into the batch."""
+    spaces, its MuJoCo model and data, the arrays of ``ROW_ARRAYS`` as attributes and of
+    ``STATE_ROWS`` in ``_state``, and a way to rebind its view tables after they moved into the
+    batch."""
 
     model: mujoco.MjModel
     data: mujoco.MjData
     action_space: Any
     observation_space: Any
     _native: bool
+    _state: dict[str, np.ndarray]
     _batch: StepBatch | None
     _row: int
 
@@ -54,25 +58,14 @@ ROW_ARRAYS: tuple[str, ...] = (
     "_post_table",
     "_layout",
     "_constants",
-    "_prev_action",
-    "_applied_wrench",
-    "_edf_command_fraction",
-    "_warnings_seen",
-    "_in_contact",
-    "_normal_force_N",
-    "_tangential_force_N",
-    "_mu_eff",
-    "_slip_speed_mps",
-    "_grf_world_N",
-    "_stance",
-    "_stance_plan",
-    "_attitude",
     "_weights_vec",
     "_reward_params_record",
     "_terms",
 )
-"""The robot attributes that are rows of the batch (declared once: the batch allocates, copies
-and re-points exactly these)."""
+"""The robot attributes that are rows of the batch besides its step state: its view tables,
+native layout, step constants, reward weights and constants, and weighted reward terms."""
+STATE_ROWS: tuple[str, ...] = tuple(a.name for a in ROBOT_STATE)
+"""The robot's ``_state`` arrays, rows of the batch too (:data:`ROBOT_STATE` declares them)."""
 
 
 class StepBatch:
@@ -102,8 +95,8 @@ class StepBatch:
             raise ValueError(f"row {row} of the step batch is taken")
         if not self.arrays:
             self._allocate(robot)
-        for name in ROW_ARRAYS:
-            own, stacked = getattr(robot, name), self.arrays[name]
+        for name in (*ROW_ARRAYS, *STATE_ROWS):
+            own, stacked = self._own(robot, name), self.arrays[name]
             if own.shape != stacked.shape[1:] or own.dtype != stacked.dtype:
                 raise ValueError(
                     f"{name} of robot {row} has shape {own.shape} and dtype {own.dtype}; the "
@@ -111,16 +104,23 @@ class StepBatch:
                     "same kind of environment)"
                 )
             stacked[row] = own
-            setattr(robot, name, stacked[row, ...])
+            if name in STATE:
+                robot._state[name] = stacked[row, ...]
+            else:
+                setattr(robot, name, stacked[row, ...])
         self.robots[row] = robot
         robot._batch, robot._row = self, row
         robot._bind_views()
         self.native = all(r is None or r._native for r in self.robots)
 
+    @staticmethod
+    def _own(robot: Robot, name: str) -> np.ndarray:
+        return robot._state[name] if name in STATE else getattr(robot, name)
+
     def _allocate(self, robot: Robot) -> None:
         n = self.n
-        for name in ROW_ARRAYS:
-            own = getattr(robot, name)
+        for name in (*ROW_ARRAYS, *STATE_ROWS):
+            own = self._own(robot, name)
             self.arrays[name] = np.zeros((n, *own.shape), dtype=own.dtype)
         n_act = robot.action_space.shape[0]
         self.action = np.zeros((n, n_act))
@@ -134,7 +134,7 @@ class StepBatch:
         self.distance_after_m = np.zeros(n)
 
     def __getitem__(self, name: str) -> np.ndarray:
-        """The stacked array of one of ``ROW_ARRAYS``."""
+        """The stacked array of one of ``ROW_ARRAYS`` or ``STATE_ROWS``."""
         return self.arrays[name]
 
     def run(self, lo: int, hi: int) -> None:
@@ -179,22 +179,18 @@ class StepBatch:
         kernel from the step's status)."""
         rows, a = slice(lo, hi), self.arrays
         c = a["_constants"][rows]
-        attitude = a["_attitude"][rows]
-        return StepQuantities(
-            distance_before_m=self.distance_m[rows],
-            distance_after_m=self.distance_after_m[rows],
-            pitch_error_rad=attitude[:, ATTITUDE_PITCH_ERROR],
-            roll_rad=attitude[:, ATTITUDE_ROLL],
-            mu_eff=a["_mu_eff"][rows],
-            slip_speed_mps=a["_slip_speed_mps"][rows],
-            normal_force_N=a["_normal_force_N"][rows],
-            stance=a["_stance"][rows],
-            stance_plan=a["_stance_plan"][rows],
-            fell=np.zeros(hi - lo, dtype=np.bool_),
-            thrust_wrench=a["_applied_wrench"][rows],
-            mu=c["mu"],
-            dt_s=c["dt_s"],
-        )
+        batch = {
+            "distance_before_m": self.distance_m[rows],
+            "distance_after_m": self.distance_after_m[rows],
+            "fell": np.zeros(hi - lo, dtype=np.bool_),
+            "mu": c["mu"],
+            "dt_s": c["dt_s"],
+        }
+        state = {
+            s.name: a[s.name][rows, 0] if s.shape == () else a[s.name][rows]
+            for s in ROBOT_STATE if "rewards" in s.kernels
+        }
+        return StepQuantities(**batch, **state)
 
     def _run_bindings(self, i: int) -> None:
         """Row ``i`` through the bindings: the pre-step kernel, ``mujoco.mj_step``, the

@@ -1,7 +1,8 @@
 """Reward terms of the WairHusky environments, for a batch of robots at once.
 
-Each term is a small named function of one control step's :class:`StepQuantities` (arrays with
-a leading robot axis, written by the compiled step), robot ``i``'s :class:`RewardParams` record
+Each term is a small named function of one control step's
+:class:`~wair_gym.envs.step_kernels.StepQuantities` (arrays with a leading robot axis, written by
+the compiled step and named by its declared state), robot ``i``'s :class:`RewardParams` record
 and ``i``, returning that robot's non-negative magnitude; the sign and size live in
 :class:`RewardWeights` (progress is rewarded, everything else costs). The environment reports
 ``weight * term`` for every term in ``info["reward_terms"]`` and the reward is exactly their
@@ -19,12 +20,12 @@ import ast
 import inspect
 import math
 import textwrap
-from typing import NamedTuple
 
 import numpy as np
 
 from wair_gym._compiled.jit import kernel
 from wair_gym.envs.reward_config import REWARD_PARAMS, RewardParams, RewardWeights
+from wair_gym.envs.step_kernels import StepQuantities
 
 KERNEL_GROUP = "rewards"
 
@@ -38,38 +39,6 @@ __all__ = [
     "weighted_terms",
     "weights_vector",
 ]
-
-
-class StepQuantities(NamedTuple):
-    """What one control step gives the reward terms, one row per robot (see the environment's
-    manual for each quantity)."""
-
-    distance_before_m: np.ndarray
-    """(n,) distance of the COM along the slope before the step."""
-    distance_after_m: np.ndarray
-    """(n,) and after it."""
-    pitch_error_rad: np.ndarray
-    """(n,) body pitch minus the slope-parallel reference pitch."""
-    roll_rad: np.ndarray
-    """(n,)"""
-    mu_eff: np.ndarray
-    """(n, 4) |f_t| / f_n of every foot (0 off the ground)."""
-    slip_speed_mps: np.ndarray
-    """(n, 4) tangential speed of every foot's contact point."""
-    normal_force_N: np.ndarray
-    """(n, 4)"""
-    stance: np.ndarray
-    """(n, 4) bool: planned stance feet that touch the ground."""
-    stance_plan: np.ndarray
-    """(n, 4) bool: the gait's stance feet over the step."""
-    fell: np.ndarray
-    """(n,) bool: the robot fell in the step."""
-    thrust_wrench: np.ndarray
-    """(n, 6) applied thrust wrench, body frame (N, N m)."""
-    mu: np.ndarray
-    """(n,) ground friction of the episode."""
-    dt_s: np.ndarray
-    """(n,) control period."""
 
 
 @kernel

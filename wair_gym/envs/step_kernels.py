@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from enum import IntEnum
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -34,7 +35,6 @@ from wair_gym._compiled.views import ViewTable, b1_1, f4_1, f8_1, f8_2, i4_1, i8
 from wair_gym.core import ground as gd
 from wair_gym.envs.contacts import (
     CONTACTS_OK,
-    FootContacts,
     foot_contacts_kernel,
     touching_kernel,
 )
@@ -270,6 +270,96 @@ STEP_CONSTANTS = np.dtype(
 step kernels take; the environment fills one per robot at every reset)."""
 
 
+class StateArray(NamedTuple):
+    """One array of a robot's step state (see :data:`ROBOT_STATE`)."""
+
+    name: str
+    """Its name: the key of the robot's ``_state``, the batch's array and the view-table row."""
+    shape: tuple[int | str, ...]
+    """Its shape per robot; a string is a dimension of :func:`allocate_state` (``()``: a scalar,
+    stored as one entry since compiled code reads it through a view table)."""
+    dtype: type
+    unit: str
+    kernels: frozenset[str]
+    """Which compiled calls see it: ``pre`` (:func:`pre_step_kernel`), ``post``
+    (:func:`post_step_kernel`) and ``rewards`` (the reward terms' :class:`StepQuantities`)."""
+    doc: str
+
+
+def _state(name: str, shape: tuple[int | str, ...], dtype: type, unit: str, kernels: str,
+           doc: str) -> StateArray:
+    return StateArray(name, shape, dtype, unit, frozenset(kernels.split()), doc)
+
+
+ROBOT_STATE: tuple[StateArray, ...] = (
+    _state("prev_action", ("action",), np.float32, "-", "pre post",
+           "the last action, clipped to [-1, 1] (the pre-step writes it, the observation shows it)"),
+    _state("thrust_wrench", (6,), np.float64, "N, N m", "pre post rewards",
+           "the thrust wrench MuJoCo applies, body frame (the trot's input; the post-step "
+           "updates it)"),
+    _state("edf_command_fraction", ("edfs",), np.float64, "-", "pre",
+           "each EDF's commanded thrust norm over its limit"),
+    _state("warnings_seen", ("warnings",), np.int64, "count", "post",
+           "MuJoCo's counts of PHYSICS_WARNINGS at the previous step"),
+    _state("in_contact", ("legs",), np.bool_, "-", "post",
+           "the foot touches the ground with a positive normal force"),
+    _state("normal_force_N", ("legs",), np.float64, "N", "post rewards",
+           "normal force, summed over the foot's ground contacts"),
+    _state("tangential_force_N", ("legs", 3), np.float64, "N", "post",
+           "friction force, world frame"),
+    _state("mu_eff", ("legs",), np.float64, "-", "post rewards",
+           "|f_t| / f_n of every foot (0 off the ground)"),
+    _state("slip_speed_mps", ("legs",), np.float64, "m/s", "post rewards",
+           "tangential speed of every foot's contact point"),
+    _state("grf_world_N", ("legs", 3), np.float64, "N", "post",
+           "total ground reaction force on each foot, world frame"),
+    _state("stance", ("legs",), np.bool_, "-", "post rewards",
+           "planned stance feet that touch the ground"),
+    _state("stance_plan", ("legs",), np.bool_, "-", "post rewards",
+           "the gait's stance feet over the step"),
+    _state("roll_rad", (), np.float64, "rad", "post rewards", "body roll after the step"),
+    _state("pitch_error_rad", (), np.float64, "rad", "post rewards",
+           "body pitch minus the slope-parallel reference pitch after the step"),
+)
+"""Every array a robot's compiled step reads and writes besides MuJoCo's, declared once. The
+robot's ``_state`` (:func:`allocate_state`), the batch's stacked rows
+(:mod:`wair_gym.envs.batch`), the view tables' named rows (:data:`PRE_FIELDS`,
+:data:`POST_FIELDS`) and the reward terms' :class:`StepQuantities` all follow it."""
+STATE = {a.name: a for a in ROBOT_STATE}
+
+
+def state_shape(array: StateArray, dims: dict[str, int]) -> tuple[int, ...]:
+    """The stored shape of ``array`` for the dimensions ``dims`` (a scalar is one entry)."""
+    try:
+        shape = tuple(dims[d] if isinstance(d, str) else d for d in array.shape)
+    except KeyError as exc:
+        raise ValueError(f"state array {array.name} needs the dimension {exc.args[0]!r}; "
+                         f"given: {sorted(dims)}") from None
+    return shape or (1,)
+
+
+def allocate_state(dims: dict[str, int]) -> dict[str, np.ndarray]:
+    """Zeroed arrays of every :data:`ROBOT_STATE` entry, by name."""
+    return {a.name: np.zeros(state_shape(a, dims), dtype=a.dtype) for a in ROBOT_STATE}
+
+
+def _state_names(kernel: str) -> tuple[str, ...]:
+    return tuple(a.name for a in ROBOT_STATE if kernel in a.kernels)
+
+
+BATCH_QUANTITIES: tuple[str, ...] = ("distance_before_m", "distance_after_m", "fell", "mu", "dt_s")
+"""What the reward terms see besides the state: the distance of the COM along the slope before
+and after the step (m), whether the robot fell in it, the episode's ground friction and the
+control period (s), one entry per robot."""
+StepQuantities = NamedTuple(  # type: ignore[misc]
+    "StepQuantities",
+    [(name, np.ndarray) for name in (*BATCH_QUANTITIES, *_state_names("rewards"))],
+)
+StepQuantities.__doc__ = """What one control step gives the reward terms, one row per robot: the
+:data:`BATCH_QUANTITIES` and the :data:`ROBOT_STATE` arrays marked ``rewards`` (a scalar as an
+(n,) array)."""
+
+
 # The pre-step view table: the gait, the trot's arrays and memory, the MjModel and MjData arrays
 # the trot reads (TrotController.mj_views, in that order), then these.
 PRE_GAIT = 0
@@ -278,13 +368,11 @@ PRE_STATE = PRE_TROT + tk.TROT_ARRAYS_LEN
 PRE_MJ = PRE_STATE + tk.TROT_STATE_LEN
 PRE_MJ_LEN = tk.TROT_MJ_LEN
 PRE_FIELDS: tuple[str, ...] = (
-    "pseudo_inverse", "ctrl", "thrust_ctrl", "applied_wrench", "residual_joints", "leg_ctrl",
-    "prev_action", "edf_command_fraction",
+    "pseudo_inverse", "ctrl", "thrust_ctrl", "residual_joints", "leg_ctrl", *_state_names("pre"),
 )
 """The pre-step table's rows after the trot's MuJoCo arrays, by name: the thrust allocator's
-pseudo-inverse, MjData's ctrl, the thrust actuators' ids, the applied thrust wrench, the joint
-kinds the residuals act on, the leg actuators' ids, the previous action (float32) and each
-EDF's commanded thrust over its limit."""
+pseudo-inverse, MjData's ctrl, the thrust actuators' ids, the joint kinds the residuals act on,
+the leg actuators' ids, then the :data:`ROBOT_STATE` arrays the pre-step sees."""
 Pre = IntEnum("Pre", [(name.upper(), PRE_MJ + PRE_MJ_LEN + k) for k, name in enumerate(PRE_FIELDS)])
 """Row of each of PRE_FIELDS in the pre-step table (``Pre.CTRL``)."""
 
@@ -298,9 +386,7 @@ def pre_step_views(
 ) -> ViewTable:
     """The view table of :func:`pre_step_kernel`: the gait's, the trot's and its memory's
     arrays, the trot's MuJoCo arrays, then ``arrays``, which must name every field of
-    PRE_FIELDS. ``applied_wrench`` (6,) is the thrust MuJoCo applies in the current state (the
-    trot's input; :func:`post_step_kernel` updates it); ``prev_action`` receives the clipped
-    action."""
+    PRE_FIELDS (the robot's ``_state`` holds those of :data:`ROBOT_STATE`)."""
     if not isinstance(trot_mj_views, tk.TrotMj):
         raise ValueError(f"trot_mj_views must be a TrotMj, got {type(trot_mj_views).__name__}")
     if set(arrays) != set(PRE_FIELDS):
@@ -337,7 +423,7 @@ def pre_step_kernel(
     targets = tk.trot_targets(
         gk.gait_arrays_at(pre, PRE_GAIT), tk.trot_arrays_at(pre, PRE_TROT),
         tk.trot_state_at(pre, PRE_STATE), time_s, tk.trot_mj_at(pre, PRE_MJ), contact_geoms,
-        f8_1(pre, Pre.APPLIED_WRENCH),
+        f8_1(pre, Pre.THRUST_WRENCH),
     )
     leg_command_kernel(
         targets, a, c.n_thrust, i8_2(pre, Pre.RESIDUAL_JOINTS), c.residual_limit_rad, ctrl,
@@ -367,18 +453,13 @@ POST_FIELDS: tuple[str, ...] = (
     # leg joints' qpos and dof addresses, the observation bounds (float64).
     "leg_of_geom", "is_ground", "is_torso", "foot_geoms", "geom_bodyid", "body_rootid",
     "thrust_actuators", "edf_sites", "leg_qpos_adr", "leg_dof_adr", "obs_low", "obs_high",
-    # Read and updated: the physics-warning counts seen so far (int64), the previous action.
-    "warnings_seen", "prev_action",
-    # Written: the applied thrust wrench (6,), the fields of FootContacts, the stance feet
-    # (planned and touching, and planned) and the attitude (roll, pitch error).
-    "applied_wrench", *FootContacts._fields, "stance", "stance_plan", "attitude",
+    *_state_names("post"),
 )
-"""Every other row of the post-step table, by name (declared once: the rows, the kernel's
-accessors and the binding all follow it)."""
+"""Every other row of the post-step table, by name: the scene's fixed arrays, then the
+:data:`ROBOT_STATE` arrays the post-step sees (the rows, the kernel's accessors and the binding
+all follow it)."""
 Post = IntEnum("Post", [(name.upper(), POST_MJ + k) for k, name in enumerate(POST_FIELDS)])
 """Row of each of POST_FIELDS in the post-step table (``Post.XIPOS``)."""
-ATTITUDE_ROLL, ATTITUDE_PITCH_ERROR = 0, 1
-"""Entries of the ``attitude`` row."""
 
 
 def post_step_views(
@@ -473,7 +554,7 @@ def post_step_kernel(
         i8_2(post, Post.THRUST_ACTUATORS), f8_2(post, Post.SITE_XMAT),
         f8_2(post, Post.SITE_XPOS), i8_1(post, Post.EDF_SITES), xipos, xmat, torso_body,
     )
-    applied = f8_1(post, Post.APPLIED_WRENCH)
+    applied = f8_1(post, Post.THRUST_WRENCH)
     for k in range(6):
         applied[k] = wrench[k]
     roll, pitch, _ = body_rpy_kernel(xmat, torso_body)
@@ -491,8 +572,8 @@ def post_step_kernel(
         status |= STEP_FELL
     elif distance_after_m >= c.success_distance_m:
         status |= STEP_SUCCESS
-    attitude = f8_1(post, Post.ATTITUDE)
-    attitude[ATTITUDE_ROLL], attitude[ATTITUDE_PITCH_ERROR] = roll, pitch_err
+    f8_1(post, Post.ROLL_RAD)[0] = roll
+    f8_1(post, Post.PITCH_ERROR_RAD)[0] = pitch_err
     phase_rad = 2.0 * math.pi * gk.phase(gait.gp, time_s)
     obs = observation_kernel(
         xmat, torso_body, f8_1(post, Post.SENSORDATA), c.gyro_adr, c.linvel_adr, qpos, qvel,

@@ -275,20 +275,20 @@ class WairHuskyVectorEnv(VectorEnv):
         gets its reset info afterwards)."""
         b, robots, n = self.batch, self.robots, self.num_envs
         ones = np.ones(n, dtype=np.bool_)
-        wrench = np.where(error[:, None], 0.0, b["_applied_wrench"])
+        wrench = np.where(error[:, None], 0.0, b["thrust_wrench"])
         distance = np.where(error, np.nan, b.distance_after_m)
         infos: dict[str, Any] = {
             "reward_terms": {},
             "distance_along_slope_m": distance,
             "foot_slip_m": np.array([r._foot_slip_m for r in robots]),
-            "mu_eff": b["_mu_eff"].copy(),
-            "normal_force_N": b["_normal_force_N"].copy(),
+            "mu_eff": b["mu_eff"].copy(),
+            "normal_force_N": b["normal_force_N"].copy(),
             "thrust_wrench": wrench,
             "thrust_saturated": saturated.copy(),
-            "edf_command_fraction": b["_edf_command_fraction"].copy(),
+            "edf_command_fraction": b["edf_command_fraction"].copy(),
             "physics_error": error.copy(),
             "is_success": success.copy(),
-            "stance_feet": b["_stance"].copy(),
+            "stance_feet": b["stance"].copy(),
             "mu": np.array([r._mu for r in robots]),
             "fell": fell.copy(),
             "time_s": np.array([r._time_s for r in robots]),

@@ -24,6 +24,8 @@ from wair_gym.envs.rewards import REWARD_TERMS, RewardParams, RewardWeights, wei
 from wair_gym.envs.step_kernels import (
     PHYSICS_WARNING_IDS,
     PHYSICS_WARNINGS,
+    POST_FIELDS,
+    PRE_FIELDS,
     STEP_BAD_CONDIM,
     STEP_CONSTANTS,
     STEP_FELL,
@@ -31,6 +33,7 @@ from wair_gym.envs.step_kernels import (
     STEP_SUCCESS,
     THRUST_NOT_FINITE,
     THRUST_SATURATED,
+    allocate_state,
     body_rpy_kernel,
     observation_kernel,
     post_step_views,
@@ -357,22 +360,11 @@ class WairHuskyEnv(gym.Env):
         self._mu = self.ramp.mu
         self._renderer: mujoco.Renderer | None = None
         self._viewer: Any = None
-        self._prev_action = np.zeros(self.action_space.shape, dtype=np.float32)
-        self._applied_wrench = np.zeros(6)
-        # Each EDF's commanded thrust over its limit (the step's thrust command writes it).
-        self._edf_command_fraction = np.zeros(len(self.index.thrust_actuators))
-        self._warnings_seen = np.zeros(len(PHYSICS_WARNINGS), dtype=np.int64)
-        n_legs = len(self.index.foot_geoms)
-        # What the post-step kernel writes (FootContacts' fields, stance feet, reward terms).
-        self._in_contact = np.zeros(n_legs, dtype=bool)
-        self._normal_force_N = np.zeros(n_legs)
-        self._tangential_force_N = np.zeros((n_legs, 3))
-        self._mu_eff = np.zeros(n_legs)
-        self._slip_speed_mps = np.zeros(n_legs)
-        self._grf_world_N = np.zeros((n_legs, 3))
-        self._stance = np.zeros(n_legs, dtype=bool)
-        self._stance_plan = np.zeros(n_legs, dtype=bool)
-        self._attitude = np.zeros(2)
+        # The step's state, declared once (ROBOT_STATE): what the compiled step reads and writes.
+        self._state = allocate_state({
+            "action": n_act, "edfs": len(self.index.thrust_actuators),
+            "legs": len(self.index.foot_geoms), "warnings": len(PHYSICS_WARNINGS),
+        })
         self._terms = np.zeros(len(REWARD_TERMS))
         self._constants = np.zeros((), dtype=STEP_CONSTANTS)
         self._native = step_layout() is not None
@@ -405,10 +397,7 @@ class WairHuskyEnv(gym.Env):
     @property
     def _contacts(self) -> FootContacts:
         """The foot contacts of the last step (views of the arrays the step writes)."""
-        return FootContacts(
-            self._in_contact, self._normal_force_N, self._tangential_force_N, self._mu_eff,
-            self._slip_speed_mps, self._grf_world_N,
-        )
+        return FootContacts(*(self._state[name] for name in FootContacts._fields))
 
     def _store_vector(self, name: str, values: np.ndarray) -> None:
         """Set the array attribute ``name``; once it exists, in place (the step's view table
@@ -505,9 +494,8 @@ class WairHuskyEnv(gym.Env):
         self._pre_views = pre_step_views(
             gait, trot_arrays, trot_state, self.trot.mj_views(m, d),
             pseudo_inverse=self._pseudo_inverse, ctrl=d.ctrl, thrust_ctrl=self._thrust_ctrl,
-            applied_wrench=self._applied_wrench, residual_joints=self._residual_joints,
-            leg_ctrl=self._leg_ctrl, prev_action=self._prev_action,
-            edf_command_fraction=self._edf_command_fraction,
+            residual_joints=self._residual_joints, leg_ctrl=self._leg_ctrl,
+            **{name: self._state[name] for name in PRE_FIELDS if name in self._state},
         )
         self._post_views = post_step_views(
             gait, m, d, leg_of_geom=sensor.leg_of_geom, is_ground=sensor.is_ground,
@@ -515,10 +503,8 @@ class WairHuskyEnv(gym.Env):
             geom_bodyid=sensor.geom_bodyid, body_rootid=sensor.body_rootid,
             thrust_actuators=idx.thrust_actuators, edf_sites=idx.edf_sites,
             leg_qpos_adr=self._leg_qpos, leg_dof_adr=self._leg_dof, obs_low=self._obs_low64,
-            obs_high=self._obs_high64, warnings_seen=self._warnings_seen,
-            prev_action=self._prev_action, applied_wrench=self._applied_wrench,
-            **self._contacts._asdict(), stance=self._stance, stance_plan=self._stance_plan,
-            attitude=self._attitude,
+            obs_high=self._obs_high64,
+            **{name: self._state[name] for name in POST_FIELDS if name in self._state},
         )
         self._store_vector("_pre_table", self._pre_views.table)
         self._store_vector("_post_table", self._post_views.table)
@@ -549,23 +535,17 @@ class WairHuskyEnv(gym.Env):
         return self._base_ramp.replace(slope_deg=float(slope), mu=float(mu))
 
     def _reset_state(self) -> None:
-        # Arrays the step's view tables hold are reset in place (made once, in __init__).
-        self._prev_action[:] = 0.0
-        self._applied_wrench[:] = 0.0
-        self._edf_command_fraction[:] = 0.0  # MjData's reset clears every EDF command
+        # The step's state is reset in place (the view tables hold it; made once, in __init__).
+        # MjData's reset clears every EDF command, hence edf_command_fraction too.
+        for array in self._state.values():
+            array[...] = 0
         self._time_s = 0.0
         self._foot_slip_m = 0.0
         self._last_obs = np.zeros(self._obs_size, dtype=np.float32)
         self._push_steps_left = 0
         self._push_force = np.zeros(3)
         self._thrust_gain = 1.0
-        for field in self._contacts:
-            field[...] = 0
-        self._stance[:] = False
-        self._stance_plan[:] = False
-        self._attitude[:] = 0.0
         self._terms[:] = 0.0
-        self._warnings_seen[:] = 0
         self._distance_now_m = float("nan")
 
     def _warning_counts(self) -> np.ndarray:
@@ -606,7 +586,7 @@ class WairHuskyEnv(gym.Env):
         return observation_kernel(
             d.xmat, idx.torso_body, d.sensordata, idx.gyro_adr, idx.linvel_adr, d.qpos, d.qvel,
             self._leg_qpos, self._leg_dof, 2.0 * math.pi * self.gait.phase(self._time_s),
-            contacts, self._prev_action, self.ramp.slope_rad, self._obs_low64, self._obs_high64,
+            contacts, self._state["prev_action"], self.ramp.slope_rad, self._obs_low64, self._obs_high64,
         )
 
     # --- gymnasium API ---
@@ -629,12 +609,12 @@ class WairHuskyEnv(gym.Env):
                 -self.reset_noise_scale, self.reset_noise_scale, size=adr.size
             )
         mujoco.mj_forward(self.model, self.data)
-        self._warnings_seen[:] = self._warning_counts()
+        self._state["warnings_seen"][:] = self._warning_counts()
         self._distance_now_m = self._distance_m()
         for field, value in zip(self._contacts, self._contact_sensor.read(self.data), strict=True):
             field[...] = value
         # The thrust MuJoCo applies in this state: the trot's next step needs it.
-        self._applied_wrench[:] = applied_wrench(self.model, self.data, self.index)
+        self._state["thrust_wrench"][:] = applied_wrench(self.model, self.data, self.index)
         obs = self._sensed(self._observation())
         self._last_obs = obs
         return obs, self._info(np.zeros(6), False, False, False, False, dict.fromkeys(REWARD_TERMS, 0.0))
@@ -672,7 +652,7 @@ class WairHuskyEnv(gym.Env):
         success = bool(status & STEP_SUCCESS)
         terms = dict(zip(REWARD_TERMS, self._terms.tolist(), strict=True))
         reward = float(sum(terms.values()))
-        info = self._info(self._applied_wrench.copy(), saturated, False, success, fell, terms)
+        info = self._info(self._state["thrust_wrench"].copy(), saturated, False, success, fell, terms)
         if self.render_mode == "human":
             self.render()
         return self._last_obs, reward, bool(fell or success), False, info
@@ -746,7 +726,7 @@ class WairHuskyEnv(gym.Env):
         c = self._contacts
         mu_eff = c.mu_eff.copy() if c is not None else np.zeros(4)
         normal = c.normal_force_N.copy() if c is not None else np.zeros(4)
-        stance = self._stance.copy()
+        stance = self._state["stance"].copy()
         return {
             "reward_terms": terms,
             "distance_along_slope_m": self._distance_now_m if not physics_error else float("nan"),
@@ -755,7 +735,7 @@ class WairHuskyEnv(gym.Env):
             "normal_force_N": normal,
             "thrust_wrench": wrench,
             "thrust_saturated": bool(saturated),
-            "edf_command_fraction": self._edf_command_fraction.copy(),
+            "edf_command_fraction": self._state["edf_command_fraction"].copy(),
             "physics_error": bool(physics_error),
             "is_success": bool(success),
             "stance_feet": stance,
