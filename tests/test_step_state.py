@@ -16,10 +16,10 @@ from wair_gym.envs.batch import ROW_ARRAYS, STATE_ROWS
 from wair_gym.envs.contacts import FootContacts
 from wair_gym.envs.step_kernels import (
     POST_FIELDS,
-    ROBOT_STATE,
-    STATE,
     POST_MJDATA_FIELDS,
     POST_MJMODEL_FIELDS,
+    ROBOT_STATE,
+    STATE,
     STEP_CONSTANTS,
     Post,
     post_step_views,
