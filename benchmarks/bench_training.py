@@ -365,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
         weights = json.loads(args.reward_weights)
         if not isinstance(weights, dict):
             raise ValueError
-        from wair_gym.envs.reward_config import RewardWeights
+        from wair_gym.envs.rewards import RewardWeights
 
         RewardWeights.from_mapping(weights, "v1")
     except ValueError as exc:

@@ -79,14 +79,17 @@ def test_pickled_env_continues_identically() -> None:
             break
 
 
-@pytest.mark.parametrize("env_id", ["WairHusky-v0", "WairHusky3D-v0", "WairHuskyResidual-v0"])
-def test_reward_is_the_sum_of_its_terms(env_id: str) -> None:
-    env = gym.make(env_id)
+@pytest.mark.parametrize(
+    ("env_id", "reward_version"),
+    [("WairHusky-v0", None), ("WairHusky3D-v0", None), ("WairHuskyResidual-v0", None)],
+)
+def test_reward_is_the_sum_of_its_terms(env_id: str, reward_version: str | None) -> None:
+    env = gym.make(env_id, **({} if reward_version is None else {"reward_version": reward_version}))
     env.reset(seed=0)
     rng = np.random.default_rng(2)
     for _ in range(150):
         _, r, term, trunc, info = env.step(env.action_space.sample() * rng.uniform())
-        assert set(info["reward_terms"]) == set(REWARD_TERMS)
+        assert set(info["reward_terms"]) == set(env.unwrapped.weights.weighted)
         assert r == pytest.approx(sum(info["reward_terms"].values()), abs=1e-12)
         if term or trunc:
             env.reset()
@@ -310,9 +313,15 @@ def _outputs_from_the_python_api(env: WairHuskyEnv, d_before: float) -> dict:
             "d_after": d_after, "fell": fell}
 
 
-@pytest.mark.parametrize("env_id", list(wair_gym.ENV_IDS))
-def test_step_outputs_equal_the_python_api_on_the_same_state(env_id: str) -> None:
-    env = gym.make(env_id, slope_deg=15.0,
+@pytest.mark.parametrize(
+    ("env_id", "reward_version"),
+    [(env_id, None) for env_id in wair_gym.ENV_IDS],
+)
+def test_step_outputs_equal_the_python_api_on_the_same_state(
+    env_id: str, reward_version: str | None
+) -> None:
+    extra = {} if reward_version is None else {"reward_version": reward_version}
+    env = gym.make(env_id, slope_deg=15.0, **extra,
                    domain_randomization={"friction_mu": (0.3, 0.5), "push_force_N": (5, 20),
                                          "push_probability": 0.1}).unwrapped
     env.reset(seed=5)
@@ -332,8 +341,9 @@ def test_step_outputs_equal_the_python_api_on_the_same_state(env_id: str) -> Non
         np.testing.assert_array_equal(info["stance_feet"], ref["stance"])
         np.testing.assert_allclose(info["thrust_wrench"], ref["wrench"], rtol=1e-12, atol=1e-12)
         assert info["distance_along_slope_m"] == pytest.approx(ref["d_after"], abs=1e-12)
-        for k, v in ref["raw"].items():
-            assert info["reward_terms"][k] == pytest.approx(weights[k] * v, rel=1e-12,
+        assert set(info["reward_terms"]) == {k for k, w in weights.items() if w is not None}
+        for k in info["reward_terms"]:
+            assert info["reward_terms"][k] == pytest.approx(weights[k] * ref["raw"][k], rel=1e-12,
                                                             abs=1e-15), k
         assert info["fell"] == ref["fell"]
         assert info["reward_terms"]["fall"] == (weights["fall"] if ref["fell"] else 0.0)

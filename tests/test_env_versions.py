@@ -16,8 +16,7 @@ from wair_gym.envs.randomization import (
     DomainRandomization,
     sensor_noise_std,
 )
-from wair_gym.envs.reward_config import REWARD_VERSIONS, RewardWeights
-from wair_gym.envs.rewards import REWARD_TERMS
+from wair_gym.envs.rewards import REWARD_VERSIONS, RewardWeights
 
 
 def _rollout(env_id: str, steps: int, **kwargs: object) -> list[dict]:
@@ -46,6 +45,7 @@ def test_v1_differs_from_v0_only_in_the_thrust_effort_weight() -> None:
     differing = [f.name for f in dataclasses.fields(RewardWeights)
                  if getattr(v0, f.name) != getattr(v1, f.name)]
     assert differing == ["thrust_effort"]
+    assert v0.weighted == v1.weighted
     # Same seed and actions: the same motion; every term equal except effort, scaled by the
     # ratio of the weights, and the rewards still sum the terms.
     a, b = _rollout("WairHusky-v0", 60), _rollout("WairHusky-v1", 60)
@@ -53,7 +53,8 @@ def test_v1_differs_from_v0_only_in_the_thrust_effort_weight() -> None:
     assert len(a) == len(b) >= 20
     for ia, ib in zip(a, b, strict=True):
         np.testing.assert_array_equal(ia["thrust_wrench"], ib["thrust_wrench"])
-        for name in REWARD_TERMS:
+        assert set(ia["reward_terms"]) == set(ib["reward_terms"]) == set(v0.weighted)
+        for name in v0.weighted:
             expected = ia["reward_terms"][name] * (ratio if name == "thrust_effort" else 1.0)
             assert ib["reward_terms"][name] == pytest.approx(expected, rel=1e-12, abs=1e-15)
         assert ib["reward"] == pytest.approx(sum(ib["reward_terms"].values()), abs=1e-12)
@@ -66,7 +67,7 @@ def test_reward_weights_replace_entries_of_the_version() -> None:
     assert w.progress == 3.0
     assert w.thrust_effort == REWARD_VERSIONS["v1"].thrust_effort
     env.close()
-    with pytest.raises(ValueError, match="reward_version 'v9'"):
+    with pytest.raises(ValueError, match="reward_version must be one of 'v0', 'v1'; got 'v9'"):
         gym.make("WairHusky-v0", reward_version="v9")
 
 

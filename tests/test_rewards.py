@@ -30,7 +30,7 @@ def quantities(n: int = 1, **values: Any) -> StepQuantities:
         "distance_before_m": 0.0, "distance_after_m": 0.0, "pitch_error_rad": 0.0, "roll_rad": 0.0,
         "mu_eff": np.zeros(4), "slip_speed_mps": np.zeros(4), "normal_force_N": np.zeros(4),
         "stance": np.zeros(4, dtype=bool), "stance_plan": np.zeros(4, dtype=bool), "fell": False,
-        "thrust_wrench": np.zeros(6), "mu": 0.35, "dt_s": DT,
+        "thrust_wrench": np.zeros(6), "mu": 0.35, "dt_s": DT
     }
     base.update(values)
     return StepQuantities(**{
@@ -174,3 +174,4 @@ def test_the_term_names_are_read_from_the_listing() -> None:
         "fall",
     )
     assert list(RewardWeights().as_dict()) == list(REWARD_TERMS)
+

@@ -222,7 +222,13 @@ def test_the_reward_terms_call_no_kernels_of_the_step() -> None:
     from wair_gym.envs import rewards
 
     imported = {
-        node.module for node in ast.walk(ast.parse(inspect.getsource(rewards)))
+        (node.module, alias.name)
+        for node in ast.walk(ast.parse(inspect.getsource(rewards)))
         if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("wair_gym")
+        for alias in node.names
     }
-    assert imported <= {"wair_gym._compiled.jit", "wair_gym.envs.reward_config"}
+    modules = {module for module, _ in imported}
+    assert modules <= {"wair_gym._compiled.jit", "wair_gym.envs.reward_config",
+                       "wair_gym.core.validation", "wair_gym.envs.step_kernels"}
+    # Of the step's module only the declared quantities' type, never a kernel.
+    assert {n for m, n in imported if m == "wair_gym.envs.step_kernels"} == {"StepQuantities"}

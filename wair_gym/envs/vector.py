@@ -218,8 +218,9 @@ class WairHuskyVectorEnv(VectorEnv):
         fell = ok & ((status & STEP_FELL) != 0)
         success = ok & ((status & STEP_SUCCESS) != 0)
         terms = np.where(ok[:, None], b["_terms"], 0.0)
-        reward = terms[:, 0].copy()
-        for k in range(1, terms.shape[1]):  # the single env's order of summation
+        columns = self._reported_columns()
+        reward = terms[:, columns[0]].copy()
+        for k in columns[1:]:  # the single env's order of summation
             reward += terms[:, k]
         terminated = fell | success | error
         self._elapsed[active] += 1
@@ -263,6 +264,11 @@ class WairHuskyVectorEnv(VectorEnv):
         for f in futures:
             f.result()
 
+    def _reported_columns(self) -> list[int]:
+        """The reward terms' columns that any robot's reward has (REWARD_TERMS order; a robot
+        whose reward lacks one has 0 there)."""
+        return sorted({k for r in self.robots for k, _ in r._reported_terms})
+
     def _step_infos(
         self,
         terms: np.ndarray,
@@ -293,7 +299,8 @@ class WairHuskyVectorEnv(VectorEnv):
             "fell": fell.copy(),
             "time_s": np.array([r._time_s for r in robots]),
         }
-        for k, name in enumerate(REWARD_TERMS):
+        for k in self._reported_columns():
+            name = REWARD_TERMS[k]
             infos["reward_terms"][name] = terms[:, k].copy()
             infos["reward_terms"][f"_{name}"] = ones.copy()
         for key in list(infos):

@@ -127,11 +127,14 @@ class WairHuskyEnv(gym.Env):
       (normalised by ``RewardParams``' scales) times dt.
     - ``fall``: 1 on the step the robot falls.
 
-    The terms are small compiled functions in :mod:`wair_gym.envs.rewards`, evaluated for a whole
-    batch of robots after the step; adding one is a function there, a weight in
-    :class:`~wair_gym.envs.rewards.RewardWeights` and a line in its listing
-    (``weighted_terms_kernel``). They compile apart from the step: editing them recompiles only
-    them (seconds); changing a weight or a constant compiles nothing.
+    A term a version does not have (weight None) is neither summed nor reported. The terms are
+    small compiled functions in :mod:`wair_gym.envs.rewards`, evaluated for a whole batch of
+    robots after the step; adding one is its function there, declared with ``reward_term``
+    (weight and version), and a line in its listing (``weighted_terms_kernel``). What they read
+    is the step's declared state (``ROBOT_STATE`` in :mod:`wair_gym.envs.step_kernels`): a new
+    quantity is one entry there and the line of the post-step that writes it. The terms compile
+    apart from the step: editing them recompiles only them; weights and constants given at run
+    time compile nothing.
 
     ## Starting State
     Standing in the gait's initial pose on the flat run-up (body-centre path length
@@ -163,8 +166,9 @@ class WairHuskyEnv(gym.Env):
     distance is measured along the walking line's profile and the trot keeps the body level
     across it), ``body_mode`` ("sagittal" | "3d"), ``action_mode`` ("wrench" | "edf"), ``leg_mode`` ("trot" |
     "trot_residual"), ``control_period_s`` (0.02), ``frame_skip`` (None: from the period),
-    ``reward_version`` ("v0"; the -v1 ids pass "v1"), ``reward_weights`` (mapping of term ->
-    weight replacing the version's; unknown names are an error), ``reward_params``,
+    ``reward_version`` ("v0"; the -v1 ids pass "v1"),
+    ``reward_weights`` (mapping of term -> weight replacing the version's, None removing a term;
+    unknown names are an error), ``reward_params``,
     ``success_distance_m`` (1.5, the paper's planned travel), ``domain_randomization`` (a task
     name, "nominal" or "robust", a mapping or a
     :class:`~wair_gym.envs.randomization.DomainRandomization`: ground, robot, pushes and sensor
@@ -382,6 +386,8 @@ class WairHuskyEnv(gym.Env):
     @weights.setter
     def weights(self, value: RewardWeights) -> None:
         self._weights = value
+        # The terms of this reward, with their columns among the computed ones (REWARD_TERMS).
+        self._reported_terms = [(REWARD_TERMS.index(n), n) for n in value.weighted]
         self._store_vector("_weights_vec", weights_vector(value))
 
     @property
@@ -617,7 +623,7 @@ class WairHuskyEnv(gym.Env):
         self._state["thrust_wrench"][:] = applied_wrench(self.model, self.data, self.index)
         obs = self._sensed(self._observation())
         self._last_obs = obs
-        return obs, self._info(np.zeros(6), False, False, False, False, dict.fromkeys(REWARD_TERMS, 0.0))
+        return obs, self._info(np.zeros(6), False, False, False, False, dict.fromkeys(self.weights.weighted, 0.0))
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -645,12 +651,13 @@ class WairHuskyEnv(gym.Env):
         saturated = thrust_status == THRUST_SATURATED
         if status & STEP_PHYSICS_ERROR:
             # The state is not trustworthy; report it and keep the last finite observation.
-            terms = dict.fromkeys(REWARD_TERMS, 0.0)
+            terms = dict.fromkeys(self.weights.weighted, 0.0)
             info = self._info(np.zeros(6), saturated, True, False, False, terms)
             return self._last_obs.copy(), 0.0, True, False, info
         fell = bool(status & STEP_FELL)
         success = bool(status & STEP_SUCCESS)
-        terms = dict(zip(REWARD_TERMS, self._terms.tolist(), strict=True))
+        values = self._terms.tolist()
+        terms = {name: values[k] for k, name in self._reported_terms}
         reward = float(sum(terms.values()))
         info = self._info(self._state["thrust_wrench"].copy(), saturated, False, success, fell, terms)
         if self.render_mode == "human":
