@@ -81,7 +81,8 @@ def test_pickled_env_continues_identically() -> None:
 
 @pytest.mark.parametrize(
     ("env_id", "reward_version"),
-    [("WairHusky-v0", None), ("WairHusky3D-v0", None), ("WairHuskyResidual-v0", None)],
+    [("WairHusky-v0", None), ("WairHusky3D-v0", None), ("WairHuskyResidual-v0", None),
+     ("WairHusky3D-v2", "v2")],
 )
 def test_reward_is_the_sum_of_its_terms(env_id: str, reward_version: str | None) -> None:
     env = gym.make(env_id, **({} if reward_version is None else {"reward_version": reward_version}))
@@ -297,6 +298,9 @@ def _outputs_from_the_python_api(env: WairHuskyEnv, d_before: float) -> dict:
         normal_force_N=c.normal_force_N[None], stance=stance[None], stance_plan=plan[None],
         fell=np.array([fell]), thrust_wrench=wrench[None], mu=np.array([env._mu]),
         dt_s=np.array([dt]),
+        # MuJoCo's COM velocity of the robot, world axes: (angular, linear).
+        lateral_speed_mps=d.cvel[idx.torso_body, 4:5].copy(),
+        yaw_rate_radps=d.cvel[idx.torso_body, 2:3].copy(),
     )
     params = env.reward_params.as_record()[()]
     raw = {name: float(fn(q, params, 0)) for name, fn in rw.REWARD_FUNCTIONS.items()}
@@ -315,7 +319,7 @@ def _outputs_from_the_python_api(env: WairHuskyEnv, d_before: float) -> dict:
 
 @pytest.mark.parametrize(
     ("env_id", "reward_version"),
-    [(env_id, None) for env_id in wair_gym.ENV_IDS],
+    [(env_id, None) for env_id in wair_gym.ENV_IDS] + [("WairHusky3D-v2", "v2")],
 )
 def test_step_outputs_equal_the_python_api_on_the_same_state(
     env_id: str, reward_version: str | None

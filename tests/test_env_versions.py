@@ -67,7 +67,7 @@ def test_reward_weights_replace_entries_of_the_version() -> None:
     assert w.progress == 3.0
     assert w.thrust_effort == REWARD_VERSIONS["v1"].thrust_effort
     env.close()
-    with pytest.raises(ValueError, match="reward_version must be one of 'v0', 'v1'; got 'v9'"):
+    with pytest.raises(ValueError, match="reward_version must be one of 'v0', 'v1', 'v2'; got 'v9'"):
         gym.make("WairHusky-v0", reward_version="v9")
 
 

@@ -30,7 +30,8 @@ def quantities(n: int = 1, **values: Any) -> StepQuantities:
         "distance_before_m": 0.0, "distance_after_m": 0.0, "pitch_error_rad": 0.0, "roll_rad": 0.0,
         "mu_eff": np.zeros(4), "slip_speed_mps": np.zeros(4), "normal_force_N": np.zeros(4),
         "stance": np.zeros(4, dtype=bool), "stance_plan": np.zeros(4, dtype=bool), "fell": False,
-        "thrust_wrench": np.zeros(6), "mu": 0.35, "dt_s": DT
+        "thrust_wrench": np.zeros(6), "mu": 0.35, "dt_s": DT, "lateral_speed_mps": 0.0,
+        "yaw_rate_radps": 0.0,
     }
     base.update(values)
     return StepQuantities(**{
@@ -124,7 +125,8 @@ def test_terms_of_a_batch_equal_their_formulas_robot_by_robot() -> None:
         normal_force_N=rng.uniform(-1.0, 12.0, (n, 4)), stance=rng.uniform(size=(n, 4)) < 0.5,
         stance_plan=rng.uniform(size=(n, 4)) < 0.5, fell=rng.uniform(size=n) < 0.2,
         thrust_wrench=rng.normal(0, 10, (n, 6)), mu=rng.uniform(0.2, 0.6, n),
-        dt_s=np.full(n, DT),
+        dt_s=np.full(n, DT), lateral_speed_mps=rng.normal(0, 0.5, n),
+        yaw_rate_radps=rng.normal(0, 1.0, n),
     )
     all_params = [
         RewardParams(
@@ -149,6 +151,8 @@ def test_terms_of_a_batch_equal_their_formulas_robot_by_robot() -> None:
             "normal_force": np.sum(np.where(q.stance_plan[i], short, 0.0)) * DT,
             "thrust_effort": (0.5 * p.w1 * (f @ f) + 0.5 * p.w2 * (m @ m)) * DT,
             "fall": 1.0 if q.fell[i] else 0.0,
+            "lateral_slip": abs(q.lateral_speed_mps[i]) * DT,
+            "yaw_rate": q.yaw_rate_radps[i] ** 2 * DT,
         }
         for k, name in enumerate(REWARD_TERMS):
             assert raw[i, k] == pytest.approx(want[name], rel=1e-12, abs=1e-15), (i, name)
@@ -171,7 +175,34 @@ def test_weighted_terms_are_weight_times_term_in_order() -> None:
 def test_the_term_names_are_read_from_the_listing() -> None:
     assert REWARD_TERMS == (
         "progress", "posture", "friction_cone", "foot_slip", "normal_force", "thrust_effort",
-        "fall",
+        "fall", "lateral_slip", "yaw_rate",
     )
     assert list(RewardWeights().as_dict()) == list(REWARD_TERMS)
 
+
+def test_lateral_slip_fires_on_sideways_drift_only() -> None:
+    assert term("lateral_slip") == 0.0
+    assert term("lateral_slip", lateral_speed_mps=-0.2) == pytest.approx(0.2 * DT)
+    # Forward motion and turning are not drift.
+    assert term("lateral_slip", distance_after_m=0.05, yaw_rate_radps=1.0) == 0.0
+
+
+def test_yaw_rate_fires_on_turning_only() -> None:
+    assert term("yaw_rate") == 0.0
+    assert term("yaw_rate", yaw_rate_radps=-0.5) == pytest.approx(0.25 * DT)
+    assert term("yaw_rate", lateral_speed_mps=0.3, roll_rad=0.2) == 0.0
+
+
+def test_a_term_belongs_to_the_versions_from_its_own_on() -> None:
+    from wair_gym.envs.rewards import REWARD_VERSIONS, TERM_CFGS
+
+    for name in ("lateral_slip", "yaw_rate"):
+        assert TERM_CFGS[name].since == "v2"
+        assert getattr(REWARD_VERSIONS["v0"], name) is None
+        assert getattr(REWARD_VERSIONS["v1"], name) is None
+        assert getattr(REWARD_VERSIONS["v2"], name) == TERM_CFGS[name].weight
+    assert REWARD_VERSIONS["v2"].thrust_effort == REWARD_VERSIONS["v1"].thrust_effort == -20.0
+    assert REWARD_VERSIONS["v1"].weighted == REWARD_TERMS[:7]
+    assert REWARD_VERSIONS["v2"].weighted == REWARD_TERMS
+    # A weight given for a newer term makes it part of an older version's reward.
+    assert "yaw_rate" in RewardWeights.from_mapping({"yaw_rate": -1.0}, "v1").weighted

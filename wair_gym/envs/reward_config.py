@@ -56,6 +56,7 @@ REWARD_PARAMS = np.dtype([(f.name, np.float64) for f in dataclasses.fields(Rewar
 REWARD_VERSION_CHANGES: dict[str, dict[str, float]] = {
     "v0": {},
     "v1": {"thrust_effort": -20.0},
+    "v2": {},
 }
 """The reward versions, oldest first, and the weights each one changes from the one before it
 (a version also has every term introduced in it or before it, at the weight its declaration
@@ -66,5 +67,7 @@ gives: ``reward_term(since=...)`` in :mod:`wair_gym.envs.rewards`).
 - v1: the paper's efficiency. The effort term (its J) weighs so that the collocation plan's
   thrust costs about a sixth of the progress reward of the climb: PPO then keeps the thrust near
   the optimum instead of raising it (the results documents show it).
+- v2: v1 and the terms a robot on a ramp turned from its walk needs: sideways drift of the body
+  (``lateral_slip``) and its yaw rate (``yaw_rate``).
 """
 REWARD_VERSION_NAMES: tuple[str, ...] = tuple(REWARD_VERSION_CHANGES)

@@ -163,6 +163,20 @@ def fall(q: StepQuantities, p: np.void, i: int) -> float:
     return 1.0 if q.fell[i] else 0.0
 
 
+@reward_term(weight=-5.0, since="v2")
+def lateral_slip(q: StepQuantities, p: np.void, i: int) -> float:
+    """Metres the body's COM drifted sideways (across the walking direction +x) in the step:
+    |v_y| * dt."""
+    return abs(q.lateral_speed_mps[i]) * q.dt_s[i]
+
+
+@reward_term(weight=-0.5, since="v2")
+def yaw_rate(q: StepQuantities, p: np.void, i: int) -> float:
+    """The body's yaw rate squared, times dt: turning away from the walking direction."""
+    w = q.yaw_rate_radps[i]
+    return w * w * q.dt_s[i]
+
+
 @kernel
 def weighted_terms_kernel(
     q: StepQuantities,
@@ -182,6 +196,8 @@ def weighted_terms_kernel(
         terms[i, 4] = w[4] * normal_force(q, p, i)
         terms[i, 5] = w[5] * thrust_effort(q, p, i)
         terms[i, 6] = w[6] * fall(q, p, i)
+        terms[i, 7] = w[7] * lateral_slip(q, p, i)
+        terms[i, 8] = w[8] * yaw_rate(q, p, i)
         slip_m[i] = stance_slip_m(q, i)
 
 

@@ -320,6 +320,10 @@ ROBOT_STATE: tuple[StateArray, ...] = (
     _state("roll_rad", (), np.float64, "rad", "post rewards", "body roll after the step"),
     _state("pitch_error_rad", (), np.float64, "rad", "post rewards",
            "body pitch minus the slope-parallel reference pitch after the step"),
+    _state("lateral_speed_mps", (), np.float64, "m/s", "post rewards",
+           "the robot's COM velocity across the walking direction (world y)"),
+    _state("yaw_rate_radps", (), np.float64, "rad/s", "post rewards",
+           "the torso's angular velocity about the world vertical"),
 )
 """Every array a robot's compiled step reads and writes besides MuJoCo's, declared once. The
 robot's ``_state`` (:func:`allocate_state`), the batch's stacked rows
@@ -574,6 +578,9 @@ def post_step_kernel(
         status |= STEP_SUCCESS
     f8_1(post, Post.ROLL_RAD)[0] = roll
     f8_1(post, Post.PITCH_ERROR_RAD)[0] = pitch_err
+    # cvel is (angular, linear) velocity in world axes at the robot's COM.
+    f8_1(post, Post.LATERAL_SPEED_MPS)[0] = cvel[torso_body, 4]
+    f8_1(post, Post.YAW_RATE_RADPS)[0] = cvel[torso_body, 2]
     phase_rad = 2.0 * math.pi * gk.phase(gait.gp, time_s)
     obs = observation_kernel(
         xmat, torso_body, f8_1(post, Post.SENSORDATA), c.gyro_adr, c.linvel_adr, qpos, qvel,

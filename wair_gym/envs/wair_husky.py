@@ -126,6 +126,9 @@ class WairHuskyEnv(gym.Env):
     - ``thrust_effort``: the paper's J = 1/2 w1 |f_t|^2 + 1/2 w2 |m_t|^2 on the applied wrench
       (normalised by ``RewardParams``' scales) times dt.
     - ``fall``: 1 on the step the robot falls.
+    - ``lateral_slip`` (reward version v2 on): metres the COM drifted across the walking
+      direction in the step, |v_y| x dt.
+    - ``yaw_rate`` (v2 on): the torso's yaw rate squared times dt.
 
     A term a version does not have (weight None) is neither summed nor reported. The terms are
     small compiled functions in :mod:`wair_gym.envs.rewards`, evaluated for a whole batch of
@@ -166,7 +169,7 @@ class WairHuskyEnv(gym.Env):
     distance is measured along the walking line's profile and the trot keeps the body level
     across it), ``body_mode`` ("sagittal" | "3d"), ``action_mode`` ("wrench" | "edf"), ``leg_mode`` ("trot" |
     "trot_residual"), ``control_period_s`` (0.02), ``frame_skip`` (None: from the period),
-    ``reward_version`` ("v0"; the -v1 ids pass "v1"),
+    ``reward_version`` ("v0"; the -v1 ids pass "v1"; "v2" adds the turned-ramp terms),
     ``reward_weights`` (mapping of term -> weight replacing the version's, None removing a term;
     unknown names are an error), ``reward_params``,
     ``success_distance_m`` (1.5, the paper's planned travel), ``domain_randomization`` (a task
@@ -202,6 +205,9 @@ class WairHuskyEnv(gym.Env):
       and the open-loop 3-D plan fell at the foot of the incline in every episode (0/20). With
       the plan's footholds it climbs the headline (README, "the 3-D collocation"); the MPC climbs
       either. The sagittal ids have no such rule and no v2.
+    - Reward version v2 (``reward_version="v2"``; no id has it yet): v1's reward and the terms
+      ``lateral_slip`` and ``yaw_rate``, for ramps turned from the walk. The registered ids'
+      observations, rewards and infos are bit for bit as before (golden rollouts).
     - v1: the reward values efficiency the way the paper does. The thrust-effort term (the
       paper's J) weighs -20 instead of -0.2 (``REWARD_VERSIONS``), so an efficient climb's
       thrust costs about a sixth of its progress reward instead of 0.1 %: under v0, PPO
