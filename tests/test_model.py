@@ -245,10 +245,11 @@ def test_model_index_finds_every_name_and_the_mode(scene) -> None:
 @pytest.mark.parametrize(
     ("make", "match"),
     [
-        (lambda: RampConfig(slope_deg=90.0), r"slope_deg must be in \[0, 90\)"),
-        (lambda: RampConfig(slope_deg=120.0), r"slope_deg must be in \[0, 90\)"),
-        (lambda: RampConfig(mu=0.0), r"mu must be in \(0, inf\)"),
-        (lambda: RampConfig(mu=-0.2), r"mu must be in \(0, inf\)"),
+        (lambda: RampConfig(slope_deg=90.0), r"slope_deg must be in \[0, 80\]"),
+        (lambda: RampConfig(slope_deg=120.0), r"slope_deg must be in \[0, 80\]"),
+        (lambda: RampConfig(mu=0.0), r"mu must be in \(0, 2\]"),
+        (lambda: RampConfig(mu=-0.2), r"mu must be in \(0, 2\]"),
+        (lambda: RampConfig(mu=5.0), r"mu must be in \(0, 2\]"),
         (lambda: HuskyParams(body_mass_kg=0.0), r"body_mass_kg must be in \(0, inf\)"),
         (lambda: HuskyParams(body_mass_kg=-4.0), r"body_mass_kg must be in \(0, inf\)"),
         (lambda: HuskyParams(thrust_to_weight=0.0), r"thrust_to_weight must be in \(0, inf\)"),

@@ -56,7 +56,8 @@ def test_unknown_param_field_is_refused() -> None:
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("slope_deg", 90.0), ("slope_deg", 120.0), ("slope_deg", -5.0), ("mu", 0.0), ("mu", -0.2),
+    [("slope_deg", 85.0), ("slope_deg", 90.0), ("slope_deg", 120.0), ("slope_deg", -5.0),
+     ("mu", 0.0), ("mu", -0.2), ("mu", 5.0),
      ("slope_length_m", 0.0), ("mu", float("nan"))],
 )
 def test_bad_ramp_is_refused_with_the_name(field: str, value: float) -> None:
@@ -105,3 +106,20 @@ def test_friction_alone_holds_below_arctan_mu() -> None:
     assert holds_without_thrust(math.degrees(math.atan(0.35)) - 1e-6, 0.35)
     assert not holds_without_thrust(25.0, 0.35)
     assert minimum_static_thrust(5.0, 15.0, 0.35).norm_N == 0.0
+
+
+def test_the_env_the_commands_and_env_kwargs_share_one_rule_per_quantity() -> None:
+    """gym.make, a command's --slope-deg and a command's --env-kwargs refuse the same values
+    with the same message."""
+    import gymnasium as gym
+
+    from wair_gym.core.quantities import mu_rule, slope_deg_rule
+
+    for name, value, rule in (("slope_deg", 85.0, slope_deg_rule), ("mu", 5.0, mu_rule)):
+        with pytest.raises(ValueError) as by_rule:
+            rule(name, value)
+        with pytest.raises(ValueError) as by_env:
+            gym.make("WairHusky-v1", **{name: value})
+        assert str(by_env.value) == str(by_rule.value) == (
+            f"{name} must be in {'[0, 80]' if name == 'slope_deg' else '(0, 2]'}, got {value!r}"
+        )

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from wair_gym.core.quantities import mu_rule, slope_deg_rule
 from wair_gym.core.validation import check_positive, check_range
 
 
@@ -23,9 +24,10 @@ class RampConfig:
     """Ramp geometry and friction."""
 
     slope_deg: float = 30.0
-    """Incline angle, in [0, 90) degrees. The paper's headline is 30."""
+    """Incline angle, in SLOPE_RANGE_DEG ([0, 80] degrees). The paper's headline is 30."""
     mu: float = 0.35
-    """Coulomb friction coefficient of the ground (flat part and incline), > 0. Paper: 0.35."""
+    """Coulomb friction coefficient of the ground (flat part and incline), in MU_RANGE ((0, 2]).
+    Paper: 0.35."""
     slope_start_m: float = 1.0
     """World x where the incline begins."""
     slope_length_m: float = 3.0
@@ -37,8 +39,9 @@ class RampConfig:
     """Width of the ramp across the slope, > 0."""
 
     def __post_init__(self) -> None:
-        check_range("slope_deg", self.slope_deg, 0.0, 90.0, high_inclusive=False)
-        check_positive("mu", self.mu)
+        # The same rules as every command's and config's (one rule per quantity).
+        slope_deg_rule("slope_deg", self.slope_deg)
+        mu_rule("mu", self.mu)
         check_range("slope_start_m", self.slope_start_m, -100.0, 100.0)
         check_positive("slope_length_m", self.slope_length_m)
         check_positive("flat_length_m", self.flat_length_m)
