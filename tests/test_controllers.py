@@ -189,3 +189,29 @@ def test_the_3d_mpc_climbs_the_headline_slope_turned_20_deg_from_the_walk() -> N
     assert ctl._base.ramp_yaw_deg == 20.0
     assert info["is_success"] and not info["fell"]
     assert info["distance_along_slope_m"] >= 1.2
+
+
+def test_the_plan_cache_is_bounded_and_keeps_the_most_recent(monkeypatch: pytest.MonkeyPatch) -> None:
+    from types import SimpleNamespace
+
+    from wair_gym.controllers import collocation as coll
+    from wair_gym.envs.wair_husky import WairHuskyEnv
+
+    solved: list[float] = []
+
+    def fake_solve(cfg, params):
+        solved.append(cfg.slope_deg)
+        return SimpleNamespace(converged=True, slope_deg=cfg.slope_deg)
+
+    monkeypatch.setattr(coll, "solve_collocation", fake_solve)
+    monkeypatch.setattr(coll, "PLAN_CACHE_SIZE", 3)
+    monkeypatch.setattr(coll, "_PLAN_CACHE", coll.OrderedDict())
+    env = WairHuskyEnv()
+    configs = [coll.collocation_config_for(env, slope_deg=s) for s in (10.0, 15.0, 20.0, 25.0)]
+    for cfg in configs:
+        assert coll.plan_for(env, cfg).slope_deg == cfg.slope_deg
+    assert len(coll._PLAN_CACHE) == 3 and solved == [10.0, 15.0, 20.0, 25.0]
+    coll.plan_for(env, configs[1])  # still kept: reused, and now the most recent
+    assert solved == [10.0, 15.0, 20.0, 25.0]
+    coll.plan_for(env, configs[0])  # the oldest was dropped: solved again
+    assert solved[-1] == 10.0 and len(coll._PLAN_CACHE) == 3

@@ -12,6 +12,7 @@ torso frame (``body="sagittal"`` replays the sagittal plan there instead, for co
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from typing import Any
 
 import numpy as np
@@ -26,8 +27,11 @@ from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.hrom.dynamics import wrench_world_to_body
 from wair_gym.model.thrusters import sagittal_to_wrench
 
-_PLAN_CACHE: dict[str, CollocationResult] = {}
-"""Plans by scenario hash: every episode of an evaluation reuses one solve."""
+PLAN_CACHE_SIZE = 64
+"""How many plans a process keeps (a sweep over many scenarios would otherwise keep them all)."""
+_PLAN_CACHE: OrderedDict[str, CollocationResult] = OrderedDict()
+"""Plans by scenario hash, most recently used last: every episode of an evaluation reuses one
+solve."""
 
 PLAN_FRICTION_MARGIN = 0.2
 """Fraction of the ground's friction coefficient the open-loop plan leaves unused (it plans with
@@ -99,14 +103,18 @@ def plan_for(env: WairHuskyEnv, config: CollocationConfig | None = None) -> Coll
     """Solve (or reuse) the collocation plan of ``env``'s scenario."""
     cfg = config if config is not None else collocation_config_for(env)
     key = config_hash({"collocation": cfg.to_dict(), "params": env.params.to_dict()})
-    if key not in _PLAN_CACHE:
-        result = solve_collocation(cfg, params=env.params)
-        if not result.converged:
-            raise RuntimeError(
-                f"collocation plan did not converge ({result.return_status}): {result.message}"
-            )
-        _PLAN_CACHE[key] = result
-    return _PLAN_CACHE[key]
+    if key in _PLAN_CACHE:
+        _PLAN_CACHE.move_to_end(key)
+        return _PLAN_CACHE[key]
+    result = solve_collocation(cfg, params=env.params)
+    if not result.converged:
+        raise RuntimeError(
+            f"collocation plan did not converge ({result.return_status}): {result.message}"
+        )
+    _PLAN_CACHE[key] = result
+    while len(_PLAN_CACHE) > PLAN_CACHE_SIZE:
+        _PLAN_CACHE.popitem(last=False)
+    return result
 
 
 class CollocationController:

@@ -22,9 +22,7 @@ import copy
 import functools
 import math
 import os
-import tempfile
 from importlib import resources
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -43,6 +41,7 @@ from wair_gym.model.poses import (
     root_qpos,
     standing_body_pose,
 )
+from wair_gym.runs.atomic import atomic_write_text
 
 BASE_XML = "husky_base.xml"
 
@@ -390,18 +389,10 @@ def _compiled_scene(params: HuskyParams, ground: YawedRamp, body_mode: str) -> m
 
 def export_mjcf(spec: mujoco.MjSpec, path: str | os.PathLike[str] | None = None) -> str:
     """MJCF text of a built scene, to read or load elsewhere; also written to ``path`` if given
-    (atomically: a temporary file in the same folder, then a rename). MuJoCo writes numbers with
+    (atomically, :func:`~wair_gym.runs.atomic.atomic_write_text`). MuJoCo writes numbers with
     6 significant digits, so a model compiled from the text matches the spec to about 1e-6."""
     spec.compile()  # to_xml needs a compiled spec
     xml = spec.to_xml()
     if path is not None:
-        target = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(xml)
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_write_text(path, xml)
     return xml
