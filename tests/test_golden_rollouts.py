@@ -39,3 +39,20 @@ def test_golden_check_sees_a_change() -> None:
     b = dict(np.load(golden_path("WairHusky-v1", "single")))
     assert np.array_equal(a["obs"], b["obs"])  # v1 changes only the reward...
     assert not np.array_equal(a["reward"], b["reward"])  # ...which the goldens do see
+
+
+def test_every_env_config_hash_is_the_recorded_one() -> None:
+    """Datasets, policies and cached stages are matched to their env by this hash: the
+    reorganisation keeps every id's (nominal and robust task) as it was recorded."""
+    import json
+
+    import gymnasium as gym
+
+    from wair_gym.core.config_hash import env_config_hash
+
+    recorded = json.loads((DATA_DIR / "env_config_hashes.json").read_text())
+    for env_id in wair_gym.ENV_IDS:
+        for key, kwargs in ((env_id, {}), (f"{env_id}+robust", {"domain_randomization": "robust"})):
+            env = gym.make(env_id, **kwargs)
+            assert env_config_hash(env) == recorded[key], key
+            env.close()

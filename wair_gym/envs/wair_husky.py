@@ -454,7 +454,8 @@ class WairHuskyEnv(gym.Env):
             del cfg["centre_footholds_on_com"]
         cfg["params"] = self.params.to_dict()
         cfg["trot"] = self.gait.config.to_dict()
-        cfg["reward_weights"] = self.weights.as_dict()
+        # The terms of this reward only: a term a version does not have is not part of its hash.
+        cfg["reward_weights"] = {k: v for k, v in self.weights.as_dict().items() if v is not None}
         cfg["reward_params"] = dataclasses.asdict(self.reward_params)
         cfg["domain_randomization"] = dataclasses.asdict(self.randomization)
         cfg["frame_skip"] = self.frame_skip
