@@ -470,3 +470,20 @@ def test_human_render_mode_drives_a_passive_viewer(monkeypatch) -> None:
     assert opened[0].syncs == 3
     env.close()
     assert opened[0].closed
+
+
+def test_an_env_is_built_from_a_typed_config_or_its_fields_as_keywords() -> None:
+    from wair_gym.envs.config import WairHuskyConfig
+
+    config = WairHuskyConfig(slope_deg=20.0, mu=0.6, body_mode="3d")
+    a = WairHuskyEnv(config)
+    b = WairHuskyEnv(slope_deg=20.0, mu=0.6, body_mode="3d")
+    c = WairHuskyEnv(WairHuskyConfig(body_mode="3d"), slope_deg=20.0, mu=0.6)
+    assert a.config == b.config == c.config and a.config_dict() == b.config_dict()
+    np.testing.assert_array_equal(a.reset(seed=3)[0], b.reset(seed=3)[0])
+    with pytest.raises(ValueError, match=r"unknown WairHusky argument\(s\) \['slope'\]; allowed: "):
+        WairHuskyEnv(slope=20.0)
+    with pytest.raises(ValueError, match="body_mode must be one of"):
+        WairHuskyConfig(body_mode="2d")
+    with pytest.raises(ValueError, match="success_distance_m must be at most slope_length_m=1"):
+        WairHuskyConfig(slope_length_m=1.0)

@@ -12,6 +12,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from wair_gym.envs.batch import StepBatch
+from wair_gym.envs.config import RENDER_MODES
 from wair_gym.envs.rewards import REWARD_TERMS
 from wair_gym.envs.step_kernels import (
     STEP_FELL,
@@ -19,7 +20,7 @@ from wair_gym.envs.step_kernels import (
     STEP_SUCCESS,
     THRUST_SATURATED,
 )
-from wair_gym.envs.wair_husky import RENDER_MODES, WairHuskyEnv
+from wair_gym.envs.wair_husky import WairHuskyEnv
 
 AUTORESET_MODES: tuple[str, ...] = (
     AutoresetMode.NEXT_STEP.value, AutoresetMode.SAME_STEP.value, AutoresetMode.DISABLED.value,

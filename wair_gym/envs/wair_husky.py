@@ -16,8 +16,8 @@ from wair_gym._compiled.mjnative import step_layout
 from wair_gym.core.ground import distance_along_slope_m
 from wair_gym.core.params import HuskyParams
 from wair_gym.core.terrain import RampConfig, YawedRamp
-from wair_gym.core.validation import check_choice, check_range
 from wair_gym.envs.batch import StepBatch, layout_placeholder
+from wair_gym.envs.config import RENDER_MODES, WairHuskyConfig
 from wair_gym.envs.contacts import FootContacts, FootContactSensor
 from wair_gym.envs.randomization import DomainRandomization, sensor_noise_std
 from wair_gym.envs.rewards import REWARD_TERMS, RewardParams, RewardWeights, weights_vector
@@ -44,11 +44,6 @@ from wair_gym.gait.trot import TrotController, TrotControllerConfig
 from wair_gym.model.builder import build_model
 from wair_gym.model.names import ModelIndex
 from wair_gym.model.thrusters import ThrustAllocator, applied_wrench
-
-ACTION_MODES: tuple[str, ...] = ("wrench", "edf")
-LEG_MODES: tuple[str, ...] = ("trot", "trot_residual")
-BODY_MODES: tuple[str, ...] = ("sagittal", "3d")
-RENDER_MODES: tuple[str, ...] = ("rgb_array", "human")
 
 OBS_MAX_ANGULAR_VELOCITY_RADPS = 50.0
 OBS_MAX_LINEAR_VELOCITY_MPS = 20.0
@@ -161,6 +156,9 @@ class WairHuskyEnv(gym.Env):
     norm over its limit, FR, HR, FL, HL), ``physics_error``, ``is_success``, ``fell``, ``time_s``.
 
     ## Arguments
+    A :class:`~wair_gym.envs.config.WairHuskyConfig` (``WairHuskyEnv(config)``), or its fields as
+    keyword arguments (what ``gymnasium.make`` passes; both together: the keywords replace the
+    config's fields). Every value is checked before anything is built.
     ``slope_deg`` (30), ``mu`` (0.35), ``slope_start_m`` (1.0), ``slope_length_m`` (3.0),
     ``ramp_yaw_deg`` (0; 3-D only: the ramp turned about the vertical through its foot point so
     that its fall line points that many degrees from the walking direction +x, towards +y for a
@@ -231,105 +229,50 @@ class WairHuskyEnv(gym.Env):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 50}
 
-    def __init__(
-        self,
-        slope_deg: float = 30.0,
-        mu: float = 0.35,
-        slope_start_m: float = 1.0,
-        slope_length_m: float = 3.0,
-        ramp_yaw_deg: float = 0.0,
-        body_mode: str = "sagittal",
-        action_mode: str = "wrench",
-        leg_mode: str = "trot",
-        control_period_s: float = 0.02,
-        frame_skip: int | None = None,
-        reward_version: str = "v0",
-        reward_weights: dict[str, float] | RewardWeights | None = None,
-        reward_params: RewardParams | None = None,
-        success_distance_m: float = 1.5,
-        domain_randomization: dict[str, Any] | DomainRandomization | None = None,
-        params: HuskyParams | None = None,
-        trot: TrotConfig | None = None,
-        centre_footholds_on_com: bool | None = None,
-        thrust_to_weight: float | None = None,
-        residual_limit_rad: float = 0.2,
-        reset_noise_scale: float = 0.01,
-        min_body_height_m: float = 0.15,
-        max_tilt_deg: float = 60.0,
-        render_mode: str | None = None,
-        width: int = 480,
-        height: int = 360,
-    ) -> None:
-        # Validate everything before building anything.
+    def __init__(self, config: WairHuskyConfig | None = None, **kwargs: Any) -> None:
+        # Everything is checked (the config's own rules) before anything is built.
         first_use_notice()
-        self._kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
-        check_choice("body_mode", body_mode, BODY_MODES)
-        check_choice("action_mode", action_mode, ACTION_MODES)
-        check_choice("leg_mode", leg_mode, LEG_MODES)
-        if render_mode is not None:
-            check_choice("render_mode", render_mode, RENDER_MODES)
-        check_range("control_period_s", control_period_s, 0.001, 1.0)
-        if frame_skip is not None and (not isinstance(frame_skip, int) or frame_skip < 1):
-            raise ValueError(f"frame_skip must be a positive integer or None, got {frame_skip!r}")
-        check_range("success_distance_m", success_distance_m, 0.0, None, low_inclusive=False)
-        check_range("residual_limit_rad", residual_limit_rad, 0.0, 1.0)
-        check_range("reset_noise_scale", reset_noise_scale, 0.0, 0.5)
-        check_range("min_body_height_m", min_body_height_m, 0.0, 1.0)
-        check_range("max_tilt_deg", max_tilt_deg, 0.0, 180.0, low_inclusive=False)
-        check_range("ramp_yaw_deg", ramp_yaw_deg, -45.0, 45.0)
-        if ramp_yaw_deg != 0.0 and body_mode != "3d":
-            raise ValueError(
-                f"ramp_yaw_deg must be 0 with body_mode {body_mode!r} (got {ramp_yaw_deg:g}): a "
-                "ramp turned from the walk needs body_mode '3d'"
-            )
-        if centre_footholds_on_com is not None and not isinstance(centre_footholds_on_com, bool):
-            raise ValueError(
-                f"centre_footholds_on_com must be True, False or None, got {centre_footholds_on_com!r}"
-            )
-        self._centre_footholds_on_com = centre_footholds_on_com
-        self._ramp_yaw_deg = float(ramp_yaw_deg)
-        self.ramp = RampConfig(
-            slope_deg=slope_deg, mu=mu, slope_start_m=slope_start_m, slope_length_m=slope_length_m
-        )
-        if success_distance_m > slope_length_m:
-            raise ValueError(
-                f"success_distance_m must be at most slope_length_m={slope_length_m:g}, "
-                f"got {success_distance_m!r}"
-            )
-        p = params if params is not None else HuskyParams()
-        if thrust_to_weight is not None:
-            p = p.replace(thrust_to_weight=thrust_to_weight)
+        self.config = c = WairHuskyConfig.from_kwargs(config, kwargs)
+        self._kwargs = c.as_kwargs()
+        self._centre_footholds_on_com = c.centre_footholds_on_com
+        self._ramp_yaw_deg = float(c.ramp_yaw_deg)
+        self.ramp = c.ramp()
+        p = c.params if c.params is not None else HuskyParams()
+        if c.thrust_to_weight is not None:
+            p = p.replace(thrust_to_weight=c.thrust_to_weight)
         self.params = p
         self._base_ramp = self.ramp
-        self.weights = RewardWeights.from_mapping(reward_weights, reward_version)
-        self.reward_params = reward_params if reward_params is not None else RewardParams()
-        self.randomization = DomainRandomization.from_mapping(domain_randomization)
-        self.body_mode = body_mode
-        self.action_mode = action_mode
-        self.leg_mode = leg_mode
-        self.success_distance_m = float(success_distance_m)
-        self.residual_limit_rad = float(residual_limit_rad)
-        self.reset_noise_scale = float(reset_noise_scale)
-        self.min_body_height_m = float(min_body_height_m)
-        self.max_tilt_rad = math.radians(max_tilt_deg)
-        self.render_mode = render_mode
-        self.width, self.height = int(width), int(height)
+        self.weights = RewardWeights.from_mapping(c.reward_weights, c.reward_version)
+        self.reward_params = c.reward_params if c.reward_params is not None else RewardParams()
+        self.randomization = DomainRandomization.from_mapping(c.domain_randomization)
+        self.body_mode = c.body_mode
+        self.action_mode = c.action_mode
+        self.leg_mode = c.leg_mode
+        self.success_distance_m = float(c.success_distance_m)
+        self.residual_limit_rad = float(c.residual_limit_rad)
+        self.reset_noise_scale = float(c.reset_noise_scale)
+        self.min_body_height_m = float(c.min_body_height_m)
+        self.max_tilt_rad = math.radians(c.max_tilt_deg)
+        self.render_mode = c.render_mode
+        self.width, self.height = int(c.width), int(c.height)
 
-        self._trot_config = trot if trot is not None else TrotConfig()
+        self._trot_config = c.trot if c.trot is not None else TrotConfig()
         self._build_scene(self.ramp)
         dt = float(self.model.opt.timestep)
-        self.frame_skip = frame_skip if frame_skip is not None else max(1, round(control_period_s / dt))
+        self.frame_skip = (
+            c.frame_skip if c.frame_skip is not None else max(1, round(c.control_period_s / dt))
+        )
         self.dt = self.frame_skip * dt
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
         self.allocator = ThrustAllocator(self.params)
         self.force_limit_N = self.params.max_total_thrust_N
         self.moment_limit_Nm = self.allocator.max_moment_Nm
 
-        n_wrench = 3 if body_mode == "sagittal" else 6
-        self._n_thrust = n_wrench if action_mode == "wrench" else 12
-        if leg_mode == "trot_residual":
+        n_wrench = 3 if c.body_mode == "sagittal" else 6
+        self._n_thrust = n_wrench if c.action_mode == "wrench" else 12
+        if c.leg_mode == "trot_residual":
             self._residual_joints = (
-                np.array([[1, 2]] * 4) if body_mode == "sagittal" else np.array([[0, 1, 2]] * 4)
+                np.array([[1, 2]] * 4) if c.body_mode == "sagittal" else np.array([[0, 1, 2]] * 4)
             )
         else:
             self._residual_joints = np.zeros((4, 0), dtype=int)
@@ -362,8 +305,8 @@ class WairHuskyEnv(gym.Env):
         self._obs_low64 = self._obs_low.astype(np.float64)
         self._obs_high64 = self._obs_high.astype(np.float64)
         self._action_shape = self.action_space.shape
-        self._edf_mode = action_mode == "edf"
-        self._sagittal = body_mode == "sagittal"
+        self._edf_mode = c.action_mode == "edf"
+        self._sagittal = c.body_mode == "sagittal"
         self._pseudo_inverse = self.allocator.pseudo_inverse
         self._max_thrust_per_edf_N = float(self.params.max_thrust_per_edf_N)
 
