@@ -11,12 +11,11 @@ import pytest
 import wair_gym
 from wair_gym.envs.randomization import (
     ROBUST,
-    SENSOR_NOISE_STD,
     TASKS,
     DomainRandomization,
-    sensor_noise_std,
 )
 from wair_gym.envs.rewards import REWARD_VERSIONS, RewardWeights
+from wair_gym.envs.step_kernels import OBSERVATION, observation_noise_std
 
 
 def _rollout(env_id: str, steps: int, **kwargs: object) -> list[dict]:
@@ -107,7 +106,7 @@ def test_sensor_noise_has_the_stated_spread_on_sensed_entries_only() -> None:
         o_exact, _ = exact.reset(seed=seed)  # the same state: noise is drawn after the reset noise
         diffs.append(o_noisy.astype(np.float64) - o_exact)
     d = np.array(diffs)
-    std = sensor_noise_std(d.shape[1], scale)
+    std = observation_noise_std(noisy.action_space.shape[0], scale)
     sensed = std > 0
     assert sensed[:33].all() and not sensed[33:].any()
     np.testing.assert_array_equal(d[:, ~sensed], 0.0)
@@ -117,7 +116,8 @@ def test_sensor_noise_has_the_stated_spread_on_sensed_entries_only() -> None:
     free[0:3] = False
     np.testing.assert_allclose(d[:, free].std(axis=0), std[free], rtol=0.15)
     np.testing.assert_allclose(np.abs(d[:, free].mean(axis=0)), 0.0, atol=4 * std[free].max() / np.sqrt(300))
-    assert SENSOR_NOISE_STD["joint_position_rad"] * scale == pytest.approx(std[9])
+    assert OBSERVATION[3].name == "joint_position_rad"
+    assert OBSERVATION[3].noise_std * scale == pytest.approx(std[9])
     noisy.close()
     exact.close()
 

@@ -42,7 +42,8 @@ class DomainRandomization:
     """Chance per control step that a push starts (it lasts push_duration_s)."""
     push_duration_s: float = 0.1
     observation_noise_scale: float = 0.0
-    """Multiplier on :data:`SENSOR_NOISE_STD`: zero-mean Gaussian noise added to the sensed
+    """Multiplier on every observation group's declared ``noise_std``
+    (:data:`~wair_gym.envs.step_kernels.OBSERVATION`): zero-mean Gaussian noise added to the sensed
     entries of every observation (0 = exact readings)."""
 
     def __post_init__(self) -> None:
@@ -77,35 +78,6 @@ class DomainRandomization:
         return dataclasses.asdict(self)
 
 
-SENSOR_NOISE_STD: dict[str, float] = {
-    "gravity_direction": 0.02,
-    "angular_velocity_radps": 0.05,
-    "linear_velocity_mps": 0.05,
-    "joint_position_rad": 0.005,
-    "joint_velocity_radps": 0.2,
-}
-"""Standard deviation of each sensed observation group at ``observation_noise_scale`` 1: an IMU's
-gravity estimate and gyro, a velocity estimate, joint encoders and their differentiated rates.
-The gait phase, contact flags, previous action and commanded slope are known exactly."""
-
-_SENSED_SLICES: dict[str, slice] = {
-    "gravity_direction": slice(0, 3),
-    "angular_velocity_radps": slice(3, 6),
-    "linear_velocity_mps": slice(6, 9),
-    "joint_position_rad": slice(9, 21),
-    "joint_velocity_radps": slice(21, 33),
-}
-"""Where each group sits in the observation (the environment's manual, Observation Space)."""
-
-
-def sensor_noise_std(obs_size: int, scale: float) -> np.ndarray:
-    """(obs_size,) noise std of every observation entry at ``scale`` (0 where the entry is known)."""
-    std = np.zeros(obs_size)
-    for name, sl in _SENSED_SLICES.items():
-        std[sl] = scale * SENSOR_NOISE_STD[name]
-    return std
-
-
 ROBUST = DomainRandomization(
     friction_mu=(0.25, 0.45),
     body_mass_scale=(0.85, 1.15),
@@ -120,7 +92,7 @@ ROBUST = DomainRandomization(
 """The robust task: ground friction the controllers are not told (0.25-0.45 against the nominal
 0.35), slopes from flat to 35 deg, torso mass and thrust gain +-15 %, EDF lag from half to twice
 the nominal 0.04 s, horizontal pushes of 10-30 N for 0.1 s (starting with probability 0.01 per
-control step: about three per episode) and sensor noise at :data:`SENSOR_NOISE_STD`."""
+control step: about three per episode) and sensor noise at the declared ``noise_std`` of each observation group."""
 
 TASKS: dict[str, DomainRandomization] = {"nominal": DomainRandomization(), "robust": ROBUST}
 """Named randomisations (``domain_randomization=<name>``)."""

@@ -185,6 +185,86 @@ def leg_command_kernel(
             ctrl[leg_ctrl[3 * leg + j]] = v
 
 
+class ObsTerm(NamedTuple):
+    """One entry group of the observation (see :data:`OBSERVATION`)."""
+
+    name: str
+    size: int | str
+    """Entries; a string is a dimension: ``joints`` (12), ``legs`` (4), ``action`` (its size)."""
+    low: float
+    high: float
+    unit: str
+    noise_std: float
+    """Standard deviation of the sensor noise at ``observation_noise_scale`` 1 (0: known
+    exactly)."""
+    doc: str
+
+
+OBS_MAX_ANGULAR_VELOCITY_RADPS = 50.0
+OBS_MAX_LINEAR_VELOCITY_MPS = 20.0
+OBS_MAX_JOINT_VELOCITY_RADPS = 100.0
+"""Observation bounds of the velocity entries; larger readings are clipped (a robot moving this
+fast has already failed)."""
+
+OBSERVATION: tuple[ObsTerm, ...] = (
+    ObsTerm("gravity_direction", 3, -1.0, 1.0, "-", 0.02,
+            "gravity direction in the body frame (unit vector; an IMU's estimate)"),
+    ObsTerm("angular_velocity_radps", 3, -OBS_MAX_ANGULAR_VELOCITY_RADPS,
+            OBS_MAX_ANGULAR_VELOCITY_RADPS, "rad/s", 0.05, "body angular velocity, body frame (gyro)"),
+    ObsTerm("linear_velocity_mps", 3, -OBS_MAX_LINEAR_VELOCITY_MPS, OBS_MAX_LINEAR_VELOCITY_MPS,
+            "m/s", 0.05, "body linear velocity, body frame (a velocity estimate)"),
+    ObsTerm("joint_position_rad", "joints", -math.pi, math.pi, "rad", 0.005,
+            "joint positions, HF, HS, K per leg (FR, HR, FL, HL; encoders)"),
+    ObsTerm("joint_velocity_radps", "joints", -OBS_MAX_JOINT_VELOCITY_RADPS,
+            OBS_MAX_JOINT_VELOCITY_RADPS, "rad/s", 0.2, "joint velocities, same order"),
+    ObsTerm("gait_phase", 2, -1.0, 1.0, "-", 0.0, "gait phase as sin, cos"),
+    ObsTerm("foot_contact", "legs", 0.0, 1.0, "0/1", 0.0, "foot contact flags (FR, HR, FL, HL)"),
+    ObsTerm("prev_action", "action", -1.0, 1.0, "-", 0.0, "previous action"),
+    ObsTerm("slope_rad", 1, 0.0, 0.5 * math.pi, "rad", 0.0, "commanded slope"),
+)
+"""The observation, in order: every entry's group, bounds, unit and sensor noise, declared once.
+The bounds, the noise and the manual's table follow it, and :func:`observation_kernel` writes
+each group at its :data:`Obs` offset."""
+OBS_DIMS_FIXED = {"joints": 12, "legs": 4}
+"""The observation's dimensions that every variant shares (the action's size differs)."""
+
+
+def observation_layout(n_action: int) -> dict[str, slice]:
+    """Where each group of :data:`OBSERVATION` sits for an action of ``n_action`` entries."""
+    dims = {**OBS_DIMS_FIXED, "action": n_action}
+    out, k = {}, 0
+    for term in OBSERVATION:
+        size = dims[term.size] if isinstance(term.size, str) else term.size
+        out[term.name] = slice(k, k + size)
+        k += size
+    return out
+
+
+def observation_bounds(n_action: int) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) float32 bounds of every entry."""
+    layout = observation_layout(n_action)
+    size = max(sl.stop for sl in layout.values())
+    low, high = np.empty(size, dtype=np.float32), np.empty(size, dtype=np.float32)
+    for term in OBSERVATION:
+        low[layout[term.name]], high[layout[term.name]] = term.low, term.high
+    return low, high
+
+
+def observation_noise_std(n_action: int, scale: float) -> np.ndarray:
+    """Sensor-noise standard deviation of every entry at ``observation_noise_scale`` ``scale``."""
+    layout = observation_layout(n_action)
+    std = np.zeros(max(sl.stop for sl in layout.values()))
+    for term in OBSERVATION:
+        std[layout[term.name]] = scale * term.noise_std
+    return std
+
+
+Obs = IntEnum("Obs", [
+    (name.upper(), sl.start) for name, sl in observation_layout(0).items() if name != "slope_rad"
+])
+"""Offset of each group before ``slope_rad`` (whose offset follows the action's size)."""
+
+
 @kernel
 def observation_kernel(
     xmat: np.ndarray,
@@ -203,29 +283,25 @@ def observation_kernel(
     obs_low: np.ndarray,
     obs_high: np.ndarray,
 ) -> np.ndarray:
-    """The float32 observation (see the environment's table), each entry clipped to the float64
-    copies of the observation space's bounds."""
+    """The float32 observation (:data:`OBSERVATION`), each entry clipped to the float64 copies of
+    the observation space's bounds."""
     obs = np.empty(obs_low.shape[0])
     m = xmat[torso_body]
     for i in range(3):
         # Gravity direction (0, 0, -1) in body axes: the transpose of the rotation applied to it.
-        obs[i] = -m[6 + i]
-        obs[3 + i] = sensordata[gyro_adr + i]
-        obs[6 + i] = sensordata[linvel_adr + i]
-    n_joints = leg_qpos_adr.shape[0]
-    for j in range(n_joints):
-        obs[9 + j] = qpos[leg_qpos_adr[j]]
-        obs[9 + n_joints + j] = qvel[leg_dof_adr[j]]
-    k = 9 + 2 * n_joints
-    obs[k] = math.sin(phase_rad)
-    obs[k + 1] = math.cos(phase_rad)
-    k += 2
+        obs[Obs.GRAVITY_DIRECTION + i] = -m[6 + i]
+        obs[Obs.ANGULAR_VELOCITY_RADPS + i] = sensordata[gyro_adr + i]
+        obs[Obs.LINEAR_VELOCITY_MPS + i] = sensordata[linvel_adr + i]
+    for j in range(leg_qpos_adr.shape[0]):
+        obs[Obs.JOINT_POSITION_RAD + j] = qpos[leg_qpos_adr[j]]
+        obs[Obs.JOINT_VELOCITY_RADPS + j] = qvel[leg_dof_adr[j]]
+    obs[Obs.GAIT_PHASE] = math.sin(phase_rad)
+    obs[Obs.GAIT_PHASE + 1] = math.cos(phase_rad)
     for leg in range(in_contact.shape[0]):
-        obs[k + leg] = 1.0 if in_contact[leg] else 0.0
-    k += in_contact.shape[0]
+        obs[Obs.FOOT_CONTACT + leg] = 1.0 if in_contact[leg] else 0.0
     for i in range(prev_action.shape[0]):
-        obs[k + i] = prev_action[i]
-    obs[k + prev_action.shape[0]] = slope_rad
+        obs[Obs.PREV_ACTION + i] = prev_action[i]
+    obs[Obs.PREV_ACTION + prev_action.shape[0]] = slope_rad
     out = np.empty(obs.shape[0], dtype=np.float32)
     for i in range(obs.shape[0]):
         v = obs[i]

@@ -19,7 +19,7 @@ from wair_gym.core.terrain import RampConfig, YawedRamp
 from wair_gym.envs.batch import StepBatch, layout_placeholder
 from wair_gym.envs.config import RENDER_MODES, WairHuskyConfig
 from wair_gym.envs.contacts import FootContacts, FootContactSensor
-from wair_gym.envs.randomization import DomainRandomization, sensor_noise_std
+from wair_gym.envs.randomization import DomainRandomization
 from wair_gym.envs.rewards import REWARD_TERMS, RewardParams, RewardWeights, weights_vector
 from wair_gym.envs.step_kernels import (
     PHYSICS_WARNING_IDS,
@@ -35,7 +35,9 @@ from wair_gym.envs.step_kernels import (
     THRUST_SATURATED,
     allocate_state,
     body_rpy_kernel,
+    observation_bounds,
     observation_kernel,
+    observation_noise_std,
     post_step_views,
     pre_step_views,
 )
@@ -44,13 +46,6 @@ from wair_gym.gait.trot import TrotController, TrotControllerConfig
 from wair_gym.model.builder import build_model
 from wair_gym.model.names import ModelIndex
 from wair_gym.model.thrusters import ThrustAllocator, applied_wrench
-
-OBS_MAX_ANGULAR_VELOCITY_RADPS = 50.0
-OBS_MAX_LINEAR_VELOCITY_MPS = 20.0
-OBS_MAX_JOINT_VELOCITY_RADPS = 100.0
-"""Observation bounds of the velocity entries; larger readings are clipped (a robot moving this
-fast has already failed)."""
-
 
 
 class WairHuskyEnv(gym.Env):
@@ -102,9 +97,10 @@ class WairHuskyEnv(gym.Env):
     | 39-(38+n) | previous action (n = action size) | - | ±1 |
     | last | commanded slope | rad | [0, pi/2] |
 
-    With domain randomisation's ``observation_noise_scale`` the sensed entries (0-32) carry
-    zero-mean Gaussian noise (``SENSOR_NOISE_STD`` in :mod:`wair_gym.envs.randomization`); the
-    ground friction is never observed.
+    The table is :data:`~wair_gym.envs.step_kernels.OBSERVATION`, where each group is declared
+    once with its bounds and sensor noise. With domain randomisation's
+    ``observation_noise_scale`` the sensed entries (0-32) carry zero-mean Gaussian noise of that
+    scale times their declared ``noise_std``; the ground friction is never observed.
 
     ## Rewards
     reward = sum of ``weight * term`` over the terms below (the weights of ``reward_version``,
@@ -279,27 +275,10 @@ class WairHuskyEnv(gym.Env):
         self._n_residual = int(self._residual_joints.size)
         n_act = self._n_thrust + self._n_residual
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
-        self._obs_size = 39 + n_act + 1
-        self._obs_high = np.concatenate(
-            [
-                [1.0] * 3,
-                [OBS_MAX_ANGULAR_VELOCITY_RADPS] * 3,
-                [OBS_MAX_LINEAR_VELOCITY_MPS] * 3,
-                [math.pi] * 12,
-                [OBS_MAX_JOINT_VELOCITY_RADPS] * 12,
-                [1.0] * 2,
-                [1.0] * 4,
-                [1.0] * n_act,
-                [0.5 * math.pi],
-            ]
-        ).astype(np.float32)
-        self._obs_low = -self._obs_high
-        self._obs_low[35:39] = 0.0
-        self._obs_low[-1] = 0.0
+        self._obs_low, self._obs_high = observation_bounds(n_act)
+        self._obs_size = self._obs_low.shape[0]
         self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
-        self._noise_std = sensor_noise_std(
-            self._obs_size, self.randomization.observation_noise_scale
-        )
+        self._noise_std = observation_noise_std(n_act, self.randomization.observation_noise_scale)
         self._noisy = bool(self._noise_std.any())
         # The compiled observation clips in float64 against the float32 bounds, as np.clip did.
         self._obs_low64 = self._obs_low.astype(np.float64)
