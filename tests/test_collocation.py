@@ -16,17 +16,12 @@ from wair_gym.collocation import (
     summarize,
 )
 from wair_gym.collocation import problem as problem_module
-from wair_gym.collocation.analysis import (
-    _cone_friendliest,
-    _minimax_1d,
-    alternation_run,
-    friction_usage,
-    leg_states,
-    no_thrust_grfs,
-    recomputed_max_defect,
-    stance_samples,
-)
-from wair_gym.collocation.problem import build_time_grid, contact_switch_times
+from wair_gym.collocation.friction import friction_usage, stance_samples
+from wair_gym.collocation.leg_geometry import leg_states
+from wair_gym.collocation.no_thrust import _cone_friendliest, _minimax_1d, no_thrust_grfs
+from wair_gym.collocation.scenario import build_time_grid, contact_switch_times
+from wair_gym.collocation.smoothness import alternation_run
+from wair_gym.collocation.summary import recomputed_max_defect
 from wair_gym.core.params import GRAVITY_MPS2
 from wair_gym.core.statics import minimum_static_thrust
 from wair_gym.gait.schedule import TrotGait

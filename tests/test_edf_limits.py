@@ -15,7 +15,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from wair_gym.collocation import CollocationConfig, build_problem, solve_collocation
-from wair_gym.collocation.analysis import edf_commands
+from wair_gym.collocation.edf_usage import edf_commands
 from wair_gym.controllers.base import edf_to_action, thrust_action
 from wair_gym.controllers.collocation import CollocationController
 from wair_gym.controllers.mpc import MPCController

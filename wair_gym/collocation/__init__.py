@@ -6,7 +6,6 @@ frontal-plane foot placement); ``summarize`` and ``save_result`` turn a result i
 files of a run.
 """
 
-from wair_gym.collocation.analysis import no_thrust_grfs, summarize
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.hermite_simpson import (
     HermiteSimpsonInterval,
@@ -14,16 +13,18 @@ from wair_gym.collocation.hermite_simpson import (
     hermite_state,
     simpson_quadrature,
 )
+from wair_gym.collocation.no_thrust import no_thrust_grfs
 from wair_gym.collocation.output import save_result
 from wair_gym.collocation.problem import (
     STATE_NAMES,
     CollocationProblem,
-    CollocationResult,
     InfeasibleScenarioError,
     build_problem,
     check_statics,
     solve_collocation,
 )
+from wair_gym.collocation.result import CollocationResult
+from wair_gym.collocation.summary import summarize
 
 __all__ = [
     "STATE_NAMES",

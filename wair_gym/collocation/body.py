@@ -4,9 +4,10 @@ full 3-D HROM.
 One :class:`BodyForm` says everything the problem builder needs to know about a form: the sizes of
 state, thrust wrench and ground force, which world axes a contact point and a GRF keep, the body
 reference as a state, the leg-reach distances, the friction-cone rows and the thrust components.
-The builder in :mod:`wair_gym.collocation.problem` is written once against this interface, so the
-time grid, gait, cost, reach and defect code are shared and the sagittal problem is exactly the 3-D
-one with y, roll and yaw and the lateral components left out.
+The builder in :mod:`wair_gym.collocation.transcription` (with its blocks,
+:mod:`wair_gym.collocation.blocks`) is written once against this interface, so the time grid, gait,
+cost, reach and defect code are shared and the sagittal problem is exactly the 3-D one with y, roll
+and yaw and the lateral components left out.
 
 Hip frontal joints. The 3-D form keeps the real legs' hip frontal joint angles
 (:meth:`BodyForm.hip_frontal_angles`) within ``HuskyParams.hip_frontal_range_deg`` at the knots;

@@ -7,14 +7,12 @@ from typing import Any
 
 import numpy as np
 
-from wair_gym.collocation.analysis import (
-    body_frame_wrench,
-    leg_states,
-    no_thrust_grfs,
-    summarize,
-)
 from wair_gym.collocation.config import CollocationConfig
-from wair_gym.collocation.problem import CollocationResult
+from wair_gym.collocation.edf_usage import body_frame_wrench
+from wair_gym.collocation.leg_geometry import leg_states
+from wair_gym.collocation.no_thrust import no_thrust_grfs
+from wair_gym.collocation.result import CollocationResult
+from wair_gym.collocation.summary import summarize
 from wair_gym.core.params import EDF_NAMES, LEG_NAMES, HuskyParams
 from wair_gym.gait.schedule import TrotGait
 from wair_gym.hrom.dynamics import N_LEGS, wrench_world_to_body

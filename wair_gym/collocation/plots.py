@@ -11,13 +11,9 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
 
-from wair_gym.collocation.analysis import (
-    NoThrustGrfs,
-    friction_usage,
-    no_thrust_grfs,
-    stance_samples,
-)
-from wair_gym.collocation.problem import CollocationResult
+from wair_gym.collocation.friction import friction_usage, stance_samples
+from wair_gym.collocation.no_thrust import NoThrustGrfs, no_thrust_grfs
+from wair_gym.collocation.result import CollocationResult
 from wair_gym.core.params import LEG_NAMES
 from wair_gym.hrom.dynamics import N_LEGS, wrench_world_to_body
 from wair_gym.runs.atomic import atomic_savefig

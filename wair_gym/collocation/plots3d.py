@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from wair_gym.collocation.analysis import body_frame_wrench, friction_usage, stance_samples
+from wair_gym.collocation.edf_usage import body_frame_wrench
+from wair_gym.collocation.friction import friction_usage, stance_samples
 from wair_gym.collocation.plots import _LEG_COLOURS, _per_leg_series, _shade_slope
-from wair_gym.collocation.problem import CollocationResult
+from wair_gym.collocation.result import CollocationResult
 from wair_gym.core.params import LEG_NAMES
 from wair_gym.hrom.dynamics import N_LEGS
 from wair_gym.runs.atomic import atomic_savefig

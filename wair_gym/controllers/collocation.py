@@ -18,7 +18,8 @@ import numpy as np
 
 from wair_gym.collocation.body import BODIES
 from wair_gym.collocation.config import CollocationConfig
-from wair_gym.collocation.problem import CollocationResult, solve_collocation
+from wair_gym.collocation.problem import solve_collocation
+from wair_gym.collocation.result import CollocationResult
 from wair_gym.controllers.base import thrust_action
 from wair_gym.core.config_hash import config_hash
 from wair_gym.core.validation import check_choice, check_range

@@ -21,7 +21,8 @@ import mujoco
 import numpy as np
 
 from wair_gym.collocation.body import BODIES
-from wair_gym.collocation.problem import CollocationResult, solve_collocation
+from wair_gym.collocation.problem import solve_collocation
+from wair_gym.collocation.result import CollocationResult
 from wair_gym.controllers.collocation import (
     PLAN_FRICTION_MARGIN,
     collocation_config_for,
