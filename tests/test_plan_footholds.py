@@ -9,7 +9,7 @@ import pytest
 
 import wair_gym
 from wair_gym.controllers import collocation as coll
-from wair_gym.gait import trot_kernel as tk
+from wair_gym.gait import trot_tables as tt
 from wair_gym.gait.schedule import TrotConfig
 
 
@@ -42,8 +42,8 @@ def test_the_3d_v2_id_is_v1_with_the_plan_footholds_on_a_1_cm_grid() -> None:
         "trot": TrotConfig(foothold_spacing_m=0.01),
     }
     v1, v2 = gym.make("WairHusky3D-v1").unwrapped, gym.make("WairHusky3D-v2").unwrapped
-    assert v1.trot._arrays.ci[tk.CI_CENTRE_ON_COM] == 1
-    assert v2.trot._arrays.ci[tk.CI_CENTRE_ON_COM] == 0
+    assert v1.trot._arrays.ci[tt.CI_CENTRE_ON_COM] == 1
+    assert v2.trot._arrays.ci[tt.CI_CENTRE_ON_COM] == 0
     # Recorded only where set, so the hashes of results made before v2 hold.
     assert "centre_footholds_on_com" not in v1.config_dict()
     assert v2.config_dict()["centre_footholds_on_com"] is False

@@ -129,11 +129,11 @@ def test_no_config_default_lives_in_a_compiled_module() -> None:
 
 def test_every_trot_row_holds_the_mujoco_array_of_its_name() -> None:
     from wair_gym.envs.step_kernels import PRE_MJ
-    from wair_gym.gait import trot_kernel as tk
+    from wair_gym.gait import trot_tables as tt
 
     env = WairHuskyEnv(slope_deg=10.0)
-    for k, name in enumerate(tk.TrotMj._fields):
-        owner = env.model if name in tk.TROT_MJMODEL_FIELDS else env.data
+    for k, name in enumerate(tt.TrotMj._fields):
+        owner = env.model if name in tt.TROT_MJMODEL_FIELDS else env.data
         assert env._pre_table[PRE_MJ + k, _ADDRESS] == getattr(owner, name).ctypes.data, name
 
 

@@ -11,8 +11,9 @@ from wair_gym._compiled import jit as _jit
 from wair_gym.core.terrain import RampConfig
 from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.gait import kernels as gk
-from wair_gym.gait import trot_kernel as tk
+from wair_gym.gait import mj_quantities as mq
 from wair_gym.gait.schedule import TrotGait
+from wair_gym.gait.vec3 import solve3
 
 
 @pytest.fixture(scope="module", params=["sagittal", "3d"])
@@ -32,11 +33,11 @@ def test_solve3_matches_lapack_and_flags_singular() -> None:
     for _ in range(200):
         a = rng.normal(size=(3, 3))
         b = rng.normal(size=3)
-        x, ok = tk.solve3(a, b)
+        x, ok = solve3(a, b)
         assert ok
         np.testing.assert_allclose(x, np.linalg.solve(a, b), rtol=1e-9, atol=1e-12)
     singular = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 0.0, 0.0]])
-    _, ok = tk.solve3(singular, np.ones(3))
+    _, ok = solve3(singular, np.ones(3))
     assert not ok
 
 
@@ -47,8 +48,8 @@ def test_point_velocity_is_mj_object_velocity(walking: WairHuskyEnv) -> None:
     for leg in range(4):
         site = idx.foot_sites[leg]
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, site, v6, 0)
-        mine = tk._point_velocity(d.cvel, d.subtree_com, a.body_rootid, m.site_bodyid[site],
-                                  d.site_xpos[site])
+        mine = mq.point_velocity(d.cvel, d.subtree_com, a.body_rootid, m.site_bodyid[site],
+                                 d.site_xpos[site])
         np.testing.assert_allclose(mine, v6, atol=1e-12)
     assert np.abs(v6).max() > 1e-3  # the robot really moves
 
@@ -58,27 +59,27 @@ def test_jacobians_and_velocities_of_now_match_mujoco(walking: WairHuskyEnv) -> 
     mj_jac @ qvel and mj_jacSubtreeCom @ qvel (data.cvel is one integration step older)."""
     m, d, idx = walking.model, walking.data, walking.index
     a = walking.trot._arrays
-    cvel_now = tk._body_velocities(d.cdof, d.qvel, a.body_parentid, a.body_dofadr, a.body_dofnum)
+    cvel_now = mq.body_velocities(d.cdof, d.qvel, a.body_parentid, a.body_dofadr, a.body_dofnum)
     jac = np.zeros((3, m.nv))
     for leg in range(4):
         site = idx.foot_sites[leg]
         body = m.site_bodyid[site]
         point = d.site_xpos[site] + np.array([0.003, -0.002, -0.01])
         mujoco.mj_jac(m, d, jac, None, point, body)
-        mine = tk._leg_jacobian(d.xaxis, d.xanchor, a.leg_joints[leg], point)
+        mine = mq.leg_jacobian(d.xaxis, d.xanchor, a.leg_joints[leg], point)
         np.testing.assert_allclose(mine, jac[:, idx.leg_dof_adr[leg]], atol=1e-12)
-        v = tk._point_velocity(cvel_now, d.subtree_com, a.body_rootid, body, point)
+        v = mq.point_velocity(cvel_now, d.subtree_com, a.body_rootid, body, point)
         np.testing.assert_allclose(v[3:], jac @ d.qvel, atol=1e-10)
     mujoco.mj_jacSubtreeCom(m, d, jac, idx.torso_body)
     mass = m.body_mass[a.subtree_bodies]
     vel = sum(
-        mk * tk._point_velocity(cvel_now, d.subtree_com, a.body_rootid, b, d.xipos[b])[3:]
+        mk * mq.point_velocity(cvel_now, d.subtree_com, a.body_rootid, b, d.xipos[b])[3:]
         for b, mk in zip(a.subtree_bodies, mass, strict=True)
     ) / mass.sum()
     np.testing.assert_allclose(vel, jac @ d.qvel, atol=1e-10)
     # and the stale one differs: the distinction matters
     vel_stale = sum(
-        mk * tk._point_velocity(d.cvel, d.subtree_com, a.body_rootid, b, d.xipos[b])[3:]
+        mk * mq.point_velocity(d.cvel, d.subtree_com, a.body_rootid, b, d.xipos[b])[3:]
         for b, mk in zip(a.subtree_bodies, mass, strict=True)
     ) / mass.sum()
     assert np.abs(vel_stale - jac @ d.qvel).max() > 1e-6

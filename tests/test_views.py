@@ -10,7 +10,7 @@ from numba import njit
 from wair_gym._compiled.views import ViewTable, b1_1, f4_1, f8_1, f8_2, f8_3, i4_1, i8_1, i8_2
 from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.gait import kernels as gk
-from wair_gym.gait import trot_kernel as tk
+from wair_gym.gait import trot_tables as tt
 
 
 @njit
@@ -64,10 +64,10 @@ def test_bad_arrays_are_refused_by_position(array: object, match: str) -> None:
 
 
 @njit
-def _unpack(t: np.ndarray) -> tuple[gk.GaitArrays, tk.TrotArrays, tk.TrotState]:
+def _unpack(t: np.ndarray) -> tuple[gk.GaitArrays, tt.TrotArrays, tt.TrotState]:
     n = gk.GAIT_ARRAYS_LEN
-    return (gk.gait_arrays_at(t, 0), tk.trot_arrays_at(t, n),
-            tk.trot_state_at(t, n + tk.TROT_ARRAYS_LEN))
+    return (gk.gait_arrays_at(t, 0), tt.trot_arrays_at(t, n),
+            tt.trot_state_at(t, n + tt.TROT_ARRAYS_LEN))
 
 
 def test_named_tuples_of_the_trot_round_trip() -> None:

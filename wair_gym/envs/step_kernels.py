@@ -40,6 +40,7 @@ from wair_gym.envs.contacts import (
 )
 from wair_gym.gait import kernels as gk
 from wair_gym.gait import trot_kernel as tk
+from wair_gym.gait import trot_tables as tt
 from wair_gym.model.thrusters import allocate_kernel, applied_wrench_kernel
 
 # MuJoCo warnings that mean the simulation is no longer trustworthy (it auto-resets on BADQACC).
@@ -368,9 +369,9 @@ StepQuantities.__doc__ = """What one control step gives the reward terms, one ro
 # the trot reads (TrotController.mj_views, in that order), then these.
 PRE_GAIT = 0
 PRE_TROT = PRE_GAIT + gk.GAIT_ARRAYS_LEN
-PRE_STATE = PRE_TROT + tk.TROT_ARRAYS_LEN
-PRE_MJ = PRE_STATE + tk.TROT_STATE_LEN
-PRE_MJ_LEN = tk.TROT_MJ_LEN
+PRE_STATE = PRE_TROT + tt.TROT_ARRAYS_LEN
+PRE_MJ = PRE_STATE + tt.TROT_STATE_LEN
+PRE_MJ_LEN = tt.TROT_MJ_LEN
 PRE_FIELDS: tuple[str, ...] = (
     "pseudo_inverse", "ctrl", "thrust_ctrl", "residual_joints", "leg_ctrl", *_state_names("pre"),
 )
@@ -383,15 +384,15 @@ Pre = IntEnum("Pre", [(name.upper(), PRE_MJ + PRE_MJ_LEN + k) for k, name in enu
 
 def pre_step_views(
     gait: gk.GaitArrays,
-    trot_arrays: tk.TrotArrays,
-    trot_state: tk.TrotState,
-    trot_mj_views: tk.TrotMj,
+    trot_arrays: tt.TrotArrays,
+    trot_state: tt.TrotState,
+    trot_mj_views: tt.TrotMj,
     **arrays: np.ndarray,
 ) -> ViewTable:
     """The view table of :func:`pre_step_kernel`: the gait's, the trot's and its memory's
     arrays, the trot's MuJoCo arrays, then ``arrays``, which must name every field of
     PRE_FIELDS (the robot's ``_state`` holds those of :data:`ROBOT_STATE`)."""
-    if not isinstance(trot_mj_views, tk.TrotMj):
+    if not isinstance(trot_mj_views, tt.TrotMj):
         raise ValueError(f"trot_mj_views must be a TrotMj, got {type(trot_mj_views).__name__}")
     if set(arrays) != set(PRE_FIELDS):
         raise ValueError(
@@ -425,8 +426,8 @@ def pre_step_kernel(
     if status == THRUST_NOT_FINITE:
         return status
     targets = tk.trot_targets(
-        gk.gait_arrays_at(pre, PRE_GAIT), tk.trot_arrays_at(pre, PRE_TROT),
-        tk.trot_state_at(pre, PRE_STATE), time_s, tk.trot_mj_at(pre, PRE_MJ), contact_geoms,
+        gk.gait_arrays_at(pre, PRE_GAIT), tt.trot_arrays_at(pre, PRE_TROT),
+        tt.trot_state_at(pre, PRE_STATE), time_s, tt.trot_mj_at(pre, PRE_MJ), contact_geoms,
         f8_1(pre, Pre.THRUST_WRENCH),
     )
     leg_command_kernel(

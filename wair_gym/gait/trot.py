@@ -42,8 +42,11 @@ from wair_gym.core.params import GRAVITY_MPS2, LEG_NAMES, HuskyParams
 from wair_gym.core.validation import check_choice, check_range
 from wair_gym.gait import kernels as gk
 from wair_gym.gait import trot_kernel as tk
+from wair_gym.gait import trot_tables as tt
 from wair_gym.gait.schedule import TrotGait
 from wair_gym.gait.stance import StanceForceConfig
+from wair_gym.gait.trot_ik import ground_below
+from wair_gym.gait.vec3 import pitch_of
 from wair_gym.model.kinematics import LegKinematics
 from wair_gym.model.names import ModelIndex
 from wair_gym.model.poses import hold_targets, root_qpos
@@ -81,12 +84,13 @@ class TrotControllerConfig:
     centre_footholds_on_com: bool | None = None
     """Shift every foothold along the path so the diagonal support lines cross the ground
     force's line of action through the COM at mid-stance (the weight less the thrust applied at
-    liftoff, kept inside the friction cone; see ``trot_kernel._foothold_shift_m``). None: only for the free
-    (3-D) body, which would tip about the line through two diagonal feet; the sagittal body
-    cannot tip that way, and its stance forces balance the pitch. False on the free body (the
-    ``WairHusky3D-v2`` id): along the path the feet land where the collocation plan assumes them,
-    and an open-loop plan's thrust moments hold the roll about the lines through them; the
-    sideways half of the rule (``trot_kernel._lateral_support_shift_m``) stays on the free body."""
+    liftoff, kept inside the friction cone; see ``trot_footholds._foothold_shift_m``). None:
+    only for the free (3-D) body, which would tip about the line through two diagonal feet; the
+    sagittal body cannot tip that way, and its stance forces balance the pitch. False on the
+    free body (the ``WairHusky3D-v2`` id): along the path the feet land where the collocation
+    plan assumes them, and an open-loop plan's thrust moments hold the roll about the lines
+    through them; the sideways half of the rule (``trot_footholds._lateral_support_shift_m``)
+    stays on the free body."""
 
     foothold_source: str = "plan"
     """``"measured"``: pick each foothold at liftoff with the velocity heuristic on the measured
@@ -130,8 +134,8 @@ class TrotControllerConfig:
 
 def body_pitch_rad(rot: np.ndarray) -> float:
     """Pitch (rotation about world +y) of a (3, 3) body rotation matrix, from its x axis (the
-    trot's own rule, :func:`~wair_gym.gait.trot_kernel.pitch_of`)."""
-    return float(tk.pitch_of(np.ascontiguousarray(rot, dtype=float).ravel()))
+    trot's own rule, :func:`~wair_gym.gait.vec3.pitch_of`)."""
+    return float(pitch_of(np.ascontiguousarray(rot, dtype=float).ravel()))
 
 
 class TrotController:
@@ -171,46 +175,46 @@ class TrotController:
             if cfg.centre_footholds_on_com is None
             else bool(cfg.centre_footholds_on_com)
         )
-        cp = np.zeros(tk.CP_SIZE)
-        cp[tk.CP_FOOT_R] = params.foot_radius_m
-        cp[tk.CP_MAX_TRACK] = cfg.max_tracking_error_m
-        cp[tk.CP_LAT_VGAIN] = cfg.lateral_velocity_gain_s
-        cp[tk.CP_LAT_PGAIN] = cfg.lateral_position_gain
-        cp[tk.CP_EARLY_FRAC] = cfg.early_touchdown_fraction
-        cp[tk.CP_CONE_MARGIN] = cfg.stance_force.cone_margin
-        cp[tk.CP_F_MIN] = cfg.stance_force.f_min_N
-        cp[tk.CP_MOMENT_WEIGHT] = cfg.stance_force.moment_weight_per_m
-        cp[tk.CP_REGULARIZATION] = cfg.stance_force.regularization
-        cp[tk.CP_BODY_KP] = cfg.body_stiffness_per_s2
-        cp[tk.CP_BODY_KD] = cfg.body_damping_per_s
-        cp[tk.CP_ATT_KP] = cfg.attitude_stiffness_per_s2
-        cp[tk.CP_ATT_KD] = cfg.attitude_damping_per_s
-        cp[tk.CP_MAX_VEL_ERR] = cfg.max_velocity_error_mps
-        cp[tk.CP_MU] = self.ramp.mu
+        cp = np.zeros(tt.CP_SIZE)
+        cp[tt.CP_FOOT_R] = params.foot_radius_m
+        cp[tt.CP_MAX_TRACK] = cfg.max_tracking_error_m
+        cp[tt.CP_LAT_VGAIN] = cfg.lateral_velocity_gain_s
+        cp[tt.CP_LAT_PGAIN] = cfg.lateral_position_gain
+        cp[tt.CP_EARLY_FRAC] = cfg.early_touchdown_fraction
+        cp[tt.CP_CONE_MARGIN] = cfg.stance_force.cone_margin
+        cp[tt.CP_F_MIN] = cfg.stance_force.f_min_N
+        cp[tt.CP_MOMENT_WEIGHT] = cfg.stance_force.moment_weight_per_m
+        cp[tt.CP_REGULARIZATION] = cfg.stance_force.regularization
+        cp[tt.CP_BODY_KP] = cfg.body_stiffness_per_s2
+        cp[tt.CP_BODY_KD] = cfg.body_damping_per_s
+        cp[tt.CP_ATT_KP] = cfg.attitude_stiffness_per_s2
+        cp[tt.CP_ATT_KD] = cfg.attitude_damping_per_s
+        cp[tt.CP_MAX_VEL_ERR] = cfg.max_velocity_error_mps
+        cp[tt.CP_MU] = self.ramp.mu
         # Where the diagonals of the gait's hip-symmetric footholds cross (mean hip-sagittal x)
         # and how high the torso COM rides above the ground along its normal.
-        cp[tk.CP_COM_LEAD] = float(params.com_offset_m[0] - np.mean(sagittal_hips[:, 0]))
-        cp[tk.CP_COM_HEIGHT] = float(gait.body_height_m + params.com_offset_m[2])
-        cp[tk.CP_MASS] = float(np.sum(model.body_mass[subtree]))
-        cp[tk.CP_FEMUR] = kin.femur_m
-        cp[tk.CP_TIBIA] = kin.tibia_m
-        cp[tk.CP_MIN_LEN] = kin.min_length_m
-        cp[tk.CP_MAX_LEN] = kin.max_length_m
-        cp[tk.CP_GRAVITY] = GRAVITY_MPS2
-        ci = np.zeros(tk.CI_SIZE, dtype=np.int64)
-        ci[tk.CI_VEL_FF] = int(cfg.velocity_feedforward)
-        ci[tk.CI_LAT_UPDATE] = int(cfg.lateral_update_in_swing)
-        ci[tk.CI_CENTRE_ON_COM] = int(centre_on_com)
-        ci[tk.CI_PLAN_SOURCE] = int(cfg.foothold_source == "plan")
-        ci[tk.CI_SAGITTAL] = int(idx.body_mode == "sagittal")
-        ci[tk.CI_TORSO_BODY] = idx.torso_body
-        ci[tk.CI_TORSO_SITE] = idx.torso_site
+        cp[tt.CP_COM_LEAD] = float(params.com_offset_m[0] - np.mean(sagittal_hips[:, 0]))
+        cp[tt.CP_COM_HEIGHT] = float(gait.body_height_m + params.com_offset_m[2])
+        cp[tt.CP_MASS] = float(np.sum(model.body_mass[subtree]))
+        cp[tt.CP_FEMUR] = kin.femur_m
+        cp[tt.CP_TIBIA] = kin.tibia_m
+        cp[tt.CP_MIN_LEN] = kin.min_length_m
+        cp[tt.CP_MAX_LEN] = kin.max_length_m
+        cp[tt.CP_GRAVITY] = GRAVITY_MPS2
+        ci = np.zeros(tt.CI_SIZE, dtype=np.int64)
+        ci[tt.CI_VEL_FF] = int(cfg.velocity_feedforward)
+        ci[tt.CI_LAT_UPDATE] = int(cfg.lateral_update_in_swing)
+        ci[tt.CI_CENTRE_ON_COM] = int(centre_on_com)
+        ci[tt.CI_PLAN_SOURCE] = int(cfg.foothold_source == "plan")
+        ci[tt.CI_SAGITTAL] = int(idx.body_mode == "sagittal")
+        ci[tt.CI_TORSO_BODY] = idx.torso_body
+        ci[tt.CI_TORSO_SITE] = idx.torso_site
         leg_of_geom = np.full(model.ngeom, -1, dtype=np.int64)
         leg_of_geom[np.asarray(idx.foot_geoms, dtype=int)] = np.arange(len(LEG_NAMES))
         is_ground = np.zeros(model.ngeom, dtype=np.bool_)
         is_ground[np.asarray(idx.ground_geoms, dtype=int)] = True
         as_int = lambda v: np.ascontiguousarray(v, dtype=np.int64)  # noqa: E731
-        self._arrays = tk.TrotArrays(
+        self._arrays = tt.TrotArrays(
             cp=cp,
             ci=ci,
             hip_m=np.ascontiguousarray(kin.hip_m, dtype=float),
@@ -237,7 +241,7 @@ class TrotController:
             ctrl_hi=model.actuator_ctrlrange[idx.leg_actuators, 1].copy(),
         )
         n = len(LEG_NAMES)
-        self._state = tk.TrotState(
+        self._state = tt.TrotState(
             in_stance=np.ones(n, dtype=np.bool_),
             interval_start_s=np.full(n, -np.inf),
             anchor_m=np.zeros((n, 3)),
@@ -249,7 +253,7 @@ class TrotController:
             last_call_s=np.full(1, -math.inf),
         )
         self._views_of: tuple[mujoco.MjModel, mujoco.MjData] | None = None
-        self._views: tk.TrotMj | None = None
+        self._views: tt.TrotMj | None = None
         self._clear()
 
     @property
@@ -277,7 +281,7 @@ class TrotController:
     def _ground_below(self, point: np.ndarray) -> np.ndarray:
         """Ground contact point under a foot centre (off the centre by the radius along the
         normal, then onto the surface)."""
-        return tk._ground_below(
+        return ground_below(
             self.gait.arrays.gp, self.foot_radius_m, np.asarray(point, dtype=float)
         )
 
@@ -335,21 +339,21 @@ class TrotController:
             )
         mujoco.mj_forward(model, data)
 
-    def kernel_arrays(self) -> tuple[gk.GaitArrays, tk.TrotArrays, tk.TrotState]:
+    def kernel_arrays(self) -> tuple[gk.GaitArrays, tt.TrotArrays, tt.TrotState]:
         """The gait's, the controller's and its memory's arrays that
         :func:`~wair_gym.gait.trot_kernel.trot_targets` takes (made once; the memory is
         updated in place)."""
         return self.gait.arrays, self._arrays, self._state
 
-    def mj_views(self, model: mujoco.MjModel, data: mujoco.MjData) -> tk.TrotMj:
+    def mj_views(self, model: mujoco.MjModel, data: mujoco.MjData) -> tt.TrotMj:
         """The MjModel and MjData arrays :func:`~wair_gym.gait.trot_kernel.trot_targets`
         reads, each fetched by its name."""
         if self._views_of is None or self._views_of[0] is not model or self._views_of[1] is not data:
             # The fixed-size arrays of MjModel and MjData never move, so their NumPy views are
             # made once per (model, data) (the contacts, whose count changes, on every call).
-            self._views = tk.TrotMj(**{
-                name: getattr(model if name in tk.TROT_MJMODEL_FIELDS else data, name)
-                for name in tk.TrotMj._fields
+            self._views = tt.TrotMj(**{
+                name: getattr(model if name in tt.TROT_MJMODEL_FIELDS else data, name)
+                for name in tt.TrotMj._fields
             })
             self._views_of = (model, data)
         return self._views
