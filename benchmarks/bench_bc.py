@@ -5,9 +5,9 @@
 Clones the Pendulum-v1 expert onto PPO's default-size policy (two 64-unit layers per head) and
 prints the transitions/s of each thread count and their ratio in one run, so the numbers compare
 on the same machine under the same load. ``TrainConfig.torch_threads`` defaults to 1: for
-networks this small a second thread buys little on an idle machine (about 1.2x on 2 cores) and
-costs a lot when another process competes for the cores (about 0.25x measured), since the
-threads then wait for each other at every small operation.
+networks this small a second thread buys little on an idle machine and costs a lot when another
+process competes for the cores, since the threads then wait for each other at every small
+operation.
 """
 
 from __future__ import annotations

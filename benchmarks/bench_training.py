@@ -68,8 +68,8 @@ SUITE_SEED = 0
 """The suite's episodes are seeds 0, 1, ... (those of ``wair-eval --task robust --seed 0``)."""
 TARGET_FRACTION = 0.9
 POLICIES_PER_PASS = 5
-"""Policies of a run whose suites run at once in one vector env (a block of robots each); 5 x 50
-robots of the robust task hold about 0.9 GB."""
+"""Policies of a run whose suites run at once in one vector env (a block of robots each): every
+robot holds its own MuJoCo model and data, so this bounds the memory one pass takes."""
 
 
 DEPENDS_ON: dict[str, tuple[str, ...]] = {

@@ -38,7 +38,8 @@ ENV_ID = "WairHusky-v1"
 NOMINAL_MU = 0.35
 """The friction every planner plans for (the robust task's nominal ramp)."""
 POLICIES_PER_PASS = 5
-"""Policies whose episodes run at once in one vector env (50 episodes each: about 3 GB)."""
+"""Policies whose episodes run at once in one vector env (a robot per episode, each with its own
+MuJoCo model and data, so this bounds the memory one pass takes)."""
 
 
 @dataclass(frozen=True)

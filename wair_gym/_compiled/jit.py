@@ -1,14 +1,15 @@
 """Compiled kernels: the per-control-step arithmetic of the trot, the contacts and the thrusters.
 
-A control step of the sagittal Husky is about 0.2-0.3 ms of MuJoCo physics; the controller and
-the environment around it do a few hundred small-vector operations per step, which in NumPy cost
-a microsecond or more each. The hot paths are therefore written as scalar loops compiled by
-numba. Each kernel is the only implementation of what it computes: the Python classes call it,
-so the tests of those classes test the compiled code.
+A control step of the sagittal Husky is little MuJoCo physics, while the controller and the
+environment around it do a few hundred small-vector operations per step: in NumPy each one pays a
+per-call overhead far above its arithmetic, and together they would cost more than the physics
+they steer. The hot paths are therefore written as scalar loops compiled by numba. Each kernel
+is the only implementation of what it computes: the Python classes call it, so the tests of those
+classes test the compiled code.
 
 Compiled code is cached on disk with numba's own cache (``cache=True``), so only the first use
-of an installation compiles (about a minute on 2 cores; :func:`first_use_notice` says so on the
-terminal, and :class:`CompileTicker` every 15 s after that). Kernels call kernels of other
+of an installation compiles (long enough that :func:`first_use_notice` says so on the terminal,
+and :class:`CompileTicker` every 15 s after that). Kernels call kernels of other
 modules and numba compiles the callees into the caller, but numba's cache checks only the
 caller's own source file; so the cache lives in a folder named
 after a hash of all the package's kernel modules (:func:`cache_dir`): editing any of them starts
@@ -115,8 +116,8 @@ never stepped, or one that stalled elsewhere, should not keep printing)."""
 
 class CompileTicker:
     """Prints ``wair-gym: still compiling (N s)`` on stderr every ``interval_s`` from a daemon
-    thread, until :meth:`stop` or ``limit_s``: the first compile takes about a minute, and a
-    terminal that stays silent that long looks hung."""
+    thread, until :meth:`stop` or ``limit_s``: the first compile takes long enough that a
+    terminal that stays silent through it looks hung."""
 
     def __init__(self, interval_s: float = TICK_INTERVAL_S, limit_s: float = TICK_LIMIT_S) -> None:
         self.interval_s, self.limit_s = float(interval_s), float(limit_s)
@@ -144,7 +145,7 @@ _ticker: CompileTicker | None = None
 
 def first_use_notice() -> None:
     """Say on the terminal, once per process, that the kernels are about to be compiled when
-    this installation has not compiled them yet (the first step then takes about a minute)."""
+    this installation has not compiled them yet (the first step then waits for the compile)."""
     global _notice_start, _ticker
     if _notice_start is not None:
         return
@@ -189,9 +190,9 @@ def kernel(
     optimises and generates machine code for a callee's whole call tree again inside each
     caller, so every layer between the step and its leaves costs the first compile that tree
     once more; inlined (numba's ``inline="always"``), a layer is compiled as part of its
-    caller (measured with ``benchmarks/bench_cold_start.py``: the five inlined layers take about
-    a fifth off the first compile). Inlining a helper called from many places costs more than it
-    saves, so only single-call-site layers are inlined."""
+    caller, which shortens the first compile (``benchmarks/bench_cold_start.py`` measures it).
+    Inlining a helper called from many places costs more than it saves, so only
+    single-call-site layers are inlined."""
     if fn is None:
         return functools.partial(kernel, signature=signature, inline=inline)
     options = {**_OPTIONS, "inline": "always" if inline else "never"}

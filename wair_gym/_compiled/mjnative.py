@@ -2,8 +2,8 @@
 
 An environment step is compiled except for the physics. Calling ``mj_step`` through the Python
 bindings in between, then fetching the contact list and the constraint forces as NumPy views
-(their length changes every step) costs several microseconds per step, as much as all the
-reward terms. Compiled code can do both itself if it knows:
+(their length changes every step) costs about as much per step as all the reward terms together.
+Compiled code can do both itself if it knows:
 
 * the address of the C function ``mj_step`` in the MuJoCo library the bindings loaded, and
 * where MjData keeps ``ncon``, ``nefc``, the pointers ``contact`` and ``efc_force`` and the

@@ -1,6 +1,6 @@
 """Arrays handed to kernels by address: one small table instead of dozens of arguments.
 
-numba's dispatcher checks the type of every argument on every call, about 0.1-0.2 us per array.
+numba's dispatcher checks the type of every argument on every call, a fixed cost per array.
 An environment step hands its kernels about a hundred arrays (MjModel's and MjData's fixed
 buffers, the gait, the trot's parameters and memory), which cost more to hand over than most of
 the arithmetic done with them. None of these arrays move while an environment exists, so their

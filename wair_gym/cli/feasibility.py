@@ -7,8 +7,8 @@ writes ``OUT/cells/<hash>.json`` (one per cell, as it is done), ``OUT/feasibilit
 settings, the counts and every cell), ``OUT/cells.csv`` and ``OUT/feasibility.png``. A rerun
 reuses the cells of the same settings and computes the others; SIGINT or SIGTERM stops after
 the current cell (exit status 128 + the signal's number) and the same command continues the map.
-Bad flags exit with status 2. The default grid (35 cells, one episode of the trot, the
-collocation plan and the MPC in each) costs about 150 s of CPU.
+Bad flags exit with status 2. The default grid has 35 cells, with one episode of the trot, the
+collocation plan and the MPC in each.
 """
 
 from __future__ import annotations

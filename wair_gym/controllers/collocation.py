@@ -33,16 +33,15 @@ PLAN_FRICTION_MARGIN = 0.2
 """Fraction of the ground's friction coefficient the open-loop plan leaves unused (it plans with
 mu (1 - margin)). The minimum-thrust plan puts the ground forces on the edge of their cones, so
 the trot in MuJoCo would have no friction left to correct its speed: every disturbance would
-slow the body for good, and on the 30 deg, mu 0.35 slope it slides back. Planning with 0.8 mu
-costs about a third more thrust."""
+slow the body for good, and on a slope that needs thrust it slides back. The margin costs
+thrust: what the plan leaves of the cones, the EDFs must give instead."""
 
 PLAN_FRICTION_MARGIN_3D = 0.5
-"""The same for a 3-D plan. Balanced on two diagonal point feet, the 3-D trot spends friction
-across the walk too (0.13-0.16 of each stance foot's normal force on the headline, measured by
-``eval/friction_budget.py``), which the plan does not model. On ``WairHusky3D-v2``'s footholds at
-30 deg, mu 0.35 (measured before v2 kept the sideways support rule), the open-loop plan climbed
-0 of seeds 0-4 with margin 0.2, and 8, 9 and 10 of seeds 0-9 with 0.35, 0.4 and 0.5 (thrust
-energy about 890 N^2 s at 0.4, 1,070 at 0.5); on v2 itself, 19 of seeds 0-19 with 0.5."""
+"""The same for a 3-D plan, larger than the sagittal one. Balanced on two diagonal point feet,
+the 3-D trot spends friction across the walk too (``eval/friction_budget.py`` measures how much),
+which the plan does not model, so the plan must leave more of each cone unused. A larger margin
+costs more thrust; this is the smallest of the margins tried with which the open-loop plan
+climbs the headline ramp reliably."""
 
 
 def default_friction_margin(body: str) -> float:

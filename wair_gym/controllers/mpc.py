@@ -44,15 +44,15 @@ class MPCConfig:
     intervals_per_s: float = 20.0
     """Collocation intervals per second of horizon (the full plan uses 20)."""
     replan_period_s: float = 0.2
-    """Time between re-solves of the sagittal problem, s (the median re-solve takes under half
-    of it on 2 cores)."""
+    """Time between re-solves of the sagittal problem, s: long enough for a re-solve to finish
+    well within it, so that the sagittal MPC could run in real time (``benchmarks/bench_mpc.py``
+    checks that the median re-solve takes at most half of it)."""
     replan_period_3d_s: float = 0.05
     """Time between re-solves of the 3-D problem, s. In two-foot stance the body tips about the
     line through the diagonal feet within about a tenth of a second, and only the plan's roll
-    moment holds it: on the 30 deg, mu 0.35 headline (seeds 0-4) re-solves every 0.2 s climbed
-    2 of 5 episodes, every 0.1 s 2 of 5 and every 0.05 s 5 of 5, the roll then within 0.055 rad.
-    A re-solve takes 0.25-0.4 s on 2 cores, so this MPC does not run in real time there (the
-    simulation waits for it)."""
+    moment holds it, so the re-plans must come well within that time: with longer periods
+    the MPC climbs less often. A 3-D re-solve takes several times this period, so this MPC does
+    not run in real time (the simulation waits for it)."""
     ipopt_tol: float = 1e-6
     """IPOPT tolerance of the re-solves (looser than the offline plan's: a re-plan is refined by
     the next one)."""
@@ -65,18 +65,15 @@ class MPCConfig:
     """Fraction of the friction coefficient the plans leave unused, as for the open-loop
     baseline (see :data:`wair_gym.controllers.collocation.PLAN_FRICTION_MARGIN`)."""
     friction_margin_turned: float = 0.4
-    """The same on a ramp turned from the walk (``ramp_yaw_deg`` != 0): on 30 deg, mu 0.35
-    (seeds 0-4) the straight ramp's margin climbed 4 of 5 at 15 and at 20 deg of yaw, 0.4
-    climbed 5 of 5 at 15, 20 and 30 (at 1.7-1.9 times the straight ramp's thrust energy) with
-    ``WairHusky3D-v0``'s trot, 0.5 only 2 of 5 at 30. ``WairHusky3D-v2``'s trot, which keeps the
-    plan's footholds along the path, climbs 5 of 5 at 15 and 20 with 0.4, but at 30 only with
-    0.5 (5 of 5; 0 of 5 with 0.4, 0 of 3 with 0.3)."""
+    """The same on a ramp turned from the walk (``ramp_yaw_deg`` != 0): the cross-slope makes
+    the feet spend friction across the walk, so the re-plans need a larger margin than on the
+    straight ramp, at the price of more thrust. ``WairHusky3D-v2``'s trot, which keeps the
+    plan's footholds along the path, needs a larger one still on the most turned ramps."""
     hip_frontal_limits: bool = False
     """3-D re-plans keep the real legs' hip frontal joint range at their knots
     (``CollocationConfig.hip_frontal_limits``; the open-loop plan always does). Off by default:
     the HROM's massless legs are not the real ones, and from a body rolled by the trot the range
-    made re-plans infeasible (measured on the headline, seed 4: 11 of 49 re-solves, after which
-    it fell; with the range free, 108 of 108 solved and it climbed, as did seeds 0-3)."""
+    can make re-plans infeasible, after which the robot falls; with the range free they solve."""
     edf_limits: bool = False
     """Plan with each EDF's thrust within its limit (``CollocationConfig.edf_limits``; off: the
     wrench environments' plans). In the per-EDF action mode the wrench reaches the EDFs through

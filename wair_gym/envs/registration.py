@@ -15,8 +15,9 @@ EPISODE_S = 8.0
 MAX_EPISODE_STEPS = int(EPISODE_S * CONTROL_HZ)
 FOOTHOLD_SPACING_3D_V2_M = 0.01
 """WairHusky3D-v2's foothold grid: the 5 cm grid of the earlier ids rounds the trot's foothold,
-which follows its hip when the hip trails the reference, to whole 5 cm steps from the plan's
-(with plan margin 0.5 the open-loop plan climbed 5 of seeds 0-9 on it, 10 on the 1 cm grid)."""
+which follows its hip when the hip trails the reference, to whole 5 cm steps from the plan's,
+so the feet of a lagging body land off where the open-loop plan assumes them and that plan
+climbs less often; the 1 cm grid keeps them near the plan's."""
 
 ENV_IDS: dict[str, dict[str, object]] = {
     # The paper's task: sagittal-plane robot, the policy commands the COM thrust wrench (fx, fz, my).

@@ -214,8 +214,8 @@ def weighted_terms_of_rows(
     """:func:`weighted_terms_kernel` for the step's rows: ``quantities`` is the plain tuple of a
     :class:`StepQuantities` (``tuple(q)``, in its field order) whose ``fell`` is filled here
     from the step's status codes (``status & fell_bit``). numba checks a plain tuple's
-    arguments in compiled code and a named tuple's in Python, a few microseconds more per call,
-    which the single env pays every step."""
+    arguments in compiled code and a named tuple's in Python, which costs more per call, and
+    the single env pays it every step."""
     q = StepQuantities(*quantities)
     for i in range(status.shape[0]):
         q.fell[i] = (status[i] & fell_bit) != 0

@@ -624,9 +624,10 @@ def batch_step_kernel(
 ) -> None:
     """A whole step of the active robots among rows ``lo`` to ``hi - 1`` of a batch:
     :func:`pre_step_kernel`, ``frame_skip`` MuJoCo steps through the C library
-    (:mod:`wair_gym._compiled.mjnative`) and :func:`post_step_kernel`. The layers are one function, not
-    three, because numba optimises and generates a callee's code again inside every caller
-    (measured: a separate whole-step layer cost 7 % of the first compile). The inputs are stacked per robot (view tables (N, rows, ROW_SIZE), layout vectors
+    (:mod:`wair_gym._compiled.mjnative`) and :func:`post_step_kernel`. The layers are one
+    function, not three, because numba optimises and generates a callee's code again inside
+    every caller, so a separate whole-step layer would lengthen the first compile. The inputs
+    are stacked per robot (view tables (N, rows, ROW_SIZE), layout vectors
     (N, LAYOUT_SIZE), actions (N, n), times, distances, :data:`STEP_CONSTANTS` records), the
     outputs are written into their rows (status codes, observation, distance). The
     kernel holds no lock, so threads can step disjoint row ranges of one batch at once."""

@@ -105,8 +105,8 @@ class TrotControllerConfig:
     COM velocity (damping ratio 0.9)."""
     attitude_stiffness_per_s2: float = 900.0
     """Attitude feedback: commanded angular acceleration per radian of error (30 rad/s natural
-    frequency). The sagittal climbs work from 150 to 1600; the free body, balanced on a diagonal
-    pair of point feet, needs the stiff end to hold its roll and yaw."""
+    frequency). The sagittal climbs work over a wide range of it; the free body, balanced on a
+    diagonal pair of point feet, needs the stiff end of that range to hold its roll and yaw."""
     attitude_damping_per_s: float = 48.0
     """Angular-velocity feedback: commanded angular acceleration per rad/s of error (damping
     ratio 0.8)."""

@@ -56,8 +56,8 @@ MOMENT_ERROR_LEVER_M = 1.0
 (N m) as much as a force error of M / lever (N). With 1 m the net force comes first: the stance
 feet's friction cones need it and nothing else can supply it, while a moment error is taken up
 by the stance feet's normal forces over their 0.4 m spacing. At the EDFs' own lever (0.17 m
-RMS) the program gave up force for moment, and both planners' per-EDF episodes at thrust-to-
-weight 0.25 slid back (measured, see the README)."""
+RMS) the program gives up force for moment, and with saturated EDFs the robot then lacks the
+force its cones need and slides back."""
 
 _REGULARISATION = 1e-9
 """Weight of 1/2 |f|^2 in the closest-wrench program (N^-2 against the unit-weight wrench

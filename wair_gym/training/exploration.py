@@ -1,11 +1,11 @@
 """The exploration noise PPO starts with after cloning, chosen by measurement.
 
 A cloned policy is a deterministic expert's imitation: its Gaussian's ``log_std`` says nothing
-about how much noise the task tolerates. Too much and PPO's first rollouts fail (at 30 deg,
-mu 0.35, a cloned policy that succeeds every deterministic episode succeeds none with log_std
--1) and PPO learns from failures the policy would never make; too little and it explores nothing.
-:func:`choose_log_std` tries the candidates from the noisiest down and keeps the first whose
-stochastic episodes succeed at least as often as the deterministic ones minus ``margin``.
+about how much noise the task tolerates. Too much and PPO's first rollouts fail (a cloned policy
+that succeeds in every deterministic episode can fail every stochastic one at the noisiest
+candidate) and PPO learns from failures the policy would never make; too little and it explores
+nothing. :func:`choose_log_std` tries the candidates from the noisiest down and keeps the first
+whose stochastic episodes succeed at least as often as the deterministic ones minus ``margin``.
 """
 
 from __future__ import annotations

@@ -293,7 +293,8 @@ def reference_metrics(
     from wair_gym.evaluation.runner import run_episodes
 
     out: dict[str, dict[str, float]] = {}
-    # A bar per controller while progress lines are on: the 3-D MPC takes about 40 s an episode.
+    # A bar per controller while progress lines are on: the 3-D MPC's episodes are slow enough
+    # that a silent wait would look hung.
     progress = log.isEnabledFor(logging.INFO)
     for name in controllers:
         controller = make_baseline(name)

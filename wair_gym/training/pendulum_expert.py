@@ -10,8 +10,9 @@ upright rest state has E* = 15. The expert pumps energy with u_E = k_E (E* - E) 
 + k_d theta_d): linearised, theta_dd = (15 - 3 k_p) theta - 3 k_d theta_d, stable for k_p > 5 and
 k_d > 0. The two are blended by a logistic weight in cos(theta) around ``CAPTURE_COS`` so that the
 expert is a smooth (hence learnable) function of the observation. Gravity's largest torque
-(m g l / 2 = 5 N m) exceeds the motor's 2 N m, so the swing-up needs several pumps; the expert
-averages about -140 per 200-step episode against about -1200 for uniform random torques.
+(m g l / 2 = 5 N m) exceeds the motor's 2 N m, so the swing-up needs several pumps; the expert's
+return is far above that of uniform random torques, so a clone's return shows how much of the
+way from random to expert it got.
 """
 
 from __future__ import annotations
