@@ -84,3 +84,21 @@ def test_task_robust_randomises_every_controllers_episodes_alike(
     assert "domain_randomization" not in Scenario().env_kwargs_resolved()
     assert main(["--task", "windy", "--out", str(tmp_path)]) == 2
     assert "--task must be one of 'nominal', 'robust'; got 'windy'" in capsys.readouterr().err
+
+
+def test_episodes_spread_over_workers_give_the_rows_of_one_process() -> None:
+    """Every episode depends only on its seed and the controller's reset: two workers give the
+    rows and traces one process gives, in episode order."""
+    from functools import partial
+
+    from wair_gym.controllers import make_baseline
+    from wair_gym.evaluation.runner import run_episodes
+
+    for name, kwargs, episodes in (("none", {"domain_randomization": "robust"}, 4),
+                                   ("collocation", {"slope_deg": 20.0}, 2)):
+        serial = run_episodes(make_baseline(name), "WairHusky-v1", kwargs, episodes, 3,
+                              progress=False)
+        spread = run_episodes(make_baseline(name), "WairHusky-v1", kwargs, episodes, 3,
+                              progress=False, workers=2, factory=partial(make_baseline, name))
+        assert spread.episodes == serial.episodes, name
+        assert [t.distance_m for t in spread.traces] == [t.distance_m for t in serial.traces]

@@ -34,15 +34,19 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import argparse
 import re
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 from wair_gym.cli.flags import Flags, add_flag, plain_help, plain_text
 from wair_gym.controllers import BASELINES, make_baseline
 from wair_gym.controllers.base import Controller
 from wair_gym.core.field_docs import field_docs
+from wair_gym.core.validation import integer_rule
 from wair_gym.envs.randomization import TASKS
 from wair_gym.envs.registration import wair_env_id_rule
+from wair_gym.envs.vector import available_cores
 from wair_gym.evaluation.policy_files import (
     PolicySpec,
     name_policies,
@@ -82,8 +86,11 @@ class EvalConfig:
     """Write an MP4 of each controller's first episode per scenario (0.1-0.3 s of software rendering per control step measured on two cores)."""
     out: str = "results/eval"
     """Output folder (see the description above)."""
+    workers: int = 0
+    """Worker processes the episodes of each controller are spread over (0: every core this process may use; 1: none); the results are the same."""
 
     def __post_init__(self) -> None:
+        integer_rule(0, 256)("--workers", self.workers)
         if not self.controllers:
             raise ValueError("--controller needs at least one of " + ", ".join(CONTROLLERS))
         seen: set[str] = set()
@@ -154,6 +161,15 @@ def _write_scenario(folder: Path, scenario: Scenario, env_id: str,
     return table
 
 
+def controller_factories(cfg: EvalConfig) -> dict[str, Callable[[], Controller]]:
+    """What a worker process makes each controller of ``cfg`` with, by output name."""
+    return {
+        name: partial(make_baseline, name) if spec is None
+        else partial(load_policy_controller, spec, cfg.env_id, cfg.trust_pickle)
+        for name, spec in cfg.runs()
+    }
+
+
 def build_controllers(cfg: EvalConfig) -> dict[str, Controller]:
     """Every controller of ``cfg`` by output name; policies are loaded here, so a bad one fails
     before any folder is written or any episode runs."""
@@ -175,6 +191,8 @@ def evaluate(
     runs = cfg.runs()
     if controllers is None:
         controllers = build_controllers(cfg)
+    factories = controller_factories(cfg)
+    workers = cfg.workers or available_cores()
     stems: dict[str, str] = {}
     for name, _ in runs:
         stem = file_stem(name)
@@ -195,7 +213,8 @@ def evaluate(
             video = folder / f"video_{stems[name]}.mp4" if cfg.video else None
             results.append(run_episodes(controllers[name], cfg.env_id, kwargs, scenario.episodes,
                                         scenario.seed, progress=progress, name=name,
-                                        video_path=video))
+                                        video_path=video, workers=workers,
+                                        factory=factories[name]))
         tables.append(_write_scenario(folder, scenario, cfg.env_id, results))
     if many:
         atomic_write_json(out_dir.staging / "metrics.json",

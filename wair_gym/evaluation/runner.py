@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import multiprocessing as mp
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,6 +44,11 @@ class ControllerResult:
         return aggregate(self.episodes)
 
 
+ControllerFactory = Callable[[], Controller]
+"""Makes a controller (picklable, e.g. a ``functools.partial``): what a worker process builds
+its own copy from."""
+
+
 def run_episodes(
     controller: Controller,
     env_id: str,
@@ -51,22 +58,32 @@ def run_episodes(
     progress: bool = True,
     name: str | None = None,
     video_path: str | Path | None = None,
+    workers: int = 1,
+    factory: ControllerFactory | None = None,
 ) -> ControllerResult:
     """Episode ``i`` resets with seed ``seed + i``, so every controller meets the same episodes.
 
     :param name: the result's name (default: the controller's).
+    :param workers: with ``factory``, episodes are spread over that many worker processes, each
+        with its own environment and its own controller from ``factory``; an episode depends
+        only on its seed and the controller's reset, so the rows are those of one process (in
+        episode order). A video is written in this process, so it runs the episodes here.
     :param video_path: an MP4 of the first episode (:class:`~wair_gym.evaluation.video.VideoWriter`):
         the ``rgb_array`` frame after the reset, then one after each control step (episode steps
         + 1 frames). Rendering does not change the episode (the dynamics do not depend on the
         render mode).
     """
+    name = controller.name if name is None else name
+    n_workers = min(int(workers), episodes)
+    if n_workers > 1 and factory is not None and video_path is None:
+        return _run_in_workers(factory, env_id, env_kwargs, episodes, seed, progress, name,
+                               n_workers)
     if video_path is not None:
         env_kwargs = {**env_kwargs, "render_mode": "rgb_array"}
     env = gym.make(env_id, **env_kwargs)
     base = env.unwrapped
     rows: list[dict[str, float]] = []
     traces: list[EpisodeTrace] = []
-    name = controller.name if name is None else name
     bar = tqdm(range(episodes), desc=f"eval {name}", disable=not progress, leave=False)
     for i in bar:
         obs, info = env.reset(seed=seed + i)
@@ -80,6 +97,51 @@ def run_episodes(
         traces.append(tr)
     env.close()
     return ControllerResult(name, rows, traces)
+
+
+_WORKER: dict[str, Any] = {}
+"""A worker process's environment and controller, made by its first episode and kept for the
+next ones (a planner keeps its plan and solver)."""
+
+
+def _worker_episode(
+    task: tuple[ControllerFactory, str, dict[str, Any], int, int],
+) -> tuple[int, dict[str, float], EpisodeTrace]:
+    factory, env_id, env_kwargs, index, seed = task
+    key = repr((factory, env_id, sorted(env_kwargs.items(), key=str)))
+    if _WORKER.get("key") != key:
+        if "env" in _WORKER:
+            _WORKER["env"].close()
+        _WORKER.update(key=key, env=gym.make(env_id, **env_kwargs), controller=factory())
+    env = _WORKER["env"]
+    obs, info = env.reset(seed=seed)
+    row, trace = _episode(env, _WORKER["controller"], obs, info, None)
+    return index, row, trace
+
+
+def _run_in_workers(
+    factory: ControllerFactory,
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    episodes: int,
+    seed: int,
+    progress: bool,
+    name: str,
+    workers: int,
+) -> ControllerResult:
+    """:func:`run_episodes` over ``workers`` processes, forked from a fresh server process (not
+    from this one, which may hold threads and simulator state)."""
+    tasks = [(factory, env_id, dict(env_kwargs), i, seed + i) for i in range(episodes)]
+    rows: dict[int, dict[str, float]] = {}
+    traces: dict[int, EpisodeTrace] = {}
+    bar = tqdm(total=episodes, desc=f"eval {name}", disable=not progress, leave=False)
+    with mp.get_context("forkserver").Pool(workers) as pool:
+        for index, row, trace in pool.imap_unordered(_worker_episode, tasks):
+            rows[index], traces[index] = row, trace
+            bar.update(1)
+    bar.close()
+    return ControllerResult(name, [rows[i] for i in range(episodes)],
+                            [traces[i] for i in range(episodes)])
 
 
 def _episode(
