@@ -1,5 +1,6 @@
-"""The README's main job: the quick default pipeline, end to end with tiny budgets, and its stage
-records (what a rerun skips, redoes or resumes)."""
+"""The README's main job: the pipeline end to end with tiny budgets (its headline preset; the
+robust preset's plan is checked apart), and its stage records (what a rerun skips, redoes or
+resumes)."""
 
 from __future__ import annotations
 
@@ -22,8 +23,9 @@ from wair_gym.cli.pipeline import (
     plan,
 )
 
-TINY = ["--slope-deg", "10", "--expert-episodes", "2", "--bc-epochs", "2", "--ppo-timesteps", "64",
-        "--eval-episodes", "1"]
+TINY = ["--preset", "headline", "--slope-deg", "10", "--expert-episodes", "2", "--bc-epochs", "2",
+        "--ppo-timesteps", "64", "--eval-episodes", "1"]
+STAGES = ["collocation", "experts", "train", "baselines", "policies"]
 TRAIN_CLI = "wair_gym.cli.train"
 EVAL_CLI = "wair_gym.cli.evaluate"
 
@@ -34,13 +36,13 @@ def _argv(out: Path, *changes: str) -> list[str]:
 
 
 def _headers(stdout: str) -> dict[str, str]:
-    """Stage name -> what its '== i/4 name: ...' line says."""
+    """Stage name -> what its '[i/5] name: ...' line says."""
     heads = {}
     for line in stdout.splitlines():
-        if line.startswith("== "):
-            name, _, said = line.split(" ", 2)[2].partition(": ")
+        if line.startswith("[") and "] " in line:
+            name, _, said = line.split("] ", 1)[1].partition(": ")
             heads[name] = said
-    assert list(heads) == ["collocation", "experts", "train", "eval"], stdout
+    assert list(heads) == STAGES, stdout
     return heads
 
 
@@ -82,26 +84,29 @@ def _copy(finished_run: Path, tmp_path: Path) -> Path:
 def test_pipeline_runs_every_stage_and_records_it(finished_run: Path) -> None:
     out = finished_run
     for f in ("collocation/summary.json", "experts.npz", "train/train_summary.json",
-              "eval/metrics.json", "eval/comparison.png", "pipeline_config.json"):
+              "eval/baselines/metrics.json", "eval/policies/metrics.json", "comparison.json",
+              "comparison.md", "comparison.png", "pipeline_config.json", "logs/train.log"):
         assert (out / f).is_file(), f
-    metrics = json.loads((out / "eval/metrics.json").read_text())
-    assert set(metrics) == {"none", "collocation", "mpc", "policy:train:final"}
+    metrics = json.loads((out / "eval/policies/metrics.json").read_text())
+    assert set(metrics) == {"policy:train:bc", "policy:train:final"}
     records = _records(out)
-    stages = plan(PipelineConfig(out=str(out), slope_deg=10, expert_episodes=2, bc_epochs=2,
-                                 ppo_timesteps=64, eval_episodes=1))
+    stages = plan(PipelineConfig(out=str(out), preset="headline", slope_deg=10, expert_episodes=2,
+                                 bc_epochs=2, ppo_timesteps=64, eval_episodes=1))
     assert list(records) == [s.name for s in stages]
     for s in stages:
         rec = records[s.name]
         assert (rec.status, rec.hash, rec.settings) == ("done", s.hash, s.settings), s.name
         assert rec.finished is not None and rec.result_id
     assert records["train"].inputs == {"experts": records["experts"].result_id}
+    assert records["policies"].inputs == {"train": records["train"].result_id}
+    assert records["baselines"].inputs == {}
 
 
 def test_unchanged_rerun_skips_every_stage(finished_run: Path, capsys: pytest.CaptureFixture) -> None:
     before = (finished_run / STAGES_FILE).read_bytes()
     capsys.readouterr()
     assert main(_argv(finished_run)) == 0
-    assert capsys.readouterr().out.count("skipped") == 4
+    assert capsys.readouterr().out.count("skipped") == len(STAGES)
     assert (finished_run / STAGES_FILE).read_bytes() == before
     assert not (finished_run / "stale").exists()
 
@@ -117,16 +122,18 @@ def test_changed_setting_redoes_its_stage_and_those_after(
     assert heads["collocation"].endswith("skipped (use --force to redo)")
     assert heads["experts"].endswith("skipped (use --force to redo)")
     assert heads["train"] == "settings changed (ppo_timesteps: 64 -> 128), redoing"
-    assert heads["eval"] == (f"settings changed (train stage: {old['train'].hash[:8]} -> "
-                             f"{_records(out)['train'].hash[:8]}), redoing")
+    assert heads["baselines"].endswith("skipped (use --force to redo)")
+    assert heads["policies"] == (f"settings changed (train stage: {old['train'].hash[:8]} -> "
+                                 f"{_records(out)['train'].hash[:8]}), redoing")
     # Changed settings: a fresh training run, the old results kept aside, not mixed in.
     assert len(train_calls) == 1 and "--resume" not in train_calls[0]
     summary = json.loads((out / "train/train_summary.json").read_text())
     assert summary["resumed_from_timesteps"] is None
     assert len(list((out / "stale").glob("train-*/train/train_summary.json"))) == 1
-    assert len(list((out / "stale").glob("eval-*/eval/metrics.json"))) == 1
+    assert len(list((out / "stale").glob("policies-*/policies/metrics.json"))) == 1
     new = _records(out)
     assert new["collocation"] == old["collocation"] and new["experts"] == old["experts"]
+    assert new["baselines"] == old["baselines"]
     assert new["train"].settings["args"]["ppo_timesteps"] == 128
     assert all(r.status == "done" for r in new.values())
 
@@ -135,7 +142,7 @@ def test_failed_stage_is_never_done_and_is_redone(
     finished_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     out = _copy(finished_run, tmp_path)
-    argv = _argv(out, "--eval-episodes", "2")  # a change that affects the eval stage only
+    argv = _argv(out, "--eval-episodes", "2")  # a change that affects the evaluations only
 
     def half_written(argv: list[str]) -> Path:
         folder = Path(argv[argv.index("--out") + 1])
@@ -157,23 +164,28 @@ def test_failed_stage_is_never_done_and_is_redone(
     for fake, code in ((exits_1, 1), (exits_2, 2)):
         _patch(monkeypatch, EVAL_CLI, fake)
         assert main(argv) == code
-        rec = _records(out)["eval"]
+        rec = _records(out)["baselines"]
         assert (rec.status, rec.exit_code, rec.result_id) == ("failed", code, None)
     _patch(monkeypatch, EVAL_CLI, crashes)
     with pytest.raises(RuntimeError, match="evaluation crashed"):
         main(argv)
-    rec = _records(out)["eval"]
+    rec = _records(out)["baselines"]
     assert (rec.status, rec.exit_code, rec.result_id) == ("failed", None, None)
 
     monkeypatch.undo()
     capsys.readouterr()
     assert main(argv) == 0
     heads = _headers(capsys.readouterr().out)
-    assert heads["eval"] == "its last run did not finish (failed), redoing"
-    assert [h.endswith("skipped (use --force to redo)") for h in heads.values()] == [True] * 3 + [False]
-    assert _records(out)["eval"].status == "done"
-    metrics = json.loads((out / "eval/metrics.json").read_text())
-    assert set(metrics) == {"none", "collocation", "mpc", "policy:train:final"}  # the real result, not the stub
+    assert heads["baselines"] == "its last run did not finish (failed), redoing"
+    assert heads["policies"].startswith("settings changed (episodes: 1 -> 2")
+    assert [h.endswith("skipped (use --force to redo)") for h in heads.values()] == [True] * 3 + [False] * 2
+    assert _records(out)["baselines"].status == "done"
+    metrics = json.loads((out / "eval/baselines/metrics.json").read_text())
+    assert set(metrics) == {"none", "collocation", "mpc"}  # the real result, not the stub
+    policies = json.loads((out / "eval/policies/metrics.json").read_text())
+    assert set(policies) == {"policy:train:bc", "policy:train:final"}
+    table = json.loads((out / "comparison.json").read_text())["scenarios"]["headline"]
+    assert list(table) == ["none", "collocation", "mpc", "cloned", "fine-tuned"]
 
 
 def test_interrupted_stage_is_not_done_and_training_resumes(
@@ -199,38 +211,63 @@ def test_interrupted_stage_is_not_done_and_training_resumes(
     assert main(argv) == 0
     heads = _headers(capsys.readouterr().out)
     assert heads["train"] == "its last run did not finish (interrupted), resuming it"
-    assert heads["eval"].startswith("settings changed (train stage: ")
+    assert heads["policies"].startswith("settings changed (train stage: ")
     assert len(train_calls) == 1 and train_calls[0][-1] == "--resume"
     assert all(r.status == "done" for r in _records(out).values())
 
 
-# Each PipelineConfig field but out and force, with a valid value other than the default.
+# Each PipelineConfig field but those of where and how, with a valid value other than the default.
 CHANGED = {"slope_deg": 31.0, "mu": 0.4, "expert_episodes": 7, "bc_epochs": 31,
-           "ppo_timesteps": 4097, "eval_episodes": 4, "seed": 1, "env_id": "WairHusky-v0",
-           "env_kwargs": {"frame_skip": 20}}
+           "dagger_rounds": 1, "ppo_timesteps": 4097, "eval_episodes": 4, "seed": 1,
+           "env_id": "WairHusky-v0", "env_kwargs": {"frame_skip": 20}, "preset": "headline"}
+NOT_SETTINGS = {"out", "force", "workers", "verbose"}
 
 
 def test_every_config_field_reaches_a_stage_hash() -> None:
     # A new field must be given a changed value here, and then must reach some stage's settings.
     fields = {f.name for f in dataclasses.fields(PipelineConfig)}
-    assert set(CHANGED) == fields - {"out", "force"}
-    base = {s.name: s.hash for s in plan(PipelineConfig())}
-    for name, value in CHANGED.items():
-        changed = {s.name: s.hash for s in plan(PipelineConfig(**{name: value}))}
-        assert changed != base, f"{name} changes no stage's settings"
-    # Where the results live and --force are not settings of any result.
-    assert {s.name: s.hash for s in plan(PipelineConfig(out="elsewhere", force=True))} == base
+    assert set(CHANGED) == fields - NOT_SETTINGS
+    for preset in ("robust", "headline"):
+        base = {s.name: s.hash for s in plan(PipelineConfig(preset=preset))}
+        for name, value in CHANGED.items():
+            if name == "preset":
+                value = "robust" if preset == "headline" else "headline"
+            changed = {s.name: s.hash for s in plan(PipelineConfig(**{"preset": preset, name: value}))}
+            assert changed != base, f"{name} changes no stage's settings ({preset})"
+        # Where the results live, --force, the processes and the terminal are no settings.
+        how = PipelineConfig(preset=preset, out="elsewhere", force=True, workers=1, verbose=True)
+        assert {s.name: s.hash for s in plan(how)} == base
+
+
+def test_the_default_is_the_robust_comparison() -> None:
+    """The main job trains on the robust task (DAgger, keep_best by success) and compares every
+    controller on the comparison suite's episodes, the same for every training seed."""
+    stages = {s.name: s for s in plan(PipelineConfig())}
+    train = stages["train"].argv()
+    assert train[train.index("--env-kwargs") + 1] == (
+        '{"domain_randomization": "robust", "reward_weights": {"thrust_effort": -60.0}}')
+    assert train[train.index("--dagger-rounds") + 1] == "2"
+    assert train[train.index("--ppo-keep-best-by") + 1] == "success"
+    for name in ("baselines", "policies"):
+        argv = stages[name].argv()
+        assert argv[argv.index("--suite") + 1] == "comparison"
+        assert "--seed" not in argv  # the suite's seeds
+    policies = stages["policies"].argv()
+    assert [Path(p).name for p in policies[policies.index("--policy") + 1:][:2]] == [
+        "dagger_policy.json", "final_policy.json"]
+    other_seed = {s.name: s.hash for s in plan(PipelineConfig(seed=3))}
+    assert other_seed["baselines"] == stages["baselines"].hash  # not redone for another seed
 
 
 def test_a_change_redoes_every_stage_after_it(tmp_path: Path) -> None:
     old = {s.name: s for s in plan(PipelineConfig(out=str(tmp_path)))}
     new = {s.name: s for s in plan(PipelineConfig(out=str(tmp_path), bc_epochs=40))}
-    assert [n for n in old if old[n].hash != new[n].hash] == ["train", "eval"]
+    assert [n for n in old if old[n].hash != new[n].hash] == ["train", "policies"]
     record = StageRecord(status="done", hash=old["train"].hash, settings=old["train"].settings,
                          inputs={"experts": "e1"}, result_id="t1")
     said = decide(new["train"], record, {"experts": "e1"}, force=False)
     assert (said.run, said.resume) == (True, False)
-    assert said.message == f"settings changed (bc_epochs: {PipelineConfig().bc_epochs} -> 40), redoing"
+    assert said.message == f"settings changed (bc_epochs: {PipelineConfig().resolved.bc_epochs} -> 40), redoing"
     # Same settings, but the experts were redone since (another result id): redo, never resume.
     for status in ("done", "interrupted"):
         rec = dataclasses.replace(record, hash=new["train"].hash, settings=new["train"].settings,
@@ -241,24 +278,24 @@ def test_a_change_redoes_every_stage_after_it(tmp_path: Path) -> None:
 
 
 def test_results_without_a_record_or_a_result_are_redone(tmp_path: Path) -> None:
-    stage = plan(PipelineConfig(out=str(tmp_path)))[3]
+    stage = plan(PipelineConfig(out=str(tmp_path)))[4]
     assert decide(stage, None, {"train": "t1"}, force=False).message == stage.title
-    (tmp_path / "eval").mkdir()
-    (tmp_path / "eval/metrics.json").write_text("{}")
+    (tmp_path / "eval/policies").mkdir(parents=True)
+    (tmp_path / "eval/policies/metrics.json").write_text("{}")
     said = decide(stage, None, {"train": "t1"}, force=False)
     assert said.run and "holds results with no stage record" in said.message
     done = StageRecord(status="done", hash=stage.hash, settings=stage.settings,
                        inputs={"train": "t1"}, result_id="v1")
     assert not decide(stage, done, {"train": "t1"}, force=False).run
     assert decide(stage, done, {"train": "t1"}, force=True).run
-    (tmp_path / "eval/metrics.json").unlink()
+    (tmp_path / "eval/policies/metrics.json").unlink()
     said = decide(stage, done, {"train": "t1"}, force=False)
     assert said.run and said.message.endswith("metrics.json is missing, redoing")
 
 
 @pytest.mark.parametrize(
     ("text", "expected"),
-    [("{", "is not readable JSON"), ('{"eval": {"status": "ok", "hash": "x", "settings": {}}}',
+    [("{", "is not readable JSON"), ('{"policies": {"status": "ok", "hash": "x", "settings": {}}}',
                                      "status 'ok' is not one of started, done, failed, interrupted")],
 )
 def test_a_broken_stages_file_is_refused(

@@ -162,6 +162,13 @@ def first_use_notice() -> None:
     _ticker = CompileTicker()
 
 
+def kernels_cached() -> bool:
+    """Whether this installation's kernels are compiled and cached already (a first use then
+    loads them in about a second instead of compiling them)."""
+    path = _writable_cache_dir()
+    return path is not None and (path / _COMPILED_MARK).is_file()
+
+
 def mark_compiled() -> None:
     """Record that this installation's kernels are compiled and cached (after a first step)."""
     global _ticker

@@ -43,10 +43,9 @@ from wair_gym.cli.flags import Flags, add_flag, plain_help, plain_text
 from wair_gym.controllers import BASELINES, make_baseline
 from wair_gym.controllers.base import Controller
 from wair_gym.core.field_docs import field_docs
-from wair_gym.core.validation import integer_rule
+from wair_gym.core.quantities import resolve_workers, workers_rule
 from wair_gym.envs.randomization import TASKS
 from wair_gym.envs.registration import wair_env_id_rule
-from wair_gym.envs.vector import available_cores
 from wair_gym.evaluation.policy_files import (
     PolicySpec,
     name_policies,
@@ -79,7 +78,7 @@ class EvalConfig:
     env_id: str = "WairHusky-v1"
     """Registered environment id."""
     suite: Suite = field(default_factory=_default_suite)
-    """The scenarios: a built-in suite (headline, robust, sweep, turned), a YAML file, or one scenario from the scenario flags."""
+    """The scenarios: a built-in suite (headline, robust, comparison, sweep, turned), a YAML file, or one scenario from the scenario flags."""
     trust_pickle: bool = False
     """Load the policies' SB3 zips and pickled normalisation (they can run code when unpickled) instead of their safe artefacts; only for run folders one trusts."""
     video: bool = False
@@ -90,7 +89,7 @@ class EvalConfig:
     """Worker processes the episodes of each controller are spread over (0: every core this process may use; 1: none); the results are the same."""
 
     def __post_init__(self) -> None:
-        integer_rule(0, 256)("--workers", self.workers)
+        workers_rule("--workers", self.workers)
         if not self.controllers:
             raise ValueError("--controller needs at least one of " + ", ".join(CONTROLLERS))
         seen: set[str] = set()
@@ -192,7 +191,7 @@ def evaluate(
     if controllers is None:
         controllers = build_controllers(cfg)
     factories = controller_factories(cfg)
-    workers = cfg.workers or available_cores()
+    workers = resolve_workers(cfg.workers)
     stems: dict[str, str] = {}
     for name, _ in runs:
         stem = file_stem(name)

@@ -8,6 +8,7 @@ config field, a suite file.
 from __future__ import annotations
 
 import json
+import os
 from typing import Any
 
 from wair_gym.core.validation import Rule, integer_rule, mapping_rule, real_rule
@@ -29,6 +30,22 @@ mu_rule: Rule = real_rule(*MU_RANGE, low_inclusive=False)
 """A friction coefficient in (0, 2]."""
 episodes_rule: Rule = integer_rule(1, MAX_EPISODES)
 """A number of episodes, at least one."""
+MAX_WORKERS = 256
+workers_rule: Rule = integer_rule(0, MAX_WORKERS)
+"""A number of worker processes: 0 for every core this process may use (:func:`resolve_workers`)."""
+
+
+def available_cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def resolve_workers(workers: int) -> int:
+    """``workers`` (a :data:`workers_rule` value) as a number of processes: 0 is every core."""
+    return int(workers) or available_cores()
 
 
 def env_kwargs_rule(name: str, value: Any) -> dict[str, Any]:

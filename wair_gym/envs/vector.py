@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, ClassVar
 
@@ -11,6 +10,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from wair_gym.core.quantities import available_cores
 from wair_gym.envs.batch import StepBatch
 from wair_gym.envs.config import RENDER_MODES
 from wair_gym.envs.rewards import REWARD_TERMS
@@ -25,14 +25,6 @@ from wair_gym.envs.wair_husky import WairHuskyEnv
 AUTORESET_MODES: tuple[str, ...] = (
     AutoresetMode.NEXT_STEP.value, AutoresetMode.SAME_STEP.value, AutoresetMode.DISABLED.value,
 )
-
-
-def available_cores() -> int:
-    """The cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 class WairHuskyVectorEnv(VectorEnv):

@@ -224,6 +224,8 @@ class WairHuskyEnv(gym.Env):
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 50}
+    CONFIG: ClassVar[type[WairHuskyConfig]] = WairHuskyConfig
+    """The typed config this environment is built from (its fields are its arguments)."""
 
     def __init__(self, config: WairHuskyConfig | None = None, **kwargs: Any) -> None:
         # Everything is checked (the config's own rules) before anything is built.

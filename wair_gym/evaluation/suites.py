@@ -4,7 +4,7 @@ A :class:`Scenario` is one environment setting (slope, friction, named domain ra
 disturbances the controllers are not told about, extra env keyword arguments) with its episode
 count and first seed; episode ``i`` of every controller resets with ``seed + i``, so all
 controllers meet the same episodes. A :class:`Suite` is a tuple of scenarios. :data:`SUITES`
-holds the built-in ones (``headline``, ``robust``, ``sweep``, ``turned``); :func:`load_suite` takes one of
+holds the built-in ones (``headline``, ``robust``, ``comparison``, ``sweep``, ``turned``); :func:`load_suite` takes one of
 their names or a YAML file::
 
     name: steep-and-slippery
@@ -143,13 +143,19 @@ class Scenario:
         domain_randomization, before any episode runs."""
         entry = gym.spec(env_id).entry_point
         cls = gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
-        params = inspect.signature(cls).parameters
-        takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+        config = getattr(cls, "CONFIG", None)  # an env built from a typed config names its fields
+        if config is not None and dataclasses.is_dataclass(config):
+            names = [f.name for f in dataclasses.fields(config)]
+            takes_any = False
+        else:
+            params = inspect.signature(cls).parameters
+            names = [p for p in params if p != "self"]
+            takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
         for key in self.env_kwargs:
-            if not takes_any and key not in params:
+            if not takes_any and key not in names:
                 raise ValueError(
                     f"{where}.env_kwargs has unknown key {key!r}; {env_id} takes "
-                    f"{', '.join(p for p in params if p != 'self')}"
+                    f"{', '.join(names)}"
                 )
         try:
             self.env_kwargs_resolved()
@@ -234,6 +240,18 @@ SUITES: dict[str, Suite] = {
         description="the robust task: friction, slope, mass, thrust gain, EDF lag, pushes and "
         "sensor noise drawn per seeded episode",
         scenarios=(Scenario(name="robust", task="robust", slope_deg=30.0, mu=0.35, episodes=50),),
+    ),
+    "comparison": Suite(
+        name="comparison",
+        description="what learning adds: the robust task's episodes, the paper's headline, and "
+        "a mix of disturbances inside the robust task's ranges that no training draws as such "
+        "(25 deg, ground mu 0.30 unknown to the controllers, torso 10 % heavier, 20 N pushes)",
+        scenarios=(
+            Scenario(name="robust", task="robust", slope_deg=30.0, mu=0.35, episodes=50),
+            Scenario(name="headline", slope_deg=30.0, mu=0.35, episodes=10),
+            Scenario(name="unseen", slope_deg=25.0, mu=0.35, ground_mu=0.30,
+                     body_mass_scale=1.10, push_force_N=20.0, episodes=10),
+        ),
     ),
     "sweep": _sweep(),
     "turned": Suite(

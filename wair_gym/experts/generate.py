@@ -32,10 +32,12 @@ from wair_gym.core.quantities import (
     env_kwargs_rule,
     episodes_rule,
     mu_rule,
+    resolve_workers,
     seed_rule,
     slope_deg_rule,
+    workers_rule,
 )
-from wair_gym.core.validation import check_choice, check_range, integer_rule
+from wair_gym.core.validation import check_choice, check_range
 from wair_gym.envs.registration import wair_env_id_rule
 from wair_gym.envs.wair_husky import WairHuskyEnv
 from wair_gym.experts.dataset import DEFAULT_EXPERTS_PATH, ExpertDataset, dataset_metadata
@@ -92,7 +94,7 @@ class ExpertGenConfig:
         check_range("action_noise_std", self.action_noise_std, 0.0, 1.0)
         check_range("noisy_fraction", self.noisy_fraction, 0.0, 1.0)
         seed_rule("seed", self.seed)
-        integer_rule(1, 256)("workers", self.workers)
+        workers_rule("workers", self.workers)
         if not str(self.out).endswith(".npz"):
             raise ValueError(f"out must be a .npz file, got {self.out!r}")
 
@@ -272,10 +274,11 @@ def compile_step_kernels(env: gym.Env, seed: int = 0) -> None:
 def worker_pool(
     workers: int, jobs: int, initializer: Callable[[], None] | None = None
 ) -> Iterator[Pool | None]:
-    """A pool of ``min(workers, jobs)`` worker processes, or None when that is one (the jobs then
+    """A pool of ``min(workers, jobs)`` worker processes (``workers`` 0: every core), or None
+    when that is one (the jobs then
     run in this process). Workers are forked from a fresh server process, not from this one, so
     they inherit no threads or open simulator state."""
-    n = min(workers, jobs)
+    n = min(resolve_workers(workers), jobs)
     if n <= 1:
         yield None
         return

@@ -21,7 +21,13 @@ from typing import Any, ClassVar
 import yaml
 
 from wair_gym.core.config_hash import to_jsonable
-from wair_gym.core.quantities import MU_RANGE, SLOPE_RANGE_DEG, env_kwargs_rule, seed_rule
+from wair_gym.core.quantities import (
+    MU_RANGE,
+    SLOPE_RANGE_DEG,
+    env_kwargs_rule,
+    seed_rule,
+    workers_rule,
+)
 from wair_gym.core.validation import Rule, check_choice
 from wair_gym.core.validation import boolean_rule as _boolean
 from wair_gym.core.validation import choice_rule as _choice
@@ -322,7 +328,7 @@ class DAggerConfig:
     mu_range: tuple[float, float] | None = None
     """Uniform range of ground friction of the episodes (None: the environment's own)."""
     workers: int = 2
-    """Parallel roll-out processes (1 = roll out in this process)."""
+    """Parallel roll-out processes (1 = roll out in this process, 0 = every core)."""
 
     _SECTION: ClassVar[str] = "dagger."
     _NESTED: ClassVar[frozenset[str]] = frozenset()
@@ -336,7 +342,7 @@ class DAggerConfig:
         # The bounds of wair-experts' scenario ranges.
         "slope_deg_range": _optional(_real_pair(*SLOPE_RANGE_DEG)),
         "mu_range": _optional(_real_pair(*MU_RANGE, low_inclusive=False)),
-        "workers": _integer(1, 256),
+        "workers": workers_rule,
     }
 
     def __post_init__(self) -> None:
