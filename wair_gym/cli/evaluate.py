@@ -79,7 +79,7 @@ class EvalConfig:
     trust_pickle: bool = False
     """Load the policies' SB3 zips and pickled normalisation (they can run code when unpickled) instead of their safe artefacts; only for run folders one trusts."""
     video: bool = False
-    """Write an MP4 of each controller's first episode per scenario (0.1-0.3 s of software rendering per control step measured on two cores)."""
+    """Write an MP4 of each controller's first episode per scenario (rendered in software, slowly: off by default)."""
     out: str = "results/eval"
     """Output folder (see the description above)."""
 

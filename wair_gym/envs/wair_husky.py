@@ -180,8 +180,7 @@ class WairHuskyEnv(gym.Env):
     ## Speed
     The per-step work (thrust allocation, the trot controller, contacts, the quantities the
     rewards need, observation) runs in numba-compiled kernels; the first use of an installation
-    compiles them (about a minute on 2 cores, announced on the terminal, then cached on disk:
-    ``wair_gym._compiled.jit``). Where it can (see ``wair_gym._compiled.mjnative``) one compiled call does the whole
+    compiles them (announced on the terminal, then cached on disk: ``wair_gym._compiled.jit``). Where it can (see ``wair_gym._compiled.mjnative``) one compiled call does the whole
     step, MuJoCo's C ``mj_step`` included; elsewhere, or with the environment variable
     ``WAIR_GYM_NATIVE_STEP=0``, the step calls ``mujoco.mj_step`` between two compiled calls,
     with identical results. The env is a batch of one robot of :mod:`wair_gym.envs.batch`, the
@@ -193,26 +192,23 @@ class WairHuskyEnv(gym.Env):
     - WairHusky3D-v2: the 3-D body with v1's reward, whose trot steps on the footholds the
       collocation plan assumes (``centre_footholds_on_com=False``) on a 1 cm grid
       (``trot=TrotConfig(foothold_spacing_m=0.01)``; passing ``trot`` replaces it). The v0/v1 3-D
-      trot moves each foothold along the path (by a whole 5 cm grid step, 4-10 cm measured on
-      the headline) so that its support lines cross the line of action of the ground force; the
+      trot moves each foothold along the path (by whole steps of its 5 cm grid) so that its support lines cross the line of action of the ground force; the
       plan's thrust moments hold the roll about those lines for footholds where the feet are not,
-      and the open-loop 3-D plan fell at the foot of the incline in every episode (0/20). With
-      the plan's footholds it climbs the headline (README, "the 3-D collocation"); the MPC climbs
-      either. The sagittal ids have no such rule and no v2.
+      and the open-loop 3-D plan fell at the foot of the incline. With the plan's footholds it
+      climbs the headline; the MPC climbs with either trot. The sagittal ids have no such rule and no v2.
     - Reward version v2 (``reward_version="v2"``; no id has it yet): v1's reward and the terms
       ``lateral_slip`` and ``yaw_rate``, for ramps turned from the walk. The registered ids'
       observations, rewards and infos are bit for bit as before (golden rollouts).
     - v1: the reward values efficiency the way the paper does. The thrust-effort term (the
       paper's J) weighs -20 instead of -0.2 (``REWARD_VERSIONS``), so an efficient climb's
-      thrust costs about a sixth of its progress reward instead of 0.1 %: under v0, PPO
+      thrust costs a sizeable part of its progress reward instead of a negligible one: under v0, PPO
       fine-tuning of a cloned policy raised its thrust energy with nothing to stop it. Spaces,
       dynamics, termination and the other terms are v0's.
     - The 3-D ids' trot (``body_mode="3d"``, v0 and v1 alike) later changed without a version
       bump: its diagonal support lines follow the line of action of the ground force (weight
       less the applied thrust) through the COM instead of the COM's vertical projection. Two
       diagonal feet make no moment about the line through them, so with thrust the old rule
-      tipped the robot (a steady 5 N forward thrust on 30 deg, mu 1.0 felled it in 6 of 6
-      seeds, now 1 of 6). The sagittal ids are bit for bit as before. Then, again without a
+      tipped the robot under a steady forward thrust. The sagittal ids are bit for bit as before. Then, again without a
       bump, the support lines also follow that line of action across the path (a thrust with a
       sideways part, as plans on a ramp turned from the walk have), and ``ramp_yaw_deg`` came;
       the sagittal ids are still bit for bit as before.

@@ -189,8 +189,8 @@ class PPOConfig:
     """Steps per env in every rollout (rollouts of n_steps * n_envs = 2048 steps)."""
     batch_size: int = 512
     """PPO minibatch size (at most n_steps * n_envs). Small minibatches of a small MLP cost
-    their per-call overhead, not their arithmetic: 512 updates about 8x faster per sample than
-    64 (``benchmarks/bench_vec.py``)."""
+    their per-call overhead, not their arithmetic: 512 updates much faster per sample than
+    64 (``benchmarks/bench_vec.py`` measures it)."""
     n_epochs: int = 5
     """Optimisation passes over every rollout."""
     learning_rate: float = 3e-4
