@@ -1,0 +1,386 @@
+"""The results pages and the README's headline table, written from ``docs/results/data/*.json``.
+
+    python docs/results/build.py            # write the pages (the manual's build also does)
+    python docs/results/build.py --readme   # rewrite the README's headline table
+    python docs/results/build.py --check    # exit 1 if the README's table is not the data's
+
+Every number on a results page comes from a data file that :mod:`measure` wrote by running a
+command, and each table says that file's date, commit, machine, command and seeds. A family with
+no data file says that it has not been measured for this release.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+DATA = HERE / "data"
+REPO = HERE.parents[1]
+README = REPO / "README.md"
+HEADLINE_START = "<!-- headline table: written by docs/results/build.py --readme -->"
+HEADLINE_END = "<!-- end of headline table -->"
+HISTORY = ("`docs/results/history.md` in the repository (figures of earlier releases, each with "
+           "the commit and date that wrote it) and the README of release 0.1.0 "
+           "(`git show 262fa80:README.md`), whose figures were measured on earlier code")
+
+
+def load() -> dict[str, dict[str, Any]]:
+    """Every data file, by measurement name."""
+    return {p.stem: json.loads(p.read_text()) for p in sorted(DATA.glob("*.json"))}
+
+
+# --- formatting ---------------------------------------------------------------------------------
+
+
+def num(x: float, digits: int = 3) -> str:
+    """``x`` with ``digits`` significant digits, thousands separated, no exponent below 1e-3."""
+    if x == 0:
+        return "0"
+    if abs(x) < 1e-3:
+        return f"{x:.0e}"
+    text = f"{x:,.{digits}g}"
+    if "e" in text:
+        text = f"{x:,.0f}"
+    return text
+
+
+def mean_std(metric: dict[str, float], digits: int = 3) -> str:
+    return f"{num(metric['mean'], digits)} ± {num(metric['std'], 2)}"
+
+
+def seeds_text(seeds: list[int]) -> str:
+    if not seeds:
+        return "none (deterministic)"
+    if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 2:
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ", ".join(map(str, seeds))
+
+
+def table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def provenance(record: dict[str, Any]) -> str:
+    """Where a table's numbers come from."""
+    m = record["machine"]
+    load_avg = ", ".join(str(x) for x in m["load_average_before"])
+    changed = " (with local changes to `wair_gym/`)" if record["code_differs_from_commit"] else ""
+    source = f"`docs/results/data/{record['name']}.json`"
+    return (f"*{record['title']}.* Measured {record['date']} at commit "
+            f"`{record['commit'][:10]}`{changed}, wair-gym {m['packages'].get('wair-gym')}, on "
+            f"{m['cores']} cores of an {m['cpu']} (load average {load_avg} before), Python "
+            f"{m['python']}, mujoco {m['packages'].get('mujoco')}, numba "
+            f"{m['packages'].get('numba')}; command `{record['command']}`; seeds "
+            f"{seeds_text(record['seeds'])}; {num(record['wall_time_s'], 3)} s wall time. "
+            f"Data: {source}.")
+
+
+# --- the families -------------------------------------------------------------------------------
+
+CONTROLLER_NAMES = {"none": "the trot alone (no thrust)", "collocation": "collocation plan, open loop",
+                    "mpc": "MPC (re-planning)"}
+
+
+def _plan_rows(records: list[dict[str, Any]]) -> str:
+    rows = []
+    for r in records:
+        s = r["outputs"]["summary.json"]
+        slope = s["thrust_mean_slope_frame_N"]
+        rows.append([
+            f"`{r['command']}`",
+            "yes" if s["converged"] else "no", str(s["iterations"]),
+            num(s["solve_time_s"], 2), num(s["objective"], 4), num(s["max_defect_recomputed"], 1),
+            num(s["max_mu_eff"], 3), num(s["min_normal_force_N"], 3),
+            f"{num(slope['parallel'], 3)} / {num(slope['into_slope'], 3)}"
+            + (f" / {num(slope['lateral'], 2)}" if "lateral" in slope else ""),
+            num(s["thrust_slope_ratio_to_analytic_min"], 3),
+        ])
+    return table(["command", "converged", "IPOPT iterations", "solve [s]", "objective",
+                  "largest defect", "max mu_eff", "min normal force [N]",
+                  "mean thrust on the slope: up / into (/ across) [N]", "x analytic minimum"], rows)
+
+
+def collocation_page(data: dict[str, dict[str, Any]]) -> list[str]:
+    r = data["collocation-headline"]
+    s = r["outputs"]["summary.json"]
+    return [
+        _plan_rows([r]), "", provenance(r), "",
+        "What the plan needs without its thrust: the same motion with the thrust wrench set to "
+        "zero, its stance forces chosen to stay as close to their cones as possible "
+        f"(`no_thrust_*` of `summary.json`: {s['no_thrust_grf_choice']}).", "",
+        table(["quantity", "with the plan's thrust", "the same motion without thrust"], [
+            ["largest mu_eff = abs(f_t) / f_n of a stance foot", num(s["max_mu_eff"], 3),
+             num(s["no_thrust_max_mu_eff"], 3)],
+            ["smallest stance normal force [N]", num(s["min_normal_force_N"], 3),
+             num(s["no_thrust_min_normal_force_N"], 3)],
+            ["ground friction mu / f_min [N]", f"{num(s['mu'])} / {num(s['f_min_N'])}", ""],
+        ]), "", "From the same run and data file as the table above.", "",
+    ]
+
+
+def baselines_page(data: dict[str, dict[str, Any]]) -> list[str]:
+    r = data["baselines-headline"]
+    metrics = r["outputs"]["metrics.json"]
+    rows = []
+    for name in ("none", "collocation", "mpc"):
+        m = metrics[name]
+        n = int(m["episodes"]["count"])
+        rows.append([CONTROLLER_NAMES[name],
+                     f"{round(m['success_rate']['mean'] * n)}/{n}",
+                     mean_std(m["distance_along_slope_m"]), mean_std(m["foot_slip_m"]),
+                     mean_std(m["cone_saturation_frac"]), mean_std(m["min_normal_force_N"]),
+                     mean_std(m["thrust_energy"]), f"{round(m['falls']['mean'] * n)}/{n}",
+                     mean_std(m["return"])])
+    return [table(["controller", "success", "distance along slope [m]", "stance-foot slip [m]",
+                   "cone saturation", "min normal force [N]", "thrust energy [N^2 s]", "falls",
+                   "return"], rows), "", provenance(r), ""]
+
+
+def threed_page(data: dict[str, dict[str, Any]]) -> list[str]:
+    records = [data[k] for k in ("collocation-3d-headline", "collocation-3d-turned20") if k in data]
+    rows = []
+    for r in records:
+        s = r["outputs"]["summary.json"]
+        rows.append([f"`{r['command']}`", num(s["ramp_yaw_deg"]), num(s["path_slope_deg"], 3),
+                     num(s["cross_slope_deg"], 3), num(s["thrust_max_abs_roll_moment_Nm"], 3),
+                     num(s["thrust_max_abs_yaw_moment_Nm"], 3),
+                     " to ".join(num(x, 3) for x in s["hip_frontal_range_deg"])])
+    return [_plan_rows(records), "",
+            "What the third dimension adds: the roll and yaw moments of the thrust, and the hip "
+            "frontal joints of the real legs that put the feet where the plan has them:", "",
+            table(["command", "ramp yaw [deg]", "path slope [deg]", "cross-slope [deg]",
+                   "largest roll moment [N m]", "largest yaw moment [N m]",
+                   "hip frontal angles [deg]"], rows), "",
+            *[provenance(r) for r in records], ""]
+
+
+def edf_page(data: dict[str, dict[str, Any]]) -> list[str]:
+    keys = ("collocation-headline", "edf-weak-fans", "edf-weak-fans-limited")
+    records = [data[k] for k in keys if k in data]
+    rows = []
+    for r in records:
+        s = r["outputs"]["summary.json"]
+        peak = s["edf_peak_command_fraction"]
+        rows.append([f"`{r['command']}`", str(s["iterations"]), num(s["objective"], 6),
+                     " / ".join(num(peak[k], 3) for k in sorted(peak)),
+                     num(s["edf_max_wrench_error"], 1),
+                     num(s["edf_min_norm_max_load_fraction"], 3)])
+    peak_names = " / ".join(sorted(records[0]["outputs"]["summary.json"]["edf_peak_command_fraction"]))
+    return [table(["command", "IPOPT iterations", "objective",
+                   f"EDF peak command / limit ({peak_names})", "wrench the EDFs miss",
+                   "least-norm split's peak"], rows), "",
+            *[provenance(r) for r in records], ""]
+
+
+def feasibility_page(data: dict[str, dict[str, Any]]) -> list[str]:
+    r = data["feasibility-plans"]
+    f = r["outputs"]["feasibility.json"]
+    cells = f["cells"]
+    slopes = sorted({c["slope_deg"] for c in cells})
+    mus = sorted({c["mu"] for c in cells})
+    by = {(c["slope_deg"], c["mu"]): c["result"] for c in cells}
+    rows = []
+    for slope in slopes:
+        row = [f"{num(slope)} deg"]
+        for mu in mus:
+            res = by[(slope, mu)]
+            st, plan = res["statics"], res.get("plan", {})
+            if st["holds_without_thrust"]:
+                text = "no thrust needed"
+            else:
+                text = f"{num(st['min_thrust_N'], 3)} N"
+            if plan:
+                text += ("; plan " + plan["status"]
+                         + (f", {num(plan['thrust_mean_slope_norm_N'], 3)} N" if
+                            plan["status"] == "found" and not st["holds_without_thrust"] else ""))
+            row.append(text)
+        rows.append(row)
+    counts = f["counts"]
+    return [
+        "Each cell: the smallest static thrust that holds the robot on that slope and friction "
+        "(`wair_gym.core.statics`), then whether the collocation problem has a plan and the plan's "
+        "mean thrust on the incline.", "",
+        table(["slope", *[f"mu {num(mu)}" for mu in mus]], rows), "",
+        f"Of {counts['cells']} cells, {counts['holds_without_thrust']} need no thrust "
+        f"(tan(slope) <= mu), {counts['within_thrust_limit']} are within the fans' thrust, and the "
+        f"collocation problem has a plan in {counts['plan_found']} "
+        f"({counts['plan_refused']} refused, {counts['plan_failed']} failed).", "",
+        provenance(r), "",
+    ]
+
+
+@dataclass(frozen=True)
+class Family:
+    key: str
+    title: str
+    intro: str
+    needs: tuple[str, ...]
+    """The data files its page is written from (all must exist for it to count as measured)."""
+    render: Callable[[dict[str, dict[str, Any]]], list[str]] | None
+    not_measured: str = ""
+    """What this release did not measure in the family (said on the page)."""
+
+
+FAMILIES: tuple[Family, ...] = (
+    Family("collocation", "Collocation: the paper's scenario",
+           "The Hermite-Simpson collocation optimiser on the sagittal HROM, the paper's "
+           "scenario: a flat run-up, then 1.5 m up a 30 deg incline with mu 0.35 in 6 s "
+           "({doc}`../concepts`).",
+           ("collocation-headline",), collocation_page),
+    Family("baselines", "MuJoCo baselines",
+           "The model-based controllers in MuJoCo on the headline ramp: every controller meets "
+           "the same seeded episodes ({doc}`../commands/wair-eval`).",
+           ("baselines-headline",), baselines_page,
+           "the robust, sweep and turned suites and the disturbance scenarios (pushes, lower "
+           "friction, a heavier body)"),
+    Family("learning", "What learning adds",
+           "Behaviour cloning, DAgger and PPO against the planners, on the headline and on the "
+           "robust task.", (), None,
+           "every figure of this family (training runs over several seeds take hours on 2 cores)"),
+    Family("3d", "3-D",
+           "The 3-D HROM's collocation plan, on the straight headline ramp and turned from the "
+           "walk (`--ramp-yaw-deg`).",
+           ("collocation-3d-headline", "collocation-3d-turned20"), threed_page,
+           "the 3-D environments in MuJoCo (the trot alone, the open-loop 3-D plan and the 3-D "
+           "MPC), 3-D experts and policies"),
+    Family("edf", "EDF allocation",
+           "How the plan's wrench is split among the four EDFs, at the headline and with fans of "
+           "0.3 times the weight; `--edf-limits` makes every EDF's limit a constraint of the plan.",
+           ("collocation-headline", "edf-weak-fans", "edf-weak-fans-limited"), edf_page,
+           "the per-EDF environments (`WairHuskyEDF-*`) in MuJoCo with weaker fans"),
+    Family("legs", "Legs and thrust",
+           "`WairHuskyResidual-*`: policies that offset the trot's joint targets as well as "
+           "thrusting.", (), None, "every figure of this family"),
+    Family("feasibility", "Feasibility map",
+           "`wair-feasibility` over slope x friction: where thrust is needed, where the fans "
+           "suffice, where the collocation problem has a plan.",
+           ("feasibility-plans",), feasibility_page,
+           "the map's MuJoCo episodes (the trot alone, the plan, the MPC and policies per cell)"),
+    Family("benchmarks", "Benchmarks",
+           "Speed: the environment against bare MuJoCo, the vector env, PPO's loop, the first "
+           "compile, the collocation and MPC solves (`benchmarks/`).", (), None,
+           "every figure of this family"),
+)
+
+
+def family_page(family: Family, data: dict[str, dict[str, Any]]) -> str:
+    out = [f"# {family.title}", "", family.intro, ""]
+    measured = family.render is not None and all(k in data for k in family.needs)
+    if measured:
+        out += ["## Measured for this release", ""]
+        out += family.render(data)  # type: ignore[misc]
+    if family.not_measured or not measured:
+        what = family.not_measured if family.not_measured else "every figure of this family"
+        out += ["## Not measured for this release", "",
+                f"Not measured for release {release()}: {what}. Earlier figures: {HISTORY}.", ""]
+    return "\n".join(out)
+
+
+def release() -> str:
+    sys.path.insert(0, str(REPO))
+    import wair_gym
+
+    return str(wair_gym.__version__)
+
+
+def index_page(data: dict[str, dict[str, Any]]) -> str:
+    rows = []
+    for family in FAMILIES:
+        records = [data[k] for k in family.needs if k in data]
+        if family.render is not None and records and len(records) == len(family.needs):
+            dates = sorted({r["date"][:10] for r in records})
+            status = "measured " + ", ".join(dates) + (
+                "; partly not measured" if family.not_measured else "")
+        else:
+            status = "not measured for this release"
+        rows.append([f"[{family.title}]({family.key}.md)", status,
+                     ", ".join(f"`{r['name']}.json`" for r in records) or "-"])
+    names = [f.key for f in FAMILIES]
+    return "\n".join([
+        "# Results", "",
+        "Every number on these pages is read from a JSON file of `docs/results/data/` when the "
+        "manual is built (`docs/results/build.py`); each file was written by "
+        "`docs/results/measure.py`, which ran the command it names and recorded the date, the "
+        "commit, the machine and the seeds beside the command's own outputs. To measure again: "
+        "`python docs/results/measure.py --list`, then `python docs/results/measure.py NAME`, "
+        "then rebuild the manual and `python docs/results/build.py --readme`.", "",
+        table(["family", "status", "data"], rows), "",
+        f"Figures of earlier releases, not re-measured for {release()}: {HISTORY}.", "",
+        "```{toctree}", ":hidden:", "", *names, "```", ""])
+
+
+def headline_table(data: dict[str, dict[str, Any]]) -> str:
+    """The README's table: the plan and the three controllers on the paper's scenario."""
+    plan, base = data["collocation-headline"], data["baselines-headline"]
+    s = plan["outputs"]["summary.json"]
+    metrics = base["outputs"]["metrics.json"]
+    rows = [["collocation plan (HROM, no MuJoCo)", "plan converged" if s["converged"] else "failed",
+             "", num(s["min_normal_force_N"], 3), num(s["max_mu_eff"], 3),
+             f"{num(s['thrust_slope_ratio_to_analytic_min'], 3)} x the static minimum"]]
+    for name in ("none", "collocation", "mpc"):
+        m = metrics[name]
+        n = int(m["episodes"]["count"])
+        rows.append([f"MuJoCo: {CONTROLLER_NAMES[name]}", f"{round(m['success_rate']['mean'] * n)}/{n}",
+                     num(m["thrust_energy"]["mean"], 3), num(m["min_normal_force_N"]["mean"], 3),
+                     num(m["max_mu_eff"]["mean"], 3), ""])
+    caption = (f"30 deg, mu 0.35 (the paper's scenario), `WairHusky-v1`, seeds "
+               f"{seeds_text(base['seeds'])}. Measured {base['date'][:10]} at commit "
+               f"`{base['commit'][:10]}` on {base['machine']['cores']} cores: "
+               f"`{plan['command']}` and `{base['command']}` "
+               f"(`docs/results/data/{plan['name']}.json`, `{base['name']}.json`).")
+    return "\n".join([HEADLINE_START, table(
+        ["on the headline ramp", "climbs", "thrust energy [N^2 s]", "min normal force [N]",
+         "max mu_eff", "mean thrust on the slope"], rows), "", caption, HEADLINE_END])
+
+
+def readme_with_table(text: str, data: dict[str, dict[str, Any]]) -> str:
+    start, end = text.index(HEADLINE_START), text.index(HEADLINE_END) + len(HEADLINE_END)
+    return text[:start] + headline_table(data) + text[end:]
+
+
+def write_pages(out: Path) -> list[Path]:
+    """Write the index and one page per family into ``out``; the paths written."""
+    data = load()
+    pages = {"index.md": index_page(data)}
+    pages.update({f"{f.key}.md": family_page(f, data) for f in FAMILIES})
+    written = []
+    for name, text in pages.items():
+        path = out / name
+        if not path.exists() or path.read_text() != text:
+            path.write_text(text)
+        written.append(path)
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--readme", action="store_true", help="rewrite the README's table")
+    parser.add_argument("--check", action="store_true",
+                        help="exit 1 if the README's table differs from the data's")
+    args = parser.parse_args(argv)
+    data = load()
+    text = README.read_text()
+    if args.check:
+        if readme_with_table(text, data) != text:
+            print("README.md's headline table is not the one of docs/results/data/: run "
+                  "python docs/results/build.py --readme", file=sys.stderr)
+            return 1
+        return 0
+    if args.readme:
+        README.write_text(readme_with_table(text, data))
+        return 0
+    for path in write_pages(HERE):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

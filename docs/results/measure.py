@@ -1,0 +1,192 @@
+"""Run one of the manual's measurements and record it as a JSON file of ``docs/results/data/``.
+
+    python docs/results/measure.py --list
+    python docs/results/measure.py collocation-headline [more names]
+
+Each measurement is one ``wair-*`` command (run through this interpreter's installation, so the
+``wair_gym`` it measures is the one this Python imports). The JSON keeps, beside the command's
+own output files (verbatim), what the results pages say of every figure: the date, the commit
+(and whether ``wair_gym/`` differed from it), the machine (CPU, cores, load average, Python and
+the packages that decide the numbers), the command, the seeds and the wall time. Nothing else
+writes these files, and :mod:`build` turns them into pages: no number on a results page is
+typed by hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+DATA = Path(__file__).resolve().parent / "data"
+
+COMMANDS = {
+    "wair-collocate": "wair_gym.cli.collocate",
+    "wair-eval": "wair_gym.cli.evaluate",
+    "wair-feasibility": "wair_gym.cli.feasibility",
+}
+"""The console scripts a measurement may run, and their modules ([project.scripts])."""
+
+PACKAGES = ("wair-gym", "numpy", "scipy", "mujoco", "numba", "casadi", "gymnasium",
+            "stable_baselines3", "torch")
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One command whose outputs become one data file."""
+
+    name: str
+    family: str
+    """The results page it belongs to (``build.FAMILIES``)."""
+    title: str
+    argv: tuple[str, ...]
+    """The command, ``OUT`` standing for its output folder."""
+    keep: tuple[str, ...]
+    """Output files (relative to OUT) kept verbatim in the data file."""
+    seeds: tuple[int, ...] = ()
+    """The episode seeds (empty: the command draws nothing at random)."""
+    env: dict[str, str] = field(default_factory=dict)
+
+
+MEASUREMENTS: dict[str, Measurement] = {m.name: m for m in (
+    Measurement(
+        "collocation-headline", "collocation",
+        "The paper's scenario solved by the sagittal collocation optimiser",
+        ("wair-collocate", "--no-figures", "--print-level", "0", "--out", "OUT"),
+        ("summary.json", "config.json"),
+    ),
+    Measurement(
+        "collocation-3d-headline", "3d",
+        "The paper's scenario solved by the 3-D collocation optimiser",
+        ("wair-collocate", "--body", "3d", "--no-figures", "--print-level", "0", "--out", "OUT"),
+        ("summary.json", "config.json"),
+    ),
+    Measurement(
+        "collocation-3d-turned20", "3d",
+        "The 3-D plan on the headline ramp turned 20 deg from the walk",
+        ("wair-collocate", "--body", "3d", "--ramp-yaw-deg", "20", "--no-figures",
+         "--print-level", "0", "--out", "OUT"),
+        ("summary.json", "config.json"),
+    ),
+    Measurement(
+        "edf-weak-fans", "edf",
+        "The headline with fans of 0.3 times the weight, planning friction 0.28, no EDF limits",
+        ("wair-collocate", "--thrust-to-weight", "0.3", "--mu", "0.28", "--no-figures",
+         "--print-level", "0", "--out", "OUT"),
+        ("summary.json", "config.json"),
+    ),
+    Measurement(
+        "edf-weak-fans-limited", "edf",
+        "The same with every EDF's limit a constraint of the plan (--edf-limits)",
+        ("wair-collocate", "--thrust-to-weight", "0.3", "--mu", "0.28", "--edf-limits",
+         "--no-figures", "--print-level", "0", "--out", "OUT"),
+        ("summary.json", "config.json"),
+    ),
+    Measurement(
+        "baselines-headline", "baselines",
+        "The trot alone, the open-loop plan and the MPC on the headline ramp in MuJoCo",
+        ("wair-eval", "--env", "WairHusky-v1", "--suite", "headline", "--episodes", "5",
+         "--controller", "none", "collocation", "mpc", "--out", "OUT"),
+        ("metrics.json", "config.json"),
+        seeds=tuple(range(5)),
+    ),
+    Measurement(
+        "feasibility-plans", "feasibility",
+        "Statics and collocation plans over the default slope x friction grid (no MuJoCo)",
+        ("wair-feasibility", "--no-mujoco", "--quiet", "--out", "OUT"),
+        ("feasibility.json",),
+    ),
+)}
+
+
+def _git(*args: str) -> str:
+    return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
+def machine() -> dict[str, object]:
+    """What the figures depend on besides the code."""
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return {
+        "cpu": cpu,
+        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "system": f"{platform.system()} {platform.release()}",
+        "python": platform.python_version(),
+        "load_average_before": [round(x, 2) for x in os.getloadavg()],
+        "packages": versions,
+    }
+
+
+def run(m: Measurement) -> Path:
+    """Run ``m`` and write its data file; the path of the file."""
+    with tempfile.TemporaryDirectory(prefix=f"measure-{m.name}-") as tmp:
+        out = Path(tmp) / "out"
+        argv = [str(out) if a == "OUT" else a for a in m.argv]
+        record: dict[str, object] = {
+            "name": m.name,
+            "family": m.family,
+            "title": m.title,
+            "command": " ".join(m.argv).replace("OUT", "DIR"),
+            "seeds": list(m.seeds),
+            "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+            "commit": _git("rev-parse", "HEAD"),
+            "code_differs_from_commit": bool(_git("status", "--porcelain", "--", "wair_gym")),
+            "machine": machine(),
+        }
+        start = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", COMMANDS[argv[0]], *argv[1:]],
+                              env={**os.environ, **m.env}, cwd=REPO)
+        record["wall_time_s"] = round(time.perf_counter() - start, 1)
+        record["exit_status"] = proc.returncode
+        if proc.returncode != 0:
+            raise SystemExit(f"{m.name}: {' '.join(argv)} exited with {proc.returncode}")
+        record["outputs"] = {name: json.loads((out / name).read_text()) for name in m.keep}
+    DATA.mkdir(parents=True, exist_ok=True)
+    path = DATA / f"{m.name}.json"
+    path.write_text(json.dumps(record, indent=1, sort_keys=False) + "\n")
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("names", nargs="*", help="measurements to run (see --list)")
+    parser.add_argument("--list", action="store_true", help="list the measurements")
+    args = parser.parse_args(argv)
+    if args.list or not args.names:
+        for m in MEASUREMENTS.values():
+            print(f"{m.name:28s} {m.family:12s} {' '.join(m.argv)}")
+        return 0
+    unknown = sorted(set(args.names) - set(MEASUREMENTS))
+    if unknown:
+        parser.error(f"unknown measurements {unknown}; see --list")
+    for name in args.names:
+        print(f"== {name}", flush=True)
+        print(run(MEASUREMENTS[name]), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
