@@ -8,7 +8,7 @@ from wair_gym.core.params import HuskyParams
 from wair_gym.core.terrain import RampConfig
 from wair_gym.envs.registration import ENV_IDS, register_envs
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 register_envs()
 

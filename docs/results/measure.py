@@ -37,7 +37,7 @@ COMMANDS = {
 }
 """The console scripts a measurement may run, and their modules ([project.scripts])."""
 
-PACKAGES = ("wair-gym", "numpy", "scipy", "mujoco", "numba", "casadi", "gymnasium",
+PACKAGES = ("numpy", "scipy", "mujoco", "numba", "casadi", "gymnasium",
             "stable_baselines3", "torch")
 
 
@@ -124,7 +124,10 @@ def machine() -> dict[str, object]:
                 break
     except OSError:
         pass
-    versions = {}
+    sys.path.insert(0, str(REPO))
+    import wair_gym
+
+    versions: dict[str, str | None] = {"wair-gym": wair_gym.__version__}
     for name in PACKAGES:
         try:
             versions[name] = metadata.version(name)
@@ -137,6 +140,7 @@ def machine() -> dict[str, object]:
         "python": platform.python_version(),
         "load_average_before": [round(x, 2) for x in os.getloadavg()],
         "packages": versions,
+        "wair_gym_imported_from": str(Path(wair_gym.__file__).parent),
     }
 
 
