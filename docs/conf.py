@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
-sys.path[:0] = [str(DOCS.parent), str(DOCS / "_ext"), str(DOCS / "results")]
+sys.path[:0] = [str(DOCS.parent), str(DOCS / "_ext")]
 
 import wair_gym  # noqa: E402
 
@@ -38,6 +38,9 @@ exclude_patterns = [
     "results/history.md",  # the earlier figures' archive: linked by path, not part of the manual
     "results/data",
 ]
+
+# Flags are written --x: no typographic dashes or quotes anywhere.
+smartquotes = False
 
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3

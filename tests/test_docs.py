@@ -31,7 +31,7 @@ SCRIPTS = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scrip
 TUTORIALS = ("train-and-evaluate", "robust-task", "sb3-make-vec", "export-onnx")
 """Run in order, in one folder (export-onnx trains its own policy); add-reward-term apart."""
 
-sys.path[:0] = [str(DOCS / "_ext"), str(DOCS / "results")]
+sys.path.insert(0, str(DOCS / "_ext"))
 
 
 def _blocks(page: Path) -> list[tuple[str, str]]:
@@ -104,7 +104,8 @@ def test_the_command_pages_follow_the_parsers() -> None:
                 if flag not in ("-h", "--help"):
                     assert f"`{flag}`" in page, (name, flag)
     page = wair_pages.command_page("wair-eval", "wair_gym.cli.evaluate")
-    assert "| `--slope-deg` | `X` | `30.0` | in [0, 80] |" in page
+    slope = page[page.index("`--slope-deg` `X`\n: "):]
+    assert slope.splitlines()[1].endswith("(default `30.0`; allowed: in [0, 80])")
 
 
 # --- results -------------------------------------------------------------------------------------
@@ -122,9 +123,9 @@ def test_every_results_data_file_says_where_its_numbers_come_from() -> None:
 
 
 def test_the_readme_headline_table_is_the_data_s() -> None:
-    import build
+    import wair_pages
 
-    assert build.main(["--check"]) == 0
+    assert wair_pages.results_build().main(["--check"]) == 0
 
 
 # --- the README ----------------------------------------------------------------------------------

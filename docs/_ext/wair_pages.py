@@ -40,9 +40,15 @@ GENERATED = ("envs", "commands")
 _ROLE = re.compile(r":(class|func|mod|data|meth|attr|obj|exc):`([^`]+)`")
 
 
+_CODE = re.compile(r"(``.+?``|`[^`]+`)")
+
+
 def myst(text: str) -> str:
-    """Docstring text (reST roles, Markdown otherwise) as MyST: ``:class:`x``` -> ``{py:class}`x```."""
-    return _ROLE.sub(lambda m: f"{{py:{m.group(1)}}}`{m.group(2)}`", text)
+    """Docstring text (reST roles, Markdown otherwise) as MyST: ``:class:`x``` -> ``{py:class}`x```,
+    and a ``<`` outside code an entity (``policy:<run>`` is text, not an HTML tag)."""
+    text = _ROLE.sub(lambda m: f"{{py:{m.group(1)}}}`{m.group(2)}`", text)
+    parts = _CODE.split(text)
+    return "".join(part if i % 2 else part.replace("<", "&lt;") for i, part in enumerate(parts))
 
 
 def sections(doc: str) -> dict[str, str]:
@@ -267,7 +273,7 @@ def env_page(env_id: str) -> str:
         ["Control step", f"{env.dt:g} s ({CONTROL_HZ} Hz), {env.frame_skip} physics steps"],
         ["Time limit", f"{spec.max_episode_steps} steps ({EPISODE_S:g} s)"
          if spec.max_episode_steps == MAX_EPISODE_STEPS else f"{spec.max_episode_steps} steps"],
-        ["Registered arguments", ", ".join(f"{code(k)}={show(v)}" for k, v in kwargs.items())],
+        ["Registered arguments", ", ".join(code(f"{k}={show(v)}") for k, v in kwargs.items())],
     ]), ""]
     env.close()
     out += ["## Description", "", myst(doc["Description"]), ""]
@@ -416,10 +422,18 @@ def _flag_rows(parser: argparse.ArgumentParser, flags_objects: list[Any]) -> lis
 
 
 def _parser_section(parser: argparse.ArgumentParser, flags_objects: list[Any], level: str) -> list[str]:
+    """The usage line, then every flag of every group as a definition: its spellings and value,
+    what it does, its default and the values it allows."""
     out = ["```text", parser.format_usage().strip(), "```", ""]
     for title, rows in _flag_rows(parser, flags_objects):
-        out += [f"{level} {title[0].upper() + title[1:]}", "",
-                table(["flag", "value", "default", "allowed", "what it does"], rows), ""]
+        out += [f"{level} {title[0].upper() + title[1:]}", ""]
+        for spell, value, shown, rule, help_text in rows:
+            term = spell + ("" if value == "(switch)" else f" {value}")
+            facts = [f"default {shown}" if shown else "", f"allowed: {rule}" if rule else ""]
+            said = "; ".join(f for f in facts if f)
+            text = " ".join(myst(help_text).split())
+            text = (text[0].upper() + text[1:]) if text else ""
+            out += [term, f": {text}" + (f" ({said})" if said else ""), ""]
     return out
 
 
@@ -503,9 +517,20 @@ def generate(docs: Path = DOCS) -> None:
         write(docs / "commands" / f"{name}.md", command_page(name, module_name))
     write(docs / "commands" / "index.md", command_index())
     write(docs / "_generated" / "architecture_layers.md", architecture_layers())
-    import build as results_build
+    results_build().write_pages(docs / "results")
 
-    results_build.write_pages(docs / "results")
+
+def results_build() -> Any:
+    """``docs/results/build.py`` as a module (by path: the name ``build`` is a PyPI package's)."""
+    import importlib.util
+
+    name = "wair_docs_results_build"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, DOCS / "results" / "build.py")
+        module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+        sys.modules[name] = module
+        spec.loader.exec_module(module)  # type: ignore[union-attr]
+    return sys.modules[name]
 
 
 def _on_builder_inited(app: Any) -> None:
@@ -569,6 +594,6 @@ def setup(app: Any) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    sys.path[:0] = [str(REPO), str(DOCS / "results")]
+    sys.path.insert(0, str(REPO))
     generate()
     print(json.dumps(sorted(str(p.relative_to(DOCS)) for p in DOCS.rglob("*.md")), indent=0))

@@ -50,6 +50,11 @@ def num(x: float, digits: int = 3) -> str:
     return text
 
 
+def fixed(x: float, decimals: int = 3) -> str:
+    """``x`` with a fixed number of decimals (for fractions and coefficients)."""
+    return f"{x:.{decimals}f}"
+
+
 def mean_std(metric: dict[str, float], digits: int = 3) -> str:
     return f"{num(metric['mean'], digits)} ± {num(metric['std'], 2)}"
 
@@ -60,6 +65,14 @@ def seeds_text(seeds: list[int]) -> str:
     if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 2:
         return f"{seeds[0]}-{seeds[-1]}"
     return ", ".join(map(str, seeds))
+
+
+def sources(records: list[dict[str, Any]]) -> list[str]:
+    """The provenance of each record, one paragraph each."""
+    out: list[str] = []
+    for r in records:
+        out += [provenance(r), ""]
+    return out
 
 
 def table(header: list[str], rows: list[list[str]]) -> str:
@@ -98,7 +111,7 @@ def _plan_rows(records: list[dict[str, Any]]) -> str:
             f"`{r['command']}`",
             "yes" if s["converged"] else "no", str(s["iterations"]),
             num(s["solve_time_s"], 2), num(s["objective"], 4), num(s["max_defect_recomputed"], 1),
-            num(s["max_mu_eff"], 3), num(s["min_normal_force_N"], 3),
+            fixed(s["max_mu_eff"]), num(s["min_normal_force_N"], 3),
             f"{num(slope['parallel'], 3)} / {num(slope['into_slope'], 3)}"
             + (f" / {num(slope['lateral'], 2)}" if "lateral" in slope else ""),
             num(s["thrust_slope_ratio_to_analytic_min"], 3),
@@ -126,22 +139,64 @@ def collocation_page(data: dict[str, dict[str, Any]]) -> list[str]:
     ]
 
 
-def baselines_page(data: dict[str, dict[str, Any]]) -> list[str]:
-    r = data["baselines-headline"]
-    metrics = r["outputs"]["metrics.json"]
+def _controller_rows(record: dict[str, Any]) -> list[list[str]]:
+    """One row per controller of an evaluation, in the order the command named them."""
+    metrics = record["outputs"]["metrics.json"]
     rows = []
-    for name in ("none", "collocation", "mpc"):
+    for name in record["outputs"]["config.json"]["controllers"]:
         m = metrics[name]
         n = int(m["episodes"]["count"])
-        rows.append([CONTROLLER_NAMES[name],
+        rows.append([CONTROLLER_NAMES.get(name, name),
                      f"{round(m['success_rate']['mean'] * n)}/{n}",
                      mean_std(m["distance_along_slope_m"]), mean_std(m["foot_slip_m"]),
                      mean_std(m["cone_saturation_frac"]), mean_std(m["min_normal_force_N"]),
-                     mean_std(m["thrust_energy"]), f"{round(m['falls']['mean'] * n)}/{n}",
-                     mean_std(m["return"])])
-    return [table(["controller", "success", "distance along slope [m]", "stance-foot slip [m]",
-                   "cone saturation", "min normal force [N]", "thrust energy [N^2 s]", "falls",
-                   "return"], rows), "", provenance(r), ""]
+                     mean_std(m["thrust_energy"]), fixed(m["edf_peak_command_frac"]["max"], 2),
+                     f"{round(m['falls']['mean'] * n)}/{n}", mean_std(m["return"])])
+    return rows
+
+
+CONTROLLER_HEADER = ["controller", "success", "distance along slope [m]", "stance-foot slip [m]",
+                     "cone saturation", "min normal force [N]", "thrust energy [N^2 s]",
+                     "largest EDF command / limit", "falls", "return"]
+
+
+def _sweep_table(record: dict[str, Any]) -> str:
+    metrics = record["outputs"]["metrics.json"]
+    scenarios = record["outputs"]["config.json"]["suite"]["scenarios"]
+    slopes = sorted({s["slope_deg"] for s in scenarios})
+    mus = sorted({s["mu"] for s in scenarios})
+    by = {(s["slope_deg"], s["mu"]): metrics[s["name"]] for s in scenarios}
+    controllers = record["outputs"]["config.json"]["controllers"]
+    rows = []
+    for slope in slopes:
+        row = [f"{num(slope)} deg"]
+        for mu in mus:
+            m = by[(slope, mu)]
+            row.append(", ".join(
+                f"{round(m[c]['success_rate']['mean'] * m[c]['episodes']['count'])}/"
+                f"{int(m[c]['episodes']['count'])}" for c in controllers)
+                + f"; {num(m[controllers[-1]]['thrust_energy']['mean'], 3)}")
+        rows.append(row)
+    return "\n".join([
+        f"Each cell: the successes of {', '.join(controllers)}, then the thrust energy "
+        f"[N^2 s] of {controllers[-1]}.", "",
+        table(["slope", *[f"mu {num(mu)}" for mu in mus]], rows)])
+
+
+def baselines_page(data: dict[str, dict[str, Any]]) -> list[str]:
+    r = data["baselines-headline"]
+    out = ["### The headline ramp", "",
+           table(CONTROLLER_HEADER, _controller_rows(r)), "",
+           provenance(r), ""]
+    if "baselines-robust" in data:
+        r = data["baselines-robust"]
+        out += ["### The robust task", "",
+                table(CONTROLLER_HEADER, _controller_rows(r)), "",
+                provenance(r), ""]
+    if "baselines-sweep" in data:
+        r = data["baselines-sweep"]
+        out += ["### Slope x friction", "", _sweep_table(r), "", provenance(r), ""]
+    return out
 
 
 def threed_page(data: dict[str, dict[str, Any]]) -> list[str]:
@@ -153,13 +208,22 @@ def threed_page(data: dict[str, dict[str, Any]]) -> list[str]:
                      num(s["cross_slope_deg"], 3), num(s["thrust_max_abs_roll_moment_Nm"], 3),
                      num(s["thrust_max_abs_yaw_moment_Nm"], 3),
                      " to ".join(num(x, 3) for x in s["hip_frontal_range_deg"])])
-    return [_plan_rows(records), "",
+    return ["### The 3-D collocation plan", "", _plan_rows(records), "",
             "What the third dimension adds: the roll and yaw moments of the thrust, and the hip "
             "frontal joints of the real legs that put the feet where the plan has them:", "",
             table(["command", "ramp yaw [deg]", "path slope [deg]", "cross-slope [deg]",
                    "largest roll moment [N m]", "largest yaw moment [N m]",
                    "hip frontal angles [deg]"], rows), "",
-            *[provenance(r) for r in records], ""]
+            *sources(records), *_threed_mujoco(data)]
+
+
+def _threed_mujoco(data: dict[str, dict[str, Any]]) -> list[str]:
+    if "3d-mujoco-headline" not in data:
+        return []
+    r = data["3d-mujoco-headline"]
+    return ["### The 3-D robot in MuJoCo", "",
+            table(CONTROLLER_HEADER, _controller_rows(r)), "",
+            provenance(r), ""]
 
 
 def edf_page(data: dict[str, dict[str, Any]]) -> list[str]:
@@ -170,14 +234,14 @@ def edf_page(data: dict[str, dict[str, Any]]) -> list[str]:
         s = r["outputs"]["summary.json"]
         peak = s["edf_peak_command_fraction"]
         rows.append([f"`{r['command']}`", str(s["iterations"]), num(s["objective"], 6),
-                     " / ".join(num(peak[k], 3) for k in sorted(peak)),
-                     num(s["edf_max_wrench_error"], 1),
-                     num(s["edf_min_norm_max_load_fraction"], 3)])
-    peak_names = " / ".join(sorted(records[0]["outputs"]["summary.json"]["edf_peak_command_fraction"]))
+                     " / ".join(fixed(v) for v in peak.values()),
+                     num(s["edf_max_wrench_error"], 2),
+                     fixed(s["edf_min_norm_max_load_fraction"])])
+    peak_names = " / ".join(records[0]["outputs"]["summary.json"]["edf_peak_command_fraction"])
     return [table(["command", "IPOPT iterations", "objective",
                    f"EDF peak command / limit ({peak_names})", "wrench the EDFs miss",
                    "least-norm split's peak"], rows), "",
-            *[provenance(r) for r in records], ""]
+            *sources(records)]
 
 
 def feasibility_page(data: dict[str, dict[str, Any]]) -> list[str]:
@@ -236,21 +300,22 @@ FAMILIES: tuple[Family, ...] = (
            "({doc}`../concepts`).",
            ("collocation-headline",), collocation_page),
     Family("baselines", "MuJoCo baselines",
-           "The model-based controllers in MuJoCo on the headline ramp: every controller meets "
-           "the same seeded episodes ({doc}`../commands/wair-eval`).",
+           "The model-based controllers in MuJoCo: the trot alone, the open-loop collocation "
+           "plan and the MPC on the headline ramp, on the robust task and over slopes x "
+           "friction. Within a table every controller meets the same seeded episodes "
+           "({doc}`../commands/wair-eval`).",
            ("baselines-headline",), baselines_page,
-           "the robust, sweep and turned suites and the disturbance scenarios (pushes, lower "
-           "friction, a heavier body)"),
+           "the whole robust suite (the measurement above runs fewer of its episodes), the disturbance "
+           "scenarios (pushes, lower friction, a heavier body) and the per-EDF environments"),
     Family("learning", "What learning adds",
            "Behaviour cloning, DAgger and PPO against the planners, on the headline and on the "
            "robust task.", (), None,
            "every figure of this family (training runs over several seeds take hours on 2 cores)"),
     Family("3d", "3-D",
            "The 3-D HROM's collocation plan, on the straight headline ramp and turned from the "
-           "walk (`--ramp-yaw-deg`).",
+           "walk (`--ramp-yaw-deg`), and the 3-D robot in MuJoCo.",
            ("collocation-3d-headline", "collocation-3d-turned20"), threed_page,
-           "the 3-D environments in MuJoCo (the trot alone, the open-loop 3-D plan and the 3-D "
-           "MPC), 3-D experts and policies"),
+           "the turned suite in MuJoCo, the 3-D ids before v2, 3-D experts and policies"),
     Family("edf", "EDF allocation",
            "How the plan's wrench is split among the four EDFs, at the headline and with fans of "
            "0.3 times the weight; `--edf-limits` makes every EDF's limit a constraint of the plan.",
@@ -265,8 +330,32 @@ FAMILIES: tuple[Family, ...] = (
            ("feasibility-plans",), feasibility_page,
            "the map's MuJoCo episodes (the trot alone, the plan, the MPC and policies per cell)"),
     Family("benchmarks", "Benchmarks",
-           "Speed: the environment against bare MuJoCo, the vector env, PPO's loop, the first "
-           "compile, the collocation and MPC solves (`benchmarks/`).", (), None,
+           "Speed, each script printing its figure as a ratio against a reference measured in "
+           "the same run:\n\n" + table(["script", "measures"], [
+               ["`benchmarks/bench_vec.py`", "the vector env at 1-128 robots and PPO's loop "
+                "against one env, and one env against bare `mj_step`"],
+               ["`benchmarks/bench_cold_start.py`", "the first `make` + `reset` + `step` of a "
+                "fresh process on an empty kernel cache against a warm one"],
+               ["`benchmarks/bench_sim.py`", "physics steps per second of the Husky scene "
+                "against Gymnasium's Ant-v5"],
+               ["`benchmarks/bench_env.py`", "`WairHusky-v0` steps per second against bare "
+                "`mj_step`, and a 2-worker `SubprocVecEnv`"],
+               ["`benchmarks/bench_step_parts.py`", "one step split into its compiled step, "
+                "reward terms and Python"],
+               ["`benchmarks/bench_revision.py`", "this checkout's step speed against another "
+                "revision's, in turns in one run"],
+               ["`benchmarks/bench_collocation.py`", "CasADi/IPOPT with exact derivatives "
+                "against SciPy SLSQP with finite differences; `--body 3d`: the 3-D solve"],
+               ["`benchmarks/bench_mpc.py`", "the MPC's re-solve time against its re-planning "
+                "period"],
+               ["`benchmarks/bench_bc.py`", "behaviour-cloning throughput by torch thread count"],
+               ["`benchmarks/bench_dagger.py`", "a policy cloned on few expert episodes against "
+                "the same after DAgger rounds, and the MPC"],
+               ["`benchmarks/bench_trot.py`", "one trot-controller call against the physics of "
+                "its control step"],
+               ["`benchmarks/bench_training.py`", "BC+PPO, BC+DAgger+PPO and PPO from scratch on "
+                "the robust task: environment steps to a success line, against scratch's"],
+           ]), (), None,
            "every figure of this family"),
 )
 
@@ -285,7 +374,8 @@ def family_page(family: Family, data: dict[str, dict[str, Any]]) -> str:
 
 
 def release() -> str:
-    sys.path.insert(0, str(REPO))
+    if str(REPO) not in sys.path:
+        sys.path.insert(0, str(REPO))
     import wair_gym
 
     return str(wair_gym.__version__)
@@ -325,7 +415,7 @@ def headline_table(data: dict[str, dict[str, Any]]) -> str:
     rows = [["collocation plan (HROM, no MuJoCo)", "plan converged" if s["converged"] else "failed",
              "", num(s["min_normal_force_N"], 3), num(s["max_mu_eff"], 3),
              f"{num(s['thrust_slope_ratio_to_analytic_min'], 3)} x the static minimum"]]
-    for name in ("none", "collocation", "mpc"):
+    for name in base["outputs"]["config.json"]["controllers"]:
         m = metrics[name]
         n = int(m["episodes"]["count"])
         rows.append([f"MuJoCo: {CONTROLLER_NAMES[name]}", f"{round(m['success_rate']['mean'] * n)}/{n}",

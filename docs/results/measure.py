@@ -101,6 +101,33 @@ MEASUREMENTS: dict[str, Measurement] = {m.name: m for m in (
         seeds=tuple(range(5)),
     ),
     Measurement(
+        "baselines-robust", "baselines",
+        "The same controllers on seeded episodes of the robust task (friction, slope, mass, "
+        "thrust gain, EDF lag, pushes and sensor noise drawn per episode, none of it told to the "
+        "planners)",
+        ("wair-eval", "--env", "WairHusky-v1", "--suite", "robust", "--episodes", "10",
+         "--controller", "none", "collocation", "mpc", "--out", "OUT"),
+        ("metrics.json", "config.json"),
+        seeds=tuple(range(10)),
+    ),
+    Measurement(
+        "baselines-sweep", "baselines",
+        "The same controllers over slopes x ground friction, no randomisation",
+        ("wair-eval", "--env", "WairHusky-v1", "--suite", "sweep", "--episodes", "1",
+         "--controller", "none", "collocation", "mpc", "--out", "OUT"),
+        ("metrics.json", "config.json"),
+        seeds=(0,),
+    ),
+    Measurement(
+        "3d-mujoco-headline", "3d",
+        "The 3-D robot in MuJoCo on the headline ramp: the trot alone, the open-loop 3-D plan "
+        "and the 3-D MPC",
+        ("wair-eval", "--env", "WairHusky3D-v2", "--slope-deg", "30", "--mu", "0.35",
+         "--episodes", "3", "--controller", "none", "collocation", "mpc", "--out", "OUT"),
+        ("metrics.json", "config.json"),
+        seeds=tuple(range(3)),
+    ),
+    Measurement(
         "feasibility-plans", "feasibility",
         "Statics and collocation plans over the default slope x friction grid (no MuJoCo)",
         ("wair-feasibility", "--no-mujoco", "--quiet", "--out", "OUT"),
