@@ -54,3 +54,6 @@ autodoc_member_order = "bysource"
 autodoc_typehints = "none"
 autodoc_default_options = {"members": True, "undoc-members": False}
 autodoc_mock_imports: list[str] = []
+# Methods that only override Gymnasium's (reset, step, render) document themselves on the
+# environment pages; Gymnasium's own docstrings are not repeated here.
+autodoc_inherit_docstrings = False
