@@ -63,10 +63,11 @@ REWARD_VERSION_CHANGES: dict[str, dict[str, float]] = {
 gives: ``reward_term(since=...)`` in :mod:`wair_gym.envs.rewards`).
 
 - v0: the first release. Its thrust-effort weight is so small (an efficient climb's effort
-  costs about 0.1 % of its progress reward) that PPO fine-tuning trades efficiency for anything.
+  costs a negligible part of its progress reward) that PPO fine-tuning trades efficiency for
+  anything.
 - v1: the paper's efficiency. The effort term (its J) weighs so that the collocation plan's
-  thrust costs about a sixth of the progress reward of the climb: PPO then keeps the thrust near
-  the optimum instead of raising it (the results documents show it).
+  thrust costs a sizeable part of the progress reward of the climb: PPO then keeps the thrust
+  near the optimum instead of raising it.
 - v2: v1 and the terms a robot on a ramp turned from its walk needs: sideways drift of the body
   (``lateral_slip``) and its yaw rate (``yaw_rate``).
 """

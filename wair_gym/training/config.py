@@ -219,9 +219,9 @@ class PPOConfig:
     """Write a checkpoint (weights, normalisation stats, config) at least this often, env steps."""
     eval_every_steps: int = 25_000
     """Deterministic evaluation this often, env steps (0 = never during training). Each one is
-    ``eval_episodes`` whole episodes of their own, about a second for 20 on the headline: every
-    10,000 steps they took 26 % off PPO's speed, every 25,000 steps 18 %
-    (``benchmarks/bench_vec.py``); a default run evaluates seven times, and once at its end."""
+    ``eval_episodes`` whole episodes of their own, which PPO's loop waits for (the more often,
+    the slower it trains; ``benchmarks/bench_vec.py`` measures it); a default run evaluates
+    seven times, and once at its end."""
     eval_episodes: int = 20
     """Seeded episodes of every evaluation (episode i seeded seed + 1000003 + i: the same for
     the starting policy, every evaluation, the final policy and the reference controllers;
