@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -296,8 +297,8 @@ class Family:
 FAMILIES: tuple[Family, ...] = (
     Family("collocation", "Collocation: the paper's scenario",
            "The Hermite-Simpson collocation optimiser on the sagittal HROM, the paper's "
-           "scenario: a flat run-up, then 1.5 m up a 30 deg incline with mu 0.35 in 6 s "
-           "({doc}`../concepts`).",
+           "scenario: a flat run-up, then {slope_distance_m} m up a {slope_deg} deg incline with "
+           "mu {mu} in {final_time_s} s ({doc}`../concepts`).",
            ("collocation-headline",), collocation_page),
     Family("baselines", "MuJoCo baselines",
            "The model-based controllers in MuJoCo: the trot alone, the open-loop collocation "
@@ -317,8 +318,9 @@ FAMILIES: tuple[Family, ...] = (
            ("collocation-3d-headline", "collocation-3d-turned20"), threed_page,
            "the turned suite in MuJoCo, the 3-D ids before v2, 3-D experts and policies"),
     Family("edf", "EDF allocation",
-           "How the plan's wrench is split among the four EDFs, at the headline and with fans of "
-           "0.3 times the weight; `--edf-limits` makes every EDF's limit a constraint of the plan.",
+           "How the plan's wrench is split among the four EDFs, at the headline and with weaker "
+           "fans (the commands below); `--edf-limits` makes every EDF's limit a constraint of the "
+           "plan.",
            ("collocation-headline", "edf-weak-fans", "edf-weak-fans-limited"), edf_page,
            "the per-EDF environments (`WairHuskyEDF-*`) in MuJoCo with weaker fans"),
     Family("legs", "Legs and thrust",
@@ -332,14 +334,14 @@ FAMILIES: tuple[Family, ...] = (
     Family("benchmarks", "Benchmarks",
            "Speed, each script printing its figure as a ratio against a reference measured in "
            "the same run:\n\n" + table(["script", "measures"], [
-               ["`benchmarks/bench_vec.py`", "the vector env at 1-128 robots and PPO's loop "
+               ["`benchmarks/bench_vec.py`", "the vector env at several robot counts and PPO's loop "
                 "against one env, and one env against bare `mj_step`"],
                ["`benchmarks/bench_cold_start.py`", "the first `make` + `reset` + `step` of a "
                 "fresh process on an empty kernel cache against a warm one"],
                ["`benchmarks/bench_sim.py`", "physics steps per second of the Husky scene "
                 "against Gymnasium's Ant-v5"],
                ["`benchmarks/bench_env.py`", "`WairHusky-v0` steps per second against bare "
-                "`mj_step`, and a 2-worker `SubprocVecEnv`"],
+                "`mj_step`, and a `SubprocVecEnv`"],
                ["`benchmarks/bench_step_parts.py`", "one step split into its compiled step, "
                 "reward terms and Python"],
                ["`benchmarks/bench_revision.py`", "this checkout's step speed against another "
@@ -360,8 +362,18 @@ FAMILIES: tuple[Family, ...] = (
 )
 
 
+def intro_text(intro: str, data: dict[str, dict[str, Any]]) -> str:
+    """A family's introduction, its ``{name}`` fields filled from the headline plan's data (so
+    that no number on a page is typed by hand)."""
+    if "{" not in intro.replace("{doc}", ""):
+        return intro
+    plan = data["collocation-headline"]["outputs"]
+    values = {**plan["config.json"]["collocation"], **plan["summary.json"]}
+    return re.sub(r"\{([a-z_]+)\}(?!`)", lambda m: num(values[m.group(1)]), intro)
+
+
 def family_page(family: Family, data: dict[str, dict[str, Any]]) -> str:
-    out = [f"# {family.title}", "", family.intro, ""]
+    out = [f"# {family.title}", "", intro_text(family.intro, data), ""]
     measured = family.render is not None and all(k in data for k in family.needs)
     if measured:
         out += ["## Measured for this release", ""]
@@ -421,7 +433,9 @@ def headline_table(data: dict[str, dict[str, Any]]) -> str:
         rows.append([f"MuJoCo: {CONTROLLER_NAMES[name]}", f"{round(m['success_rate']['mean'] * n)}/{n}",
                      num(m["thrust_energy"]["mean"], 3), num(m["min_normal_force_N"]["mean"], 3),
                      num(m["max_mu_eff"]["mean"], 3), ""])
-    caption = (f"30 deg, mu 0.35 (the paper's scenario), `WairHusky-v1`, seeds "
+    scenario = base["outputs"]["config.json"]["suite"]["scenarios"][0]
+    caption = (f"{num(scenario['slope_deg'])} deg, mu {num(scenario['mu'])} (the paper's "
+               f"scenario), `{base['outputs']['config.json']['env_id']}`, seeds "
                f"{seeds_text(base['seeds'])}. Measured {base['date'][:10]} at commit "
                f"`{base['commit'][:10]}` on {base['machine']['cores']} cores: "
                f"`{plan['command']}` and `{base['command']}` "
