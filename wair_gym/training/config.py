@@ -195,8 +195,8 @@ class PPOConfig:
     """Steps per env in every rollout (rollouts of n_steps * n_envs = 2048 steps)."""
     batch_size: int = 512
     """PPO minibatch size (at most n_steps * n_envs). Small minibatches of a small MLP cost
-    their per-call overhead, not their arithmetic: 512 updates about 8x faster per sample than
-    64 (``benchmarks/bench_vec.py``)."""
+    their per-call overhead, not their arithmetic: 512 updates much faster per sample than
+    64 (``benchmarks/bench_vec.py`` measures it)."""
     n_epochs: int = 5
     """Optimisation passes over every rollout."""
     learning_rate: float = 3e-4
@@ -225,9 +225,9 @@ class PPOConfig:
     """Write a checkpoint (weights, normalisation stats, config) at least this often, env steps."""
     eval_every_steps: int = 25_000
     """Deterministic evaluation this often, env steps (0 = never during training). Each one is
-    ``eval_episodes`` whole episodes of their own, about a second for 20 on the headline: every
-    10,000 steps they took 26 % off PPO's speed, every 25,000 steps 18 %
-    (``benchmarks/bench_vec.py``); a default run evaluates seven times, and once at its end."""
+    ``eval_episodes`` whole episodes of their own, which PPO's loop waits for (the more often,
+    the slower it trains; ``benchmarks/bench_vec.py`` measures it); a default run evaluates
+    seven times, and once at its end."""
     eval_episodes: int = 20
     """Seeded episodes of every evaluation (episode i seeded seed + 1000003 + i: the same for
     the starting policy, every evaluation, the final policy and the reference controllers;
