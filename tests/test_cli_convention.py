@@ -258,54 +258,65 @@ def test_a_second_process_on_the_same_out_is_refused(
 
 def test_the_pipeline_stage_command_lines_parse_back_to_the_stage_configs(tmp_path: Path) -> None:
     cfg = pipeline.PipelineConfig(
-        out=str(tmp_path / "p"), slope_deg=20.0, mu=0.5, expert_episodes=3, bc_epochs=7,
-        ppo_timesteps=4096, eval_episodes=2, seed=3, env_kwargs={"frame_skip": 20},
+        out=str(tmp_path / "p"), preset="headline", slope_deg=20.0, mu=0.5, expert_episodes=3,
+        bc_epochs=7, ppo_timesteps=4096, eval_episodes=2, seed=3, env_kwargs={"frame_skip": 20},
     )
     stages = {s.name: s for s in pipeline.plan(cfg)}
 
-    def parsed(module: Any, stage: str) -> argparse.Namespace:
+    def parsed(module: Any, stage: str, plan: dict[str, Any] = stages) -> argparse.Namespace:
         parser: argparse.ArgumentParser = module.build_parser()
-        return parser.parse_args(stages[stage].argv())
+        return parser.parse_args(plan[stage].argv())
 
     coll = collocation_cli.config_from_args(parsed(collocation_cli, "collocation"))
     assert coll == CollocationConfig(slope_deg=20.0, mu=0.5, print_level=5)
 
     experts = generate.config_from_args(parsed(generate, "experts"))
     assert experts == ExpertGenConfig(out=str(tmp_path / "p" / "experts.npz"), episodes=3,
-                                      seed=3, env_kwargs={"frame_skip": 20})
+                                      seed=3, env_kwargs={"frame_skip": 20}, workers=0)
 
     train = train_cli.config_from_args(parsed(train_cli, "train"))
     assert train == TrainConfig(
         env_kwargs={"frame_skip": 20}, experts_path=str(tmp_path / "p" / "experts.npz"),
         out_dir=str(tmp_path / "p" / "train"), seed=3,
-        bc=BCConfig(epochs=7, eval_episodes=2),
-        ppo=PPOConfig(total_timesteps=4096, eval_episodes=2,
+        bc=BCConfig(epochs=7, eval_episodes=5),
+        ppo=PPOConfig(total_timesteps=4096, eval_episodes=5,
                       eval_every_steps=pipeline.QUICK_EVAL_EVERY_STEPS),
     )
 
-    args = parsed(eval_cli, "eval")
-    scenario = Scenario(**eval_cli.FLAGS["scenario"].given(args))
-    assert scenario == Scenario(slope_deg=20.0, mu=0.5, episodes=2,
-                                seed=3 + pipeline.EVAL_SEED_OFFSET,
-                                env_kwargs={"frame_skip": 20})
-    run = eval_cli.FLAGS[""].values(args)
-    assert run["controllers"] == ("none", "collocation", "mpc", "policy")
-    assert run["out"] == str(tmp_path / "p" / "eval") and args.policy == [str(tmp_path / "p" / "train")]
+    for name, controllers in (("baselines", ("none", "collocation", "mpc")),
+                              ("policies", ("policy",))):
+        args = parsed(eval_cli, name)
+        scenario = Scenario(**eval_cli.FLAGS["scenario"].given(args))
+        assert scenario == Scenario(slope_deg=20.0, mu=0.5, episodes=2,
+                                    seed=3 + pipeline.EVAL_SEED_OFFSET,
+                                    env_kwargs={"frame_skip": 20})
+        run = eval_cli.FLAGS[""].values(args)
+        assert run["controllers"] == controllers and run["workers"] == 0
+        assert run["out"] == str(tmp_path / "p" / "eval" / name)
+    assert parsed(eval_cli, "policies").policy == [
+        str(tmp_path / "p" / "train" / "bc_policy.json"),
+        str(tmp_path / "p" / "train" / "final_policy.json"),
+    ]
+    # The robust preset: the robust task, DAgger, keep_best by success, the comparison suite.
+    robust = {s.name: s for s in pipeline.plan(pipeline.PipelineConfig(out=str(tmp_path / "r")))}
+    train = train_cli.config_from_args(parsed(train_cli, "train", robust))
+    assert train.env_kwargs == pipeline.ROBUST_ENV_KWARGS and train.dagger.rounds == 2
+    assert train.ppo.keep_best_by == "success" and train.ppo.reference_controllers == ()
+    assert parsed(eval_cli, "baselines", robust).suite == "comparison"
 
 
 def test_default_stage_settings_are_those_of_earlier_releases() -> None:
-    """The settings (and so the hashes that let a rerun skip a stage) of the default pipeline are
-    keyed by the stages' flags as before: a folder made by an earlier release is not redone. The
-    one exception is the training stage's ``ppo_eval_every_steps``, recorded since wair-train's
-    default moved from 10,000 to 25,000 steps: the stage keeps evaluating every 10,000, as the
-    earlier releases' runs did, and a folder of theirs redoes its training once."""
-    stages = {s.name: s for s in pipeline.plan(pipeline.PipelineConfig())}
+    """The settings (and so the hashes that let a rerun skip a stage) of ``--preset headline``,
+    the earlier releases' default, are keyed by the stages' flags as before: a folder made by an
+    earlier release keeps its experts and training. Its evaluation is two stages now (the
+    baselines apart from the policies), so such a folder redoes it once."""
+    stages = {s.name: s for s in pipeline.plan(pipeline.PipelineConfig(preset="headline"))}
     assert dict(stages["experts"].args) == {"env": "WairHusky-v1", "episodes": 16, "seed": 0}
     assert dict(stages["train"].args) == {
         "env": "WairHusky-v1", "seed": 0, "bc_epochs": 50, "ppo_timesteps": 20480,
         "bc_eval_episodes": 5, "ppo_eval_episodes": 5, "ppo_eval_every_steps": 10_000}
-    assert dict(stages["eval"].args) == {
-        "env": "WairHusky-v1", "controller": ("none", "collocation", "mpc", "policy"),
+    assert dict(stages["baselines"].args) == {
+        "env": "WairHusky-v1", "controller": ("none", "collocation", "mpc"),
         "slope_deg": 30.0, "mu": 0.35, "episodes": 5, "seed": 10_000}
 
 
