@@ -78,9 +78,9 @@ def test_files_in_a_run_folder_resolve_to_the_run_and_kind(tmp_path: Path) -> No
     for bad in ("ckpt_", "ckpt_-1", "checkpoint", "Final"):
         with pytest.raises(ValueError, match=rf"--policy-kind must be one of .* got '{bad}'"):
             resolve_policy(str(run), bad)
-    with pytest.raises(ValueError, match="is not a training run folder nor one of its policy"):
+    with pytest.raises(ValueError, match="is neither a training run folder nor a policy file"):
         resolve_policy(str(run / "checkpoints" / "ppo_0000000064_steps_notes.txt"), "final")
-    with pytest.raises(ValueError, match="is not a training run folder nor one of its policy"):
+    with pytest.raises(ValueError, match="is neither a training run folder nor a policy file"):
         resolve_policy(str(run / "notes.txt"), "final")
     with pytest.raises(ValueError, match="does not exist"):
         resolve_policy(str(run / "missing.zip"), "final")

@@ -110,6 +110,8 @@ def test_old_run_gets_its_artefact_only_with_trust(policy_run: PolicyRun, tmp_pa
     assert converted.spec() == reference.spec()
     assert weights_path(run / "final_policy.json").read_bytes() == weights_path(original).read_bytes()
     spec = json.loads((run / "final_policy.json").read_text())
+    # The same artefact, and the settings it was exported with (what a rerun recognises).
+    assert spec.pop("wair_export")["policy_kind"] == "final"
     assert spec == json.loads(original.read_text())
 
 

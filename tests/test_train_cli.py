@@ -379,8 +379,10 @@ def test_ppo_from_scratch_writes_nothing_about_cloning(
         expected = observation_stats(ds.observations, BCConfig().obs_std_min)
         np.testing.assert_allclose(normalizer.obs_rms.mean, expected.mean)
         assert normalizer.obs_rms.count == len(ds.observations)
-    else:  # running statistics of every observation collected: the reset's and 128 steps'
-        assert normalizer.obs_rms.count == pytest.approx(1 + 128, abs=1e-3)
+    else:  # running statistics of every observation collected: 128 steps' and two resets',
+        # the start's and that of the new episodes at the checkpoint of 64 steps (a restart
+        # point, training.ppo)
+        assert normalizer.obs_rms.count == pytest.approx(2 + 128, abs=1e-3)
 
 
 def test_resume_reuses_the_runs_own_config(tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from wair_gym.cli.flags import Flags, add_flag, fail
+from wair_gym.cli.flags import Flags, add_flag, add_overwrite_flag, fail
 from wair_gym.collocation.body import BODIES
 from wair_gym.collocation.config import CollocationConfig
 from wair_gym.collocation.output import config_document, save_result
@@ -43,13 +43,15 @@ def build_parser() -> argparse.ArgumentParser:
             "Hermite-Simpson collocation of thruster-assisted incline walking on the sagittal "
             "or the 3-D HROM (defaults: the paper's sagittal 30 deg, mu 0.35, 6 s scenario). "
             "The output folder is locked while a run writes it, and its files appear there "
-            "together when the run ends."
+            "together when the run ends; a folder of another scenario's results, or of files "
+            "no wair-collocate run wrote, is refused unless --overwrite."
         ),
     )
     parser.add_argument("--out", required=True, type=Path, metavar="DIR",
                         help="output folder, created (required)")
     add_flag(parser, "--no-figures", action="store_true", default=False,
              help="skip the matplotlib figures (faster)")
+    add_overwrite_flag(parser, "the results in --out")
     FLAGS.add_to(parser)
     return parser
 
@@ -81,10 +83,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         config = config_from_args(args)
-        out = OutputDir(args.out).open()
+        out = OutputDir(args.out, command="wair-collocate", overwrite=args.overwrite).open()
     except (ValueError, OutputDirError) as exc:
         fail(parser, str(exc))
     with out:
+        try:
+            out.check_config(config_document(config, config.husky_params()),
+                             ignore=("collocation.print_level",))
+        except OutputDirError as exc:
+            out.close()
+            fail(parser, str(exc))
         return _solve_and_write(config, out, figures=not args.no_figures)
 
 

@@ -14,8 +14,9 @@ and with --video an MP4 of the first episode per controller; a suite of several 
 the combined metrics.json, metrics.csv and metrics.md in DIR. DIR/config.json records the run.
 
 DIR is locked while a run writes it, and a run's files appear there together when it finishes
-(wair_gym.runs.output_dir): a folder holding another configuration's results is refused unless
---overwrite, which replaces them (the previous run's files are removed).
+(wair_gym.runs.output_dir): a folder holding another configuration's results, or files no
+wair-eval run wrote, is refused unless --overwrite, which replaces them (the previous run's files
+are removed).
 
 A policy is loaded from the run's safe artefact (final_policy.json and its .safetensors; nothing
 is unpickled) and refused when it was trained on another --env. A run folder with only the SB3
@@ -37,7 +38,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from wair_gym.cli.flags import Flags, add_flag, plain_help, plain_text
+from wair_gym.cli.flags import Flags, add_flag, add_overwrite_flag, plain_help, plain_text
 from wair_gym.controllers import BASELINES, make_baseline
 from wair_gym.controllers.base import Controller
 from wair_gym.core.field_docs import field_docs
@@ -253,8 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
              "trained on that many steps)")
     FLAGS[""].add_to(ap)
     FLAGS["scenario"].add_to(ap)
-    add_flag(ap, "--overwrite", action="store_true", default=False,
-             help="replace a folder's results of another configuration (otherwise refused)")
+    add_overwrite_flag(ap, "the results in DIR")
     add_flag(ap, "--quiet", action="store_true", default=False, help="no progress lines")
     return ap
 
@@ -294,13 +294,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = config_from_args(args)
         controllers = build_controllers(cfg)
-        out = OutputDir(cfg.out).open()
+        out = OutputDir(cfg.out, command="wair-eval", overwrite=args.overwrite).open()
     except ValueError as exc:
         print(f"wair-eval: error: {exc}", file=sys.stderr)
         return 2
     with out:
         try:
-            out.check_config(cfg, overwrite=args.overwrite, ignore=("out",))
+            out.check_config(cfg, ignore=("out",))
             tables = evaluate(cfg, out, progress=not args.quiet, controllers=controllers)
         except ValueError as exc:
             print(f"wair-eval: error: {exc}", file=sys.stderr)

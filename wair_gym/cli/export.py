@@ -4,13 +4,16 @@
     wair-export RUN --format torchscript --out policy.pt
     wair-export RUN --format safe --trust-pickle
 
-``onnx`` and ``torchscript`` write a single file that maps raw float32 observations ``obs``
-(N, obs_dim) to the actions the environment takes ``action`` (N, action_dim): the observation
-normalisation, the actor MLP, SB3's clipping of the mean action and, for envs whose action Box is
-not [-1, 1], the affine map onto it are all inside, so running it needs only onnxruntime (or
-torch). They are built from the run's safe artefact (:mod:`wair_gym.runs.policy_artefact`); the
+The default, ``onnx``, needs onnx, onnxscript and onnxruntime, which are part of the main install
+(about 33 MB of wheels beside torch's). ``onnx`` and ``torchscript`` write a single file that
+maps raw float32 observations ``obs`` (N, obs_dim) to the actions the environment takes
+``action`` (N, action_dim): the observation normalisation, the actor MLP, SB3's clipping of the
+mean action and, for envs whose action Box is not [-1, 1], the affine map onto it are all inside,
+so running it needs only onnxruntime (or torch). They are built from the run's safe artefact (:mod:`wair_gym.runs.policy_artefact`); the
 export is then run on probe observations and compared with the artefact before it is kept.
-ONNX needs the ``export`` extra (``pip install 'wair-gym[export]'``).
+Every file records the settings it was exported with (ONNX metadata, a TorchScript extra file, a
+key of the artefact JSON): an existing ``--out`` is replaced only when it is this command's
+export of the same run, policy and format, or with ``--overwrite``.
 
 ``safe`` writes the artefact of a run trained before artefacts existed, beside its SB3 files (or
 at ``--out``). It must unpickle the SB3 zip and VecNormalize, which can run code, so it needs
@@ -21,22 +24,22 @@ at ``--out``). It must unpickle the SB3 zip and VecNormalize, which can run code
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import logging
 import sys
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from wair_gym.cli.flags import Flags, add_flag, plain_help, plain_text
+from wair_gym.cli.flags import Flags, add_flag, add_overwrite_flag, plain_help, plain_text
 from wair_gym.core.field_docs import field_docs
 from wair_gym.core.validation import check_choice
-from wair_gym.runs.atomic import atomic_write
-from wair_gym.runs.output_dir import OutputFile
+from wair_gym.runs.atomic import PARTIAL_MARK, atomic_write
+from wair_gym.runs.output_dir import OutputDirError, OutputFile
 from wair_gym.runs.run_folder import POLICY_KIND_METAVAR, check_policy_kind
 
 if TYPE_CHECKING:
@@ -47,6 +50,9 @@ PROBE_OBSERVATIONS = 1000
 """Observations an export is checked on before it is kept."""
 MAX_ACTION_DIFFERENCE = 1e-5
 """Largest action difference an export may have from the artefact on the probe observations."""
+SETTINGS_KEY = "wair_export"
+"""Where an export records its settings: an ONNX metadata key, a TorchScript extra file
+(``extra/wair_export``) and a key of the artefact JSON."""
 
 
 @dataclass(frozen=True)
@@ -65,6 +71,11 @@ class ExportConfig:
     trust_pickle: bool = False
     """Allow unpickling the run's SB3 zip and VecNormalize (they can run code); needed for safe
     and for runs without an artefact."""
+
+    def settings(self) -> dict[str, str]:
+        """What makes this export the export it is (recorded in the file it writes)."""
+        return {"command": "wair-export", "run_dir": str(Path(self.run_dir).resolve()),
+                "policy_kind": self.policy_kind, "format": self.format}
 
     def __post_init__(self) -> None:
         check_choice("--format", self.format, FORMATS)
@@ -114,6 +125,27 @@ def artefact_of_run(cfg: ExportConfig) -> PolicyArtefact:
     )
 
 
+def _weights_of(json_path: Path, why: Callable[[Path], str | None]) -> Callable[[Path], str | None]:
+    """The safe format's weights beside its JSON may be replaced where the JSON may, or, with no
+    JSON beside them, when they are an artefact's weights (their header says so)."""
+
+    def weights_why(path: Path) -> str | None:
+        if json_path.exists():
+            return why(json_path)
+        from wair_gym.runs.policy_artefact import FORMAT
+
+        try:
+            from safetensors import safe_open
+
+            with safe_open(str(path), "pt") as f:
+                written = (f.metadata() or {}).get("format")
+        except Exception:  # not a safetensors file at all
+            written = None
+        return None if written == FORMAT else "is not a policy artefact's weights file"
+
+    return weights_why
+
+
 def probe_observations(
     artefact: PolicyArtefact, count: int = PROBE_OBSERVATIONS, seed: int = 0
 ) -> np.ndarray:
@@ -125,15 +157,17 @@ def probe_observations(
             ).astype(np.float32)
 
 
-def export_onnx(artefact: PolicyArtefact, path: str | Path) -> Path:
+def export_onnx(artefact: PolicyArtefact, path: str | Path,
+                settings: dict[str, str] | None = None) -> Path:
     """The artefact as one ONNX file (input ``obs``, output ``action``, batch axis dynamic),
-    its env id and config hash in the model's metadata."""
+    its env id, config hash and the export's ``settings`` in the model's metadata."""
     try:
         import onnx
         import torch as th
     except ImportError as exc:
-        raise ValueError(f"--format onnx needs the export extra (pip install "
-                         f"'wair-gym[export]'): {exc}") from exc
+        raise ValueError(f"--format onnx needs onnx and onnxscript, which the main install of "
+                         f"wair-gym includes (reinstall it, or use --format torchscript): "
+                         f"{exc}") from exc
     module = artefact.module(env_actions=True)
     example = th.as_tensor(probe_observations(artefact, 2))
     # The exporter logs every torchvision operator it skips; this model has none.
@@ -151,15 +185,19 @@ def export_onnx(artefact: PolicyArtefact, path: str | Path) -> Path:
         registry_log.setLevel(level)
     model = program.model_proto
     for key, value in (("env_id", artefact.env_id), ("config_hash", artefact.config_hash),
-                       ("num_timesteps", str(artefact.num_timesteps))):
+                       ("num_timesteps", str(artefact.num_timesteps)),
+                       *([(SETTINGS_KEY, json.dumps(settings, sort_keys=True))]
+                         if settings else [])):
         entry = model.metadata_props.add()
         entry.key, entry.value = key, value
     onnx.checker.check_model(model)
     return atomic_write(path, lambda tmp: onnx.save_model(model, str(tmp)))
 
 
-def export_torchscript(artefact: PolicyArtefact, path: str | Path) -> Path:
-    """The artefact as one TorchScript file (``torch.jit.load(path)(obs)``)."""
+def export_torchscript(artefact: PolicyArtefact, path: str | Path,
+                       settings: dict[str, str] | None = None) -> Path:
+    """The artefact as one TorchScript file (``torch.jit.load(path)(obs)``), the export's
+    ``settings`` in its extra file ``wair_export``."""
     import torch as th
 
     with warnings.catch_warnings():
@@ -168,7 +206,48 @@ def export_torchscript(artefact: PolicyArtefact, path: str | Path) -> Path:
         warnings.simplefilter("ignore", DeprecationWarning)
         warnings.simplefilter("ignore", FutureWarning)
         scripted = th.jit.script(artefact.module(env_actions=True))
-    return atomic_write(path, lambda tmp: scripted.save(str(tmp)))
+    extra = {SETTINGS_KEY: json.dumps(settings, sort_keys=True)} if settings else {}
+    return atomic_write(path, lambda tmp: scripted.save(str(tmp), _extra_files=extra))
+
+
+def recorded_settings(path: Path) -> dict[str, Any] | None:
+    """The settings an export recorded in ``path`` (read without running or unpickling
+    anything), or None when it is no export of this command."""
+    import zipfile
+
+    text: str | None = None
+    try:
+        if zipfile.is_zipfile(path):  # TorchScript is a zip; its extra files are plain entries
+            with zipfile.ZipFile(path) as zf:
+                names = [n for n in zf.namelist() if n.endswith(f"/extra/{SETTINGS_KEY}")]
+                text = zf.read(names[0]).decode() if names else None
+        elif path.suffix == ".json":
+            text = json.dumps(json.loads(path.read_text()).get(SETTINGS_KEY))
+        else:
+            import onnx
+
+            model = onnx.load_model(str(path), load_external_data=False)
+            text = next((p.value for p in model.metadata_props if p.key == SETTINGS_KEY), None)
+        found = json.loads(text) if text else None
+    except Exception:  # any file that does not parse as one of ours
+        return None
+    return found if isinstance(found, dict) else None
+
+
+def recognise(cfg: ExportConfig) -> Callable[[Path], str | None]:
+    """For :class:`~wair_gym.runs.output_dir.OutputFile`: None when an existing file is this
+    command's export of the same settings, else why it may not be replaced."""
+
+    def why(path: Path) -> str | None:
+        found = recorded_settings(path)
+        if found is None:
+            return "is not a file wair-export wrote"
+        if found != cfg.settings():
+            return (f"was exported with other settings (the {found.get('policy_kind')} policy "
+                    f"of {found.get('run_dir')!r} as {found.get('format')})")
+        return None
+
+    return why
 
 
 def run_exported(path: str | Path, format: str, obs: np.ndarray) -> np.ndarray:
@@ -196,17 +275,18 @@ def export(cfg: ExportConfig, progress: bool = True) -> tuple[Path, float | None
     artefact = artefact_of_run(cfg)
     if cfg.format == "safe":
         dest = Path(cfg.out) if cfg.out else policy_files(cfg.run_dir, cfg.policy_kind).artefact
-        return save_artefact(artefact, dest), None
+        return save_artefact(artefact, dest, extra={SETTINGS_KEY: cfg.settings()}), None
     assert cfg.out is not None
     out = Path(cfg.out)
     if progress:
         print(f"wair-export: writing {cfg.format} of {cfg.policy_kind} policy to {out}",
               file=sys.stderr)
     writer = export_onnx if cfg.format == "onnx" else export_torchscript
-    # Written beside the destination and checked before it replaces anything.
-    tmp = out.with_name(f".{out.name}.unchecked")
+    # Written beside the destination (named like atomic_write's temporaries, so one a killed
+    # export left is removed by the next) and checked before it replaces anything.
+    tmp = out.with_name(f".{out.name}{PARTIAL_MARK}unchecked{out.suffix}")
     try:
-        writer(artefact, tmp)
+        writer(artefact, tmp, cfg.settings())
         obs = probe_observations(artefact)
         diff = float(np.max(np.abs(run_exported(tmp, cfg.format, obs) - artefact.env_action(obs))))
         if not diff <= MAX_ACTION_DIFFERENCE:
@@ -230,6 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run_dir", metavar="RUN", help=plain_help(docs["run_dir"]))
     FLAGS.add_to(ap)
+    add_overwrite_flag(ap, "the --out file (or the artefact the safe format writes)")
     add_flag(ap, "--quiet", action="store_true", default=False, help="no progress lines")
     return ap
 
@@ -238,11 +319,20 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         cfg = FLAGS.build(args, run_dir=args.run_dir)
-        # The file is checked and locked before the export (safe without --out writes beside
-        # the run's SB3 files, a place the run folder's check covers).
-        with OutputFile(cfg.out) if cfg.out else contextlib.nullcontext():
+        dest = Path(cfg.out) if cfg.out else None
+        if dest is None and cfg.format == "safe":
+            from wair_gym.runs.run_folder import policy_files
+
+            dest = policy_files(cfg.run_dir, cfg.policy_kind).artefact
+        # The file is checked and locked before the export.
+        why = recognise(cfg)
+        weights = (((dest.with_suffix(".safetensors"), _weights_of(dest, why)),)
+                   if cfg.format == "safe" else ())
+        out = OutputFile(dest, "--out" if cfg.out else "the artefact", overwrite=args.overwrite,
+                         recognise=why, also=weights)
+        with out:
             path, diff = export(cfg, progress=not args.quiet)
-    except (ValueError, FileNotFoundError) as exc:  # OutputDirError included
+    except (ValueError, FileNotFoundError, OutputDirError) as exc:
         print(f"wair-export: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     check = "" if diff is None else (f"; largest action difference from the artefact on "

@@ -18,7 +18,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from wair_gym.cli.flags import Flags, add_flag, command_summary, fail
+from wair_gym.cli.flags import Flags, add_flag, add_overwrite_flag, command_summary, fail
 from wair_gym.evaluation.feasibility import MAP_CONTROLLERS, FeasibilityConfig, run_map
 from wair_gym.runs.output_dir import OutputDir
 from wair_gym.runs.run_folder import POLICY_KIND_METAVAR
@@ -38,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=command_summary(__doc__) + " The output folder is locked while a run writes it.",
     )
     FLAGS.add_to(ap)
+    add_overwrite_flag(ap, "a folder of files no wair-feasibility run wrote")
     add_flag(ap, "--quiet", action="store_true", default=False,
              help="no progress bar or per-cell lines")
     return ap
@@ -54,10 +55,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = config_from_args(args)
         # Held for the whole run: the cells are shared by reruns, never by two runs at once.
-        lock = OutputDir(config.out).open()
+        lock = OutputDir(config.out, command="wair-feasibility", overwrite=args.overwrite).open()
     except ValueError as exc:  # OutputDirError included
         fail(parser, str(exc))
     with lock:
+        lock.claim()
         return _run(config, args.quiet)
 
 

@@ -17,8 +17,9 @@ command line:
 - :meth:`Flags.argv` is the inverse: a config (or some of its fields) as the argument list that
   parses back to it, which is how the pipeline builds its stages' command lines.
 
-Flags that are no config field (``--quiet``, ``--overwrite``) are added with :func:`add_flag`,
-which formats their help the same way.
+Flags that are no config field (``--quiet``) are added with :func:`add_flag`, which formats
+their help the same way; ``--overwrite``, the one way every command is told to replace what it
+would otherwise refuse to, is added by :func:`add_overwrite_flag`.
 """
 
 from __future__ import annotations
@@ -86,6 +87,21 @@ def add_flag(
     """A flag that is no config field (``--quiet``), its help formatted like the fields'."""
     shown = "off" if kwargs.get("action") == "store_true" else default
     return parser.add_argument(*names, default=default, help=with_default(help, shown), **kwargs)
+
+
+OVERWRITE_HELP = ("replace existing files this command did not write, or wrote with other "
+                  "settings (otherwise refused, naming the file)")
+
+
+def add_overwrite_flag(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, what: str = ""
+) -> argparse.Action:
+    """The ``--overwrite`` flag (:data:`~wair_gym.runs.output_dir.OVERWRITE_FLAG`) with the
+    same help in every command; ``what`` says what it replaces in this one."""
+    from wair_gym.runs.output_dir import OVERWRITE_FLAG
+
+    return add_flag(parser, OVERWRITE_FLAG, action="store_true", default=False,
+                    help=OVERWRITE_HELP + (f": {what}" if what else ""))
 
 
 def _none_or(inner: Callable[[str], Any]) -> Callable[[str], Any]:

@@ -23,13 +23,14 @@ from typing import Any
 
 import yaml
 
-from wair_gym.cli.flags import check_seeds, command_summary, fail
+from wair_gym.cli.flags import add_overwrite_flag, check_seeds, command_summary, fail
 from wair_gym.core.quantities import env_kwargs_rule, episodes_rule, mu_rule, slope_deg_rule
 from wair_gym.envs.registration import wair_env_id_rule
 from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
 from wair_gym.runs.output_dir import OutputDir
 from wair_gym.sweeps.jobs import (
     BACKENDS,
+    SWEEP_FILE,
     eval_jobs,
     job_settings,
     run_eval_job,
@@ -57,6 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument("--num-cpus", type=int, default=None,
                         help="CPUs of a local Ray (default: none, this machine's)")
     common.add_argument("--quiet", action="store_true", help="no progress bar (default: off)")
+    add_overwrite_flag(common, "the results of another sweep in --out")
     sub = ap.add_subparsers(dest="kind", required=True)
 
     ev = sub.add_parser("eval", parents=[common], help="scenarios x controllers x seeds")
@@ -168,10 +170,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             jobs = train_jobs(_variants(args), args.seeds, args.out)
             work = run_train_job
-        lock = OutputDir(args.out).open()
+        lock = OutputDir(args.out, command="wair-sweep", overwrite=args.overwrite).open()
     except ValueError as exc:  # OutputDirError included
         fail(parser, str(exc))
     with lock:
+        try:
+            lock.check_config({"jobs": job_settings(jobs)}, record=SWEEP_FILE, key="settings",
+                              ignore=("kind", "argv"))
+        except ValueError as exc:
+            lock.close()
+            fail(parser, str(exc))
+        lock.claim()
         return _run(args, argv, jobs, work)
 
 

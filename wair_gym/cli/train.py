@@ -20,7 +20,9 @@ SIGINT (Ctrl-C) or SIGTERM stops PPO at the next step with a checkpoint of its l
 update; the exit status is then 128 + the signal's number (130, 143). ``--resume`` continues the
 run in ``--out`` (however the folder is spelled) from its last checkpoint, re-using its
 ``config.yaml`` unless ``--config`` is given; only ``--ppo-timesteps``, ``--torch-threads`` and
-``--ppo-progress-every-steps`` may differ from it. Bad flags exit with status 2.
+``--ppo-progress-every-steps`` may differ from it. Bad flags exit with status 2 and create
+nothing. A folder that holds files but no run (no ``config.yaml``) is refused unless
+``--overwrite``; a folder that holds a run is continued with ``--resume`` or refused.
 """
 
 from __future__ import annotations
@@ -28,16 +30,15 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
-import shutil
 import signal
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from wair_gym.cli.flags import Flags, add_flag, fail, plain_text, report
+from wair_gym.cli.flags import Flags, add_flag, add_overwrite_flag, fail, plain_text, report
 from wair_gym.core.field_docs import field_docs
-from wair_gym.runs.output_dir import LOCK_FILE, OutputDir, OutputDirError
-from wair_gym.runs.run_folder import read_config_file
+from wair_gym.runs.output_dir import OutputDir, OutputDirError
+from wair_gym.runs.run_folder import CONFIG_FILE, read_config_file
 from wair_gym.training.config import (
     ACTIVATIONS,
     DAGGER_EXPERTS,
@@ -105,6 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
              help=field_docs(TrainConfig)["resume"])
     add_flag(ap, "--config", default=None, metavar="YAML",
              help="start from this config file (flags override it)")
+    add_overwrite_flag(ap, "a --out folder of files that hold no run")
     add_flag(ap, "--quiet", action="store_true", default=False, help="no progress lines")
     for section in SECTIONS:
         FLAGS[section].add_to(ap)
@@ -122,7 +124,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     section_overrides = {section: FLAGS[section].given(args) for section in SECTIONS}
 
     out = top_overrides.get("out_dir")
-    saved = Path(out) / "config.yaml" if out else None
+    saved = Path(out) / CONFIG_FILE if out else None
     if args.config is not None:
         source = read_config_file(args.config)
     elif args.resume and saved is not None and saved.is_file():
@@ -166,18 +168,15 @@ def main(argv: list[str] | None = None) -> int:
             init_policy_weights(config)  # its environment and network, before any work
         except ValueError as exc:
             return report(parser.prog, str(exc))
-    run_dir = Path(config.out_dir)
-    created = not run_dir.exists()
     try:
-        lock = OutputDir(run_dir).open()
+        # A folder the run created and left empty (refused before it wrote anything) is removed
+        # again when the lock is let go.
+        lock = OutputDir(config.out_dir, command="wair-train", marker=CONFIG_FILE,
+                         overwrite=args.overwrite).open()
     except OutputDirError as exc:
         fail(parser, str(exc))
     with lock:
-        rc = _train_and_report(config, args)
-    if rc != 0 and created and {p.name for p in run_dir.iterdir()} <= {LOCK_FILE}:
-        # Refused before it wrote anything: leave no empty folder behind.
-        shutil.rmtree(run_dir, ignore_errors=True)
-    return rc
+        return _train_and_report(config, args)
 
 
 def _train_and_report(config: TrainConfig, args: argparse.Namespace) -> int:

@@ -79,3 +79,18 @@ def gym_env_id_rule(name: str, value: Any) -> str:
             f"{', '.join(ENV_IDS)})"
         )
     return value
+
+
+def check_env_kwargs(name: str, env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` if a WairHusky ``env_id`` accepts them (its config's rules, the same the
+    environment and every command apply); else a one-line ValueError naming ``name``. Nothing is
+    built, so a command checks them before it creates anything. Other ids are not checked."""
+    if env_id not in ENV_IDS:
+        return env_kwargs
+    from wair_gym.envs.config import WairHuskyConfig
+
+    try:
+        WairHuskyConfig.from_kwargs(kwargs={**ENV_IDS[env_id], **env_kwargs})
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{name} {' '.join(str(exc).split())}") from None
+    return env_kwargs

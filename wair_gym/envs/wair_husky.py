@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import sys
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -46,6 +48,20 @@ from wair_gym.gait.trot import TrotController, TrotControllerConfig
 from wair_gym.model.builder import build_model
 from wair_gym.model.names import ModelIndex
 from wair_gym.model.thrusters import ThrustAllocator, applied_wrench
+
+DISPLAY_VARIABLES: tuple[str, ...] = ("DISPLAY", "WAYLAND_DISPLAY")
+"""What tells a Linux program where its display is; the viewer's GLFW aborts the process
+without one."""
+
+
+def check_display() -> None:
+    """A one-line ValueError when ``render_mode 'human'`` cannot open a window: on Linux, no
+    display is named (macOS and Windows always have one)."""
+    if sys.platform.startswith("linux") and not any(os.environ.get(v) for v in DISPLAY_VARIABLES):
+        raise ValueError(
+            "render_mode 'human' needs a display, and neither DISPLAY nor WAYLAND_DISPLAY is "
+            "set; use render_mode 'rgb_array' (wair-eval --video) or run under one (xvfb-run)"
+        )
 
 
 class WairHuskyEnv(gym.Env):
@@ -250,6 +266,8 @@ class WairHuskyEnv(gym.Env):
         self.min_body_height_m = float(c.min_body_height_m)
         self.max_tilt_rad = math.radians(c.max_tilt_deg)
         self.render_mode = c.render_mode
+        if self.render_mode == "human":
+            check_display()  # one line here, not an abort inside GLFW at the first frame
         self.width, self.height = int(c.width), int(c.height)
 
         self._trot_config = c.trot if c.trot is not None else TrotConfig()
@@ -696,6 +714,7 @@ class WairHuskyEnv(gym.Env):
             self._renderer.update_scene(self.data, camera=cam)
             return self._renderer.render().copy()
         if self._viewer is None:
+            check_display()
             from mujoco import viewer
 
             self._viewer = viewer.launch_passive(self.model, self.data)

@@ -81,10 +81,9 @@ def resolve_policy(given: str, default_kind: str) -> PolicySpec:
         steps = checkpoint_steps_of(path)
         if steps is not None:
             return PolicySpec(given, str(run), checkpoint_kind(steps))
-    allowed = sorted({n for names in files.values() for n in names})
     raise ValueError(
-        f"--policy {given!r} is not a training run folder nor one of its policy files "
-        f"({', '.join(allowed)}, {CHECKPOINT_DIR}/{LATEST} or a checkpoint's file)"
+        f"--policy {given!r} is neither a training run folder nor a policy file of one (see "
+        "--help for the files it takes)"
     )
 
 

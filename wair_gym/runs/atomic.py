@@ -27,6 +27,30 @@ def _umask() -> int:
 _FILE_MODE = 0o666 & ~_umask()
 """Mode of an ordinary new file; the temporary file would otherwise stay private (0600)."""
 
+PARTIAL_MARK = ".partial-"
+"""In the name of every temporary file of :func:`atomic_write`
+(``.<name>.partial-<random><suffix>``), so that one left by a killed process is known for what it
+is (:func:`remove_partial_files`)."""
+
+
+def partial_name(name: str) -> bool:
+    """Whether ``name`` is that of a temporary file of :func:`atomic_write`."""
+    return name.startswith(".") and PARTIAL_MARK in name
+
+
+def remove_partial_files(folder: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporary files a killed writer left in ``folder`` and below (nothing else:
+    only names of :func:`atomic_write`'s form); returns them."""
+    root = Path(folder)
+    if not root.is_dir():
+        return []
+    removed = []
+    for path in root.rglob(f".*{PARTIAL_MARK}*"):
+        if path.is_file() and partial_name(path.name):
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp_path)`` on a temporary file in the destination's folder, then rename it
@@ -34,7 +58,8 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], None]) ->
     writers (numpy's savez) add a suffix otherwise."""
     dest = Path(path)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=dest.suffix, dir=dest.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}{PARTIAL_MARK}", suffix=dest.suffix,
+                               dir=dest.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:

@@ -39,6 +39,7 @@ import torch as th
 
 from wair_gym.core.config_hash import to_jsonable
 from wair_gym.runs.atomic import atomic_write_bytes, atomic_write_json
+from wair_gym.runs.paths import check_inside
 
 if TYPE_CHECKING:
     from stable_baselines3.common.policies import BasePolicy
@@ -290,16 +291,19 @@ def weights_path(json_path: str | os.PathLike[str]) -> Path:
     return Path(json_path).with_suffix(WEIGHTS_SUFFIX)
 
 
-def save_artefact(artefact: PolicyArtefact, json_path: str | os.PathLike[str]) -> Path:
-    """Write the weights, then the JSON naming them and their SHA-256 (each atomically)."""
+def save_artefact(artefact: PolicyArtefact, json_path: str | os.PathLike[str],
+                  extra: Mapping[str, Any] | None = None) -> Path:
+    """Write the weights, then the JSON naming them and their SHA-256 (each atomically);
+    ``extra``: further keys of the JSON (the loader ignores them; wair-export records its
+    settings there)."""
     from safetensors.torch import save
 
     wpath = weights_path(json_path)
     data = save({k: v.contiguous() for k, v in artefact.weights.items()},
                 metadata={"format": FORMAT})
     atomic_write_bytes(wpath, data)
-    spec = {**artefact.spec(), "weights": {"file": wpath.name,
-                                            "sha256": hashlib.sha256(data).hexdigest()}}
+    spec = {**(extra or {}), **artefact.spec(),
+            "weights": {"file": wpath.name, "sha256": hashlib.sha256(data).hexdigest()}}
     return atomic_write_json(json_path, spec, allow_nan=False)
 
 
@@ -429,6 +433,10 @@ def load_artefact(
         raise r.fail(f"weights.file must be a bare *{WEIGHTS_SUFFIX} file name, got {_short(wfile)}")
     wpath = path.parent / wfile
     w = _Reader(wpath)
+    try:  # nor through a symbolic link
+        check_inside(path.parent, wpath, "weights file")
+    except ValueError as exc:
+        raise r.fail(str(exc)) from None
     if not wpath.is_file():
         raise w.fail(f"weights file does not exist (named by {path.name})")
     wblob = wpath.read_bytes()

@@ -24,6 +24,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from wair_gym.runs.paths import bare_file_in, check_inside
+
 POLICY_KINDS: tuple[str, ...] = ("final", "bc", "dagger", "latest")
 """The policies a run folder holds: after PPO, after cloning, after DAgger, the last checkpoint;
 any checkpoint is also named by the steps its weights were trained on (:func:`checkpoint_kind`)."""
@@ -73,21 +75,42 @@ FINAL_POLICY = "final_policy.zip"
 FINAL_NORMALIZER = "vecnormalize.pkl"
 
 
+def _corrupt(path: Path, what: str, exc: BaseException) -> ValueError:
+    reason = (str(exc).splitlines() or [""])[0] or type(exc).__name__
+    return ValueError(f"{str(path)!r} is corrupt or not {what} ({reason})")
+
+
 def load_normalizer(path: Path, venv: VecEnv | None, training: bool = False) -> VecNormalize:
     """Saved statistics, frozen (evaluation, fine-tuning the clone) or, with ``training``, still
-    running (PPO from scratch without a dataset); rewards are never normalised."""
+    running (PPO from scratch without a dataset); rewards are never normalised. A file that does
+    not unpickle is a one-line ValueError naming it."""
     if not path.is_file():
         raise FileNotFoundError(f"normalisation statistics {str(path)!r} do not exist")
-    with path.open("rb") as f:
-        normalizer = pickle.load(f)
+    try:
+        with path.open("rb") as f:
+            normalizer = pickle.load(f)
+    except Exception as exc:  # a corrupt pickle fails in any of its opcodes
+        raise _corrupt(path, "an SB3 VecNormalize pickle", exc) from exc
     if not isinstance(normalizer, VecNormalize):
-        raise ValueError(f"{str(path)!r} does not hold a VecNormalize")
+        raise ValueError(f"{str(path)!r} is not an SB3 VecNormalize pickle (it holds a "
+                         f"{type(normalizer).__name__})")
     # Set from the run's kind rather than trusted from the pickle.
     normalizer.training = training
     normalizer.norm_reward = False
     if venv is not None:
         normalizer.set_venv(venv)
     return normalizer
+
+
+def load_model(path: Path, **kwargs: Any) -> PPO:
+    """``PPO.load(path, **kwargs)``; a file that does not load is a one-line ValueError naming
+    it (a zip of the wrong kind fails in zip, JSON, pickle or torch code alike)."""
+    if not path.is_file():
+        raise FileNotFoundError(f"policy {str(path)!r} does not exist")
+    try:
+        return PPO.load(path, **kwargs)
+    except Exception as exc:
+        raise _corrupt(path, "an SB3 PPO model zip", exc) from exc
 
 
 @dataclass(frozen=True)
@@ -129,7 +152,11 @@ def policy_files(run_dir: str | Path, which: str = "final") -> PolicyFiles:
         model_path, norm_path = run / DAGGER_POLICY, run / DAGGER_NORMALIZER
     else:
         model_path, norm_path = run / FINAL_POLICY, run / FINAL_NORMALIZER
-    return PolicyFiles(run, model_path, norm_path, artefact_path(model_path))
+    files = PolicyFiles(run, model_path, norm_path, artefact_path(model_path))
+    for path in (files.model, files.normalizer, files.artefact):
+        if path.exists() or path.is_symlink():
+            check_inside(run, path, f"the {which} policy's file")
+    return files
 
 
 def untrusted_pickles(files: PolicyFiles) -> ValueError | FileNotFoundError:
@@ -164,7 +191,7 @@ def load_policy(
     if not files.model.is_file():
         raise FileNotFoundError(f"policy {str(files.model)!r} does not exist")
     normalizer = load_normalizer(files.normalizer, venv)
-    model = PPO.load(files.model, device="cpu")
+    model = load_model(files.model, device="cpu")
     return model, normalizer
 
 
@@ -249,21 +276,25 @@ def checkpoint_steps_of(path: str | Path) -> int | None:
 
 
 def latest_checkpoint(run_dir: str | Path) -> Checkpoint | None:
-    """The checkpoint named by ``latest.json``, or None if the run has none yet."""
-    ckpt_dir = Path(run_dir) / CHECKPOINT_DIR
+    """The checkpoint named by ``latest.json``, or None if the run has none yet. The manifest
+    may name only bare file names in ``checkpoints/`` that stay inside the run folder; anything
+    else is a one-line ValueError, raised before any file is opened."""
+    run = Path(run_dir)
+    ckpt_dir = run / CHECKPOINT_DIR
     latest = ckpt_dir / LATEST
     if not latest.is_file():
         return None
+    check_inside(run, latest, "checkpoint manifest")
     try:
         manifest = json.loads(latest.read_text())
-        ckpt = Checkpoint(
-            int(manifest["num_timesteps"]),
-            ckpt_dir / manifest["model"],
-            ckpt_dir / manifest["vecnormalize"],
-            latest,
-        )
+        steps = int(manifest["num_timesteps"])
+        names = (manifest["model"], manifest["vecnormalize"])
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"checkpoint manifest {str(latest)!r} is unreadable: {exc}") from exc
+    where = f"checkpoint manifest {str(latest)!r}:"
+    model_path = bare_file_in(ckpt_dir, names[0], f"{where} model", root=run)
+    norm_path = bare_file_in(ckpt_dir, names[1], f"{where} vecnormalize", root=run)
+    ckpt = Checkpoint(steps, model_path, norm_path, latest)
     for p in (ckpt.model_path, ckpt.normalizer_path):
         if not p.is_file():
             raise ValueError(f"checkpoint manifest {str(latest)!r} names missing file {p.name!r}")

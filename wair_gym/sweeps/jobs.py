@@ -31,6 +31,8 @@ from wair_gym.core.validation import check_choice
 BACKENDS: tuple[str, ...] = ("local", "ray")
 
 J = TypeVar("J")
+SWEEP_FILE = "sweep.json"
+"""A sweep's settings, how it ran and every row, in its output folder."""
 
 _WORKER_ENV_VARS: tuple[str, ...] = ("NUMBA_CACHE_DIR", "MUJOCO_GL", "WAIR_GYM_NATIVE_STEP")
 """Environment variables a Ray worker takes from the driver: the compiled kernels' cache (so
@@ -254,7 +256,7 @@ def write_sweep(run: SweepRun, settings: Mapping[str, Any], out: str | os.PathLi
     writer.writeheader()
     writer.writerows(run.rows)
     atomic_write_text(folder / "sweep.csv", buf.getvalue())
-    return atomic_write_json(folder / "sweep.json", {
+    return atomic_write_json(folder / SWEEP_FILE, {
         "settings": dict(settings), "backend": run.backend, "cluster": run.cluster,
         "elapsed_s": run.elapsed_s, "rows": run.rows,
     })

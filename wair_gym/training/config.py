@@ -28,7 +28,7 @@ from wair_gym.core.validation import choice_rule as _choice
 from wair_gym.core.validation import integer_rule as _integer
 from wair_gym.core.validation import optional_rule as _optional
 from wair_gym.core.validation import real_rule as _real
-from wair_gym.envs.registration import ENV_IDS, gym_env_id_rule
+from wair_gym.envs.registration import ENV_IDS, check_env_kwargs, gym_env_id_rule
 from wair_gym.experts.dataset import DEFAULT_EXPERTS_PATH
 from wair_gym.runs.atomic import atomic_write_text
 from wair_gym.runs.run_folder import read_config_file
@@ -422,6 +422,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _check_fields(self)
+        # The environment's own rules (slope, friction, ...), before any folder is made.
+        check_env_kwargs("env_kwargs", self.env_id, self.env_kwargs)
         if not isinstance(self.bc, BCConfig):
             raise ValueError(f"bc must be a BCConfig, got {type(self.bc).__name__}")
         if not isinstance(self.ppo, PPOConfig):

@@ -18,6 +18,14 @@ that also holds the run's config (``checkpoints/config.yaml`` holds it as YAML);
 checkpoint's step count (in its manifest, its file names and the saved model) is that of its
 weights: the steps of the rollouts they were updated on, never steps collected after them (see
 :class:`CheckpointCallback`).
+
+A checkpoint is also a restart point. PPO reseeds every random generator with ``seed + steps``
+where it starts (:func:`restart`), and at every checkpoint it saves between rollouts it does the
+same and starts new episodes (the rollout before was bootstrapped from where its episodes were,
+as at any truncation): exactly what a run resumed from that checkpoint does. So a run killed at
+any point and resumed from its last checkpoint trains the same weights, step for step, as the run
+that was never interrupted. (A checkpoint written on a stop signal, mid-rollout, is no such point:
+a run resumed from it continues with new episodes of its own.)
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
@@ -305,6 +314,7 @@ class CheckpointCallback(BaseCallback):
         self._weights = TrainingState.of(self.model, self.normalizer)  # type: ignore[arg-type]
         if self.model.num_timesteps - self.last_saved >= self.every_steps:
             self._save(self._weights)
+            restart(self.model, self.config.seed)  # type: ignore[arg-type]
 
     def _on_rollout_end(self) -> None:
         self._weights = None  # the update on this rollout follows
@@ -327,6 +337,21 @@ class CheckpointCallback(BaseCallback):
             )
         elif self._weights.num_timesteps != self.last_saved:
             self._save(self._weights)
+
+
+def restart(model: PPO, seed: int) -> None:
+    """Make ``model``'s next rollout what a run resumed here collects: every random generator
+    seeded with ``seed + num_timesteps``, and new episodes (the reset SB3's ``learn()`` does for a
+    loaded model)."""
+    model.set_random_seed(seed + int(model.num_timesteps))
+    env = model.get_env()
+    if env is None or model._last_obs is None:
+        return  # learn() resets the envs itself
+    model._last_obs = env.reset()  # type: ignore[assignment]
+    model._last_episode_starts = np.ones((env.num_envs,), dtype=bool)
+    vec_normalize = model.get_vec_normalize_env()
+    if vec_normalize is not None:
+        model._last_original_obs = vec_normalize.get_original_obs()
 
 
 class UpdateLogCallback(BaseCallback):
@@ -422,6 +447,9 @@ def finetune(
         callbacks.append(ProgressCallback(cfg.total_timesteps, cfg.progress_every_steps))
     callbacks.extend(monitors)
     callbacks.extend(extra_callbacks)
+    # Where PPO starts, fresh or resumed: the same generators' state either way (see the module).
+    model._last_obs = None  # type: ignore[assignment]
+    restart(model, config.seed)
     try:
         with signals.deferred() if signals is not None else nullcontext():
             model.learn(

@@ -71,9 +71,10 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecNormalize
 
-from wair_gym.core.config_hash import to_jsonable
+from wair_gym.core.config_hash import config_hash, to_jsonable
 from wair_gym.experts.dataset import ExpertDataset
-from wair_gym.runs.atomic import atomic_write_json
+from wair_gym.runs.atomic import atomic_write_json, remove_partial_files
+from wair_gym.runs.paths import check_inside
 from wair_gym.runs.policy_artefact import load_artefact
 from wair_gym.runs.run_folder import (
     BC_NORMALIZER,
@@ -86,6 +87,7 @@ from wair_gym.runs.run_folder import (
     FINAL_POLICY,
     artefact_path,
     latest_checkpoint,
+    load_model,
     load_normalizer,
 )
 from wair_gym.training.bc import BCEpoch, BCResult, behaviour_clone
@@ -100,7 +102,7 @@ from wair_gym.training.envs import (
     observation_stats,
     running_normalizer,
 )
-from wair_gym.training.exploration import choose_log_std
+from wair_gym.training.exploration import choose_log_std, set_log_std
 from wair_gym.training.interrupt import StopSignals
 from wair_gym.training.monitoring import (
     EpisodeMetricsCallback,
@@ -265,11 +267,19 @@ def _train(
             f"last checkpoint, got {config.ppo.total_timesteps}"
         )
     dataset = _load_dataset(config)
+    if dataset is None:
+        # The environment is made once before anything is written: arguments it refuses leave
+        # no config behind (the dataset's check has made it already).
+        make_raw_env(config.env_id, config.env_kwargs).close()
     run_dir.mkdir(parents=True, exist_ok=True)
+    # Temporary files of a writer that was killed (a checkpoint half written).
+    remove_partial_files(run_dir)
     if saved is None or config != saved:
         save_config(config, run_dir / CONFIG_FILE)
 
-    from_bc = ckpt is None and config.resume and (run_dir / BC_POLICY).is_file()
+    # The cloned policy is complete once its summary, written last, is there.
+    from_bc = (ckpt is None and config.resume and (run_dir / BC_POLICY).is_file()
+               and (run_dir / BC_SUMMARY).is_file())
     if saved is not None:
         # An earlier session's TensorBoard events past the point this one starts from would
         # collide with the ones it writes (see wair_gym.training.tb_events).
@@ -296,12 +306,13 @@ def _train(
             norm_path = ckpt.normalizer_path if ckpt else run_dir / BC_NORMALIZER
             # Running statistics only for PPO from scratch; cloned or loaded weights need theirs.
             running = dataset is None and config.init_policy is None
+            check_inside(run_dir, model_path, "the policy to resume")
+            check_inside(run_dir, norm_path, "the statistics to resume")
             normalizer = load_normalizer(norm_path, venv, training=running)
-            model = PPO.load(model_path, env=normalizer, device=cfg.device)
+            model = load_model(model_path, env=normalizer, device=cfg.device)
             resumed_from = int(model.num_timesteps)
-            # A fresh random stream for the continuation (re-using the seed would replay the
-            # first session's exploration noise and resets).
-            model.set_random_seed(config.seed + resumed_from)
+            # PPO reseeds where it starts (training.ppo.finetune), as the uninterrupted run
+            # did at this checkpoint.
             log.info("resuming %s from %s at %d steps", run_dir, model_path.name, resumed_from)
             bc_result, bc_eval = _read_bc_summary(run_dir)
         elif config.init_policy is not None:
@@ -344,7 +355,8 @@ def _train(
         )
         start = _start_of_ppo(config, run_dir, model, normalizer, evaluator, bc_eval, dagger,
                               fresh=ckpt is None, logger=logger)
-        references = _references(config, run_dir, evaluator, logger)
+        references = _references(config, run_dir, evaluator, logger,
+                                 since=None if ckpt is None else ckpt.num_timesteps)
         log_hyperparameters(logger, config, step=int(model.num_timesteps))
         ckpts_before = set((run_dir / CHECKPOINT_DIR).glob("ppo_*_steps.zip"))
         start_snapshot = (
@@ -433,7 +445,7 @@ def start_weights(
         (run_dir / DAGGER_POLICY, run_dir / DAGGER_NORMALIZER) if dagger is not None
         else (run_dir / BC_POLICY, run_dir / BC_NORMALIZER)
     )
-    start = PPO.load(policy_path, device="cpu")
+    start = load_model(check_inside(run_dir, policy_path, "the starting policy"), device="cpu")
     return start.policy.state_dict(), load_normalizer(norm_path, None).obs_rms.copy()
 
 
@@ -495,6 +507,30 @@ class _Start:
     random init."""
 
 
+def _policy_digest(model: PPO, normalizer: VecNormalize) -> str:
+    """A hash of the weights and observation statistics the model acts with."""
+    weights = {k: v.detach().cpu().numpy() for k, v in model.policy.state_dict().items()}
+    rms = normalizer.obs_rms
+    return config_hash({"weights": weights, "obs_mean": rms.mean, "obs_var": rms.var})
+
+
+def _start_settings(config: TrainConfig, model: PPO, normalizer: VecNormalize,
+                    evaluator: Evaluator, dagger: DAggerResult | None) -> dict[str, Any]:
+    """What the start's evaluation and exploration choice depend on (start.json is reused only
+    for these settings)."""
+    return {
+        "policy": _policy_digest(model, normalizer), "steps": int(model.num_timesteps),
+        "env_id": config.env_id, "env_kwargs": config.env_kwargs,
+        "eval_episodes": config.ppo.eval_episodes, "eval_seed": evaluator.seed,
+        "bc_eval_episodes": config.bc.eval_episodes, "dagger": dagger is not None,
+        "final_log_std": config.bc.final_log_std, "init_policy": config.init_policy,
+        "exploration_episodes": config.bc.exploration_episodes,
+        "exploration_margin": config.bc.exploration_margin,
+        "exploration_seed": config.seed + _EXPLORATION_SEED_OFFSET,
+        "ppo_steps": config.ppo.total_timesteps > 0,
+    }
+
+
 def _start_of_ppo(
     config: TrainConfig,
     run_dir: Path,
@@ -508,7 +544,10 @@ def _start_of_ppo(
     logger: Logger,
 ) -> _Start:
     """Evaluate the policy PPO starts from and, for a cloned one, choose its exploration noise
-    (:mod:`wair_gym.training.exploration`); a resumed run reads both back (``start.json``)."""
+    (:mod:`wair_gym.training.exploration`). Both are stored in ``start.json`` with the settings
+    they depend on (the policy's weights among them), and reused, the chosen noise set again,
+    whenever a resumed run meets the same settings: a run resumed from its cloned policy does
+    not repeat them, nor does one resumed from a checkpoint (whose weights are PPO's)."""
     path = run_dir / START_FILE
     if not fresh:
         if path.is_file():
@@ -516,6 +555,16 @@ def _start_of_ppo(
             return _Start(data["evaluation"], int(data["steps"]), data["exploration"],
                           bool(data["cloned"]))
         return _Start(None, 0, None, False)
+    settings = _start_settings(config, model, normalizer, evaluator, dagger)
+    stored = _stored(path, settings)
+    if stored is not None:
+        start = _Start(stored["evaluation"], int(stored["steps"]), stored["exploration"],
+                       bool(stored["cloned"]))
+        if start.exploration is not None:
+            set_log_std(model, float(start.exploration["log_std"]))
+        log.info("the starting policy's evaluation and exploration noise are those of an "
+                 "earlier session (%s)", path.name)
+        return start
     cloned = config.bc.epochs > 0 or dagger is not None or config.init_policy is not None
     # keep_best compares PPO's evaluations with this one: it must be of the same episodes.
     same_episodes = bc_eval is not None and config.bc.eval_episodes == config.ppo.eval_episodes
@@ -541,34 +590,62 @@ def _start_of_ppo(
                  choice.log_std, 100 * choice.stochastic_success[choice.log_std],
                  100 * evaluation["success_rate"])
     start = _Start(evaluation, int(model.num_timesteps), exploration, cloned)
-    atomic_write_json(path, dataclasses.asdict(start))
+    atomic_write_json(path, {**dataclasses.asdict(start), "settings": settings})
     return start
 
 
+def _stored(path: Path, settings: dict[str, Any]) -> dict[str, Any] | None:
+    """The JSON object at ``path`` if it records ``settings`` (its ``settings`` key), else None
+    (missing, unreadable or of other settings: redo it)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or data.get("settings") != to_jsonable(settings):
+        return None
+    return data
+
+
 def _references(
-    config: TrainConfig, run_dir: Path, evaluator: Evaluator, logger: Logger
+    config: TrainConfig, run_dir: Path, evaluator: Evaluator, logger: Logger,
+    since: int | None = None,
 ) -> dict[str, dict[str, float]]:
-    """The reference controllers on the evaluation's episodes (cached in ``references.json``),
-    drawn as lines across the run's TensorBoard plots."""
+    """The reference controllers on the evaluation's episodes, drawn as lines across the run's
+    TensorBoard plots. Each controller's metrics are stored in ``references.json`` with the
+    settings they depend on as soon as they are measured, and reused for the same settings, so
+    a resumed run measures none again. ``since``: the step a resumed session starts from (its
+    lines up to there are in the log already)."""
     names = config.ppo.reference_controllers
     if not (evaluator.native and names and config.ppo.eval_episodes > 0):
         return {}
     path = run_dir / REFERENCES_FILE
-    if path.is_file():
-        refs = json.loads(path.read_text())
-    else:
-        log.info("reference controllers %s on the %d evaluation episodes", ", ".join(names),
+    try:
+        stored = json.loads(path.read_text())
+    except (OSError, ValueError):
+        stored = {}
+    stored = stored if isinstance(stored, dict) else {}
+    refs: dict[str, dict[str, float]] = {}
+    for name in names:
+        settings = to_jsonable({"env_id": config.env_id, "env_kwargs": config.env_kwargs,
+                                "episodes": evaluator.episodes, "seed": evaluator.seed})
+        done = stored.get(name)
+        if isinstance(done, dict) and done.get("settings") == settings:
+            refs[name] = done["metrics"]
+            continue
+        log.info("reference controller %s on the %d evaluation episodes", name,
                  evaluator.episodes)
         try:
-            refs = reference_metrics(config.env_id, config.env_kwargs, evaluator.episodes,
-                                     evaluator.seed, names)
+            refs.update(reference_metrics(config.env_id, config.env_kwargs, evaluator.episodes,
+                                          evaluator.seed, [name]))
         except ValueError as exc:  # a controller that cannot drive this env
             log.warning("no reference lines: %s", exc)
             return {}
-        atomic_write_json(path, refs)
+        stored[name] = {"settings": settings, "metrics": refs[name]}
+        atomic_write_json(path, stored)
     for name, m in refs.items():
         log.info("reference %s: %s", name, format_metrics(m))
-    log_reference_lines(logger, refs, (0, config.ppo.total_timesteps))
+    steps = [s for s in (0, config.ppo.total_timesteps) if since is None or s > since]
+    log_reference_lines(logger, refs, steps)
     return refs
 
 
