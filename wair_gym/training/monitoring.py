@@ -198,8 +198,10 @@ class Snapshot:
 
 
 class SeededEvalCallback(BaseCallback):
-    """Every ``every_steps`` env steps (at a rollout's start, i.e. after the last update), the
-    :class:`Evaluator`'s episodes, written as ``eval/<metric>``, and once more at the end. With
+    """At the first rollout start (i.e. after the last update) past every multiple of
+    ``every_steps`` env steps, the :class:`Evaluator`'s episodes, written as ``eval/<metric>``,
+    and once more at the end. The multiples are of the run's step count, not of the session's,
+    so a run resumed from a checkpoint evaluates where the uninterrupted run did. With
     ``start`` (the starting policy, evaluated) :attr:`best` is the best of it and the evaluated
     weights that are :func:`no_worse` than it, ranked by :func:`better` with ``keep_best_by``.
 
@@ -232,7 +234,9 @@ class SeededEvalCallback(BaseCallback):
         self._last = self.num_timesteps
 
     def _on_rollout_start(self) -> None:
-        if self.every_steps > 0 and self.num_timesteps - self._last >= self.every_steps:
+        if self.every_steps > 0 and (
+            self.num_timesteps // self.every_steps > self._last // self.every_steps
+        ):
             self.evaluate()
 
     def _on_training_end(self) -> None:

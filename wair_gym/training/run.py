@@ -362,7 +362,7 @@ def _train(
         start_snapshot = (
             Snapshot(start.steps, start.evaluation,
                      *start_weights(run_dir, model, normalizer, ckpt is not None, dagger,
-                                    config))
+                                    config, log_std=(start.exploration or {}).get("log_std")))
             if cfg.keep_best and start.evaluation is not None and start.cloned else None
         )
         # An earlier session's best up to the checkpoint stays a candidate (it was evaluated on
@@ -432,21 +432,29 @@ def start_weights(
     from_checkpoint: bool,
     dagger: DAggerResult | None,
     config: TrainConfig | None = None,
+    log_std: float | None = None,
 ) -> tuple[dict[str, Any], Any]:
     """(policy weights, observation statistics) of the cloned (or DAgger, or ``init_policy``)
     policy PPO started from, the candidate ``keep_best`` falls back to: the model's own when PPO
     starts now; in a run resumed from a PPO checkpoint, the policy PPO began with (the model then
-    holds the checkpoint's weights, which must not stand in for it)."""
+    holds the checkpoint's weights, which must not stand in for it), with the exploration noise
+    ``log_std`` chosen for it (start.json's) as the first session's fallback had."""
     if not from_checkpoint:
         return copy.deepcopy(model.policy.state_dict()), normalizer.obs_rms.copy()
     if config is not None and config.init_policy is not None:
-        return init_policy_weights(config)
-    policy_path, norm_path = (
-        (run_dir / DAGGER_POLICY, run_dir / DAGGER_NORMALIZER) if dagger is not None
-        else (run_dir / BC_POLICY, run_dir / BC_NORMALIZER)
-    )
-    start = load_model(check_inside(run_dir, policy_path, "the starting policy"), device="cpu")
-    return start.policy.state_dict(), load_normalizer(norm_path, None).obs_rms.copy()
+        weights, obs_rms = init_policy_weights(config)
+    else:
+        policy_path, norm_path = (
+            (run_dir / DAGGER_POLICY, run_dir / DAGGER_NORMALIZER) if dagger is not None
+            else (run_dir / BC_POLICY, run_dir / BC_NORMALIZER)
+        )
+        start = load_model(check_inside(run_dir, policy_path, "the starting policy"),
+                           device="cpu")
+        weights = start.policy.state_dict()
+        obs_rms = load_normalizer(norm_path, None).obs_rms.copy()
+    if log_std is not None and "log_std" in weights:
+        weights["log_std"] = th.full_like(weights["log_std"], float(log_std))
+    return weights, obs_rms
 
 
 def init_policy_weights(config: TrainConfig) -> tuple[dict[str, Any], RunningMeanStd]:
