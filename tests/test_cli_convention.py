@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import ast
 import contextlib
+import json
 import re
 import shlex
 import subprocess
@@ -251,6 +252,111 @@ def test_a_second_process_on_the_same_out_is_refused(
     finally:
         holder.communicate("", timeout=60)
     assert holder.returncode == 0
+
+
+# --- nothing of anyone else's replaced, nothing left behind -----------------------------------
+
+
+def _tree(root: Path) -> dict[str, bytes | None]:
+    """Every file (with its bytes) and folder under ``root``, hidden ones included."""
+    return {str(p.relative_to(root)): p.read_bytes() if p.is_file() else None
+            for p in sorted(root.rglob("*"))}
+
+
+@pytest.mark.parametrize("name", OUT_COMMANDS)
+def test_an_out_holding_what_the_command_did_not_write_is_refused_and_left_as_it_was(
+    name: str, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """An existing file, or a folder of someone else's files: refused before work with one line
+    naming --overwrite, and nothing there changed (no lock, no staging, no config left)."""
+    command = COMMANDS[name]
+    if name in FILE_OUT:
+        out = tmp_path / "d.npz"
+        out.write_bytes(b"someone else's file")
+    else:
+        out = tmp_path / "out"
+        out.mkdir()
+        (out / "notes.txt").write_text("someone else's notes")
+    before = _tree(tmp_path)
+    with _no_work(command, monkeypatch):
+        code = _exit_code(command.main, [*command.base, *_cheap(name), "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert "--overwrite" in err and len(err.splitlines()) == 1, err
+    assert _tree(tmp_path) == before
+
+
+@pytest.mark.parametrize("name", OUT_COMMANDS)
+def test_a_bad_value_leaves_an_existing_out_as_it_was(
+    name: str, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A refused command changes nothing that was there (the bad-value test above checks that
+    it creates nothing where nothing was)."""
+    command = COMMANDS[name]
+    bad = {"wair-collocate": ["--slope-deg", "95"], "wair-experts": ["--seed", "-1"],
+           "wair-train": ["--seed", "-1"], "wair-eval": ["--seed", "-1"],
+           "wair-feasibility": ["--seed", "-1"], "wair-pipeline": ["--seed", "-1"],
+           "wair-sweep": ["--seeds", "-1"], "wair-export": ["--policy-kind", "best"]}[name]
+    out = tmp_path / ("d.npz" if name in FILE_OUT else "out")
+    if name in FILE_OUT:
+        out.write_bytes(b"kept")
+    else:
+        out.mkdir()
+        (out / "kept.txt").write_text("kept")
+    before = _tree(tmp_path)
+    with _no_work(command, monkeypatch):
+        code = _exit_code(command.main, [*command.base, *bad, "--out", str(out)])
+    assert code == 2 and len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert _tree(tmp_path) == before
+
+
+RUN_READERS: dict[str, list[str]] = {
+    "wair-eval": ["--controller", "policy", "--policy", "RUN", "--policy-kind", "latest",
+                  "--episodes", "1", "--out", "OUT"],
+    "wair-export": ["RUN", "--policy-kind", "latest", "--format", "torchscript", "--out",
+                    "OUT/p.pt"],
+    "wair-feasibility": ["--controller", "policy", "--policy", "RUN", "--policy-kind", "latest",
+                         "--out", "OUT"],
+    "wair-sweep": ["eval", "--controller", "policy", "--policy", "RUN", "--policy-kind",
+                   "latest", "--out", "OUT"],
+    "wair-train": ["--out", "RUN", "--resume", "--ppo-timesteps", "512"],
+}
+"""The commands that read a training run, each reading its latest checkpoint."""
+
+
+@pytest.mark.parametrize("damage", ["tampered manifest", "corrupt artefact"])
+@pytest.mark.parametrize("name", RUN_READERS)
+def test_a_run_with_a_tampered_manifest_or_a_corrupt_artefact_is_refused_in_one_line(
+    name: str, damage: str, policy_run: Any, tmp_path: Path,
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from _policy_run import copy_run
+
+    run = copy_run(policy_run, tmp_path / "runs" / "run")
+    copy_run(policy_run, tmp_path / "runs" / "other")
+    latest = run / "checkpoints" / "latest.json"
+    manifest = json.loads(latest.read_text())
+    if damage == "tampered manifest":
+        manifest["model"] = "../../other/final_policy.zip"
+        latest.write_text(json.dumps(manifest))
+        expected = "must be a bare file name"
+    else:
+        if name == "wair-train":
+            pytest.skip("a resumed run reads the checkpoint's zip and pickle, not its artefact")
+        weights = (run / "checkpoints" / manifest["model"]).with_suffix("")
+        Path(f"{weights}_policy.safetensors").write_bytes(b"not a safetensors file")
+        expected = "_policy.safetensors"
+    out = tmp_path / "out"
+    argv = [str(run) if a == "RUN" else a.replace("OUT", str(out)) for a in RUN_READERS[name]]
+    before = _tree(run)
+    with _no_work(COMMANDS[name], monkeypatch):
+        code = _exit_code(COMMANDS[name].main, argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert expected in err and len(err.splitlines()) == 1, err
+    assert not out.exists() and _tree(run) == before
 
 
 # --- the pipeline's stages --------------------------------------------------------------------

@@ -266,13 +266,16 @@ def run_exported(path: str | Path, format: str, obs: np.ndarray) -> np.ndarray:
         return scripted(th.as_tensor(obs)).numpy()
 
 
-def export(cfg: ExportConfig, progress: bool = True) -> tuple[Path, float | None]:
-    """Write the export of ``cfg``; returns its path and, for onnx and torchscript, the largest
-    action difference from the artefact on the probe observations."""
+def export(cfg: ExportConfig, progress: bool = True,
+           artefact: PolicyArtefact | None = None) -> tuple[Path, float | None]:
+    """Write the export of ``cfg`` (of ``artefact``, when the caller read it already); returns
+    its path and, for onnx and torchscript, the largest action difference from the artefact on
+    the probe observations."""
     from wair_gym.runs.policy_artefact import save_artefact
     from wair_gym.runs.run_folder import policy_files
 
-    artefact = artefact_of_run(cfg)
+    if artefact is None:
+        artefact = artefact_of_run(cfg)
     if cfg.format == "safe":
         dest = Path(cfg.out) if cfg.out else policy_files(cfg.run_dir, cfg.policy_kind).artefact
         return save_artefact(artefact, dest, extra={SETTINGS_KEY: cfg.settings()}), None
@@ -324,14 +327,16 @@ def main(argv: list[str] | None = None) -> int:
             from wair_gym.runs.run_folder import policy_files
 
             dest = policy_files(cfg.run_dir, cfg.policy_kind).artefact
-        # The file is checked and locked before the export.
+        # The file is checked and locked, then the policy read, before anything is written
+        # (a policy that cannot be read leaves no folder and no lock behind).
         why = recognise(cfg)
         weights = (((dest.with_suffix(".safetensors"), _weights_of(dest, why)),)
                    if cfg.format == "safe" else ())
         out = OutputFile(dest, "--out" if cfg.out else "the artefact", overwrite=args.overwrite,
                          recognise=why, also=weights)
         with out:
-            path, diff = export(cfg, progress=not args.quiet)
+            artefact = artefact_of_run(cfg)
+            path, diff = export(cfg, progress=not args.quiet, artefact=artefact)
     except (ValueError, FileNotFoundError, OutputDirError) as exc:
         print(f"wair-export: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2

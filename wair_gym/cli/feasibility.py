@@ -17,9 +17,16 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from wair_gym.cli.flags import Flags, add_flag, add_overwrite_flag, command_summary, fail
-from wair_gym.evaluation.feasibility import MAP_CONTROLLERS, FeasibilityConfig, run_map
+from wair_gym.controllers.base import Controller
+from wair_gym.evaluation.feasibility import (
+    MAP_CONTROLLERS,
+    FeasibilityConfig,
+    policy_identity,
+    run_map,
+)
 from wair_gym.runs.output_dir import OutputDir
 from wair_gym.runs.run_folder import POLICY_KIND_METAVAR
 
@@ -54,16 +61,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         config = config_from_args(args)
+        # The policy is loaded before anything is created: a bad one is one line here.
+        policy = (policy_identity(config.policy_dir, config.policy_kind)
+                  if "policy" in config.run_controllers and config.policy_dir else None)
         # Held for the whole run: the cells are shared by reruns, never by two runs at once.
         lock = OutputDir(config.out, command="wair-feasibility", overwrite=args.overwrite).open()
-    except ValueError as exc:  # OutputDirError included
-        fail(parser, str(exc))
+    except (ValueError, FileNotFoundError) as exc:  # OutputDirError included
+        fail(parser, f"--policy {config.policy_dir!r}: {exc}" if isinstance(
+            exc, FileNotFoundError) else str(exc))
     with lock:
         lock.claim()
-        return _run(config, args.quiet)
+        return _run(config, args.quiet, policy)
 
 
-def _run(config: FeasibilityConfig, quiet: bool) -> int:
+def _run(config: FeasibilityConfig, quiet: bool,
+         policy: tuple[Controller, dict[str, Any]] | None = None) -> int:
     from wair_gym.training.interrupt import Interrupted, StopSignals
 
     n = config.slope_steps * config.mu_steps
@@ -74,7 +86,8 @@ def _run(config: FeasibilityConfig, quiet: bool) -> int:
     signals = StopSignals()
     try:
         with signals.installed(), signals.deferred():
-            res = run_map(config, progress=not quiet, should_stop=lambda: signals.requested)
+            res = run_map(config, progress=not quiet, should_stop=lambda: signals.requested,
+                          policy_of_run=policy)
     except Interrupted as exc:
         print(f"wair-feasibility: {exc}; the finished cells are kept, rerun to continue",
               file=sys.stderr)

@@ -44,7 +44,7 @@ from wair_gym.cli import collocate as collocation_cli
 from wair_gym.cli import evaluate as eval_cli
 from wair_gym.cli import experts as generate
 from wair_gym.cli import train as train_cli
-from wair_gym.cli.flags import Flags, argv_tokens, command_summary, report
+from wair_gym.cli.flags import Flags, add_overwrite_flag, argv_tokens, command_summary, report
 from wair_gym.core.config_hash import config_hash, to_jsonable
 from wair_gym.core.quantities import (
     env_kwargs_rule,
@@ -507,6 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=command_summary(__doc__) + " --out is locked while a run writes it.",
     )
     FLAGS.add_to(ap)
+    add_overwrite_flag(ap, "a DIR of files no wair-pipeline run wrote")
     return ap
 
 
@@ -517,7 +518,8 @@ def main(argv: list[str] | None = None) -> int:
         cfg: PipelineConfig = FLAGS.build(args)
         # The stages' own folders are locked by the stages; this keeps a second pipeline from
         # interleaving its stage records and stale moves with this one's.
-        lock = OutputDir(cfg.out).open()
+        lock = OutputDir(cfg.out, command="wair-pipeline", marker="pipeline_config.json",
+                         overwrite=args.overwrite).open()
     except ValueError as exc:  # OutputDirError included
         return report(parser.prog, str(exc))
     with lock:

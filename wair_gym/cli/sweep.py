@@ -28,6 +28,7 @@ from wair_gym.core.quantities import env_kwargs_rule, episodes_rule, mu_rule, sl
 from wair_gym.envs.registration import wair_env_id_rule
 from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
 from wair_gym.runs.output_dir import OutputDir
+from wair_gym.runs.run_folder import check_policy_kind
 from wair_gym.sweeps.jobs import (
     BACKENDS,
     SWEEP_FILE,
@@ -151,6 +152,17 @@ def _variants(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _check_policy(run_dir: str, kind: str) -> None:
+    """Load the policy once before anything is created (every job loads it again): a bad one is
+    one line naming it, not a failure in each job."""
+    from wair_gym.controllers.policy import PolicyController
+
+    try:
+        PolicyController(run_dir, which=kind)
+    except (ValueError, FileNotFoundError) as exc:
+        raise ValueError(f"--policy {run_dir!r}: {' '.join(str(exc).split())}") from exc
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -164,6 +176,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ValueError("--controller policy needs --policy RUN")
             if args.policy is not None and not Path(args.policy).is_dir():
                 raise ValueError(f"--policy {args.policy!r} is not a folder")
+            check_policy_kind("--policy-kind", args.policy_kind)
+            if "policy" in args.controller:
+                _check_policy(args.policy, args.policy_kind)
             jobs: list[Any] = eval_jobs(_scenarios(args), args.controller, args.seeds,
                                         args.episodes, args.env, args.policy, args.policy_kind)
             work: Any = run_eval_job

@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING
 
 from wair_gym.cli.flags import Flags, add_flag, add_overwrite_flag, fail, plain_text, report
 from wair_gym.core.field_docs import field_docs
+from wair_gym.envs.registration import check_env_kwargs
 from wair_gym.runs.output_dir import OutputDir, OutputDirError
 from wair_gym.runs.run_folder import CONFIG_FILE, read_config_file
 from wair_gym.training.config import (
@@ -137,6 +138,9 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     for section, overrides in section_overrides.items():
         base[section] = {**base.get(section, {}), **overrides}
     base["resume"] = bool(args.resume)
+    # The environment's rules under the flag's name (the config checks them again).
+    check_env_kwargs(FLAGS[""].flag("env_kwargs"), base.get("env_id", TrainConfig.env_id),
+                     base.get("env_kwargs") or {})
     explicit_epochs = "epochs" in section_overrides["bc"] or "epochs" in source.get("bc", {})
     if base.get("init_policy") is not None and not explicit_epochs:
         base["bc"]["epochs"] = 0  # PPO starts from that policy: nothing to clone
@@ -166,6 +170,13 @@ def main(argv: list[str] | None = None) -> int:
                           f"run folder (no {', '.join(missing)})")
         try:
             init_policy_weights(config)  # its environment and network, before any work
+        except ValueError as exc:
+            return report(parser.prog, str(exc))
+    if config.resume:
+        from wair_gym.runs.run_folder import latest_checkpoint
+
+        try:  # its manifest, before the folder is locked or anything in it moved
+            latest_checkpoint(config.out_dir)
         except ValueError as exc:
             return report(parser.prog, str(exc))
     try:

@@ -87,10 +87,15 @@ def check_env_kwargs(name: str, env_id: str, env_kwargs: dict[str, Any]) -> dict
     built, so a command checks them before it creates anything. Other ids are not checked."""
     if env_id not in ENV_IDS:
         return env_kwargs
+    import inspect
+
     from wair_gym.envs.config import WairHuskyConfig
 
+    # gymnasium.make's own arguments (max_episode_steps, ...) are not the environment's.
+    own = set(inspect.signature(gym.make).parameters)
+    env_only = {k: v for k, v in env_kwargs.items() if k not in own}
     try:
-        WairHuskyConfig.from_kwargs(kwargs={**ENV_IDS[env_id], **env_kwargs})
+        WairHuskyConfig.from_kwargs(kwargs={**ENV_IDS[env_id], **env_only})
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{name} {' '.join(str(exc).split())}") from None
     return env_kwargs

@@ -430,9 +430,12 @@ def run_map(
     config: FeasibilityConfig,
     progress: bool = True,
     should_stop: Callable[[], bool] = lambda: False,
+    policy_of_run: tuple[Controller, dict[str, Any]] | None = None,
 ) -> MapResult:
     """Compute (or reuse) every cell of ``config``'s grid and write the tables; ``should_stop``
-    is asked after every computed cell (a stop leaves the done cells cached for a rerun)."""
+    is asked after every computed cell (a stop leaves the done cells cached for a rerun).
+    ``policy_of_run``: :func:`policy_identity` of the policy, when the caller loaded it already
+    (the command does, before it creates anything)."""
     from tqdm import tqdm
 
     t0 = time.perf_counter()
@@ -442,7 +445,8 @@ def run_map(
     policy_id = None
     if "policy" in config.run_controllers:
         assert config.policy_dir is not None
-        policy, policy_id = policy_identity(config.policy_dir, config.policy_kind)
+        policy, policy_id = policy_of_run or policy_identity(config.policy_dir,
+                                                             config.policy_kind)
     atomic_write_json(out / "config.json", dataclasses.asdict(config))
 
     grid = list(config.cells())
