@@ -461,6 +461,7 @@ def test_human_render_mode_drives_a_passive_viewer(monkeypatch) -> None:
         return opened[-1]
 
     monkeypatch.setattr(viewer, "launch_passive", launch_passive)
+    monkeypatch.setenv("DISPLAY", ":0")  # the stand-in needs none, but the env checks for one
     env = WairHuskyEnv(slope_deg=10.0, render_mode="human")
     env.reset(seed=0)
     for _ in range(3):

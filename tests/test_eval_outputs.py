@@ -161,10 +161,10 @@ def test_a_second_process_on_the_same_folder_is_refused(
     finally:
         holder.communicate("", timeout=60)
     assert holder.returncode == 0
-    # Released with its holder: the folder takes a run again.
+    # Released with its holder: the folder takes a run again, and its lock goes with it.
     assert main(["--controller", "none", "--slope-deg", "0", "--episodes", "1", "--out", str(out),
                  "--quiet"]) == 0
-    assert (out / LOCK_FILE).is_file()
+    assert not (out / LOCK_FILE).exists()
 
 
 @pytest.mark.parametrize(("make", "message"), [

@@ -221,7 +221,7 @@ def test_no_lock_is_left_beside_an_export_that_failed_or_in_an_output_folder(
 KILLED_HOLDER = textwrap.dedent("""
     import os, signal, sys
     from wair_gym.runs.output_dir import OutputDir
-    OutputDir(sys.argv[1], command="wair-eval").open()
+    OutputDir(sys.argv[1]).open()
     os.kill(os.getpid(), signal.SIGKILL)
 """)
 
@@ -268,7 +268,7 @@ def test_a_resumed_run_reuses_its_exploration_choice_and_reference_evaluations(
 
     def references(env_id: str, env_kwargs: Any, episodes: int, seed: int,
                    names: Any) -> dict[str, dict[str, float]]:
-        calls["references"] += 1
+        calls["references"] += len(names)  # controllers measured
         metrics = {"success_rate": 0.5, "thrust_energy": 1.0, "min_normal_force_N": 2.0,
                    "cone_saturation_frac": 0.0, "return": 1.0}
         return {n: dict(metrics) for n in names}

@@ -518,7 +518,8 @@ def main(argv: list[str] | None = None) -> int:
         cfg: PipelineConfig = FLAGS.build(args)
         # The stages' own folders are locked by the stages; this keeps a second pipeline from
         # interleaving its stage records and stale moves with this one's.
-        lock = OutputDir(cfg.out, command="wair-pipeline", marker="pipeline_config.json",
+        lock = OutputDir(cfg.out, command="wair-pipeline",
+                         marker=("pipeline_config.json", STAGES_FILE),
                          overwrite=args.overwrite).open()
     except ValueError as exc:  # OutputDirError included
         return report(parser.prog, str(exc))

@@ -279,18 +279,18 @@ class OutputDir(_LockedOutput):
     :param command: the command writing it (``wair-eval``): recorded in the manifest, and a
         folder with files none of its runs wrote is refused unless ``overwrite``. None: no
         such check (a folder only locked).
-    :param marker: the file that says a folder holds this command's results when it is not the
-        manifest (a training run's ``config.yaml``).
+    :param marker: the file (or any of the files) that says a folder holds this command's
+        results when it is not the manifest (a training run's ``config.yaml``).
     :param overwrite: take a folder of files the command did not write, and replace results of
         another configuration (:data:`OVERWRITE_FLAG`).
     """
 
     def __init__(self, path: str | os.PathLike[str], flag: str = "--out", *,
-                 command: str | None = None, marker: str = MANIFEST,
+                 command: str | None = None, marker: str | tuple[str, ...] = MANIFEST,
                  overwrite: bool = False) -> None:
         super().__init__(path, flag, overwrite=overwrite)
         self.command = command
-        self.marker = marker
+        self.markers = (marker,) if isinstance(marker, str) else tuple(marker)
 
     @property
     def staging(self) -> Path:
@@ -305,9 +305,9 @@ class OutputDir(_LockedOutput):
                        if p.name not in (LOCK_FILE, STAGING_DIR) and not partial_name(p.name))
         if not names:
             return None
-        marker = self.path / self.marker
-        if self.marker != MANIFEST:
-            if marker.is_file():
+        marker = self.path / MANIFEST
+        if self.markers != (MANIFEST,):
+            if any((self.path / m).is_file() for m in self.markers):
                 return None
         elif marker.is_file():
             try:
@@ -360,7 +360,7 @@ class OutputDir(_LockedOutput):
     def claim(self) -> None:
         """Record that this command writes the folder (its manifest, naming no files yet), for
         a command that writes in place instead of through :meth:`commit`."""
-        if self.command is not None and self.marker == MANIFEST:
+        if self.command is not None and self.markers == (MANIFEST,):
             self._write_manifest(self._manifest_files())
 
     def _manifest_files(self) -> list[str]:
