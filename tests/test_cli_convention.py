@@ -224,9 +224,9 @@ HOLDER = textwrap.dedent("""
     import sys
     from wair_gym.runs.output_dir import OutputDir, OutputFile
     path, kind = sys.argv[1], sys.argv[2]
-    held = (OutputFile if kind == "file" else OutputDir)(path).open()
-    print("locked", flush=True)
-    sys.stdin.read()
+    with (OutputFile if kind == "file" else OutputDir)(path):
+        print("locked", flush=True)
+        sys.stdin.read()
 """)
 
 

@@ -45,7 +45,9 @@ from wair_gym.core.validation import (
     optional_rule,
     real_rule,
 )
+from wair_gym.envs.config import WairHuskyConfig
 from wair_gym.envs.randomization import TASKS, DomainRandomization
+from wair_gym.envs.registration import ENV_IDS
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
@@ -143,8 +145,12 @@ class Scenario:
         domain_randomization, before any episode runs."""
         entry = gym.spec(env_id).entry_point
         cls = gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
-        params = inspect.signature(cls).parameters
-        takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+        if env_id in ENV_IDS:  # takes its config's fields as keywords (**kwargs)
+            params: Mapping[str, Any] = {f.name: f for f in dataclasses.fields(WairHuskyConfig)}
+            takes_any = False
+        else:
+            params = inspect.signature(cls).parameters
+            takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
         for key in self.env_kwargs:
             if not takes_any and key not in params:
                 raise ValueError(
