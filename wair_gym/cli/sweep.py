@@ -23,13 +23,15 @@ from typing import Any
 
 import yaml
 
-from wair_gym.cli.flags import check_seeds, command_summary, fail
+from wair_gym.cli.flags import add_overwrite_flag, check_seeds, command_summary, fail
 from wair_gym.core.quantities import env_kwargs_rule, episodes_rule, mu_rule, slope_deg_rule
 from wair_gym.envs.registration import wair_env_id_rule
 from wair_gym.evaluation.controller_episodes import CONTROLLER_NAMES
 from wair_gym.runs.output_dir import OutputDir
+from wair_gym.runs.run_folder import check_policy_kind
 from wair_gym.sweeps.jobs import (
     BACKENDS,
+    SWEEP_FILE,
     eval_jobs,
     job_settings,
     run_eval_job,
@@ -57,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument("--num-cpus", type=int, default=None,
                         help="CPUs of a local Ray (default: none, this machine's)")
     common.add_argument("--quiet", action="store_true", help="no progress bar (default: off)")
+    add_overwrite_flag(common, "the results of another sweep in --out")
     sub = ap.add_subparsers(dest="kind", required=True)
 
     ev = sub.add_parser("eval", parents=[common], help="scenarios x controllers x seeds")
@@ -149,6 +152,17 @@ def _variants(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _check_policy(run_dir: str, kind: str) -> None:
+    """Load the policy once before anything is created (every job loads it again): a bad one is
+    one line naming it, not a failure in each job."""
+    from wair_gym.controllers.policy import PolicyController
+
+    try:
+        PolicyController(run_dir, which=kind)
+    except (ValueError, FileNotFoundError) as exc:
+        raise ValueError(f"--policy {run_dir!r}: {' '.join(str(exc).split())}") from exc
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -162,16 +176,26 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ValueError("--controller policy needs --policy RUN")
             if args.policy is not None and not Path(args.policy).is_dir():
                 raise ValueError(f"--policy {args.policy!r} is not a folder")
+            check_policy_kind("--policy-kind", args.policy_kind)
+            if "policy" in args.controller:
+                _check_policy(args.policy, args.policy_kind)
             jobs: list[Any] = eval_jobs(_scenarios(args), args.controller, args.seeds,
                                         args.episodes, args.env, args.policy, args.policy_kind)
             work: Any = run_eval_job
         else:
             jobs = train_jobs(_variants(args), args.seeds, args.out)
             work = run_train_job
-        lock = OutputDir(args.out).open()
+        lock = OutputDir(args.out, command="wair-sweep", overwrite=args.overwrite).open()
     except ValueError as exc:  # OutputDirError included
         fail(parser, str(exc))
     with lock:
+        try:
+            lock.check_config({"jobs": job_settings(jobs)}, record=SWEEP_FILE, key="settings",
+                              ignore=("kind", "argv"))
+        except ValueError as exc:
+            lock.close()
+            fail(parser, str(exc))
+        lock.claim()
         return _run(args, argv, jobs, work)
 
 
