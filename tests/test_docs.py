@@ -136,7 +136,7 @@ def test_the_readme_is_short_and_its_test_command_builds_the_manual() -> None:
     assert len(text.splitlines()) <= 200
     block = re.search(r"^```bash\n(.*?)^```$", text, flags=re.S | re.M).group(1).splitlines()
     assert len(block) == 2
-    assert block[0].endswith("wair-pipeline --out results/pipeline")
+    assert block[0].endswith(".venv/bin/wair-pipeline")
     assert '".[dev,docs]"' in block[1] and "pytest" in block[1]
 
 

@@ -101,7 +101,10 @@ class EvalConfig:
                 raise ValueError(f"--controller names {c!r} twice")
             seen.add(c)
         if "policy" in self.controllers and not self.policies:
-            raise ValueError("--controller policy needs --policy RUN_OR_FILE")
+            raise ValueError(
+                "--controller policy needs --policy RUN_OR_FILE (without it: "
+                f"{DEFAULT_POLICY_RUN}, wair-train's default --out, which does not exist)"
+            )
         wair_env_id_rule("--env", self.env_id)
         for s in self.suite.scenarios:
             s.check_env(self.env_id, f"scenario {s.name!r}")
@@ -256,6 +259,11 @@ FLAGS: dict[str, Flags] = {
 """The flags of the run's fields (``--controller``, ``--env``) and of its one scenario's."""
 
 
+DEFAULT_POLICY_RUN = "results/train"
+"""The run ``--controller policy`` evaluates without ``--policy``: wair-train's default --out
+(and wair-pipeline's training)."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="wair-eval", description=plain_text(__doc__ or ""),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -264,7 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
                     + "; ".join(f"{n}: {s.description}" for n, s in SUITES.items())
                     + " (default: none, the scenario flags)"))
     add_flag(ap, "--policy", nargs="+", default=[], metavar="RUN_OR_FILE",
-             help=field_docs(EvalConfig)["policies"])
+             help=field_docs(EvalConfig)["policies"] + f" With --controller policy and no "
+             f"--policy: {DEFAULT_POLICY_RUN} (wair-train's default --out).")
     add_flag(ap, "--policy-kind", default="final",
              metavar=POLICY_KIND_METAVAR,
              help="which policy of a run folder given to --policy: final (after PPO), bc "
@@ -294,12 +303,15 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
         except ValueError as exc:
             raise ValueError(FLAGS["scenario"].name_flags(str(exc))) from exc
     check_policy_kind("--policy-kind", args.policy_kind)
-    specs = [resolve_policy(p, args.policy_kind) for p in args.policy]
     run = FLAGS[""].values(args)
+    given = args.policy
+    if not given and "policy" in run["controllers"] and Path(DEFAULT_POLICY_RUN).is_dir():
+        given = [DEFAULT_POLICY_RUN]
+    specs = [resolve_policy(p, args.policy_kind) for p in given]
     return EvalConfig(
         controllers=tuple(run["controllers"]), policies=tuple(name_policies(specs)),
         env_id=run["env_id"], suite=suite, trust_pickle=bool(run["trust_pickle"]),
-        video=bool(run["video"]), out=str(Path(run["out"])),
+        video=bool(run["video"]), out=str(Path(run["out"])), workers=int(run["workers"]),
     )
 
 

@@ -301,6 +301,9 @@ def export(cfg: ExportConfig, progress: bool = True,
     return out, diff
 
 
+DEFAULT_RUN = "results/train"
+"""The run exported without RUN: wair-train's default --out (and wair-pipeline's training)."""
+
 FLAGS = Flags(ExportConfig, skip=frozenset({"run_dir"}),
               choices={"format": FORMATS},
               metavars={"out": "FILE|none", "policy_kind": POLICY_KIND_METAVAR})
@@ -311,7 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
     docs = field_docs(ExportConfig)
     ap = argparse.ArgumentParser(prog="wair-export", description=plain_text(__doc__ or ""),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("run_dir", metavar="RUN", help=plain_help(docs["run_dir"]))
+    ap.add_argument("run_dir", metavar="RUN", nargs="?", default=DEFAULT_RUN,
+                    help=plain_help(docs["run_dir"]) + f" (default: {DEFAULT_RUN}, wair-train's "
+                    "default --out)")
     FLAGS.add_to(ap)
     add_overwrite_flag(ap, "the --out file (or the artefact the safe format writes)")
     add_flag(ap, "--quiet", action="store_true", default=False, help="no progress lines")

@@ -1,6 +1,6 @@
 """``wair-train``: behaviour cloning on an expert dataset, optionally DAgger, then PPO fine-tuning.
 
-    wair-train --env WairHusky-v1 --experts results/experts.npz --out runs/bc_ppo
+    wair-train --env WairHusky-v1 --experts results/experts.npz --out results/train
                --seed 0 --bc-epochs 50 --dagger-rounds 3 --ppo-timesteps 200000
 
 writes ``DIR/config.yaml``, ``DIR/bc_policy.zip``, ``DIR/final_policy.zip``,

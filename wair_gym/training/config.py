@@ -393,9 +393,10 @@ class TrainConfig:
     from its final_policy.zip without unpickling, and its observation statistics, read from its
     safe artefact and kept frozen. The network must have this run's shape. Needs bc.epochs 0,
     no DAgger and no expert dataset; made absolute when the config is built."""
-    out_dir: str = "runs/bc_ppo"
+    out_dir: str = "results/train"
     """Run folder for config, policies, checkpoints, TensorBoard logs and summary; made absolute
-    when the config is built."""
+    when the config is built. The default is where wair-pipeline trains and where wair-eval
+    --controller policy and wair-export look by default."""
     seed: int = 0
     """Seed of the networks, environments and (unless bc.seed is set) the BC split."""
     bc: BCConfig = field(default_factory=BCConfig)
