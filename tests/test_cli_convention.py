@@ -326,8 +326,12 @@ RUN_READERS: dict[str, list[str]] = {
 """The commands that read a training run, each reading its latest checkpoint."""
 
 
-@pytest.mark.parametrize("damage", ["tampered manifest", "corrupt artefact"])
-@pytest.mark.parametrize("name", RUN_READERS)
+# A resumed wair-train reads the checkpoint's zip and pickle, not its artefact: no artefact case.
+DAMAGES = [(name, damage) for name in RUN_READERS for damage in ("tampered manifest", "corrupt artefact")
+           if (name, damage) != ("wair-train", "corrupt artefact")]
+
+
+@pytest.mark.parametrize(("name", "damage"), DAMAGES)
 def test_a_run_with_a_tampered_manifest_or_a_corrupt_artefact_is_refused_in_one_line(
     name: str, damage: str, policy_run: Any, tmp_path: Path,
     capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
@@ -343,8 +347,6 @@ def test_a_run_with_a_tampered_manifest_or_a_corrupt_artefact_is_refused_in_one_
         latest.write_text(json.dumps(manifest))
         expected = "must be a bare file name"
     else:
-        if name == "wair-train":
-            pytest.skip("a resumed run reads the checkpoint's zip and pickle, not its artefact")
         weights = (run / "checkpoints" / manifest["model"]).with_suffix("")
         Path(f"{weights}_policy.safetensors").write_bytes(b"not a safetensors file")
         expected = "_policy.safetensors"

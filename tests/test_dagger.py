@@ -409,7 +409,7 @@ def test_wair_train_runs_dagger_with_the_mpc_in_worker_processes(
         (["--dagger-beta-decay", "-0.1"], "--dagger-beta-decay must be in [0, 1], got -0.1"),
         (["--dagger-expert", "oracle"], "--dagger-expert must be one of 'mpc', 'collocation'"),
         (["--dagger-epochs", "0"], "--dagger-epochs must be an integer in [1, 1000000], got 0"),
-        (["--dagger-workers", "0"], "--dagger-workers must be an integer in [1, 256], got 0"),
+        (["--dagger-workers", "-1"], "--dagger-workers must be an integer in [0, 256], got -1"),
         (["--dagger-slope-deg-range", "20", "10"], "--dagger-slope-deg-range must have low <= high"),
         (["--dagger-slope-deg-range", "20"], "--dagger-slope-deg-range must be a (low, high) pair"),
         (["--dagger-slope-deg-range", "5", "90"], "--dagger-slope-deg-range[1] must be in [0, 80]"),
