@@ -282,6 +282,69 @@ def feasibility_page(data: dict[str, dict[str, Any]]) -> list[str]:
     ]
 
 
+LEARNING = tuple(f"learning-main-seed{seed}" for seed in (0, 1, 2))
+"""The main job's data files, one per training seed (``measure.py``)."""
+
+
+def _comparison(record: dict[str, Any]) -> dict[str, Any]:
+    return record["outputs"]["comparison.json"]["scenarios"]
+
+
+def _stage_minutes(record: dict[str, Any]) -> str:
+    """How long each stage of a pipeline run took, from its stage records."""
+    import datetime as dt
+
+    parts = []
+    for name, rec in record["outputs"]["stages.json"].items():
+        took = (dt.datetime.fromisoformat(rec["finished"])
+                - dt.datetime.fromisoformat(rec["started"])).total_seconds()
+        parts.append(f"{name} {num(took, 2)} s")
+    return ", ".join(parts)
+
+
+def learning_rows(records: list[dict[str, Any]], scenario: str) -> list[list[str]]:
+    """Per controller: its success and thrust energy in every seed's run, their mean, and the
+    thrust energy against the MPC's on the same episodes."""
+    rows = []
+    roles = list(_comparison(records[0])[scenario])
+    for role in roles:
+        success = [_comparison(r)[scenario][role]["success_rate"] for r in records]
+        energy = [_comparison(r)[scenario][role]["thrust_energy"] for r in records]
+        mpc = [_comparison(r)[scenario]["mpc"]["thrust_energy"] for r in records]
+        ratio = [e / m for e, m in zip(energy, mpc, strict=True) if m > 0]
+        mean_s = sum(success) / len(success)
+        std_s = (sum((x - mean_s) ** 2 for x in success) / len(success)) ** 0.5
+        rows.append([
+            role, " / ".join(f"{x:.0%}" for x in success), f"{mean_s:.0%} ± {std_s:.0%}",
+            " / ".join(num(x, 3) for x in energy),
+            " / ".join(fixed(x, 2) for x in ratio) if role not in ("none", "mpc") else "",
+        ])
+    return rows
+
+
+def learning_page(data: dict[str, dict[str, Any]]) -> list[str]:
+    records = [data[k] for k in LEARNING]
+    out = [
+        "Three runs of the main job, `wair-pipeline --seed S` (its default preset, `robust`), one "
+        "per training seed: experts, cloning, DAgger and PPO on the robust task, then every "
+        "controller on the same seeded episodes of the comparison suite (the same episodes in "
+        "every run). Success and thrust energy per seed (0 / 1 / 2), their mean and spread, and "
+        "the thrust energy over the MPC's on the same episodes.", "",
+    ]
+    for scenario in _comparison(records[0]):
+        episodes = int(next(iter(_comparison(records[0])[scenario].values()))["episodes"])
+        out += [f"### {scenario} ({episodes} episodes per controller)", "", table(
+            ["controller", "success per seed", "mean ± std", "thrust energy [N^2 s] per seed",
+             "thrust / MPC's"], learning_rows(records, scenario)), ""]
+    out += ["### Time", ""]
+    for r in records:
+        out += [f"- seed {r['seeds'][0]}: {num(r['wall_time_s'], 3)} s wall time"
+                + (" on an empty kernel cache (the first run)" if r.get("environment") else "")
+                + f"; {_stage_minutes(r)}."]
+    out += ["", *sources(records)]
+    return out
+
+
 @dataclass(frozen=True)
 class Family:
     key: str
@@ -309,9 +372,9 @@ FAMILIES: tuple[Family, ...] = (
            "the whole robust suite (the measurement above runs fewer of its episodes), the disturbance "
            "scenarios (pushes, lower friction, a heavier body) and the per-EDF environments"),
     Family("learning", "What learning adds",
-           "Behaviour cloning, DAgger and PPO against the planners, on the headline and on the "
-           "robust task.", (), None,
-           "every figure of this family (training runs over several seeds take hours on 2 cores)"),
+           "Behaviour cloning, DAgger and PPO against the planners, on the robust task, the "
+           "headline and disturbances no training draws as such.", LEARNING, learning_page,
+           "longer training recipes, PPO from scratch and the headline preset"),
     Family("3d", "3-D",
            "The 3-D HROM's collocation plan, on the straight headline ramp and turned from the "
            "walk (`--ramp-yaw-deg`), and the 3-D robot in MuJoCo.",
@@ -445,9 +508,28 @@ def headline_table(data: dict[str, dict[str, Any]]) -> str:
          "max mu_eff", "mean thrust on the slope"], rows), "", caption, HEADLINE_END])
 
 
+def main_job_table(data: dict[str, dict[str, Any]]) -> str:
+    """The README's table: the main job's comparison, over its three training seeds."""
+    records = [data[k] for k in LEARNING]
+    blocks = []
+    for scenario in _comparison(records[0]):
+        rows = learning_rows(records, scenario)
+        blocks.append(table([f"{scenario}: controller", "success per seed", "mean ± std",
+                             "thrust energy [N^2 s] per seed", "thrust / MPC's"], rows))
+    first = records[0]
+    caption = (f"`wair-pipeline --seed S`, training seeds {seeds_text([r['seeds'][0] for r in records])}; "
+               f"every controller on the same seeded episodes. Measured {first['date'][:10]} at "
+               f"commit `{first['commit'][:10]}` on {first['machine']['cores']} cores; the first "
+               f"run (an empty kernel cache) took {num(first['wall_time_s'] / 60, 2)} min, the "
+               f"others {' and '.join(num(r['wall_time_s'] / 60, 2) for r in records[1:])} min "
+               f"(`docs/results/data/learning-main-seed*.json`).")
+    return "\n".join([HEADLINE_START, "\n\n".join(blocks), "", caption, HEADLINE_END])
+
+
 def readme_with_table(text: str, data: dict[str, dict[str, Any]]) -> str:
     start, end = text.index(HEADLINE_START), text.index(HEADLINE_END) + len(HEADLINE_END)
-    return text[:start] + headline_table(data) + text[end:]
+    measured = all(k in data for k in LEARNING)
+    return text[:start] + (main_job_table(data) if measured else headline_table(data)) + text[end:]
 
 
 def write_pages(out: Path) -> list[Path]:

@@ -34,6 +34,7 @@ COMMANDS = {
     "wair-collocate": "wair_gym.cli.collocate",
     "wair-eval": "wair_gym.cli.evaluate",
     "wair-feasibility": "wair_gym.cli.feasibility",
+    "wair-pipeline": "wair_gym.cli.pipeline",
 }
 """The console scripts a measurement may run, and their modules ([project.scripts])."""
 
@@ -56,6 +57,8 @@ class Measurement:
     seeds: tuple[int, ...] = ()
     """The episode seeds (empty: the command draws nothing at random)."""
     env: dict[str, str] = field(default_factory=dict)
+    """Environment variables of the command; the value ``NEW_FOLDER`` is a new empty folder (an
+    empty kernel cache: ``{"NUMBA_CACHE_DIR": "NEW_FOLDER"}`` measures a first run)."""
 
 
 MEASUREMENTS: dict[str, Measurement] = {m.name: m for m in (
@@ -127,6 +130,15 @@ MEASUREMENTS: dict[str, Measurement] = {m.name: m for m in (
         ("metrics.json", "config.json"),
         seeds=tuple(range(3)),
     ),
+    *(Measurement(
+        f"learning-main-seed{seed}", "learning",
+        f"The main job, training seed {seed}: wair-pipeline's robust comparison" + (
+            " (the first run: an empty kernel cache)" if seed == 0 else ""),
+        ("wair-pipeline", "--seed", str(seed), "--out", "OUT"),
+        ("comparison.json", "stages.json"),
+        seeds=(seed,),
+        env={"NUMBA_CACHE_DIR": "NEW_FOLDER"} if seed == 0 else {},
+    ) for seed in (0, 1, 2)),
     Measurement(
         "feasibility-plans", "feasibility",
         "Statics and collocation plans over the default slope x friction grid (no MuJoCo)",
@@ -187,9 +199,16 @@ def run(m: Measurement) -> Path:
             "code_differs_from_commit": bool(_git("status", "--porcelain", "--", "wair_gym")),
             "machine": machine(),
         }
+        env = {k: (str(Path(tmp) / f"new-{k}") if v == "NEW_FOLDER" else v)
+               for k, v in m.env.items()}
+        for k, v in m.env.items():
+            if v == "NEW_FOLDER":
+                Path(env[k]).mkdir()
+        record["environment"] = {k: ("a new empty folder" if v == "NEW_FOLDER" else v)
+                                 for k, v in m.env.items()}
         start = time.perf_counter()
         proc = subprocess.run([sys.executable, "-m", COMMANDS[argv[0]], *argv[1:]],
-                              env={**os.environ, **m.env}, cwd=REPO)
+                              env={**os.environ, **env}, cwd=REPO)
         record["wall_time_s"] = round(time.perf_counter() - start, 1)
         record["exit_status"] = proc.returncode
         if proc.returncode != 0:
