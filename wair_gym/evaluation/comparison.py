@@ -19,7 +19,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from wair_gym.runs.atomic import atomic_write, atomic_write_json, atomic_write_text
+from wair_gym.runs.atomic import atomic_savefig, atomic_write_json, atomic_write_text
 
 COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("success_rate", "success", "{:.0%}"),
@@ -115,12 +115,13 @@ def plot(comparison: Mapping[str, Any], title: str, path: Path) -> Path:
         ax.set_xticks(range(len(scenarios)), scenarios)
         ax.set_ylabel(label)
     axes[0].set_ylim(0, 105)
-    axes[0].legend(fontsize="small", loc="lower left")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(roles), fontsize="small")
     fig.suptitle(title, fontsize="medium")
-    fig.tight_layout()
-    atomic_write(path, lambda p: fig.savefig(p, dpi=110))
+    fig.tight_layout(rect=(0.0, 0.08, 1.0, 1.0))
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
-    return path
+    return Path(path)
 
 
 def write(comparison: Mapping[str, Any], meta: Mapping[str, Any], folder: Path,
