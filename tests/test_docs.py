@@ -212,13 +212,13 @@ def test_the_reward_term_tutorial_runs_as_written(tmp_path: Path) -> None:
     shutil.copytree(REPO / "assets", package / "assets")
     configs = package / "envs" / "reward_config.py"
     text = configs.read_text()
-    anchor = '    "v2": {},\n'
+    anchor = '    "v3": {},\n'
     assert anchor in text
     configs.write_text(text.replace(anchor, anchor + config_edit))
     rewards = package / "envs" / "rewards.py"
     text = rewards.read_text()
     for anchor, new in (("\n\n@kernel\ndef weighted_terms_kernel(", "\n\n" + term + "\n"),
-                        ("        terms[i, 8] = w[8] * yaw_rate(q, p, i)\n", listing)):
+                        ("        terms[i, 10] = w[10] * edf_limit(q, p, i)\n", listing)):
         assert anchor in text
         text = (text.replace(anchor, new + anchor) if anchor.startswith("\n")
                 else text.replace(anchor, anchor + new))
@@ -226,9 +226,9 @@ def test_the_reward_term_tutorial_runs_as_written(tmp_path: Path) -> None:
     script = check + (
         "\nimport sys\nsys.path.insert(0, sys.argv[1])\nimport wair_pages\n"
         "page = wair_pages.env_page('WairHusky-v1')\n"
-        "assert '| `thrust_moment` | not part of this reward | v3 |' in page, page\n")
+        "assert '| `thrust_moment` | not part of this reward | v4 |' in page, page\n")
     proc = subprocess.run([sys.executable, "-c", script, str(DOCS / "_ext")],
                           capture_output=True, text=True, cwd=tmp_path,
                           env={**os.environ, "PYTHONPATH": str(tmp_path)})
     assert proc.returncode == 0, proc.stderr[-4000:]
-    assert "since='v3'" in proc.stdout
+    assert "since='v4'" in proc.stdout

@@ -66,7 +66,7 @@ def test_reward_weights_replace_entries_of_the_version() -> None:
     assert w.progress == 3.0
     assert w.thrust_effort == REWARD_VERSIONS["v1"].thrust_effort
     env.close()
-    with pytest.raises(ValueError, match="reward_version must be one of 'v0', 'v1', 'v2'; got 'v9'"):
+    with pytest.raises(ValueError, match="reward_version must be one of 'v0', 'v1', 'v2', 'v3'; got 'v9'"):
         gym.make("WairHusky-v0", reward_version="v9")
 
 
@@ -79,7 +79,9 @@ def test_named_tasks() -> None:
     assert ROBUST.friction_mu == (0.25, 0.45) and ROBUST.slope_deg == (0.0, 35.0)
     assert ROBUST.body_mass_scale == (0.85, 1.15) and ROBUST.thrust_gain_scale == (0.85, 1.15)
     assert ROBUST.push_force_N == (10.0, 30.0) and ROBUST.observation_noise_scale > 0
-    assert set(TASKS) == {"nominal", "robust"}
+    assert set(TASKS) == {"nominal", "robust", "robust3d"}
+    # The 3-D task: the robust ranges on ramps turned 0-30 deg from the walk.
+    assert TASKS["robust3d"] == dataclasses.replace(ROBUST, ramp_yaw_deg=(0.0, 30.0))
 
 
 def test_robust_episodes_are_seeded_and_differ_between_seeds() -> None:

@@ -105,7 +105,7 @@ def test_bad_suite_files_exit_2_naming_the_key(
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--suite", "headlines"], "--suite must be one of headline, robust, comparison, sweep, turned or a .yaml file"),
+        (["--suite", "headlines"], "--suite must be one of headline, robust, comparison, comparison3d, robust3d, sweep, turned or a .yaml file"),
         (["--suite", "missing.yaml"], "--suite file 'missing.yaml' does not exist"),
         (["--suite", "headline", "--slope-deg", "20"], "--slope-deg cannot be combined with --suite"),
         (["--seed", "-1"], "--seed must be an integer in [0, 2147483647], got -1"),

@@ -220,7 +220,7 @@ def test_interrupted_stage_is_not_done_and_training_resumes(
 CHANGED = {"slope_deg": 31.0, "mu": 0.4, "expert_episodes": 7, "bc_epochs": 31,
            "dagger_rounds": 1, "ppo_timesteps": 4097, "eval_episodes": 4, "seed": 1,
            "env_id": "WairHusky-v0", "env_kwargs": {"frame_skip": 20}, "preset": "headline"}
-NOT_SETTINGS = {"out", "force", "workers", "verbose"}
+NOT_SETTINGS = {"out", "force", "workers", "verbose", "baselines_from"}
 
 
 def test_every_config_field_reaches_a_stage_hash() -> None:
@@ -320,3 +320,31 @@ def test_too_few_expert_episodes_for_cloning_are_refused_before_any_stage(
     err = capsys.readouterr().err
     assert "--expert-episodes must be at least 2" in err and len(err.splitlines()) == 1
     assert not out.exists()
+
+
+def test_baselines_from_another_seed_are_copied_not_evaluated(
+    finished_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A run whose baselines are another's (a suite's episodes are the same for every training
+    seed; here another PPO budget): --baselines-from copies them, and refuses a folder whose
+    baselines ran with other settings before any work."""
+    evals = _spy(monkeypatch, EVAL_CLI)
+    out = tmp_path / "longer"
+    capsys.readouterr()
+    assert main(_argv(out, "--ppo-timesteps", "128", "--baselines-from", str(finished_run))) == 0
+    said = capsys.readouterr().out
+    assert "copied from" in said
+    assert [a for a in evals if a[a.index("--out") + 1].endswith("baselines")] == []
+    src, got = _records(finished_run)["baselines"], _records(out)["baselines"]
+    assert (got.status, got.hash, got.result_id) == ("done", src.hash, src.result_id)
+    assert (out / "eval/baselines/metrics.json").read_bytes() == (
+        finished_run / "eval/baselines/metrics.json").read_bytes()
+    assert (out / "comparison.json").is_file()
+    # The headline preset's evaluation seeds follow the training seed: other settings, refused.
+    other = tmp_path / "other"
+    evals.clear()
+    assert main(_argv(other, "--seed", "1", "--baselines-from", str(finished_run))) == 2
+    err = capsys.readouterr().err
+    assert "ran its baselines with other settings (seed: 10000 -> 10001)" in err
+    assert evals == [] and not (other / STAGES_FILE).exists()

@@ -31,7 +31,7 @@ def quantities(n: int = 1, **values: Any) -> StepQuantities:
         "mu_eff": np.zeros(4), "slip_speed_mps": np.zeros(4), "normal_force_N": np.zeros(4),
         "stance": np.zeros(4, dtype=bool), "stance_plan": np.zeros(4, dtype=bool), "fell": False,
         "thrust_wrench": np.zeros(6), "mu": 0.35, "dt_s": DT, "lateral_speed_mps": 0.0,
-        "yaw_rate_radps": 0.0,
+        "yaw_rate_radps": 0.0, "edf_command_fraction": np.zeros(4),
     }
     base.update(values)
     return StepQuantities(**{
@@ -126,13 +126,13 @@ def test_terms_of_a_batch_equal_their_formulas_robot_by_robot() -> None:
         stance_plan=rng.uniform(size=(n, 4)) < 0.5, fell=rng.uniform(size=n) < 0.2,
         thrust_wrench=rng.normal(0, 10, (n, 6)), mu=rng.uniform(0.2, 0.6, n),
         dt_s=np.full(n, DT), lateral_speed_mps=rng.normal(0, 0.5, n),
-        yaw_rate_radps=rng.normal(0, 1.0, n),
+        yaw_rate_radps=rng.normal(0, 1.0, n), edf_command_fraction=rng.uniform(0.0, 1.0, (n, 4)),
     )
     all_params = [
         RewardParams(
             cone_margin=rng.uniform(0.5, 0.95), f_min_N=rng.uniform(0.0, 8.0),
             thrust_force_scale_N=rng.uniform(10, 50), thrust_moment_scale_Nm=rng.uniform(1, 5),
-            w1=rng.uniform(0, 2), w2=rng.uniform(0, 2),
+            w1=rng.uniform(0, 2), w2=rng.uniform(0, 2), edf_margin=rng.uniform(0.5, 0.95),
         ) for _ in range(n)
     ]
     raw = raw_terms(q, params_records(all_params))
@@ -153,6 +153,9 @@ def test_terms_of_a_batch_equal_their_formulas_robot_by_robot() -> None:
             "fall": 1.0 if q.fell[i] else 0.0,
             "lateral_slip": abs(q.lateral_speed_mps[i]) * DT,
             "yaw_rate": q.yaw_rate_radps[i] ** 2 * DT,
+            "roll": q.roll_rad[i] ** 2 * DT,
+            "edf_limit": np.sum(np.maximum(0.0, q.edf_command_fraction[i] - p.edf_margin) ** 2)
+            / (1.0 - p.edf_margin) ** 2 * DT,
         }
         for k, name in enumerate(REWARD_TERMS):
             assert raw[i, k] == pytest.approx(want[name], rel=1e-12, abs=1e-15), (i, name)
@@ -175,7 +178,7 @@ def test_weighted_terms_are_weight_times_term_in_order() -> None:
 def test_the_term_names_are_read_from_the_listing() -> None:
     assert REWARD_TERMS == (
         "progress", "posture", "friction_cone", "foot_slip", "normal_force", "thrust_effort",
-        "fall", "lateral_slip", "yaw_rate",
+        "fall", "lateral_slip", "yaw_rate", "roll", "edf_limit",
     )
     assert list(RewardWeights().as_dict()) == list(REWARD_TERMS)
 
@@ -193,6 +196,33 @@ def test_yaw_rate_fires_on_turning_only() -> None:
     assert term("yaw_rate", lateral_speed_mps=0.3, roll_rad=0.2) == 0.0
 
 
+def test_roll_fires_on_roll_only() -> None:
+    assert term("roll") == 0.0
+    assert term("roll", roll_rad=-0.3) == pytest.approx(0.09 * DT)
+    assert term("roll", pitch_error_rad=0.4, yaw_rate_radps=1.0) == 0.0
+
+
+def test_edf_limit_fires_above_the_margin_and_is_one_per_fan_second_at_the_limit() -> None:
+    p = params(edf_margin=0.9)
+    assert term("edf_limit", p, edf_command_fraction=np.array([0.9, 0.5, 0.0, 0.89])) == 0.0
+    at_limit = np.array([1.0, 0.0, 0.0, 1.0])  # two fans at their limit
+    assert term("edf_limit", p, edf_command_fraction=at_limit) == pytest.approx(2.0 * DT)
+    half_way = np.array([0.95, 0.0, 0.0, 0.0])  # (0.05 / 0.1)^2
+    assert term("edf_limit", p, edf_command_fraction=half_way) == pytest.approx(0.25 * DT)
+
+
+def test_v3_has_roll_and_edf_limit_and_the_older_versions_do_not() -> None:
+    from wair_gym.envs.rewards import REWARD_VERSIONS
+
+    for name in ("roll", "edf_limit"):
+        assert getattr(REWARD_VERSIONS["v3"], name) is not None
+        for older in ("v0", "v1", "v2"):
+            assert getattr(REWARD_VERSIONS[older], name) is None
+    # A constant of a term a reward does not have is not part of that reward's settings.
+    assert "edf_margin" not in RewardParams().as_dict(REWARD_VERSIONS["v2"].weighted)
+    assert RewardParams().as_dict(REWARD_VERSIONS["v3"].weighted)["edf_margin"] == 0.9
+
+
 def test_a_term_belongs_to_the_versions_from_its_own_on() -> None:
     from wair_gym.envs.rewards import REWARD_VERSIONS, TERM_CFGS
 
@@ -203,6 +233,7 @@ def test_a_term_belongs_to_the_versions_from_its_own_on() -> None:
         assert getattr(REWARD_VERSIONS["v2"], name) == TERM_CFGS[name].weight
     assert REWARD_VERSIONS["v2"].thrust_effort == REWARD_VERSIONS["v1"].thrust_effort == -20.0
     assert REWARD_VERSIONS["v1"].weighted == REWARD_TERMS[:7]
-    assert REWARD_VERSIONS["v2"].weighted == REWARD_TERMS
+    assert REWARD_VERSIONS["v2"].weighted == REWARD_TERMS[:9]
+    assert REWARD_VERSIONS["v3"].weighted == REWARD_TERMS
     # A weight given for a newer term makes it part of an older version's reward.
     assert "yaw_rate" in RewardWeights.from_mapping({"yaw_rate": -1.0}, "v1").weighted

@@ -123,3 +123,50 @@ def test_a_turned_ramp_needs_the_3d_body() -> None:
     # The slope-window thrust bound is the unturned incline's.
     with pytest.raises(ValueError, match="ramp_yaw_deg must be 0"):
         SlopeWindowRecorder(WairHuskyEnv(body_mode="3d", ramp_yaw_deg=15.0))
+
+
+def test_the_3d_robust_task_turns_the_ramp_per_episode_and_the_planners_see_it() -> None:
+    env = WairHuskyEnv(body_mode="3d", domain_randomization="robust3d")
+    yaws = []
+    for seed in range(6):
+        env.reset(seed=seed)
+        yaw = env.ground.yaw_deg
+        assert 0.0 <= yaw <= 30.0
+        assert collocation_config_for(env).ramp_yaw_deg == yaw  # the planner's ramp
+        # The MuJoCo scene is the drawn plane.
+        x, y = env.ramp.slope_start_m + 0.5, 0.3
+        dist = mujoco.mj_ray(env.model, env.data, np.array([x, y, 10.0]),
+                             np.array([0.0, 0.0, -1.0]), np.array([1, 0, 0, 0, 0, 0], np.uint8),
+                             1, -1, np.zeros(1, dtype=np.int32))
+        assert 10.0 - dist == pytest.approx(plane_height_m(env.ramp, yaw, x, y), abs=1e-9)
+        yaws.append(yaw)
+    assert len(set(yaws)) == len(yaws)  # drawn, not fixed
+    env.reset(seed=3)
+    assert env.ground.yaw_deg == yaws[3]  # the same seed, the same ramp
+    # A reset option sets it for one episode; the next draws again.
+    env.reset(seed=3, options={"ramp_yaw_deg": 12.5})
+    assert env.ground.yaw_deg == 12.5
+    env.reset(seed=3)
+    assert env.ground.yaw_deg == yaws[3]
+
+
+def test_the_robust_task_of_the_plane_draws_no_yaw_and_keeps_its_stream() -> None:
+    """robust3d is robust plus the yaw, drawn after the slope: the 2-D task's draws are unchanged."""
+    plain = WairHuskyEnv(body_mode="3d", domain_randomization="robust")
+    turned = WairHuskyEnv(body_mode="3d", domain_randomization="robust3d")
+    for seed in range(3):
+        plain.reset(seed=seed)
+        turned.reset(seed=seed)
+        assert plain.ground.yaw_deg == 0.0
+        assert plain.ramp.slope_deg == turned.ramp.slope_deg
+
+
+def test_a_drawn_yaw_needs_the_3d_body_and_at_most_45_deg() -> None:
+    with pytest.raises(ValueError, match=r"domain_randomization.ramp_yaw_deg .* needs body_mode '3d'"):
+        WairHuskyEnv(domain_randomization="robust3d")
+    with pytest.raises(ValueError, match=r"ramp_yaw_deg must lie in \[0, 45\]"):
+        WairHuskyEnv(body_mode="3d", domain_randomization={"ramp_yaw_deg": (0.0, 60.0)})
+    with pytest.raises(ValueError, match="reset option ramp_yaw_deg"):
+        WairHuskyEnv(body_mode="3d").reset(seed=0, options={"ramp_yaw_deg": 50.0})
+    with pytest.raises(ValueError, match="needs body_mode '3d'"):
+        WairHuskyEnv().reset(seed=0, options={"ramp_yaw_deg": 10.0})

@@ -40,6 +40,7 @@ import importlib
 import itertools
 import json
 import os
+import shutil
 import sys
 import threading
 import time
@@ -95,11 +96,20 @@ ROBUST_ENV_KWARGS: dict[str, Any] = {
 v1's (the efficiency term at -60 keeps a fine-tuned policy's thrust near the planners')."""
 
 
+ROBUST_3D_ENV_KWARGS: dict[str, Any] = {
+    "domain_randomization": "robust3d", "reward_weights": {"thrust_effort": -60.0},
+}
+"""The 3-D preset's task: the robust task on ramps turned 0-30 deg, thrust priced as in the
+robust preset (WairHusky3D-v3's reward adds roll and the fans' limits)."""
+
+
 @dataclass(frozen=True)
 class Preset:
     """What a preset sets: every budget and the evaluation (flags given override them)."""
 
     description: str
+    env_id: str
+    """Environment id of the experts, the training and the evaluation."""
     env_kwargs: dict[str, Any]
     """Environment keyword arguments of the experts and the training."""
     expert_episodes: int
@@ -125,7 +135,7 @@ PRESETS: dict[str, Preset] = {
     "robust": Preset(
         description="the robust task: experts, cloning, DAgger and PPO there, and the comparison "
         "on the robust suite, the headline and unseen disturbances",
-        env_kwargs=ROBUST_ENV_KWARGS, expert_episodes=16, expert_mu_range=(0.35, 0.35),
+        env_id="WairHusky-v1", env_kwargs=ROBUST_ENV_KWARGS, expert_episodes=16, expert_mu_range=(0.35, 0.35),
         bc_epochs=50, dagger_rounds=2, ppo_timesteps=204_800, train_eval_episodes=30,
         train_eval_every_steps=20_480, keep_best_by="success", suite="comparison",
         eval_episodes=10,
@@ -135,11 +145,23 @@ PRESETS: dict[str, Preset] = {
     "headline": Preset(
         description="the paper's scenario only: a quick nominal run where cloning already "
         "matches the optimiser",
-        env_kwargs={}, expert_episodes=16, expert_mu_range=None, bc_epochs=50, dagger_rounds=0,
+        env_id="WairHusky-v1", env_kwargs={}, expert_episodes=16, expert_mu_range=None,
+        bc_epochs=50, dagger_rounds=0,
         ppo_timesteps=20_480, train_eval_episodes=5, train_eval_every_steps=10_000,
         keep_best_by="return", suite=None, eval_episodes=5,
         expected_s={"collocation": 15, "experts": 40, "train": 60, "baselines": 30,
                     "policies": 10},
+    ),
+    "robust3d": Preset(
+        description="the 3-D robust task (ramps turned 0-30 deg): experts, cloning, DAgger with "
+        "the 3-D MPC as labeller and PPO there, and the comparison on the 3-D robust suite, the "
+        "headline and the turned ramps",
+        env_id="WairHusky3D-v3", env_kwargs=ROBUST_3D_ENV_KWARGS, expert_episodes=16,
+        expert_mu_range=(0.35, 0.35), bc_epochs=50, dagger_rounds=1, ppo_timesteps=204_800,
+        train_eval_episodes=20, train_eval_every_steps=20_480, keep_best_by="success",
+        suite="comparison3d", eval_episodes=None,
+        expected_s={"collocation": 10, "experts": 400, "train": 900, "baselines": 2400,
+                    "policies": 200},
     ),
 }
 """The pipeline's presets (``--preset``)."""
@@ -152,9 +174,9 @@ class PipelineConfig:
     out: str = "results"
     """Output folder: DIR/experts.npz, DIR/train/ and DIR/eval/ are where wair-train, wair-eval and wair-export look by default, so each command's default input is the pipeline's output."""
     preset: str = "robust"
-    """robust: the comparison on the robust task (the main job); headline: the quick nominal run on the paper's scenario."""
-    env_id: str = "WairHusky-v1"
-    """Environment id of the experts, the training and the evaluation."""
+    """robust: the comparison on the robust task (the main job); headline: the quick nominal run on the paper's scenario; robust3d: the comparison on the 3-D robust task (WairHusky3D-v3, ramps turned 0-30 deg)."""
+    env_id: str | None = None
+    """Environment id of the experts, the training and the evaluation (none: the preset's, WairHusky-v1 or for robust3d WairHusky3D-v3)."""
     env_kwargs: dict[str, Any] | None = None
     """Environment keyword arguments of the experts and the training (none: the preset's)."""
     slope_deg: float = 30.0
@@ -179,10 +201,13 @@ class PipelineConfig:
     """Redo every stage, whatever its record says."""
     verbose: bool = False
     """Show each stage's own output (solver logs, progress bars) instead of writing it to DIR/logs/."""
+    baselines_from: str | None = None
+    """A pipeline folder whose baselines stage ran with the same settings (another training seed's, say): its results are copied instead of evaluated again; refused before any work if its settings differ."""
 
     def __post_init__(self) -> None:
         check_choice("preset", self.preset, tuple(PRESETS))
-        wair_env_id_rule("env_id", self.env_id)
+        if self.env_id is not None:
+            wair_env_id_rule("env_id", self.env_id)
         if self.env_kwargs is not None:
             env_kwargs_rule("env_kwargs", self.env_kwargs)
             for key in ("slope_deg", "mu"):
@@ -215,11 +240,16 @@ class PipelineConfig:
             raise ValueError("--dagger-rounds needs behaviour cloning first (--bc-epochs > 0)")
 
     @property
+    def env(self) -> str:
+        """The environment id: the one given, else the preset's."""
+        return self.env_id if self.env_id is not None else PRESETS[self.preset].env_id
+
+    @property
     def resolved(self) -> Preset:
         """The preset with every budget given here put in."""
         p = PRESETS[self.preset]
         given = {
-            "env_kwargs": self.env_kwargs, "expert_episodes": self.expert_episodes,
+            "env_id": self.env_id, "env_kwargs": self.env_kwargs, "expert_episodes": self.expert_episodes,
             "bc_epochs": self.bc_epochs, "dagger_rounds": self.dagger_rounds,
             "ppo_timesteps": self.ppo_timesteps, "eval_episodes": self.eval_episodes,
         }
@@ -330,13 +360,13 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
             **{"scenario." + k: v for k, v in _env_kwargs(r.env_kwargs).items()},
         }
     experts_args: dict[str, Any] = {
-        "env_id": cfg.env_id, **_env_kwargs(r.env_kwargs), "episodes": int(r.expert_episodes),
+        "env_id": cfg.env, **_env_kwargs(r.env_kwargs), "episodes": int(r.expert_episodes),
         "seed": int(cfg.seed),
     }
     if r.expert_mu_range is not None:
         experts_args["mu_range"] = tuple(float(m) for m in r.expert_mu_range)
     train_args: dict[str, Any] = {
-        "env_id": cfg.env_id, **_env_kwargs(r.env_kwargs), "seed": int(cfg.seed),
+        "env_id": cfg.env, **_env_kwargs(r.env_kwargs), "seed": int(cfg.seed),
         "bc.epochs": int(r.bc_epochs), "ppo.total_timesteps": int(r.ppo_timesteps),
         # The run's own evaluations (cloned, during PPO, final) choose the final policy.
         "bc.eval_episodes": int(r.train_eval_episodes),
@@ -382,7 +412,7 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
             "baselines", (), title="the baselines' evaluation (no thrust, collocation, MPC)",
             cli="wair_gym.cli.evaluate",
             args={**_stage_args(eval_cli.FLAGS, {
-                "env_id": cfg.env_id, "controllers": ("none", "collocation", "mpc"),
+                "env_id": cfg.env, "controllers": ("none", "collocation", "mpc"),
                 **evaluation}), **suite},
             paths={"out": eval_dir / "baselines"},
             result=eval_dir / "baselines" / "metrics.json", outputs=(eval_dir / "baselines",),
@@ -392,7 +422,7 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
             "policies", ("train",), title="the policies' evaluation (cloned, fine-tuned)",
             cli="wair_gym.cli.evaluate",
             args={**_stage_args(eval_cli.FLAGS, {
-                "env_id": cfg.env_id, "controllers": ("policy",), **evaluation}), **suite},
+                "env_id": cfg.env, "controllers": ("policy",), **evaluation}), **suite},
             paths={"policy": tuple(policies.values()), "out": eval_dir / "policies"},
             result=eval_dir / "policies" / "metrics.json", outputs=(eval_dir / "policies",),
             work=work,
@@ -714,12 +744,53 @@ def write_comparison(cfg: PipelineConfig, out: Path) -> dict[str, Any]:
     comparison = cmp.compare(baselines, policies, roles)
     r = cfg.resolved
     meta = {
-        "title": f"wair-pipeline --preset {cfg.preset} --seed {cfg.seed}: {cfg.env_id}",
-        "preset": cfg.preset, "seed": cfg.seed, "env_id": cfg.env_id,
+        "title": f"wair-pipeline --preset {cfg.preset} --seed {cfg.seed}: {cfg.env}",
+        "preset": cfg.preset, "seed": cfg.seed, "env_id": cfg.env,
         "env_kwargs": r.env_kwargs, "written": _now(), "config": asdict(cfg),
     }
     cmp.write(comparison, meta, out, COMPARISON)
     return comparison
+
+
+BASELINES = "baselines"
+
+
+def reusable_baselines(cfg: PipelineConfig, stage: Stage) -> StageRecord:
+    """The record of ``cfg.baselines_from``'s baselines stage if it is done with ``stage``'s
+    settings and its result is there; else a one-line ValueError saying why not."""
+    src = Path(str(cfg.baselines_from))
+    where = f"--baselines-from {src}"
+    if src.resolve() == Path(cfg.out).resolve():
+        raise ValueError(f"{where} is --out itself")
+    record = load_records(src / STAGES_FILE).get(BASELINES)
+    if record is None or record.status != "done":
+        raise ValueError(f"{where} has no finished baselines stage ({src / STAGES_FILE})")
+    if record.hash != stage.hash:
+        raise ValueError(
+            f"{where} ran its baselines with other settings "
+            f"({describe_changes(record.settings, stage.settings)})"
+        )
+    if not (src / stage.result.relative_to(cfg.out)).is_file():
+        raise ValueError(f"{where} lacks {stage.result.relative_to(cfg.out)}")
+    return record
+
+
+def copy_baselines(cfg: PipelineConfig, stage: Stage, record: StageRecord,
+                   records: dict[str, StageRecord], path: Path) -> None:
+    """Copy the checked baselines of ``cfg.baselines_from`` into ``--out`` (whole, or not at
+    all: into a temporary sibling, then renamed) and record them as this folder's, with the
+    source's result id (the same result)."""
+    folder = stage.outputs[0]
+    src = Path(str(cfg.baselines_from)) / folder.relative_to(cfg.out)
+    tmp = folder.with_name(folder.name + ".copying")
+    shutil.rmtree(tmp, ignore_errors=True)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copytree(src, tmp)
+    tmp.rename(folder)
+    records[stage.name] = dataclasses.replace(
+        record, started=_now(), finished=_now(), inputs={},
+    )
+    save_records(path, records)
 
 
 def run(cfg: PipelineConfig) -> int:
@@ -728,6 +799,11 @@ def run(cfg: PipelineConfig) -> int:
     records_path = out / STAGES_FILE
     try:
         records = load_records(records_path)
+        stages = plan(cfg)
+        reused = (
+            reusable_baselines(cfg, next(s for s in stages if s.name == BASELINES))
+            if cfg.baselines_from is not None else None
+        )
     except ValueError as exc:
         print(f"wair-pipeline: error: {exc}", file=sys.stderr)
         return 2
@@ -737,7 +813,6 @@ def run(cfg: PipelineConfig) -> int:
     print(f"wair-pipeline: preset {cfg.preset} ({preset.description}); results in {out}",
           flush=True)
 
-    stages = plan(cfg)
     for i, stage in enumerate(stages, 1):
         # Every upstream stage is done at this point (a failure returns below).
         inputs = {n: records[n].result_id or "" for n in stage.upstream}
@@ -751,6 +826,10 @@ def run(cfg: PipelineConfig) -> int:
             moved = _move_aside(stage, out)
             if moved is not None:
                 print(f"   old results moved to {moved}", flush=True)
+        if stage.name == BASELINES and reused is not None:
+            copy_baselines(cfg, stage, reused, records, records_path)
+            print(f"   copied from {cfg.baselines_from} (the same settings)", flush=True)
+            continue
         log = None if cfg.verbose else out / LOGS_DIR / f"{stage.name}.log"
         expected = _expected_s(stage, previous, preset, first_env=stage.name == "experts")
         with _stage_output(log) as terminal:

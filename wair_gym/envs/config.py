@@ -120,7 +120,12 @@ class WairHuskyConfig:
                 f"success_distance_m must be at most slope_length_m={self.slope_length_m:g}, "
                 f"got {self.success_distance_m!r}"
             )
-        DomainRandomization.from_mapping(self.domain_randomization)
+        dr = DomainRandomization.from_mapping(self.domain_randomization)
+        if dr.ramp_yaw_deg is not None and self.body_mode != "3d":
+            raise ValueError(
+                f"domain_randomization.ramp_yaw_deg {dr.ramp_yaw_deg!r} needs body_mode '3d', got "
+                f"{self.body_mode!r} (the sagittal robot cannot move across the slope)"
+            )
 
     def ramp(self) -> RampConfig:
         """The nominal ramp (the scene's, before any reset option or randomisation)."""

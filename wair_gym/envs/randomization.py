@@ -36,6 +36,10 @@ class DomainRandomization:
     slope_deg: tuple[float, float] | None = None
     """Incline angle, degrees (the scene is rebuilt when it changes; the slope is commanded, so
     controllers and the observation know it)."""
+    ramp_yaw_deg: tuple[float, float] | None = None
+    """Angle of the ramp's fall line from the walking direction, degrees, at most 45 (3-D body
+    only; the scene is rebuilt when it changes). Like the slope it is commanded: the model-based
+    controllers plan on the turned ramp; the observation does not carry it."""
     push_force_N: tuple[float, float] | None = None
     """Magnitude of random horizontal pushes on the torso."""
     push_probability: float = 0.0
@@ -57,6 +61,10 @@ class DomainRandomization:
                     f"domain_randomization.{f.name} must be a (low, high) pair with "
                     f"0 <= low <= high, got {v!r}"
                 )
+        if self.ramp_yaw_deg is not None and self.ramp_yaw_deg[1] > 45.0:
+            raise ValueError(
+                f"domain_randomization.ramp_yaw_deg must lie in [0, 45], got {self.ramp_yaw_deg!r}"
+            )
         check_range("push_probability", self.push_probability, 0.0, 1.0)
         check_range("push_duration_s", self.push_duration_s, 0.0, 10.0)
         check_range("observation_noise_scale", self.observation_noise_scale, 0.0, 10.0)
@@ -75,7 +83,12 @@ class DomainRandomization:
         return dataclass_from_mapping(cls, value, "domain_randomization")
 
     def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """Every field by name; ``ramp_yaw_deg`` only when drawn, so that the settings (and
+        config hashes) of the tasks that came before it stay what they were."""
+        out = dataclasses.asdict(self)
+        if out["ramp_yaw_deg"] is None:
+            del out["ramp_yaw_deg"]
+        return out
 
 
 ROBUST = DomainRandomization(
@@ -94,5 +107,12 @@ ROBUST = DomainRandomization(
 the nominal 0.04 s, horizontal pushes of 10-30 N for 0.1 s (starting with probability 0.01 per
 control step: about three per episode) and sensor noise at the declared ``noise_std`` of each observation group."""
 
-TASKS: dict[str, DomainRandomization] = {"nominal": DomainRandomization(), "robust": ROBUST}
+ROBUST_3D = dataclasses.replace(ROBUST, ramp_yaw_deg=(0.0, 30.0))
+"""The 3-D robust task: the robust task's ranges on a ramp turned 0-30 deg from the walk, drawn
+per episode (the pushes' direction is drawn over the whole circle, so they push sideways and
+along the walk). A 3-D body only."""
+
+TASKS: dict[str, DomainRandomization] = {
+    "nominal": DomainRandomization(), "robust": ROBUST, "robust3d": ROBUST_3D,
+}
 """Named randomisations (``domain_randomization=<name>``)."""

@@ -49,6 +49,11 @@ ENV_IDS["WairHusky3D-v2"] = {
 }
 
 
+# -v3 of the 3-D body: v2's robot and the reward of version v3 (more weight on roll, fans kept
+# inside their limits), for the 3-D robust task (domain_randomization="robust3d").
+ENV_IDS["WairHusky3D-v3"] = {**ENV_IDS["WairHusky3D-v2"], "reward_version": "v3"}
+
+
 def register_envs() -> None:
     """Register every id once (importing twice is harmless)."""
     for env_id, kwargs in ENV_IDS.items():

@@ -29,6 +29,9 @@ class RewardParams:
     """The paper's force weight w1 in J (applied to the normalised force)."""
     w2: float = 1.0
     """The paper's moment weight w2 in J (applied to the normalised moment)."""
+    edf_margin: float = dataclasses.field(default=0.9, metadata={"term": "edf_limit"})
+    """EDF command fraction (commanded thrust over the fan's limit) above which the EDF-limit
+    term fires."""
 
     def __post_init__(self) -> None:
         check_range("cone_margin", self.cone_margin, 0.0, 1.0, low_inclusive=False,
@@ -40,6 +43,18 @@ class RewardParams:
                     low_inclusive=False)
         check_range("w1", self.w1, 0.0, None)
         check_range("w2", self.w2, 0.0, None)
+        check_range("edf_margin", self.edf_margin, 0.0, 1.0, low_inclusive=False,
+                    high_inclusive=False)
+
+    def as_dict(self, weighted: tuple[str, ...] | None = None) -> dict[str, float]:
+        """Every constant by name; with ``weighted`` (the terms a reward has), only those of
+        its terms: a constant declared for one term (its field's ``term`` metadata) is left out
+        when that term is not in the reward, so a reward's settings (and config hash) stay
+        what they were before the term existed."""
+        return {
+            f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+            if weighted is None or f.metadata.get("term", None) in (None, *weighted)
+        }
 
     def as_record(self) -> np.ndarray:
         """The constants as one :data:`REWARD_PARAMS` record (what the compiled terms read)."""
@@ -57,6 +72,7 @@ REWARD_VERSION_CHANGES: dict[str, dict[str, float]] = {
     "v0": {},
     "v1": {"thrust_effort": -20.0},
     "v2": {},
+    "v3": {},
 }
 """The reward versions, oldest first, and the weights each one changes from the one before it
 (a version also has every term introduced in it or before it, at the weight its declaration
@@ -70,5 +86,7 @@ gives: ``reward_term(since=...)`` in :mod:`wair_gym.envs.rewards`).
   near the optimum instead of raising it.
 - v2: v1 and the terms a robot on a ramp turned from its walk needs: sideways drift of the body
   (``lateral_slip``) and its yaw rate (``yaw_rate``).
+- v3: v2 and what the 3-D robust task needs: more weight on the body's roll (``roll``), which a
+  cross-slope causes, and fans kept inside their limits (``edf_limit``).
 """
 REWARD_VERSION_NAMES: tuple[str, ...] = tuple(REWARD_VERSION_CHANGES)

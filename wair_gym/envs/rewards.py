@@ -177,6 +177,28 @@ def yaw_rate(q: StepQuantities, p: np.void, i: int) -> float:
     return w * w * q.dt_s[i]
 
 
+@reward_term(weight=-1.0, since="v3")
+def roll(q: StepQuantities, p: np.void, i: int) -> float:
+    """Body roll squared, times dt, on top of ``posture``'s: on a ramp turned from the walk the
+    cross-slope rolls the body, and a rolled body loads its downhill feet past their cones."""
+    r = q.roll_rad[i]
+    return r * r * q.dt_s[i]
+
+
+@reward_term(weight=-2.0, since="v3")
+def edf_limit(q: StepQuantities, p: np.void, i: int) -> float:
+    """Sum over EDFs of max(0, command fraction - edf_margin)^2 / (1 - edf_margin)^2, times dt:
+    zero while every fan is commanded under ``edf_margin`` of its limit, 1 per fan-second at the
+    limit. A wrench the fans cannot give is allocated short of what was asked (the least-norm
+    allocation clips each fan), so a policy is told before it asks for it."""
+    total = 0.0
+    for e in range(q.edf_command_fraction.shape[1]):
+        excess = (q.edf_command_fraction[i, e] - p.edf_margin) / (1.0 - p.edf_margin)
+        if excess > 0.0:
+            total += excess * excess
+    return total * q.dt_s[i]
+
+
 @kernel
 def weighted_terms_kernel(
     q: StepQuantities,
@@ -198,6 +220,8 @@ def weighted_terms_kernel(
         terms[i, 6] = w[6] * fall(q, p, i)
         terms[i, 7] = w[7] * lateral_slip(q, p, i)
         terms[i, 8] = w[8] * yaw_rate(q, p, i)
+        terms[i, 9] = w[9] * roll(q, p, i)
+        terms[i, 10] = w[10] * edf_limit(q, p, i)
         slip_m[i] = stance_slip_m(q, i)
 
 

@@ -374,7 +374,7 @@ ROBOT_STATE: tuple[StateArray, ...] = (
     _state("thrust_wrench", (6,), np.float64, "N, N m", "pre post rewards",
            "the thrust wrench MuJoCo applies, body frame (the trot's input; the post-step "
            "updates it)"),
-    _state("edf_command_fraction", ("edfs",), np.float64, "-", "pre",
+    _state("edf_command_fraction", ("edfs",), np.float64, "-", "pre rewards",
            "each EDF's commanded thrust norm over its limit"),
     _state("warnings_seen", ("warnings",), np.int64, "count", "post",
            "MuJoCo's counts of PHYSICS_WARNINGS at the previous step"),

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import sys
@@ -18,6 +17,7 @@ from wair_gym._compiled.mjnative import step_layout
 from wair_gym.core.ground import distance_along_slope_m
 from wair_gym.core.params import HuskyParams
 from wair_gym.core.terrain import RampConfig, YawedRamp
+from wair_gym.core.validation import check_range
 from wair_gym.envs.batch import StepBatch, layout_placeholder
 from wair_gym.envs.config import RENDER_MODES, WairHuskyConfig
 from wair_gym.envs.contacts import FootContacts, FootContactSensor
@@ -52,6 +52,10 @@ from wair_gym.model.thrusters import ThrustAllocator, applied_wrench
 DISPLAY_VARIABLES: tuple[str, ...] = ("DISPLAY", "WAYLAND_DISPLAY")
 """What tells a Linux program where its display is; the viewer's GLFW aborts the process
 without one."""
+
+
+RESET_OPTIONS: tuple[str, ...] = ("mu", "ramp_yaw_deg", "slope_deg")
+"""What ``reset(options=...)`` may set for one episode."""
 
 
 def check_display() -> None:
@@ -136,6 +140,10 @@ class WairHuskyEnv(gym.Env):
     - ``lateral_slip`` (reward version v2 on): metres the COM drifted across the walking
       direction in the step, |v_y| x dt.
     - ``yaw_rate`` (v2 on): the torso's yaw rate squared times dt.
+    - ``roll`` (v3 on): roll^2 times dt, on top of ``posture``'s (a cross-slope rolls the body).
+    - ``edf_limit`` (v3 on): sum over EDFs of max(0, command fraction - edf_margin)^2 /
+      (1 - edf_margin)^2 times dt: zero while every fan is commanded under ``edf_margin`` (0.9)
+      of its limit, 1 per fan-second at it.
 
     A term a version does not have (weight None) is neither summed nor reported. The terms are
     small compiled functions in :mod:`wair_gym.envs.rewards`, evaluated for a whole batch of
@@ -179,11 +187,12 @@ class WairHuskyEnv(gym.Env):
     distance is measured along the walking line's profile and the trot keeps the body level
     across it), ``body_mode`` ("sagittal" | "3d"), ``action_mode`` ("wrench" | "edf"), ``leg_mode`` ("trot" |
     "trot_residual"), ``control_period_s`` (0.02), ``frame_skip`` (None: from the period),
-    ``reward_version`` ("v0"; the -v1 ids pass "v1"; "v2" adds the turned-ramp terms),
+    ``reward_version`` ("v0"; the -v1 ids pass "v1"; "v2" adds the turned-ramp terms, "v3" roll
+    and the fans' limits),
     ``reward_weights`` (mapping of term -> weight replacing the version's, None removing a term;
     unknown names are an error), ``reward_params``,
     ``success_distance_m`` (1.5, the paper's planned travel), ``domain_randomization`` (a task
-    name, "nominal" or "robust", a mapping or a
+    name, "nominal", "robust" or "robust3d" (3-D: the ramp's yaw drawn too), a mapping or a
     :class:`~wair_gym.envs.randomization.DomainRandomization`: ground, robot, pushes and sensor
     noise, all drawn from the env's seeded generator), ``params`` (:class:`HuskyParams`), ``trot`` (:class:`TrotConfig`),
     ``centre_footholds_on_com`` (None: on for the 3-D body; False: along the path the trot steps
@@ -205,6 +214,11 @@ class WairHuskyEnv(gym.Env):
     against bare MuJoCo physics.
 
     ## Version History
+    - WairHusky3D-v3: v2's robot and the reward of version v3: v2's terms plus ``roll`` and
+      ``edf_limit``, for the 3-D robust task (``domain_randomization="robust3d"``: the robust
+      task on a ramp turned 0-30 deg per episode). On a turned ramp the failures are a rolled
+      body and fans at their limit, which v2's reward does not price. Physics, spaces and
+      termination are v2's; v2 and the other ids are bit for bit as before (golden rollouts).
     - WairHusky3D-v2: the 3-D body with v1's reward, whose trot steps on the footholds the
       collocation plan assumes (``centre_footholds_on_com=False``) on a 1 cm grid
       (``trot=TrotConfig(foothold_spacing_m=0.01)``; passing ``trot`` replaces it). The v0/v1 3-D
@@ -252,6 +266,7 @@ class WairHuskyEnv(gym.Env):
             p = p.replace(thrust_to_weight=c.thrust_to_weight)
         self.params = p
         self._base_ramp = self.ramp
+        self._base_ramp_yaw_deg = self._ramp_yaw_deg
         self.weights = RewardWeights.from_mapping(c.reward_weights, c.reward_version)
         self.reward_params = c.reward_params if c.reward_params is not None else RewardParams()
         self.randomization = DomainRandomization.from_mapping(c.domain_randomization)
@@ -394,8 +409,8 @@ class WairHuskyEnv(gym.Env):
         cfg["trot"] = self.gait.config.to_dict()
         # The terms of this reward only: a term a version does not have is not part of its hash.
         cfg["reward_weights"] = {k: v for k, v in self.weights.as_dict().items() if v is not None}
-        cfg["reward_params"] = dataclasses.asdict(self.reward_params)
-        cfg["domain_randomization"] = dataclasses.asdict(self.randomization)
+        cfg["reward_params"] = self.reward_params.as_dict(self.weights.weighted)
+        cfg["domain_randomization"] = self.randomization.as_dict()
         cfg["frame_skip"] = self.frame_skip
         cfg["timestep_s"] = float(self.model.opt.timestep)
         return cfg
@@ -469,21 +484,34 @@ class WairHuskyEnv(gym.Env):
         self._linvel_adr = int(idx.linvel_adr)
         self._bind_step_constants()
 
-    def _scenario_for_reset(self, options: dict[str, Any] | None) -> RampConfig:
-        """The ramp of the coming episode: ``options`` override the constructor's slope and
-        friction for this episode; otherwise the slope is sampled if randomised, else the
-        constructor's."""
+    def _scenario_for_reset(self, options: dict[str, Any] | None) -> tuple[RampConfig, float]:
+        """The ramp of the coming episode and its yaw: ``options`` override the constructor's
+        slope, friction and ramp yaw for this episode; otherwise the slope and the yaw are
+        sampled if randomised (in that order, the yaw only when it is), else the constructor's."""
         opts = dict(options or {})
-        unknown = set(opts) - {"slope_deg", "mu"}
+        unknown = set(opts) - set(RESET_OPTIONS)
         if unknown:
-            raise ValueError(f"reset options {sorted(unknown)} are unknown; allowed: mu, slope_deg")
+            raise ValueError(
+                f"reset options {sorted(unknown)} are unknown; allowed: {', '.join(RESET_OPTIONS)}"
+            )
         slope = opts.get("slope_deg")
         if slope is None and self.randomization.slope_deg is not None:
             slope = float(self.np_random.uniform(*self.randomization.slope_deg))
         if slope is None:
             slope = self._base_ramp.slope_deg
+        yaw = opts.get("ramp_yaw_deg")
+        if yaw is None and self.randomization.ramp_yaw_deg is not None:
+            yaw = float(self.np_random.uniform(*self.randomization.ramp_yaw_deg))
+        if yaw is None:
+            yaw = self._base_ramp_yaw_deg
+        check_range("reset option ramp_yaw_deg", yaw, -45.0, 45.0)
+        if yaw != 0.0 and self.body_mode != "3d":
+            raise ValueError(
+                f"ramp_yaw_deg must be 0 with body_mode {self.body_mode!r} (got {yaw:g}): a ramp "
+                "turned from the walk needs body_mode '3d'"
+            )
         mu = opts.get("mu", self._base_ramp.mu)
-        return self._base_ramp.replace(slope_deg=float(slope), mu=float(mu))
+        return self._base_ramp.replace(slope_deg=float(slope), mu=float(mu)), float(yaw)
 
     def _reset_state(self) -> None:
         # The step's state is reset in place (the view tables hold it; made once, in __init__).
@@ -545,8 +573,9 @@ class WairHuskyEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        ramp = self._scenario_for_reset(options)
-        if ramp != self.ramp:
+        ramp, yaw_deg = self._scenario_for_reset(options)
+        if ramp != self.ramp or yaw_deg != self._ramp_yaw_deg:
+            self._ramp_yaw_deg = yaw_deg
             self._build_scene(ramp)
             self._bind_views()
         self._reset_state()

@@ -4,7 +4,8 @@ A :class:`Scenario` is one environment setting (slope, friction, named domain ra
 disturbances the controllers are not told about, extra env keyword arguments) with its episode
 count and first seed; episode ``i`` of every controller resets with ``seed + i``, so all
 controllers meet the same episodes. A :class:`Suite` is a tuple of scenarios. :data:`SUITES`
-holds the built-in ones (``headline``, ``robust``, ``comparison``, ``sweep``, ``turned``); :func:`load_suite` takes one of
+holds the built-in ones (``headline``, ``robust``, ``comparison``, ``comparison3d``,
+``robust3d``, ``sweep``, ``turned``); :func:`load_suite` takes one of
 their names or a YAML file::
 
     name: steep-and-slippery
@@ -67,7 +68,7 @@ class Scenario:
     name: str = "custom"
     """Scenario name: its folder and its rows in the tables of a multi-scenario suite."""
     task: str = "nominal"
-    """Named domain randomisation (wair_gym.envs.randomization.TASKS): nominal or robust (friction, slope, mass, thrust gain, EDF lag, pushes and sensor noise drawn per episode from its seed, the same for every controller)."""
+    """Named domain randomisation (wair_gym.envs.randomization.TASKS): nominal, robust (friction, slope, mass, thrust gain, EDF lag, pushes and sensor noise drawn per episode from its seed, the same for every controller) or robust3d (robust on a ramp turned 0-30 deg; 3-D ids)."""
     slope_deg: float = 30.0
     """Incline angle, degrees (the task may draw it per episode instead)."""
     mu: float = 0.35
@@ -175,6 +176,9 @@ class Scenario:
             parts.append(f"ground mu {self.ground_mu:g}")
         elif friction:
             parts.append(f"ground mu {friction[0]:g}-{friction[1]:g} drawn per episode")
+        yaw = dr.get("ramp_yaw_deg")
+        if yaw:
+            parts.append(f"ramp turned {yaw[0]:g}-{yaw[1]:g} deg drawn per episode")
         if self.body_mass_scale != 1.0:
             parts.append(f"torso mass x{self.body_mass_scale:g}")
         if self.push_force_N > 0.0:
@@ -252,6 +256,25 @@ SUITES: dict[str, Suite] = {
             Scenario(name="unseen", slope_deg=25.0, mu=0.35, ground_mu=0.30,
                      body_mass_scale=1.10, push_force_N=20.0, episodes=10),
         ),
+    ),
+    "comparison3d": Suite(
+        name="comparison3d",
+        description="what learning adds in 3-D (--env WairHusky3D-v3): the 3-D robust task's "
+        "episodes (the robust task on ramps turned 0-30 deg), the paper's headline, and the "
+        "headline ramp turned 0-30 deg per episode with nothing else drawn",
+        scenarios=(
+            Scenario(name="robust", task="robust3d", slope_deg=30.0, mu=0.35, episodes=50),
+            Scenario(name="headline", slope_deg=30.0, mu=0.35, episodes=20),
+            Scenario(name="turned", slope_deg=30.0, mu=0.35, episodes=20,
+                     env_kwargs={"domain_randomization": {"ramp_yaw_deg": (0.0, 30.0)}}),
+        ),
+    ),
+    "robust3d": Suite(
+        name="robust3d",
+        description="the 3-D robust task (--env WairHusky3D-v3): the robust task's draws on a "
+        "ramp turned 0-30 deg from the walk",
+        scenarios=(Scenario(name="robust", task="robust3d", slope_deg=30.0, mu=0.35,
+                            episodes=50),),
     ),
     "sweep": _sweep(),
     "turned": Suite(
