@@ -301,6 +301,9 @@ def _outputs_from_the_python_api(env: WairHuskyEnv, d_before: float) -> dict:
         # MuJoCo's COM velocity of the robot, world axes: (angular, linear).
         lateral_speed_mps=d.cvel[idx.torso_body, 4:5].copy(),
         yaw_rate_radps=d.cvel[idx.torso_body, 2:3].copy(),
+        # Each EDF's commanded thrust (MuJoCo's ctrl of its three thrust actuators) over its limit.
+        edf_command_fraction=(np.linalg.norm(d.ctrl[idx.thrust_actuators], axis=-1)
+                              / env.params.max_thrust_per_edf_N)[None],
     )
     params = env.reward_params.as_record()[()]
     raw = {name: float(fn(q, params, 0)) for name, fn in rw.REWARD_FUNCTIONS.items()}
