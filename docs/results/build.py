@@ -413,6 +413,9 @@ FAMILIES: tuple[Family, ...] = (
                 "against SciPy SLSQP with finite differences; `--body 3d`: the 3-D solve"],
                ["`benchmarks/bench_mpc.py`", "the MPC's re-solve time against its re-planning "
                 "period"],
+               ["`benchmarks/bench_decision_time.py`", "a policy's step (normalisation, forward "
+                "pass, clipping; one torch thread) against the 3-D MPC's re-solve on "
+                "`WairHusky3D-v2`, in turns in one run"],
                ["`benchmarks/bench_bc.py`", "behaviour-cloning throughput by torch thread count"],
                ["`benchmarks/bench_dagger.py`", "a policy cloned on few expert episodes against "
                 "the same after DAgger rounds, and the MPC"],
