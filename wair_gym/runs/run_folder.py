@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 import yaml
 from stable_baselines3 import PPO
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
@@ -102,15 +103,28 @@ def load_normalizer(path: Path, venv: VecEnv | None, training: bool = False) -> 
     return normalizer
 
 
+def silent_logger() -> Logger:
+    """An SB3 logger that writes nothing and has no folder: what every PPO model this project
+    makes or loads carries until a training run gives it its own.
+
+    A model without a logger of its own gets SB3's default when ``learn()`` starts, and that one
+    makes an empty ``SB3-<date and time>`` folder in the system temp directory every time, even
+    when it writes nothing (``stable_baselines3.common.logger.configure(folder=None)``)."""
+    return Logger(folder=None, output_formats=[])
+
+
 def load_model(path: Path, **kwargs: Any) -> PPO:
-    """``PPO.load(path, **kwargs)``; a file that does not load is a one-line ValueError naming
-    it (a zip of the wrong kind fails in zip, JSON, pickle or torch code alike)."""
+    """``PPO.load(path, **kwargs)`` with :func:`silent_logger` (SB3 does not save a model's
+    logger); a file that does not load is a one-line ValueError naming it (a zip of the wrong
+    kind fails in zip, JSON, pickle or torch code alike)."""
     if not path.is_file():
         raise FileNotFoundError(f"policy {str(path)!r} does not exist")
     try:
-        return PPO.load(path, **kwargs)
+        model = PPO.load(path, **kwargs)
     except Exception as exc:
         raise _corrupt(path, "an SB3 PPO model zip", exc) from exc
+    model.set_logger(silent_logger())
+    return model
 
 
 @dataclass(frozen=True)

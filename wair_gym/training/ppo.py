@@ -57,6 +57,7 @@ from wair_gym.runs.run_folder import (
     Checkpoint,
     artefact_path,
     checkpoint_files,
+    silent_logger,
 )
 from wair_gym.training.config import SECTIONS, PPOConfig, TrainConfig, save_config
 from wair_gym.training.envs import env_action_space
@@ -134,9 +135,11 @@ def learning_rate_schedule(config: PPOConfig) -> float | Schedule:
 
 
 def build_ppo(venv: VecEnv, config: PPOConfig, seed: int) -> PPO:
-    """``PPO("MlpPolicy", venv)`` with separate actor and critic MLPs of ``config.net_arch``."""
+    """``PPO("MlpPolicy", venv)`` with separate actor and critic MLPs of ``config.net_arch``, and
+    :func:`~wair_gym.runs.run_folder.silent_logger` until a run gives it its own (so that
+    ``learn()`` leaves no ``SB3-*`` folder in the system temp directory)."""
     arch = list(config.net_arch)
-    return PPO(
+    model = PPO(
         policy="MlpPolicy",
         env=venv,
         learning_rate=learning_rate_schedule(config),
@@ -157,6 +160,8 @@ def build_ppo(venv: VecEnv, config: PPOConfig, seed: int) -> PPO:
         device=config.device,
         verbose=0,
     )
+    model.set_logger(silent_logger())
+    return model
 
 
 def save_model(model: PPO, path: str | Path) -> Path:
