@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import torch
 from stable_baselines3 import PPO
-from stable_baselines3.common.logger import configure
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
+from wair_gym.runs.run_folder import silent_logger
 from wair_gym.training.candidates import (
     load_candidate,
     save_candidate,
@@ -75,7 +75,7 @@ def test_each_new_best_is_written_and_nothing_else(tmp_path: Path, restored: boo
     venv = VecNormalize(DummyVecEnv([lambda: gym.make(PENDULUM_ID)]), norm_reward=False)
     model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, seed=0,
                 policy_kwargs={"net_arch": [8]})
-    model.set_logger(configure(None, []))
+    model.set_logger(silent_logger())  # SB3's configure(None) makes a folder in the temp dir
     start = Snapshot(0, {"return": -10.0}, model.policy.state_dict(), venv.obs_rms.copy())
     # A resumed run's earlier best (return -4) must be beaten, not merely the start's -10.
     earlier = Snapshot(32, {"return": -4.0}, _weights(9.0), _rms(3.0)) if restored else None

@@ -21,7 +21,7 @@ from wair_gym.cli.evaluate import main as eval_main
 from wair_gym.controllers.policy import PolicyController
 from wair_gym.core.config_hash import config_hash
 from wair_gym.runs.policy_artefact import load_artefact, weights_path
-from wair_gym.runs.run_folder import CONFIG_FILE, load_policy, policy_action
+from wair_gym.runs.run_folder import CONFIG_FILE, load_policy, policy_action, silent_logger
 from wair_gym.training.config import load_config
 
 
@@ -74,6 +74,7 @@ def test_pendulum_env_action_is_rescale_action_inverted(tmp_path: Path) -> None:
     venv = running_normalizer(make_vec_env("Pendulum-v1", {}, 2, "dummy"), 0.99)
     model = PPO("MlpPolicy", venv, n_steps=32, batch_size=32, n_epochs=1, seed=1,
                 policy_kwargs={"net_arch": {"pi": [8], "vf": [8]}})
+    model.set_logger(silent_logger())  # SB3's default logger leaves a folder in the temp dir
     model.learn(64)
     model.policy.action_net.weight.data.mul_(100.0)
     space = env_action_space("Pendulum-v1")

@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _tb import scalars
-from stable_baselines3.common.logger import configure
 
 from wair_gym.experts.generate import ExpertGenConfig, generate
 from wair_gym.training import exploration
@@ -175,8 +174,7 @@ def test_the_callback_keeps_the_best_evaluation_by_its_ranking(by: str, kept: in
     ]
     callback = SeededEvalCallback(_Listed(evaluations), normalizer, 0,  # type: ignore[arg-type]
                                   start=start, keep_best_by=by)
-    model.set_logger(configure(None, []))
-    callback.init_callback(model)
+    callback.init_callback(model)  # the model's logger is build_ppo's silent one
     for step in (64, 128, 192, 256):
         model.num_timesteps = callback.num_timesteps = step
         callback.evaluate()

@@ -233,11 +233,13 @@ def test_stable_baselines3_trains_on_it() -> None:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from wair_gym.runs.run_folder import silent_logger
     from wair_gym.training.envs import make_vec_env
 
     venv = make_vec_env("WairHusky-v0", {"slope_deg": 10.0}, 4, "batched")
     venv = VecNormalize(venv)
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0)
+    model.set_logger(silent_logger())  # SB3's default logger leaves a folder in the temp dir
     model.learn(64)
     assert model.num_timesteps == 64
     inner = venv.venv.venv  # VecNormalize -> VecMonitor -> GymVectorAdapter
