@@ -128,7 +128,17 @@ def load_policy_controller(spec: PolicySpec, env_id: str, trust_pickle: bool) ->
     loaded (missing, corrupt, not a policy, trained on another env, or only pickles without
     ``trust_pickle``)."""
     from wair_gym.controllers.policy import PolicyController
+    from wair_gym.runs.run_folder import policy_files as run_policy_files
 
+    try:
+        files = run_policy_files(spec.run_dir, spec.kind)
+    except (ValueError, FileNotFoundError):
+        files = None  # a missing checkpoint or manifest: said below, by the loader
+    if files is not None and not files.artefact.is_file() and not files.model.is_file():
+        raise ValueError(
+            f"--policy {spec.given!r} holds no {spec.kind} policy: neither {files.artefact.name} "
+            f"(the safe artefact, beside its .safetensors) nor {files.model.name}"
+        )
     try:
         return PolicyController(spec.run_dir, which=spec.kind, trust_pickle=trust_pickle,
                                 env_id=env_id)
