@@ -6,7 +6,8 @@
 
 Every controller meets the same episodes (episode i of a scenario resets with its seed + i).
 --policy takes training run folders or files in them (final_policy.zip, bc_policy.zip,
-dagger_policy.zip, checkpoints/latest.json, ...); each policy is named policy:<run>:<kind> in
+dagger_policy.zip, checkpoints/latest.json, ...), or an entry of the policy zoo (policies/<name>
+of a clone: final_policy.json and its .safetensors); each policy is named policy:<run>:<kind> in
 every output. A scenario's folder (DIR itself for one scenario, DIR/<scenario>/ for several)
 gets metrics.json (every metric's mean, std, min and max per controller, the episode return
 included), episodes.json, metrics.csv, metrics.md (a table with its caption), comparison.png
