@@ -265,3 +265,20 @@ def test_add_entry_writes_the_entry_from_a_pipeline_folder(tmp_path: Path) -> No
         a if a != command else command.replace("--out DIR", "--out DIR --seed 3") for a in argv
     ]
     assert tool.main([*wrong, "--overwrite"]) == 2  # a command the run did not run
+
+
+def test_the_manuals_zoo_example_runs_as_written() -> None:
+    page = (REPO / "docs" / "policies.md").read_text()
+    (block,) = re.findall(r"^```python\n(.*?)^```$", page, flags=re.S | re.M)
+    exec(compile(block, "policies.md", "exec"), {"__name__": "__docs__"})
+
+
+def test_the_manuals_zoo_section_lists_every_entry() -> None:
+    import sys
+
+    sys.path.insert(0, str(REPO / "docs" / "_ext"))
+    import wair_pages
+
+    text = wair_pages.zoo_entries()
+    for name in zoo.available():
+        assert f"### {name}" in text and zoo.card(name)["command"] in text

@@ -10,6 +10,9 @@
   its default and the values its rule allows (found by asking the rule).
 - ``_generated/architecture_layers.md`` (included by ``architecture.md``): the layers of the import-linter contracts in ``pyproject.toml``,
   each folder with its package docstring and its modules' first lines.
+- ``_generated/zoo.md`` (included by ``policies.md``): every entry of the policy zoo
+  (``policies/<name>/``, :mod:`wair_gym.runs.zoo`), from its ``card.json`` and
+  ``evaluation.json``.
 - ``results/``: the results pages, from ``docs/results/data/*.json`` (``results/build.py``).
 
 Run as a script (``python docs/_ext/wair_pages.py``) it writes the same files without Sphinx.
@@ -504,6 +507,46 @@ def architecture_layers() -> str:
         "", *[f"Further contract: *{name}*." for name in others], ""])
 
 
+# --- the policy zoo ------------------------------------------------------------------------------
+
+
+def zoo_entries(root: Path | None = None) -> str:
+    """A section per entry of the policy zoo: what it is, the command that trained it, and its
+    evaluation beside the baselines' on the same episodes (the means of ``evaluation.json``)."""
+    from wair_gym.evaluation.comparison import COLUMNS
+    from wair_gym.runs import zoo
+
+    base = REPO / zoo.ZOO_FOLDER if root is None else root
+    names = zoo.available(base)
+    if not names:
+        return "The zoo has no entry.\n"
+    parts = []
+    for name in names:
+        card, evaluation = zoo.card(name, base), zoo.evaluation(name, base)
+        policy = evaluation["policy"]
+        size = sum((base / name / f).stat().st_size for f in zoo.ENTRY_FILES)
+        rows = []
+        for scenario, by_controller in evaluation["metrics"].items():
+            episodes = int(by_controller[policy]["episodes"]["count"])
+            for controller in (*evaluation["baselines"], policy):
+                summary = by_controller[controller]
+                rows.append([f"{scenario} ({episodes})",
+                             f"**{name}**" if controller == policy else controller,
+                             *(fmt.format(summary[m]["mean"]) for m, _, fmt in COLUMNS)])
+        parts += [
+            f"### {name}", "", card["description"], "",
+            f"Environment {code(card['env_id'])} with "
+            f"{code(json.dumps(card['env_kwargs'], sort_keys=True))}; an MLP of "
+            f"{' x '.join(str(w) for w in card['net_arch'])} ({card['activation']}); "
+            f"`policies/{name}/`, {size / 1000:.0f} kB. Trained by {code(card['command'])} "
+            f"(seed {card['seed']}, commit `{card['commit'][:10]}`).", "",
+            f"Its evaluation in that run (the row {code(policy)} of `evaluation.json`), beside "
+            "the baselines on the same seeded episodes; means over the episodes:", "",
+            table(["scenario (episodes)", "controller", *(h for _, h, _ in COLUMNS)], rows), "",
+        ]
+    return "\n".join(parts)
+
+
 # --- the build -----------------------------------------------------------------------------------
 
 
@@ -517,6 +560,7 @@ def generate(docs: Path = DOCS) -> None:
         write(docs / "commands" / f"{name}.md", command_page(name, module_name))
     write(docs / "commands" / "index.md", command_index())
     write(docs / "_generated" / "architecture_layers.md", architecture_layers())
+    write(docs / "_generated" / "zoo.md", zoo_entries())
     results_build().write_pages(docs / "results")
 
 
