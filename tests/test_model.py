@@ -9,9 +9,15 @@ import numpy as np
 import pytest
 
 from wair_gym.core.params import EDF_NAMES, GRAVITY_MPS2, LEG_NAMES, LEG_SIGN_Y, HuskyParams
-from wair_gym.core.terrain import RampConfig
+from wair_gym.core.terrain import RampConfig, YawedRamp
 from wair_gym.model import names
-from wair_gym.model.builder import build_model, build_spec, export_mjcf
+from wair_gym.model.builder import (
+    build_model,
+    build_spec,
+    differ_in_ground_only,
+    export_mjcf,
+    move_ground,
+)
 from wair_gym.model.names import ModelIndex
 
 PARAMS = HuskyParams()
@@ -271,3 +277,73 @@ def test_sagittal_mode_moves_only_in_the_plane() -> None:
     rot = data.xmat[idx.torso_body].reshape(3, 3)
     assert abs(data.xpos[idx.torso_body][1]) < 1e-12
     assert math.isclose(rot[1, 1], 1.0, abs_tol=1e-12)
+
+
+def _model_arrays(model: mujoco.MjModel) -> dict[str, np.ndarray]:
+    """Every numeric array of ``model`` by name (MjModel's attributes that are NumPy arrays)."""
+    out = {}
+    for name in dir(model):
+        value = getattr(model, name, None)
+        if not name.startswith("_") and isinstance(value, np.ndarray) and value.dtype.kind in "biuf":
+            out[name] = value
+    return out
+
+
+def _assert_same_model(got: mujoco.MjModel, want: mujoco.MjModel) -> None:
+    """``got`` equals ``want`` array by array, in its statistics, options and visual settings,
+    and in MuJoCo's own binary form of the whole model."""
+    g, w = _model_arrays(got), _model_arrays(want)
+    assert sorted(g) == sorted(w)
+    differ = [n for n in w if g[n].shape != w[n].shape or not np.array_equal(g[n], w[n], equal_nan=True)]
+    assert not differ, f"arrays that differ: {differ}"
+    for part in ("stat", "opt", "vis"):
+        a, b = getattr(got, part), getattr(want, part)
+        for name in dir(b):
+            value = getattr(b, name)
+            if not name.startswith("_") and isinstance(value, int | float | np.ndarray):
+                assert np.array_equal(getattr(a, name), value), f"{part}.{name}"
+    assert np.array_equal(_model_bytes(got), _model_bytes(want))
+
+
+def _random_grounds(body_mode: str, n: int, seed: int) -> list[YawedRamp]:
+    """Random slopes and friction (and yaws, either sign, in 3-D), the flat and unturned edge
+    cases first."""
+    rng = np.random.default_rng(seed)
+    turned = body_mode == "3d"
+    grounds = [YawedRamp(RampConfig(slope_deg=0.0)), YawedRamp(RAMP)]
+    if turned:
+        grounds += [YawedRamp(RampConfig(slope_deg=0.0), 20.0), YawedRamp(RAMP, -45.0)]
+    for k in range(n):
+        ramp = RampConfig(slope_deg=float(rng.uniform(0.0, 80.0)), mu=float(rng.uniform(0.1, 1.0)))
+        if k % 3 == 2:  # the other lengths too: all of it is the ground's geoms
+            ramp = ramp.replace(
+                slope_length_m=float(rng.uniform(2.0, 4.0)), flat_length_m=float(rng.uniform(2.0, 4.0)),
+                width_m=float(rng.uniform(1.0, 3.0)),
+            )
+        grounds.append(YawedRamp(ramp, float(rng.uniform(-45.0, 45.0)) if turned else 0.0))
+    return grounds
+
+
+@pytest.mark.parametrize("body_mode", names.BODY_MODES)
+def test_moving_the_ground_in_place_gives_the_compiled_model_to_the_bit(body_mode: str) -> None:
+    # One model moved from ground to ground, as an environment's resets do, equals at every
+    # stop the model build_model compiles for that ground, array by array.
+    grounds = _random_grounds(body_mode, 12, seed=7)
+    model = build_model(PARAMS, YawedRamp(RampConfig(slope_deg=17.0)), body_mode)
+    data = mujoco.MjData(model)
+    for ground in grounds:
+        assert differ_in_ground_only(PARAMS, YawedRamp(RAMP), ground)
+        move_ground(model, data, ground)
+        _assert_same_model(model, build_model(PARAMS, ground, body_mode))
+
+
+def test_the_ground_is_moved_only_where_nothing_else_of_the_scene_changes() -> None:
+    # The home pose stands on the flat run-up a fixed distance before the incline: an incline
+    # that starts elsewhere moves it.
+    ground = YawedRamp(RAMP)
+    assert differ_in_ground_only(PARAMS, ground, YawedRamp(RAMP.replace(slope_deg=5.0, mu=0.8), 30.0))
+    assert differ_in_ground_only(PARAMS, ground, YawedRamp(RAMP.replace(flat_length_m=4.0)))
+    assert not differ_in_ground_only(PARAMS, ground, YawedRamp(RAMP.replace(slope_start_m=2.0)))
+    other = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
+    with pytest.raises(ValueError, match="scene of build_model"):
+        move_ground(other, mujoco.MjData(other), ground)

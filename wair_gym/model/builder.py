@@ -163,11 +163,19 @@ def _add_leg(spec: mujoco.MjSpec, torso: mujoco.MjsBody, params: HuskyParams, le
     )
 
 
+def _home_standing_pose(params: HuskyParams, ground: YawedRamp) -> tuple[np.ndarray, float]:
+    """Body-centre position and pitch of the ``home`` keyframe: standing at
+    ``HOME_PATH_LENGTH_M`` on the walking line's profile of ``ground``. Besides the ground's
+    geoms (:func:`_add_ground`) it is all that a scene takes from its ground (the torso's
+    compiled pose and the keyframe), which :func:`differ_in_ground_only` relies on."""
+    return standing_body_pose(params, ground.path_ramp(), HOME_PATH_LENGTH_M)
+
+
 def _add_torso(
-    spec: mujoco.MjSpec, params: HuskyParams, ramp: RampConfig, body_mode: str
+    spec: mujoco.MjSpec, params: HuskyParams, ground: YawedRamp, body_mode: str
 ) -> mujoco.MjsBody:
     husky = spec.find_default("husky")
-    centre, pitch = standing_body_pose(params, ramp, HOME_PATH_LENGTH_M)
+    centre, pitch = _home_standing_pose(params, ground)
     torso = spec.worldbody.add_body(name=names.TORSO_BODY, pos=centre.tolist(), quat=quat_y(pitch).tolist())
     if body_mode == "3d":
         torso.add_freejoint(name=names.ROOT_FREE_JOINT)
@@ -298,14 +306,14 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
 
 
 def _home_pose(
-    model: mujoco.MjModel, params: HuskyParams, ramp: RampConfig
+    model: mujoco.MjModel, params: HuskyParams, ground: YawedRamp
 ) -> tuple[np.ndarray, np.ndarray]:
     """(qpos, ctrl) of the ``home`` keyframe of ``model``: standing at the nominal leg length on
     the flat run-up, at rest, the leg servos' targets gravity-compensated (see
     :func:`wair_gym.model.poses.hold_targets`). Nothing in it reads the model's keyframes."""
     index = ModelIndex.from_model(model, require_home=False)
     data = mujoco.MjData(model)
-    centre, pitch = standing_body_pose(params, ramp, HOME_PATH_LENGTH_M)
+    centre, pitch = _home_standing_pose(params, ground)
     data.qpos[index.root_qpos_adr] = root_qpos(index.body_mode, centre, pitch)
     data.qpos[index.leg_qpos_adr] = LegKinematics(params).standing_angles_rad()
     data.ctrl[index.leg_actuators] = hold_targets(model, data, index)
@@ -317,7 +325,9 @@ def _scene_spec(params: HuskyParams, ground: YawedRamp, body_mode: str) -> mujoc
     scene."""
     spec = load_base_spec()
     spec.modelname = f"husky_carbon_ramp_{body_mode}"
-    torso = _add_torso(spec, params, ground.path_ramp(), body_mode)
+    # What a scene takes from its ground: the ground's geoms and the home pose (see
+    # differ_in_ground_only, on which move_ground relies).
+    torso = _add_torso(spec, params, ground, body_mode)
     for leg in range(len(LEG_NAMES)):
         _add_leg(spec, torso, params, leg)
     _add_ground(spec, ground)
@@ -353,7 +363,7 @@ def build_spec(
     """
     params, ground = _checked_scene(params, ramp, body_mode)
     spec = _scene_spec(params, ground, body_mode)
-    qpos, ctrl = _home_pose(spec.compile(), params, ground.path_ramp())
+    qpos, ctrl = _home_pose(spec.compile(), params, ground)
     spec.add_key(name=names.HOME_KEY, qpos=qpos.tolist(), ctrl=ctrl.tolist())
     return spec
 
@@ -382,9 +392,104 @@ def _compiled_scene(params: HuskyParams, ground: YawedRamp, body_mode: str) -> m
     spec = _scene_spec(params, ground, body_mode)
     spec.add_key(name=names.HOME_KEY)
     model = spec.compile()
-    qpos, ctrl = _home_pose(model, params, ground.path_ramp())
+    qpos, ctrl = _home_pose(model, params, ground)
     model.key_qpos[0], model.key_ctrl[0] = qpos, ctrl
     return model
+
+
+GEOM_FIELDS: tuple[str, ...] = tuple(n for n in dir(mujoco.MjModel) if n.startswith("geom_"))
+"""MjModel's arrays with a row per geom: what :func:`move_ground` writes of the ground's geoms."""
+
+
+def differ_in_ground_only(params: HuskyParams, a: YawedRamp, b: YawedRamp) -> bool:
+    """True when the scenes of grounds ``a`` and ``b`` (one robot, one body mode) differ only in
+    their ground geoms, so that :func:`move_ground` turns the one into the other: a scene takes
+    nothing else from its ground but the home pose (:func:`_home_standing_pose`, on the flat
+    run-up), and that is the same for both. It holds for grounds that differ in slope, yaw,
+    friction, width or the lengths of the run-up and the incline; not where the incline starts
+    elsewhere (the home pose stands a fixed distance before its foot)."""
+    centre_a, pitch_a = _home_standing_pose(params, a)
+    centre_b, pitch_b = _home_standing_pose(params, b)
+    return pitch_a == pitch_b and np.array_equal(centre_a, centre_b)
+
+
+def move_ground(model: mujoco.MjModel, data: mujoco.MjData, ground: YawedRamp) -> None:
+    """Make ``model``, a scene of :func:`build_model`, the scene of ``ground`` in place, where
+    :func:`differ_in_ground_only` holds for the two grounds: then it is, array by array, the
+    model that :func:`build_model` compiles for ``ground`` (``tests/test_model.py``), without
+    compiling the robot, computing the home pose again or making a new model.
+
+    Written: every geom field of the ground's geoms and the world body's bounding-volume
+    hierarchy, taken from the ground compiled alone (:func:`_ground_model`, so that MuJoCo
+    itself derives the frames, bounding boxes and radii and the hierarchy from
+    :func:`_add_ground`'s geoms), and the scene's extent (:func:`_set_extent`). The rest of
+    the model is left as it is: what domain randomisation changed stays changed, except the
+    ground's friction, which becomes ``ground``'s. The model stays the same object, so every
+    view of its arrays sees the new ground. ``data``, an MjData of ``model``, is scratch: its
+    state is overwritten.
+    """
+    alone = _ground_model(ground)
+    ids, alone_ids = _ground_geom_ids(model), _ground_geom_ids(alone)
+    world_geoms = (int(model.body_geomnum[0]), int(alone.body_geomnum[0]))
+    bvh = (int(model.body_bvhnum[0]), int(alone.body_bvhnum[0]))
+    if ids != alone_ids or world_geoms[0] != world_geoms[1] or bvh[0] != bvh[1]:
+        raise ValueError(
+            f"move_ground needs a scene of build_model, whose world body holds the ground's "
+            f"geoms alone (geoms {ids} of {world_geoms[0]}, hierarchy of {bvh[0]} volumes; the "
+            f"ground alone: {alone_ids} of {world_geoms[1]}, {bvh[1]})"
+        )
+    for name in GEOM_FIELDS:
+        getattr(model, name)[ids] = getattr(alone, name)[alone_ids]
+    # The hierarchy's leaves name geoms by id, the same ids in both (checked above).
+    lo, alone_lo = int(model.body_bvhadr[0]), int(alone.body_bvhadr[0])
+    for name in ("bvh_aabb", "bvh_child", "bvh_depth", "bvh_nodeid"):
+        getattr(model, name)[lo : lo + bvh[0]] = getattr(alone, name)[alone_lo : alone_lo + bvh[0]]
+    _set_extent(model, data)
+
+
+def _ground_geom_ids(model: mujoco.MjModel) -> list[int]:
+    return [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in names.GROUND_GEOMS]
+
+
+@functools.lru_cache(maxsize=1)
+def _ground_base_spec() -> mujoco.MjSpec:
+    """The base MJCF without its textures, never changed (:func:`_ground_model` works on copies):
+    the ground's geoms read its default class and materials, not the textures, which MuJoCo
+    generates at every compile (the slow part of compiling the ground alone)."""
+    spec = load_base_spec()
+    for texture in list(spec.textures):
+        spec.delete(texture)
+    for material in spec.materials:
+        material.textures = [""] * len(material.textures)
+    return spec
+
+
+def _ground_model(ground: YawedRamp) -> mujoco.MjModel:
+    """The ground of ``ground`` compiled alone: a world body with :func:`_add_ground`'s geoms."""
+    spec = _ground_base_spec().copy()
+    _add_ground(spec, ground)
+    return spec.compile()
+
+
+def _set_extent(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Set ``model.stat.center`` and ``model.stat.extent`` (the scale of the viewer's and the
+    renderer's camera and clipping planes) by MuJoCo's rule, which only its compiler applies
+    (``setStat``): the box, at qpos0, around the bodies' frames and centres of mass, the joint
+    anchors, the sites and the geoms grown by their bounding radius; its centre, and its longest
+    edge but at least twice the mean body size. The scenes have none of what that rule treats
+    apart (planes, height fields, flexes). ``data`` is scratch."""
+    special = (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_HFIELD)
+    if model.nflex or np.isin(model.geom_type, special).any():
+        raise ValueError("_set_extent: planes, height fields and flexes are not handled")
+    mujoco.mj_resetData(model, data)
+    mujoco.mj_kinematics(model, data)
+    points = np.concatenate([data.xpos[1:], data.xipos[1:], data.xanchor, data.site_xpos])
+    radius = model.geom_rbound[:, None]
+    lo = np.minimum(points.min(axis=0), (data.geom_xpos - radius).min(axis=0))
+    hi = np.maximum(points.max(axis=0), (data.geom_xpos + radius).max(axis=0))
+    model.stat.center[:] = (lo + hi) * 0.5
+    edge = hi - lo
+    model.stat.extent = max(max(1e-5, max(edge[0], max(edge[1], edge[2]))), 2.0 * model.stat.meansize)
 
 
 def export_mjcf(spec: mujoco.MjSpec, path: str | os.PathLike[str] | None = None) -> str:
