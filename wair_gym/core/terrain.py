@@ -116,12 +116,20 @@ class RampConfig:
     def surface_point(self, s_m: float) -> np.ndarray:
         """World point on the ground at path length ``s_m`` from the foot of the incline (negative
         on the flat part), at y = 0."""
-        if s_m < 0.0:
-            return np.array([self.slope_start_m + s_m, 0.0, 0.0])
-        s = min(s_m, self.slope_length_m)
-        p = np.array([self.slope_start_m, 0.0, 0.0]) + s * self.slope_tangent
-        if s_m > self.slope_length_m:
-            p[0] += s_m - self.slope_length_m
+        return self.surface_points(np.array([float(s_m)]))[0]
+
+    def surface_points(self, s_m: np.ndarray) -> np.ndarray:
+        """(N, 3) :meth:`surface_point` of each of the N path lengths ``s_m`` (the gait's
+        foothold grid takes hundreds at once)."""
+        s_m = np.asarray(s_m, dtype=float)
+        start = np.array([self.slope_start_m, 0.0, 0.0])
+        length = self.slope_length_m
+        p = start + np.minimum(s_m, length)[:, None] * self.slope_tangent
+        # Past the incline, on along the plateau; before it, on the flat.
+        p[:, 0] = np.where(s_m > length, p[:, 0] + (s_m - length), p[:, 0])
+        flat = s_m < 0.0
+        p[flat] = 0.0
+        p[flat, 0] = self.slope_start_m + s_m[flat]
         return p
 
     def path_length_m(self, x: float) -> float:

@@ -187,7 +187,7 @@ class TrotGait:
         hi = math.ceil((self.ramp.slope_length_m + 2.0) / sp)
         self._foothold_s_m = np.arange(lo, hi + 1) * sp
         # The legs' footholds differ only in y: the ground points are computed once.
-        ground = np.array([self.ramp.surface_point(s) for s in self._foothold_s_m])
+        ground = self.ramp.surface_points(self._foothold_s_m)
         self._footholds = []
         for leg in range(4):
             footholds = ground.copy()
