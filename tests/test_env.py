@@ -7,6 +7,7 @@ import subprocess
 import sys
 import warnings
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -491,3 +492,54 @@ def test_an_env_is_built_from_a_typed_config_or_its_fields_as_keywords() -> None
         WairHuskyConfig(body_mode="2d")
     with pytest.raises(ValueError, match="success_distance_m must be at most slope_length_m=1"):
         WairHuskyConfig(slope_length_m=1.0)
+
+
+def _model_bytes(model) -> np.ndarray:
+    import mujoco
+
+    buf = np.zeros(mujoco.mj_sizeModel(model), dtype=np.uint8)
+    mujoco.mj_saveModel(model, None, buf)
+    return buf
+
+
+@pytest.mark.parametrize(("env_id", "task"), [
+    ("WairHusky-v1", "robust"), ("WairHusky3D-v3", "robust3d"),
+    ("WairHuskyEDF-v1", {"slope_deg": (0.0, 35.0)}),
+], ids=["robust", "robust3d", "slope-only"])
+def test_a_new_ramp_moved_in_place_is_the_compiled_scene(env_id: str, task: Any, monkeypatch) -> None:
+    # Every episode here has a new ramp (drawn, and every other one with friction set by the
+    # reset's options). Moving the ground of the env's own model in place gives, reset by reset,
+    # the model (domain randomisation included) and the episode that compiling the scene gives;
+    # the model stays the same object.
+    from wair_gym.envs import wair_husky
+
+    def run(in_place: bool) -> tuple[list[Any], set[float]]:
+        monkeypatch.setattr(wair_husky, "MOVE_GROUND_IN_PLACE", in_place)
+        env = gym.make(env_id, domain_randomization=task)
+        base = env.unwrapped
+        actions = 0.3 * np.random.default_rng(1).uniform(-1.0, 1.0, (15, *env.action_space.shape))
+        first = None
+        out: list[Any] = []
+        slopes = set()
+        for episode in range(4):
+            options = {"mu": 0.3 + 0.1 * episode} if episode % 2 else None
+            out.append(env.reset(seed=3 + episode, options=options)[0])
+            out.append((base.ramp.mu, base.ground.yaw_deg, _model_bytes(base.model)))
+            slopes.add(base.ramp.slope_deg)
+            for a in actions.astype(np.float32):
+                obs, r, term, trunc, info = env.step(a)
+                out.append((obs, r, info["distance_along_slope_m"], info["mu_eff"]))
+                if term or trunc:
+                    break
+            if first is None:
+                first = base.model
+            else:
+                assert (base.model is first) == in_place
+        return out, slopes
+
+    (moved, slopes), (compiled, _) = run(True), run(False)
+    assert len(slopes) == 4
+    assert len(moved) == len(compiled)
+    for a, b in zip(moved, compiled, strict=True):
+        for x, y in zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,), strict=True):
+            np.testing.assert_array_equal(x, y)

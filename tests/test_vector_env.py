@@ -10,6 +10,7 @@ import pytest
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 import wair_gym  # noqa: F401
+from wair_gym.envs import wair_husky
 from wair_gym.envs.registration import ENV_IDS
 from wair_gym.envs.vector import WairHuskyVectorEnv, info_row
 
@@ -251,3 +252,29 @@ def test_stable_baselines3_trains_on_it() -> None:
     for info in infos:
         assert info["TimeLimit.truncated"] and "episode" in info
         assert info["terminal_observation"].shape == (43,) and info["is_success"] is False
+
+
+def test_robots_moving_their_ground_in_place_step_as_with_the_scene_compiled(monkeypatch) -> None:
+    # Under the 3-D robust task every episode of every robot is on a new ramp (slope and yaw):
+    # each robot's reset moves the ground of its own model in place, and the vector env gives
+    # what it gives with every new ramp compiled, robot by robot and step by step.
+    def run(in_place: bool) -> tuple[list[Any], int]:
+        monkeypatch.setattr(wair_husky, "MOVE_GROUND_IN_PLACE", in_place)
+        venv = gym.make_vec("WairHusky3D-v3", num_envs=3, vectorization_mode="vector_entry_point",
+                            domain_randomization="robust3d", max_episode_steps=25)
+        outs: list[Any] = [venv.reset(seed=5)]
+        models = [robot.model for robot in venv.unwrapped.robots]
+        rng = np.random.default_rng(0)
+        ends = 0
+        for _ in range(60):
+            outs.append(venv.step(rng.uniform(-0.5, 0.5, venv.action_space.shape).astype(np.float32)))
+            ends += int(np.sum(outs[-1][2] | outs[-1][3]))
+        kept = all(r.model is m for r, m in zip(venv.unwrapped.robots, models, strict=True))
+        assert kept == in_place  # in place: the same model objects throughout
+        return outs, ends
+
+    moved, ends = run(True)
+    compiled, _ = run(False)
+    assert ends >= 6
+    for a, b in zip(moved, compiled, strict=True):
+        assert_same(a, b)

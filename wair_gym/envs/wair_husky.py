@@ -45,7 +45,7 @@ from wair_gym.envs.step_kernels import (
 )
 from wair_gym.gait.schedule import TrotConfig, TrotGait
 from wair_gym.gait.trot import TrotController, TrotControllerConfig
-from wair_gym.model.builder import build_model
+from wair_gym.model.builder import build_model, differ_in_ground_only, move_ground
 from wair_gym.model.names import ModelIndex
 from wair_gym.model.thrusters import ThrustAllocator, applied_wrench
 
@@ -56,6 +56,12 @@ without one."""
 
 RESET_OPTIONS: tuple[str, ...] = ("mu", "ramp_yaw_deg", "slope_deg")
 """What ``reset(options=...)`` may set for one episode."""
+
+MOVE_GROUND_IN_PLACE = True
+"""An episode on another ramp moves the ground of the env's own model in place
+(:func:`~wair_gym.model.builder.move_ground`: the same model to the bit as a compile) and builds
+only the gait anew; False: it compiles the scene and rebuilds everything tied to it, as every
+ramp change did before (``benchmarks/bench_reset.py`` and the tests run both ways)."""
 
 
 def check_display() -> None:
@@ -450,6 +456,27 @@ class WairHuskyEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
 
+    def _change_ramp(self, ramp: RampConfig, yaw_deg: float) -> None:
+        """The scene of ``ramp`` turned by ``yaw_deg`` for the coming episode. Where only the
+        ground differs (:func:`~wair_gym.model.builder.differ_in_ground_only`; always so for
+        the slopes, yaws and friction a reset draws), its geoms are moved in place on the env's
+        model, which stays the same object with the same MjData (its views stay valid), and the
+        gait on the new ground is handed to the trot; otherwise the scene is compiled anew. The
+        view tables are bound again either way: the gait's arrays are new."""
+        ground = YawedRamp(ramp, yaw_deg)
+        if MOVE_GROUND_IN_PLACE and differ_in_ground_only(self.params, self.ground, ground):
+            move_ground(self.model, self.data, ground)
+            # The nominal model values now hold the new ground's friction.
+            geoms = self.index.ground_geoms
+            self._nominal["geom_friction"][geoms] = self.model.geom_friction[geoms]
+            self._ramp_yaw_deg, self.ramp, self.ground = yaw_deg, ramp, ground
+            self.gait = TrotGait(self.params, ground, self._trot_config)
+            self.trot.use_gait(self.gait)
+        else:
+            self._ramp_yaw_deg = yaw_deg
+            self._build_scene(ramp)
+        self._bind_views()
+
     def _bind_views(self) -> None:
         """Gather what the step hands its kernels (see step_kernels): MjData's arrays that never
         move (every buffer outside the arena; contacts and constraint forces live in the arena
@@ -575,9 +602,7 @@ class WairHuskyEnv(gym.Env):
         super().reset(seed=seed)
         ramp, yaw_deg = self._scenario_for_reset(options)
         if ramp != self.ramp or yaw_deg != self._ramp_yaw_deg:
-            self._ramp_yaw_deg = yaw_deg
-            self._build_scene(ramp)
-            self._bind_views()
+            self._change_ramp(ramp, yaw_deg)
         self._reset_state()
         self._apply_randomization()
         self._bind_step_constants()  # the friction may be new

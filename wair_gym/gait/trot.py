@@ -158,8 +158,6 @@ class TrotController:
         config: TrotControllerConfig | None = None,
     ) -> None:
         self.params = params
-        self.gait = gait
-        self.ramp = gait.ramp
         self.config = config if config is not None else TrotControllerConfig()
         self.index = idx = ModelIndex.from_model(model)
         self.kinematics = kin = LegKinematics(params)
@@ -190,11 +188,9 @@ class TrotController:
         cp[tt.CP_ATT_KP] = cfg.attitude_stiffness_per_s2
         cp[tt.CP_ATT_KD] = cfg.attitude_damping_per_s
         cp[tt.CP_MAX_VEL_ERR] = cfg.max_velocity_error_mps
-        cp[tt.CP_MU] = self.ramp.mu
-        # Where the diagonals of the gait's hip-symmetric footholds cross (mean hip-sagittal x)
-        # and how high the torso COM rides above the ground along its normal.
+        # Where the diagonals of the gait's hip-symmetric footholds cross (mean hip-sagittal x);
+        # what comes from the gait is set by use_gait.
         cp[tt.CP_COM_LEAD] = float(params.com_offset_m[0] - np.mean(sagittal_hips[:, 0]))
-        cp[tt.CP_COM_HEIGHT] = float(gait.body_height_m + params.com_offset_m[2])
         cp[tt.CP_MASS] = float(np.sum(model.body_mass[subtree]))
         cp[tt.CP_FEMUR] = kin.femur_m
         cp[tt.CP_TIBIA] = kin.tibia_m
@@ -254,7 +250,21 @@ class TrotController:
         )
         self._views_of: tuple[mujoco.MjModel, mujoco.MjData] | None = None
         self._views: tt.TrotMj | None = None
+        self.use_gait(gait)
         self._clear()
+
+    def use_gait(self, gait: TrotGait) -> None:
+        """Run ``gait`` from now on: what the controller takes from its gait (the ramp's friction,
+        the COM's height above the ground) is set here, the rest depends on the model and the
+        robot only. An environment whose next episode has another ramp on the same model hands
+        the controller that ramp's gait instead of building a new controller; the caller then
+        passes the new :meth:`kernel_arrays` on (the gait's arrays are new) and resets."""
+        self.gait = gait
+        self.ramp = gait.ramp
+        cp = self._arrays.cp
+        cp[tt.CP_MU] = self.ramp.mu
+        # How high the torso COM rides above the ground along its normal.
+        cp[tt.CP_COM_HEIGHT] = float(gait.body_height_m + self.params.com_offset_m[2])
 
     @property
     def reachable(self) -> np.ndarray:
