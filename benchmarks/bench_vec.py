@@ -8,7 +8,7 @@ Prints, as steps per second and as ratios to the single env measured in the same
 * the native vector env (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``)
   at N = 1, 2, 8, 32, 64, 128 robots, zero and random actions (target: N >= 8 at least 1.7x),
   and at N = 64 on the robust task, resets included (every episode there is a new ramp, so a
-  reset builds a scene);
+  reset moves the scene's ground and builds a gait);
   at N = 32 also stepping through the bindings instead of MuJoCo's C step from compiled code,
   which is what the native step's private-attribute access buys;
 * PPO training throughput with ``wair-train``'s defaults (the batched env, checkpoints and the

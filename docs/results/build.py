@@ -421,6 +421,9 @@ FAMILIES: tuple[Family, ...] = (
                 "the same after DAgger rounds, and the MPC"],
                ["`benchmarks/bench_trot.py`", "one trot-controller call against the physics of "
                 "its control step"],
+               ["`benchmarks/bench_reset.py`", "a reset on the robust tasks (a new ramp every "
+                "episode) against a nominal one, the ground moved in place against the scene "
+                "compiled anew, and whole zero-action episodes both ways"],
                ["`benchmarks/bench_training.py`", "BC+PPO, BC+DAgger+PPO and PPO from scratch on "
                 "the robust task: environment steps to a success line, against scratch's"],
            ]), (), None,

@@ -34,12 +34,12 @@ class DomainRandomization:
     edf_time_constant_s: tuple[float, float] | None = None
     """EDF spool-up time constant."""
     slope_deg: tuple[float, float] | None = None
-    """Incline angle, degrees (the scene is rebuilt when it changes; the slope is commanded, so
-    controllers and the observation know it)."""
+    """Incline angle, degrees (the scene's ground is moved when it changes; the slope is
+    commanded, so controllers and the observation know it)."""
     ramp_yaw_deg: tuple[float, float] | None = None
     """Angle of the ramp's fall line from the walking direction, degrees, at most 45 (3-D body
-    only; the scene is rebuilt when it changes). Like the slope it is commanded: the model-based
-    controllers plan on the turned ramp; the observation does not carry it."""
+    only; the scene's ground is moved when it changes). Like the slope it is commanded: the
+    model-based controllers plan on the turned ramp; the observation does not carry it."""
     push_force_N: tuple[float, float] | None = None
     """Magnitude of random horizontal pushes on the torso."""
     push_probability: float = 0.0

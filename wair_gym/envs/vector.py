@@ -64,7 +64,7 @@ class WairHuskyVectorEnv(VectorEnv):
     - ``Disabled``: a robot whose episode ended stays ended until ``reset`` with a
       ``reset_mask`` that holds it: later steps ignore its action and do not simulate it (its
       observation stays the last one, reward 0, neither termination flag). Seeded evaluations
-      use it: they run each robot's one episode and pay for no physics or model rebuild after it.
+      use it: they run each robot's one episode and pay for no physics or new scene after it.
 
     ## Info
     Gymnasium's dict of arrays: every key of the single env's info with a leading robot axis
