@@ -78,6 +78,18 @@ def test_ramp_geometry_is_consistent() -> None:
     assert r.distance_along_slope_m(r.surface_point(1.7)) == pytest.approx(1.7)
 
 
+def test_surface_points_lie_on_the_flat_the_incline_and_the_plateau() -> None:
+    # Many path lengths at once (the gait's foothold grid): each row is surface_point's.
+    r = RampConfig(slope_deg=25.0, slope_start_m=0.5, slope_length_m=2.0)
+    s = np.linspace(-2.5, 3.5, 61)
+    points = r.surface_points(s)
+    assert points.shape == (61, 3) and not points[:, 1].any()
+    np.testing.assert_allclose(points[:, 2], r.height_m(points[:, 0]), atol=1e-12)
+    np.testing.assert_allclose([r.path_length_m(x) for x in points[:, 0]], s, atol=1e-12)
+    for k in (0, 20, 30, 45, 60):  # flat, foot, incline, plateau, far plateau
+        assert np.array_equal(points[k], r.surface_point(float(s[k])))
+
+
 def test_minimum_thrust_matches_the_parameters_page() -> None:
     # 0.186 m g at 30 deg, mu 0.35, along (1, mu) in slope axes.
     m = 5.0
