@@ -232,3 +232,11 @@ def test_the_reward_term_tutorial_runs_as_written(tmp_path: Path) -> None:
                           env={**os.environ, "PYTHONPATH": str(tmp_path)})
     assert proc.returncode == 0, proc.stderr[-4000:]
     assert "since='v4'" in proc.stdout
+
+
+def test_the_results_data_name_no_folder_of_the_measuring_machine() -> None:
+    """The data files are committed: where a run wrote is ``DIR``, never a path of the machine."""
+    machine_path = re.compile(r"/tmp/|/work/|/home/|/Users/|/root/|[A-Z]:\\\\")
+    for path in sorted((DOCS / "results" / "data").glob("*.json")):
+        found = machine_path.search(path.read_text())
+        assert found is None, (path.name, found.group(0) if found else None)

@@ -170,3 +170,16 @@ def test_a_drawn_yaw_needs_the_3d_body_and_at_most_45_deg() -> None:
         WairHuskyEnv(body_mode="3d").reset(seed=0, options={"ramp_yaw_deg": 50.0})
     with pytest.raises(ValueError, match="needs body_mode '3d'"):
         WairHuskyEnv().reset(seed=0, options={"ramp_yaw_deg": 10.0})
+
+
+def test_a_push_direction_range_pushes_that_way_and_keeps_the_draws() -> None:
+    sideways = {"push_force_N": (20.0, 20.0), "push_probability": 1.0, "push_direction_deg": (90.0, 90.0)}
+    env = WairHuskyEnv(body_mode="3d", domain_randomization=sideways)
+    env.reset(seed=0)
+    env.step(np.zeros(env.action_space.shape))
+    np.testing.assert_allclose(env.data.xfrc_applied[env.index.torso_body, :3], [0.0, 20.0, 0.0],
+                               atol=1e-12)
+    # Unset, the direction is drawn over the circle from the same draws as before it existed.
+    assert "push_direction_deg" not in env.randomization.__class__().as_dict()
+    with pytest.raises(ValueError, match=r"push_direction_deg must lie in \[0, 360\]"):
+        WairHuskyEnv(body_mode="3d", domain_randomization={"push_direction_deg": (0.0, 400.0)})

@@ -284,6 +284,8 @@ def feasibility_page(data: dict[str, dict[str, Any]]) -> list[str]:
 
 LEARNING = tuple(f"learning-main-seed{seed}" for seed in (0, 1, 2))
 """The main job's data files, one per training seed (``measure.py``)."""
+LEARNING_3D = tuple(f"learning-3d-seed{seed}" for seed in range(5))
+"""The 3-D recipe's data files, one per training seed; the page shows those measured."""
 
 
 def _comparison(record: dict[str, Any]) -> dict[str, Any]:
@@ -320,6 +322,46 @@ def learning_rows(records: list[dict[str, Any]], scenario: str) -> list[list[str
             " / ".join(fixed(x, 2) for x in ratio) if role not in ("none", "mpc") else "",
         ])
     return rows
+
+
+def saturation_rows(records: list[dict[str, Any]], scenario: str) -> list[list[str]]:
+    """Per controller: the fraction of its steps with a fan at its limit, in every seed's run."""
+    rows = []
+    for role in _comparison(records[0])[scenario]:
+        values = [_comparison(r)[scenario][role].get("thrust_saturation_frac") for r in records]
+        if all(v is not None for v in values):
+            rows.append([role, " / ".join(f"{v:.0%}" for v in values)])
+    return rows
+
+
+def learning3d_page(data: dict[str, dict[str, Any]]) -> list[str]:
+    records = [data[k] for k in LEARNING_3D if k in data]
+    seeds = " / ".join(str(r["seeds"][0]) for r in records)
+    out = [
+        f"{len(records)} runs of `wair-pipeline --preset robust3d --seed S`, one per training "
+        "seed: experts, cloning, DAgger (the 3-D MPC labelling) and PPO on the 3-D robust task "
+        "(`WairHusky3D-v3`, the robust task on ramps turned 0-30 deg), then every controller on "
+        "the same seeded episodes of the `comparison3d` suite (the same episodes in every "
+        f"run). Success and thrust energy per seed ({seeds}), their mean and spread, the thrust "
+        "energy over the MPC's on the same episodes, and the steps with a fan at its limit.", "",
+    ]
+    for scenario in _comparison(records[0]):
+        episodes = int(next(iter(_comparison(records[0])[scenario].values()))["episodes"])
+        out += [f"### {scenario} ({episodes} episodes per controller)", "", table(
+            ["controller", "success per seed", "mean ± std", "thrust energy [N^2 s] per seed",
+             "thrust / MPC's"], learning_rows(records, scenario)), ""]
+        saturation = saturation_rows(records, scenario)
+        if saturation:
+            out += [table(["controller", "steps with a fan at its limit, per seed"],
+                          saturation), ""]
+    out += ["### Time", ""]
+    for r in records:
+        copied = " (its baselines copied from the first seed's run)" if r.get(
+            "baselines_copied") else ""
+        out += [f"- seed {r['seeds'][0]}: {num(r['wall_time_s'], 3)} s of stages{copied}; "
+                f"{_stage_minutes(r)}."]
+    out += ["", *sources(records)]
+    return out
 
 
 def learning_page(data: dict[str, dict[str, Any]]) -> list[str]:
@@ -375,6 +417,11 @@ FAMILIES: tuple[Family, ...] = (
            "Behaviour cloning, DAgger and PPO against the planners, on the robust task, the "
            "headline and disturbances no training draws as such.", LEARNING, learning_page,
            "longer training recipes, PPO from scratch and the headline preset"),
+    Family("learning3d", "Learning in 3-D",
+           "The 3-D recipe: experts, cloning, DAgger with the 3-D MPC as labeller and PPO on the "
+           "3-D robust task, against the 3-D planners on the same seeded episodes.",
+           LEARNING_3D[:1], learning3d_page,
+           "five training seeds, PPO from scratch against the recipe, the policy's videos"),
     Family("3d", "3-D",
            "The 3-D HROM's collocation plan, on the straight headline ramp and turned from the "
            "walk (`--ramp-yaw-deg`), and the 3-D robot in MuJoCo.",

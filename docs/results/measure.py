@@ -15,6 +15,7 @@ typed by hand.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as dt
 import json
 import os
@@ -26,6 +27,7 @@ import time
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[2]
 DATA = Path(__file__).resolve().parent / "data"
@@ -139,6 +141,13 @@ MEASUREMENTS: dict[str, Measurement] = {m.name: m for m in (
         seeds=(seed,),
         env={"NUMBA_CACHE_DIR": "NEW_FOLDER"} if seed == 0 else {},
     ) for seed in (0, 1, 2)),
+    *(Measurement(
+        f"learning-3d-seed{seed}", "learning3d",
+        f"Learning in 3-D, training seed {seed}: wair-pipeline's robust3d comparison",
+        ("wair-pipeline", "--preset", "robust3d", "--seed", str(seed), "--out", "OUT"),
+        ("comparison.json", "stages.json"),
+        seeds=(seed,),
+    ) for seed in range(5)),
     Measurement(
         "feasibility-plans", "feasibility",
         "Statics and collocation plans over the default slope x friction grid (no MuJoCo)",
@@ -179,8 +188,24 @@ def machine() -> dict[str, object]:
         "python": platform.python_version(),
         "load_average_before": [round(x, 2) for x in os.getloadavg()],
         "packages": versions,
-        "wair_gym_imported_from": str(Path(wair_gym.__file__).parent),
+        # Where, said without this machine's paths: this checkout, or another one.
+        "wair_gym_imported_from": (
+            "this checkout" if Path(wair_gym.__file__).resolve().parent.parent == REPO
+            else "another checkout (PYTHONPATH)"
+        ),
     }
+
+
+def scrub(value: Any, out: Path) -> Any:
+    """``value`` with every string's ``out`` folder written ``DIR`` (the command's own name for
+    it): the data files name no folder of the machine that measured."""
+    if isinstance(value, str):
+        return value.replace(str(out), "DIR")
+    if isinstance(value, list):
+        return [scrub(v, out) for v in value]
+    if isinstance(value, dict):
+        return {k: scrub(v, out) for k, v in value.items()}
+    return value
 
 
 def run(m: Measurement) -> Path:
@@ -213,18 +238,80 @@ def run(m: Measurement) -> Path:
         record["exit_status"] = proc.returncode
         if proc.returncode != 0:
             raise SystemExit(f"{m.name}: {' '.join(argv)} exited with {proc.returncode}")
-        record["outputs"] = {name: json.loads((out / name).read_text()) for name in m.keep}
+        record["outputs"] = {name: scrub(json.loads((out / name).read_text()), out)
+                             for name in m.keep}
+    return _write(m, record)
+
+
+def _write(m: Measurement, record: dict[str, object]) -> Path:
     DATA.mkdir(parents=True, exist_ok=True)
     path = DATA / f"{m.name}.json"
-    path.write_text(json.dumps(record, indent=1, sort_keys=False) + "\n")
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(record, indent=1, sort_keys=False) + "\n")
+    os.replace(tmp, path)  # whole or not at all
     return path
+
+
+HOW_NOT_WHAT = ("out", "workers", "verbose", "force", "baselines_from")
+"""Pipeline settings that say where and how a run worked, not what it computed."""
+
+
+def adopt(m: Measurement, folder: Path, commit: str) -> Path:
+    """Record ``folder``, a finished run of ``m``'s ``wair-pipeline`` command made at
+    ``commit`` (long runs are made once, not again for the record): refused unless its
+    configuration is the command's and every stage is done with the settings the command
+    gives. Its wall time is the sum of its stages' times in that folder."""
+    if m.argv[0] != "wair-pipeline":
+        raise SystemExit(f"--adopt takes a wair-pipeline measurement, not {m.name}")
+    sys.path.insert(0, str(REPO))
+    from wair_gym.cli import pipeline
+
+    argv = [str(folder) if a == "OUT" else a for a in m.argv[1:]]
+    cfg = pipeline.FLAGS.build(pipeline.build_parser().parse_args(argv))
+    given = json.loads((folder / "pipeline_config.json").read_text())
+    want = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in HOW_NOT_WHAT}
+    had = {k: v for k, v in given.items() if k not in HOW_NOT_WHAT}
+    if json.loads(json.dumps(want)) != had:
+        raise SystemExit(f"--adopt {folder}: its configuration is not {m.name}'s ({had} != {want})")
+    records = pipeline.load_records(folder / pipeline.STAGES_FILE)
+    for stage in pipeline.plan(cfg):
+        rec = records.get(stage.name)
+        if rec is None or rec.status != "done" or rec.hash != stage.hash:
+            raise SystemExit(f"--adopt {folder}: stage {stage.name} is not done with {m.name}'s "
+                             "settings")
+    _git("cat-file", "-e", f"{commit}^{{commit}}")
+    seconds = sum(
+        (dt.datetime.fromisoformat(str(r.finished)) - dt.datetime.fromisoformat(r.started))
+        .total_seconds() for r in records.values()
+    )
+    record: dict[str, object] = {
+        "name": m.name, "family": m.family, "title": m.title,
+        "command": " ".join(m.argv).replace("OUT", "DIR"), "seeds": list(m.seeds),
+        "date": max(str(r.finished) for r in records.values()),
+        "commit": _git("rev-parse", commit), "code_differs_from_commit": False,
+        "machine": {**machine(), "load_average_before": None},
+        "environment": {}, "wall_time_s": round(seconds, 1), "exit_status": 0,
+        "baselines_copied": given.get("baselines_from") is not None,
+        "outputs": {name: scrub(json.loads((folder / name).read_text()), folder)
+                    for name in m.keep},
+    }
+    return _write(m, record)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("names", nargs="*", help="measurements to run (see --list)")
     parser.add_argument("--list", action="store_true", help="list the measurements")
+    parser.add_argument("--adopt", type=Path, metavar="DIR",
+                        help="record DIR, a finished run of the one named wair-pipeline "
+                        "measurement, instead of running it")
+    parser.add_argument("--commit", help="with --adopt: the commit DIR's run was made at")
     args = parser.parse_args(argv)
+    if args.adopt is not None:
+        if len(args.names) != 1 or args.names[0] not in MEASUREMENTS or not args.commit:
+            parser.error("--adopt takes one measurement name and --commit")
+        print(adopt(MEASUREMENTS[args.names[0]], args.adopt, args.commit), flush=True)
+        return 0
     if args.list or not args.names:
         for m in MEASUREMENTS.values():
             print(f"{m.name:28s} {m.family:12s} {' '.join(m.argv)}")

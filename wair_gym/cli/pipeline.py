@@ -9,7 +9,13 @@ headline ramp and a mix of disturbances no suite trains on, and prints one table
 collocation, MPC, the cloned policy and the fine-tuned policy, by success, thrust energy and
 smallest normal force (also ``DIR/comparison.md``, ``DIR/comparison.json`` and
 ``DIR/comparison.png``). ``--preset headline`` is the quick nominal run on the paper's scenario,
-where cloning already matches the optimiser.
+where cloning already matches the optimiser. ``--preset robust3d`` is the same recipe in 3-D
+(``WairHusky3D-v3`` on the 3-D robust task, ramps turned 0-30 deg; the ``comparison3d`` suite).
+
+The baselines' evaluation reads nothing upstream and, with a suite, not the training seed:
+``--baselines-from DIR`` copies those of another run folder whose baselines stage has the same
+settings instead of running the planners again (a second training seed; refused before any
+work otherwise).
 
 Stages: 1. the paper's collocation solve (its plots); 2. the expert dataset; 3. cloning, DAgger
 and PPO; 4. the baselines' evaluation; 5. the policies' evaluation. Each writes into its own
@@ -157,10 +163,10 @@ PRESETS: dict[str, Preset] = {
         "the 3-D MPC as labeller and PPO there, and the comparison on the 3-D robust suite, the "
         "headline and the turned ramps",
         env_id="WairHusky3D-v3", env_kwargs=ROBUST_3D_ENV_KWARGS, expert_episodes=16,
-        expert_mu_range=(0.35, 0.35), bc_epochs=50, dagger_rounds=1, ppo_timesteps=204_800,
-        train_eval_episodes=20, train_eval_every_steps=20_480, keep_best_by="success",
+        expert_mu_range=(0.35, 0.35), bc_epochs=50, dagger_rounds=1, ppo_timesteps=1_228_800,
+        train_eval_episodes=20, train_eval_every_steps=40_960, keep_best_by="success",
         suite="comparison3d", eval_episodes=None,
-        expected_s={"collocation": 10, "experts": 400, "train": 900, "baselines": 2400,
+        expected_s={"collocation": 10, "experts": 300, "train": 1000, "baselines": 2400,
                     "policies": 200},
     ),
 }

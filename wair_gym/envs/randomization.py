@@ -42,6 +42,9 @@ class DomainRandomization:
     model-based controllers plan on the turned ramp; the observation does not carry it."""
     push_force_N: tuple[float, float] | None = None
     """Magnitude of random horizontal pushes on the torso."""
+    push_direction_deg: tuple[float, float] | None = None
+    """Direction of a push in the horizontal plane, degrees from the walking direction +x
+    towards +y (90: sideways, to the robot's left), drawn per push; None: the whole circle."""
     push_probability: float = 0.0
     """Chance per control step that a push starts (it lasts push_duration_s)."""
     push_duration_s: float = 0.1
@@ -61,6 +64,11 @@ class DomainRandomization:
                     f"domain_randomization.{f.name} must be a (low, high) pair with "
                     f"0 <= low <= high, got {v!r}"
                 )
+        if self.push_direction_deg is not None and self.push_direction_deg[1] > 360.0:
+            raise ValueError(
+                "domain_randomization.push_direction_deg must lie in [0, 360], got "
+                f"{self.push_direction_deg!r}"
+            )
         if self.ramp_yaw_deg is not None and self.ramp_yaw_deg[1] > 45.0:
             raise ValueError(
                 f"domain_randomization.ramp_yaw_deg must lie in [0, 45], got {self.ramp_yaw_deg!r}"
@@ -83,12 +91,17 @@ class DomainRandomization:
         return dataclass_from_mapping(cls, value, "domain_randomization")
 
     def as_dict(self) -> dict[str, Any]:
-        """Every field by name; ``ramp_yaw_deg`` only when drawn, so that the settings (and
-        config hashes) of the tasks that came before it stay what they were."""
+        """Every field by name; those of :data:`RECORDED_WHEN_SET` only when set, so that the
+        settings (and config hashes) of the tasks that came before them stay what they were."""
         out = dataclasses.asdict(self)
-        if out["ramp_yaw_deg"] is None:
-            del out["ramp_yaw_deg"]
+        for name in RECORDED_WHEN_SET:
+            if out[name] is None:
+                del out[name]
         return out
+
+
+RECORDED_WHEN_SET: tuple[str, ...] = ("ramp_yaw_deg", "push_direction_deg")
+"""Fields that came after the first tasks, in their settings only when set."""
 
 
 ROBUST = DomainRandomization(

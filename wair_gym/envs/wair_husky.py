@@ -708,7 +708,9 @@ class WairHuskyEnv(gym.Env):
         r = self.randomization
         if self._push_steps_left == 0 and self.np_random.uniform() < r.push_probability:
             mag = float(self.np_random.uniform(*r.push_force_N))
-            ang = float(self.np_random.uniform(0.0, 2.0 * math.pi))
+            lo, hi = (0.0, 2.0 * math.pi) if r.push_direction_deg is None else (
+                math.radians(r.push_direction_deg[0]), math.radians(r.push_direction_deg[1]))
+            ang = float(self.np_random.uniform(lo, hi))  # one draw either way: the same stream
             self._push_force = mag * np.array([math.cos(ang), math.sin(ang), 0.0])
             if self.body_mode == "sagittal":
                 self._push_force[1] = 0.0

@@ -25,6 +25,7 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("success_rate", "success", "{:.0%}"),
     ("thrust_energy", "thrust energy [N^2 s]", "{:,.0f}"),
     ("min_normal_force_N", "smallest normal force [N]", "{:.2f}"),
+    ("thrust_saturation_frac", "steps with a fan at its limit", "{:.0%}"),
 )
 """(metric, heading, format) of every column, for each scenario."""
 ROLES: tuple[str, ...] = ("none", "collocation", "mpc", "cloned", "fine-tuned")
