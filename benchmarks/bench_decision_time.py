@@ -1,6 +1,6 @@
 """Decision time: a policy's step against the 3-D MPC's re-solve, side by side in one run.
 
-On ``WairHusky3D-v2`` at the headline (30 deg, friction 0.35) the MPC drives the episode of
+On ``WairHusky3D-v3`` at the headline (30 deg, friction 0.35) the MPC drives the episode of
 seed 0, and every call of its ``act`` is timed: the calls that re-plan are its re-solves
 (measuring the state, the receding-horizon collocation solve warm-started from the previous
 plan, the plan's thrust for now); the others, between re-plans, only read the latest plan. The
@@ -55,7 +55,7 @@ from wair_gym.controllers.base import Controller
 from wair_gym.controllers.mpc import MPCController
 from wair_gym.runs.atomic import atomic_write_report_json
 
-ENV_ID = "WairHusky3D-v2"
+ENV_ID = "WairHusky3D-v3"
 TARGET_RATIO = 100.0
 """The policy's step is to be at least this many times faster than the MPC's re-solve."""
 WARMUP_RESOLVES = 2
@@ -399,7 +399,7 @@ def main() -> int:
         "--policy",
         default=None,
         metavar="RUN_OR_FILE",
-        help="a trained policy of WairHusky3D-v2, as wair-eval --policy takes it "
+        help="a trained policy of WairHusky3D-v3, as wair-eval --policy takes it "
         "(default: an untrained one of wair-train's architecture)",
     )
     ap.add_argument(

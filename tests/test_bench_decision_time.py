@@ -59,7 +59,7 @@ def test_one_round_reports_finite_positive_times_as_strict_json(
     )
     assert bench.main() == 0
     report = json.loads(out.read_text(), parse_constant=_strict)
-    assert report["env_id"] == "WairHusky3D-v2"
+    assert report["env_id"] == "WairHusky3D-v3"
     assert report["env_kwargs"] == {"slope_deg": 30.0, "mu": 0.35}
     assert report["torch_threads"] == 1
     assert report["policy"]["net_arch"] == [64, 64] and report["policy"]["num_timesteps"] == 0
@@ -116,4 +116,4 @@ def test_a_policy_of_another_env_is_refused_in_one_line(
         bench.main()
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert "trained on Pendulum-v1, not WairHusky3D-v2" in err
+    assert "trained on Pendulum-v1, not WairHusky3D-v3" in err

@@ -462,7 +462,7 @@ FAMILIES: tuple[Family, ...] = (
                 "period"],
                ["`benchmarks/bench_decision_time.py`", "a policy's step (normalisation, forward "
                 "pass, clipping; one torch thread) against the 3-D MPC's re-solve on "
-                "`WairHusky3D-v2`, in turns in one run"],
+                "`WairHusky3D-v3`, in turns in one run"],
                ["`benchmarks/bench_bc.py`", "behaviour-cloning throughput by torch thread count"],
                ["`benchmarks/bench_dagger.py`", "a policy cloned on few expert episodes against "
                 "the same after DAgger rounds, and the MPC"],
