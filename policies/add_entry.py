@@ -75,7 +75,8 @@ def read_eval(folder: Path) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
 
 def check_command(command: str, pipeline_dir: Path) -> None:
     """``command`` (``--out DIR``) gives the settings ``pipeline_dir/pipeline_config.json``
-    records, but for ``out``."""
+    records, but for the folders ``out`` and ``baselines_from`` (``--baselines-from DIR0``: the
+    run copied another folder's baselines, the same settings)."""
     from wair_gym.cli import pipeline
 
     tokens = shlex.split(command)
@@ -83,9 +84,14 @@ def check_command(command: str, pipeline_dir: Path) -> None:
         raise ValueError(f"--command must start with wair-pipeline, got {command!r}")
     cfg = asdict(pipeline.FLAGS.build(pipeline.build_parser().parse_args(tokens[1:])))
     recorded = _json(pipeline_dir / "pipeline_config.json")
-    differ = sorted(
-        k for k in set(cfg) | set(recorded) if k != "out" and cfg.get(k) != recorded.get(k)
-    )
+    def same(k: str) -> bool:
+        if k == "out":
+            return True
+        if k == "baselines_from":  # a folder, as --out is: only whether one was given counts
+            return (cfg.get(k) is None) == (recorded.get(k) is None)
+        return cfg.get(k) == recorded.get(k)
+
+    differ = sorted(k for k in set(cfg) | set(recorded) if not same(k))
     if differ:
         raise ValueError(
             f"--command sets {', '.join(differ)} otherwise than "
