@@ -85,15 +85,18 @@ def table(header: list[str], rows: list[list[str]]) -> str:
 def provenance(record: dict[str, Any]) -> str:
     """Where a table's numbers come from."""
     m = record["machine"]
-    load_avg = ", ".join(str(x) for x in m["load_average_before"])
+    load = m["load_average_before"]
+    # A run recorded after it finished (measure.py --adopt) has no load measured before it.
+    load_text = f" (load average {', '.join(str(x) for x in load)} before)" if load else ""
     changed = " (with local changes to `wair_gym/`)" if record["code_differs_from_commit"] else ""
+    adopted = " (recorded from its finished run folder)" if load is None else ""
     source = f"`docs/results/data/{record['name']}.json`"
     return (f"*{record['title']}.* Measured {record['date']} at commit "
             f"`{record['commit'][:10]}`{changed}, wair-gym {m['packages'].get('wair-gym')}, on "
-            f"{m['cores']} cores of an {m['cpu']} (load average {load_avg} before), Python "
+            f"{m['cores']} cores of an {m['cpu']}{load_text}, Python "
             f"{m['python']}, mujoco {m['packages'].get('mujoco')}, numba "
             f"{m['packages'].get('numba')}; command `{record['command']}`; seeds "
-            f"{seeds_text(record['seeds'])}; {num(record['wall_time_s'], 3)} s wall time. "
+            f"{seeds_text(record['seeds'])}; {num(record['wall_time_s'], 3)} s wall time{adopted}. "
             f"Data: {source}.")
 
 
@@ -144,7 +147,11 @@ def _controller_rows(record: dict[str, Any]) -> list[list[str]]:
     """One row per controller of an evaluation, in the order the command named them."""
     metrics = record["outputs"]["metrics.json"]
     rows = []
-    for name in record["outputs"]["config.json"]["controllers"]:
+    named = record["outputs"]["config.json"]["controllers"]
+    # The policies (policy:<run>:<kind>) in the order of the metrics, where "policy" stands.
+    order = [n for c in named for n in ([c] if c != "policy" else
+                                        [k for k in metrics if k.startswith("policy:")])]
+    for name in order:
         m = metrics[name]
         n = int(m["episodes"]["count"])
         rows.append([CONTROLLER_NAMES.get(name, name),
@@ -354,6 +361,14 @@ def learning3d_page(data: dict[str, dict[str, Any]]) -> list[str]:
         if saturation:
             out += [table(["controller", "steps with a fan at its limit, per seed"],
                           saturation), ""]
+    videos = (("3d-policy-turned20", "climb_3d_policy_turned.mp4"),
+              ("3d-policy-sideways-push", "push_3d_policy_sideways.mp4"))
+    for key, video in videos:
+        if key in data:
+            r = data[key]
+            out += [f"### {r['title']}", "", table(CONTROLLER_HEADER, _controller_rows(r)), "",
+                    f"The video of its first episode: `docs/videos/{video}` (the command with "
+                    "`--video`).", "", provenance(r), ""]
     out += ["### Time", ""]
     for r in records:
         copied = " (its baselines copied from the first seed's run)" if r.get(
@@ -421,7 +436,8 @@ FAMILIES: tuple[Family, ...] = (
            "The 3-D recipe: experts, cloning, DAgger with the 3-D MPC as labeller and PPO on the "
            "3-D robust task, against the 3-D planners on the same seeded episodes.",
            LEARNING_3D[:1], learning3d_page,
-           "five training seeds, PPO from scratch against the recipe, the policy's videos"),
+           "training seeds 3 and 4 (three of five were run), the training cost of PPO from "
+           "scratch against the recipe"),
     Family("3d", "3-D",
            "The 3-D HROM's collocation plan, on the straight headline ramp and turned from the "
            "walk (`--ramp-yaw-deg`), and the 3-D robot in MuJoCo.",

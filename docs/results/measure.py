@@ -149,6 +149,27 @@ MEASUREMENTS: dict[str, Measurement] = {m.name: m for m in (
         seeds=(seed,),
     ) for seed in range(5)),
     Measurement(
+        "3d-policy-turned20", "learning3d",
+        "The zoo's robust-3d policy and the 3-D MPC on a 20 deg ramp turned 20 deg from the walk "
+        "(the scenario of its video)",
+        ("wair-eval", "--env", "WairHusky3D-v3", "--policy", "policies/robust-3d", "--controller",
+         "policy", "mpc", "--slope-deg", "20", "--mu", "0.35", "--env-kwargs",
+         '{"ramp_yaw_deg": 20}', "--episodes", "3", "--out", "OUT"),
+        ("metrics.json", "config.json"),
+        seeds=(0, 1, 2),
+    ),
+    Measurement(
+        "3d-policy-sideways-push", "learning3d",
+        "The same on the 20 deg ramp, straight, under 25 N pushes to the side (probability 0.02 "
+        "per step, 0.1 s each; the scenario of its video)",
+        ("wair-eval", "--env", "WairHusky3D-v3", "--policy", "policies/robust-3d", "--controller",
+         "policy", "mpc", "--slope-deg", "20", "--mu", "0.35", "--env-kwargs",
+         '{"domain_randomization": {"push_force_N": [25, 25], "push_probability": 0.02, '
+         '"push_direction_deg": [90, 90]}}', "--episodes", "3", "--out", "OUT"),
+        ("metrics.json", "config.json"),
+        seeds=(0, 1, 2),
+    ),
+    Measurement(
         "feasibility-plans", "feasibility",
         "Statics and collocation plans over the default slope x friction grid (no MuJoCo)",
         ("wair-feasibility", "--no-mujoco", "--quiet", "--out", "OUT"),
@@ -196,15 +217,17 @@ def machine() -> dict[str, object]:
     }
 
 
-def scrub(value: Any, out: Path) -> Any:
+def scrub(value: Any, out: Path, name: str = "DIR") -> Any:
     """``value`` with every string's ``out`` folder written ``DIR`` (the command's own name for
-    it): the data files name no folder of the machine that measured."""
+    it) and paths inside this checkout relative to its top: the data files name no folder of
+    the machine that measured."""
     if isinstance(value, str):
-        return value.replace(str(out), "DIR")
+        # The command's folder is DIR; a file of this checkout is named from its top.
+        return value.replace(str(out), name).replace(str(REPO) + os.sep, "")
     if isinstance(value, list):
-        return [scrub(v, out) for v in value]
+        return [scrub(v, out, name) for v in value]
     if isinstance(value, dict):
-        return {k: scrub(v, out) for k, v in value.items()}
+        return {k: scrub(v, out, name) for k, v in value.items()}
     return value
 
 
@@ -295,6 +318,8 @@ def adopt(m: Measurement, folder: Path, commit: str) -> Path:
         "outputs": {name: scrub(json.loads((folder / name).read_text()), folder)
                     for name in m.keep},
     }
+    if given.get("baselines_from") is not None:  # the folder it copied them from: DIR0
+        record["outputs"] = scrub(record["outputs"], Path(given["baselines_from"]), "DIR0")
     return _write(m, record)
 
 
