@@ -83,7 +83,7 @@ def test_task_robust_randomises_every_controllers_episodes_alike(
     assert kw["domain_randomization"]["slope_deg"] == ROBUST.slope_deg
     assert "domain_randomization" not in Scenario().env_kwargs_resolved()
     assert main(["--task", "windy", "--out", str(tmp_path)]) == 2
-    assert "--task must be one of 'nominal', 'robust'; got 'windy'" in capsys.readouterr().err
+    assert "--task must be one of 'nominal', 'robust', 'robust3d'; got 'windy'" in capsys.readouterr().err
 
 
 def test_episodes_spread_over_workers_give_the_rows_of_one_process() -> None:
