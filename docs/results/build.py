@@ -341,6 +341,21 @@ def saturation_rows(records: list[dict[str, Any]], scenario: str) -> list[list[s
     return rows
 
 
+def per_seed_tables(records: list[dict[str, Any]], saturation: bool) -> list[str]:
+    """Every scenario's table of the comparisons of ``records`` (one per training seed), and
+    with ``saturation`` the steps with a fan at its limit."""
+    out: list[str] = []
+    for scenario in _comparison(records[0]):
+        episodes = int(next(iter(_comparison(records[0])[scenario].values()))["episodes"])
+        out += [f"### {scenario} ({episodes} episodes per controller)", "", table(
+            ["controller", "success per seed", "mean ± std", "thrust energy [N^2 s] per seed",
+             "thrust / MPC's"], learning_rows(records, scenario)), ""]
+        rows = saturation_rows(records, scenario) if saturation else []
+        if rows:
+            out += [table(["controller", "steps with a fan at its limit, per seed"], rows), ""]
+    return out
+
+
 def learning3d_page(data: dict[str, dict[str, Any]]) -> list[str]:
     records = [data[k] for k in LEARNING_3D if k in data]
     seeds = " / ".join(str(r["seeds"][0]) for r in records)
@@ -352,15 +367,7 @@ def learning3d_page(data: dict[str, dict[str, Any]]) -> list[str]:
         f"run). Success and thrust energy per seed ({seeds}), their mean and spread, the thrust "
         "energy over the MPC's on the same episodes, and the steps with a fan at its limit.", "",
     ]
-    for scenario in _comparison(records[0]):
-        episodes = int(next(iter(_comparison(records[0])[scenario].values()))["episodes"])
-        out += [f"### {scenario} ({episodes} episodes per controller)", "", table(
-            ["controller", "success per seed", "mean ± std", "thrust energy [N^2 s] per seed",
-             "thrust / MPC's"], learning_rows(records, scenario)), ""]
-        saturation = saturation_rows(records, scenario)
-        if saturation:
-            out += [table(["controller", "steps with a fan at its limit, per seed"],
-                          saturation), ""]
+    out += per_seed_tables(records, saturation=True)
     videos = (("3d-policy-turned20", "climb_3d_policy_turned.mp4"),
               ("3d-policy-sideways-push", "push_3d_policy_sideways.mp4"))
     for key, video in videos:
@@ -388,11 +395,7 @@ def learning_page(data: dict[str, dict[str, Any]]) -> list[str]:
         "every run). Success and thrust energy per seed (0 / 1 / 2), their mean and spread, and "
         "the thrust energy over the MPC's on the same episodes.", "",
     ]
-    for scenario in _comparison(records[0]):
-        episodes = int(next(iter(_comparison(records[0])[scenario].values()))["episodes"])
-        out += [f"### {scenario} ({episodes} episodes per controller)", "", table(
-            ["controller", "success per seed", "mean ± std", "thrust energy [N^2 s] per seed",
-             "thrust / MPC's"], learning_rows(records, scenario)), ""]
+    out += per_seed_tables(records, saturation=False)
     out += ["### Time", ""]
     for r in records:
         out += [f"- seed {r['seeds'][0]}: {num(r['wall_time_s'], 3)} s wall time"

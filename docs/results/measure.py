@@ -63,6 +63,19 @@ class Measurement:
     empty kernel cache: ``{"NUMBA_CACHE_DIR": "NEW_FOLDER"}`` measures a first run)."""
 
 
+def _zoo_3d_on(name: str, title: str, env_kwargs: str) -> Measurement:
+    """The zoo's robust-3d policy and the 3-D MPC on three seeded episodes of a 20 deg ramp
+    with ``env_kwargs`` (JSON)."""
+    return Measurement(
+        name, "learning3d", title,
+        ("wair-eval", "--env", "WairHusky3D-v3", "--policy", "policies/robust-3d", "--controller",
+         "policy", "mpc", "--slope-deg", "20", "--mu", "0.35", "--env-kwargs", env_kwargs,
+         "--episodes", "3", "--out", "OUT"),
+        ("metrics.json", "config.json"),
+        seeds=(0, 1, 2),
+    )
+
+
 MEASUREMENTS: dict[str, Measurement] = {m.name: m for m in (
     Measurement(
         "collocation-headline", "collocation",
@@ -148,27 +161,14 @@ MEASUREMENTS: dict[str, Measurement] = {m.name: m for m in (
         ("comparison.json", "stages.json"),
         seeds=(seed,),
     ) for seed in range(5)),
-    Measurement(
-        "3d-policy-turned20", "learning3d",
-        "The zoo's robust-3d policy and the 3-D MPC on a 20 deg ramp turned 20 deg from the walk "
-        "(the scenario of its video)",
-        ("wair-eval", "--env", "WairHusky3D-v3", "--policy", "policies/robust-3d", "--controller",
-         "policy", "mpc", "--slope-deg", "20", "--mu", "0.35", "--env-kwargs",
-         '{"ramp_yaw_deg": 20}', "--episodes", "3", "--out", "OUT"),
-        ("metrics.json", "config.json"),
-        seeds=(0, 1, 2),
-    ),
-    Measurement(
-        "3d-policy-sideways-push", "learning3d",
-        "The same on the 20 deg ramp, straight, under 25 N pushes to the side (probability 0.02 "
-        "per step, 0.1 s each; the scenario of its video)",
-        ("wair-eval", "--env", "WairHusky3D-v3", "--policy", "policies/robust-3d", "--controller",
-         "policy", "mpc", "--slope-deg", "20", "--mu", "0.35", "--env-kwargs",
+    *(_zoo_3d_on(name, title, env_kwargs) for name, title, env_kwargs in (
+        ("3d-policy-turned20", "The zoo's robust-3d policy and the 3-D MPC on a 20 deg ramp "
+         "turned 20 deg from the walk (the scenario of its video)", '{"ramp_yaw_deg": 20}'),
+        ("3d-policy-sideways-push", "The same on the 20 deg ramp, straight, under 25 N pushes to "
+         "the side (probability 0.02 per step, 0.1 s each; the scenario of its video)",
          '{"domain_randomization": {"push_force_N": [25, 25], "push_probability": 0.02, '
-         '"push_direction_deg": [90, 90]}}', "--episodes", "3", "--out", "OUT"),
-        ("metrics.json", "config.json"),
-        seeds=(0, 1, 2),
-    ),
+         '"push_direction_deg": [90, 90]}}'),
+    )),
     Measurement(
         "feasibility-plans", "feasibility",
         "Statics and collocation plans over the default slope x friction grid (no MuJoCo)",
