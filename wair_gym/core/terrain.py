@@ -167,6 +167,19 @@ def _ground_function(
     return np.array(values).reshape(arrays[0].shape)
 
 
+def check_ramp_yaw(name: str, yaw_deg: float, body_mode: str) -> float:
+    """``yaw_deg`` if a ramp turned by it is allowed for ``body_mode`` (in [-45, 45], and 0 for
+    the sagittal body, which cannot move across the slope); else a one-line ValueError naming
+    ``name``. The constructor's yaw and a reset's are checked by this one rule."""
+    check_range(name, yaw_deg, -45.0, 45.0)
+    if yaw_deg != 0.0 and body_mode != "3d":
+        raise ValueError(
+            f"{name} must be 0 with body_mode {body_mode!r} (got {yaw_deg:g}): a ramp turned "
+            "from the walk needs body_mode '3d'"
+        )
+    return float(yaw_deg)
+
+
 @dataclass(frozen=True)
 class YawedRamp:
     """The ramp of ``ramp`` turned about the vertical through its foot point (slope_start_m, 0, 0)

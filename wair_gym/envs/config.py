@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from wair_gym.core.params import HuskyParams
-from wair_gym.core.terrain import RampConfig
+from wair_gym.core.terrain import RampConfig, check_ramp_yaw
 from wair_gym.core.validation import check_choice, check_range
 from wair_gym.envs.randomization import DomainRandomization
 from wair_gym.envs.reward_config import RewardParams
@@ -101,12 +101,7 @@ class WairHuskyConfig:
         check_range("reset_noise_scale", self.reset_noise_scale, 0.0, 0.5)
         check_range("min_body_height_m", self.min_body_height_m, 0.0, 1.0)
         check_range("max_tilt_deg", self.max_tilt_deg, 0.0, 180.0, low_inclusive=False)
-        check_range("ramp_yaw_deg", self.ramp_yaw_deg, -45.0, 45.0)
-        if self.ramp_yaw_deg != 0.0 and self.body_mode != "3d":
-            raise ValueError(
-                f"ramp_yaw_deg must be 0 with body_mode {self.body_mode!r} (got "
-                f"{self.ramp_yaw_deg:g}): a ramp turned from the walk needs body_mode '3d'"
-            )
+        check_ramp_yaw("ramp_yaw_deg", self.ramp_yaw_deg, self.body_mode)
         if self.centre_footholds_on_com is not None and not isinstance(
             self.centre_footholds_on_com, bool
         ):

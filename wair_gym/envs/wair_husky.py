@@ -16,8 +16,7 @@ from wair_gym._compiled.jit import first_use_notice
 from wair_gym._compiled.mjnative import step_layout
 from wair_gym.core.ground import distance_along_slope_m
 from wair_gym.core.params import HuskyParams
-from wair_gym.core.terrain import RampConfig, YawedRamp
-from wair_gym.core.validation import check_range
+from wair_gym.core.terrain import RampConfig, YawedRamp, check_ramp_yaw
 from wair_gym.envs.batch import StepBatch, layout_placeholder
 from wair_gym.envs.config import RENDER_MODES, WairHuskyConfig
 from wair_gym.envs.contacts import FootContacts, FootContactSensor
@@ -531,14 +530,9 @@ class WairHuskyEnv(gym.Env):
             yaw = float(self.np_random.uniform(*self.randomization.ramp_yaw_deg))
         if yaw is None:
             yaw = self._base_ramp_yaw_deg
-        check_range("reset option ramp_yaw_deg", yaw, -45.0, 45.0)
-        if yaw != 0.0 and self.body_mode != "3d":
-            raise ValueError(
-                f"ramp_yaw_deg must be 0 with body_mode {self.body_mode!r} (got {yaw:g}): a ramp "
-                "turned from the walk needs body_mode '3d'"
-            )
+        yaw = check_ramp_yaw("reset option ramp_yaw_deg", yaw, self.body_mode)
         mu = opts.get("mu", self._base_ramp.mu)
-        return self._base_ramp.replace(slope_deg=float(slope), mu=float(mu)), float(yaw)
+        return self._base_ramp.replace(slope_deg=float(slope), mu=float(mu)), yaw
 
     def _reset_state(self) -> None:
         # The step's state is reset in place (the view tables hold it; made once, in __init__).

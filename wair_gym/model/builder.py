@@ -29,7 +29,7 @@ import numpy as np
 
 from wair_gym.core.params import EDF_NAMES, LEG_NAMES, LEG_SIGN_Y, HuskyParams
 from wair_gym.core.rotations import rot_z
-from wair_gym.core.terrain import RampConfig, YawedRamp
+from wair_gym.core.terrain import RampConfig, YawedRamp, check_ramp_yaw
 from wair_gym.core.validation import check_choice
 from wair_gym.model import names
 from wair_gym.model.kinematics import LegKinematics
@@ -341,11 +341,7 @@ def _checked_scene(
 ) -> tuple[HuskyParams, YawedRamp]:
     check_choice("body_mode", body_mode, names.BODY_MODES)
     ground = ramp if isinstance(ramp, YawedRamp) else YawedRamp(RampConfig() if ramp is None else ramp)
-    if ground.yaw_deg != 0.0 and body_mode != "3d":
-        raise ValueError(
-            f"a ramp turned from the walk (yaw_deg={ground.yaw_deg:g}) needs body_mode '3d', got "
-            f"{body_mode!r} (the sagittal robot cannot move across the slope)"
-        )
+    check_ramp_yaw("ramp_yaw_deg", ground.yaw_deg, body_mode)
     return (HuskyParams() if params is None else params, ground)
 
 
